@@ -1,0 +1,24 @@
+# slosh-toolkit: two entry points for users.
+#   make demo   run the main job on built-in defaults; writes out/report.md and figures under out/
+#   make test   run the test suite (fast tests; `make test PYTEST_ARGS="-m slow"` for the slow ones)
+# Both create .venv (python3 -m venv) and install the package with its test extra when .venv is
+# missing or older than pyproject.toml.
+
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed
+PYTEST_ARGS ?=
+
+.PHONY: demo test
+
+$(STAMP): pyproject.toml
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/slosh demo --out out
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)

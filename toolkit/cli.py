@@ -1,0 +1,93 @@
+"""The ``slosh`` command: a thin dispatcher over :mod:`toolkit.commands`.
+
+Contract (all commands): ``--help`` states units; ``--json`` prints one JSON object on stdout;
+outputs are written to a temporary file and renamed; bad input exits 2 with a one-line reason on
+stderr and no traceback; internal errors exit 1 (set ``SLOSH_DEBUG=1`` for the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+
+from toolkit.commands import COMMANDS
+from toolkit.commands.common import CommandResult
+from toolkit.errors import InputError
+
+__all__ = ["main", "build_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="slosh",
+        description="slosh-toolkit: carry open liquid containers fast without spilling. "
+                    "SI units everywhere except angles given on the command line, which are degrees.",
+    )
+    from toolkit import __version__
+
+    parser.add_argument("--version", action="version", version=f"slosh-toolkit {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, module in COMMANDS.items():
+        module.add_parser(sub)
+    return parser
+
+
+def _json_safe(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if hasattr(obj, "item") and callable(obj.item):  # numpy scalars
+        return _json_safe(obj.item())
+    if hasattr(obj, "tolist"):
+        return _json_safe(obj.tolist())
+    return obj
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        result: CommandResult = args.run(args)
+    except InputError as e:
+        print(f"slosh {args.command}: error: {_one_line(str(e))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"slosh {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # internal error: one line, traceback on request
+        if os.environ.get("SLOSH_DEBUG"):
+            traceback.print_exc()
+        print(f"slosh {args.command}: internal error: {e.__class__.__name__}: {_one_line(str(e))}",
+              file=sys.stderr)
+        return 1
+    if getattr(args, "json", False):
+        print(json.dumps(_json_safe(result.data), allow_nan=False))
+    elif result.text:
+        print(result.text)
+    return 0
+
+
+def _one_line(msg: str) -> str:
+    return " ".join(msg.split())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,14 @@
+"""One module per ``slosh`` sub-command; each has ``add_parser(subparsers)`` and a ``run(args)``
+that returns a :class:`toolkit.commands.common.CommandResult`. Heavy imports stay inside
+``run`` so that ``slosh --help`` is fast. These modules are the only part of :mod:`toolkit`
+that may import :mod:`identification`, :mod:`codegen` or :mod:`experiments` (lazily)."""
+
+from toolkit.commands import demo, params, predict
+
+COMMANDS = {
+    "params": params,
+    "predict": predict,
+    "demo": demo,
+}
+
+__all__ = ["COMMANDS"]

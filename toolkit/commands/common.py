@@ -1,0 +1,97 @@
+"""Argument types and options shared by the ``slosh`` sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass, field
+
+from toolkit.errors import InputError
+
+__all__ = [
+    "CommandResult",
+    "positive_float",
+    "nonneg_float",
+    "angle_deg",
+    "add_json_flag",
+    "add_params_options",
+    "params_from_args",
+]
+
+
+@dataclass
+class CommandResult:
+    """What a command returns: the JSON object for ``--json`` and the text for humans."""
+
+    data: dict = field(default_factory=dict)
+    text: str = ""
+
+
+def _number(s: str) -> float:
+    try:
+        return float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
+
+
+def positive_float(s: str) -> float:
+    """argparse type: a finite number > 0."""
+    v = _number(s)
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {s!r}")
+    return v
+
+
+def nonneg_float(s: str) -> float:
+    """argparse type: a finite number >= 0."""
+    v = _number(s)
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {s!r}")
+    return v
+
+
+def angle_deg(s: str) -> float:
+    """argparse type: an angle in degrees, > 0 or ``inf``; returned in radians."""
+    v = _number(s)
+    if math.isnan(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive angle in degrees or 'inf', got {s!r}")
+    return math.inf if math.isinf(v) else math.radians(v)
+
+
+def add_json_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print one JSON object (SI units, radians) on stdout")
+
+
+def add_params_options(p: argparse.ArgumentParser, required: bool = True) -> None:
+    """``--wn W --xi X | --params FILE``."""
+    g = p.add_argument_group("sloshing model (give --wn and --xi, or --params)")
+    g.add_argument("--wn", type=positive_float, metavar="W", help="natural frequency [rad/s]")
+    g.add_argument("--xi", type=float, metavar="X", help="damping ratio [-], 0 <= xi < 1")
+    g.add_argument("--params", metavar="FILE",
+                   help="params file (JSON written by 'slosh identify --out' or 'slosh params --out')")
+    p.set_defaults(_params_required=required)
+
+
+def params_from_args(args: argparse.Namespace, default=None):
+    """The :class:`SloshParams` (and the geometry dict) chosen by the options.
+
+    Raises
+    ------
+    InputError
+        When both or neither of ``--params`` and ``--wn/--xi`` are given.
+    """
+    from toolkit.logs import load_params
+    from toolkit.slosh import SloshParams
+
+    have_pair = args.wn is not None or args.xi is not None
+    if args.params and have_pair:
+        raise InputError("give either --params or --wn/--xi, not both")
+    if args.params:
+        return load_params(args.params)
+    if have_pair:
+        if args.wn is None or args.xi is None:
+            raise InputError("--wn and --xi go together")
+        return SloshParams(args.wn, args.xi, source="command line"), {}
+    if default is not None:
+        return default, {}
+    raise InputError("no sloshing model: give --wn W --xi X or --params FILE")

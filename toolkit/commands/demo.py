@@ -1,0 +1,36 @@
+"""``slosh demo``: the main job on built-in defaults, writing a report with figures."""
+
+from __future__ import annotations
+
+import argparse
+
+from toolkit.commands.common import CommandResult, add_json_flag
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="run every capability on built-in defaults and write OUT/report.md with figures",
+        description="Run the toolkit's main job on built-in defaults (the thesis's containers and motions) "
+                    "and write OUT/report.md with its figures and the configuration of every step.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--out", default="out", help="output folder")
+    p.add_argument("--real-data", metavar="DIR",
+                   help="folder of the real Bologna recordings (default: $SLOSH_REAL_DATA; skipped if unset)")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> CommandResult:
+    from experiments.demo import DemoConfig, run_demo
+    from toolkit.errors import InputError
+
+    if args.real_data is not None:
+        from pathlib import Path
+
+        if not Path(args.real_data).is_dir():
+            raise InputError(f"--real-data {args.real_data!r} is not a folder")
+    summary = run_demo(DemoConfig(out=args.out, real_data=args.real_data))
+    short = {"report": summary["report"], "elapsed_s": summary["elapsed_s"]}
+    return CommandResult(short, f"report written to {summary['report']} ({summary['elapsed_s']:.1f} s)")

@@ -1,0 +1,75 @@
+"""Simple container paths for demos and tests: straight lines under an acceleration-limited
+(trapezoidal-velocity) profile, the motion the thesis's Reflexxes Type II generator produces for
+a point-to-point move from rest to rest."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from toolkit.errors import ParameterError, check_positive
+
+__all__ = ["trapezoid_profile", "straight_line_path"]
+
+
+def trapezoid_profile(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:
+    """Time-optimal rest-to-rest profile of a distance under speed and acceleration limits.
+
+    Parameters
+    ----------
+    distance : float
+        Path length [m], >= 0.
+    v_max : float
+        Speed limit [m/s], > 0.
+    a_max : float
+        Acceleration limit [m/s^2], > 0.
+
+    Returns
+    -------
+    t_acc : float
+        Duration of the acceleration (and of the deceleration) phase [s].
+    t_cruise : float
+        Duration of the constant-speed phase [s] (0 for a triangular profile).
+    v_peak : float
+        Highest speed reached [m/s].
+    """
+    if not math.isfinite(distance) or distance < 0:
+        raise ParameterError(f"distance must be finite and >= 0, got {distance!r} m")
+    check_positive("speed limit", v_max, "m/s")
+    check_positive("acceleration limit", a_max, "m/s^2")
+    if distance * a_max >= v_max**2:
+        return v_max / a_max, distance / v_max - v_max / a_max, v_max
+    v = math.sqrt(distance * a_max)
+    return v / a_max, 0.0, v
+
+
+def straight_line_path(p0, p1, v_max: float, a_max: float, dt: float = 0.002,
+                       rest_before: float = 0.2, rest_after: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled straight-line path from ``p0`` to ``p1`` (3,) [m] under a trapezoidal profile.
+
+    Returns
+    -------
+    t : (N,) ndarray [s], pos : (N, 3) ndarray [m]
+        Uniform samples, with ``rest_before`` and ``rest_after`` seconds at standstill.
+    """
+    p0 = np.asarray(p0, dtype=float)
+    p1 = np.asarray(p1, dtype=float)
+    check_positive("time step", dt, "s")
+    d = float(np.linalg.norm(p1 - p0))
+    ta, tc, vp = trapezoid_profile(d, v_max, a_max)
+    T = 2 * ta + tc
+    t = np.arange(0.0, rest_before + T + rest_after + 0.5 * dt, dt)
+    s = np.zeros_like(t)
+    tau = t - rest_before
+    a = vp / ta if ta > 0 else 0.0
+    m1 = (tau > 0) & (tau <= ta)
+    s[m1] = 0.5 * a * tau[m1] ** 2
+    m2 = (tau > ta) & (tau <= ta + tc)
+    s[m2] = 0.5 * a * ta**2 + vp * (tau[m2] - ta)
+    m3 = (tau > ta + tc) & (tau <= T)
+    r = T - tau[m3]
+    s[m3] = d - 0.5 * a * r**2
+    s[tau > T] = d
+    u = (p1 - p0) / d if d > 0 else np.zeros(3)
+    return t, p0[None, :] + s[:, None] * u[None, :]

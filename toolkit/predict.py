@@ -1,0 +1,235 @@
+"""The slosh a given container motion will cause (``slosh predict``).
+
+A user checks an existing robot program for spills before running it: the container path
+(time and position) is differentiated twice to the fulcrum acceleration, the nonlinear
+pendulum of :mod:`toolkit.slosh` is integrated through it, and on after the path ends with the
+container at rest, because the liquid can still spill after the robot stops.
+
+Differentiation
+---------------
+The path is resampled on a uniform grid (its median step; linear interpolation where the
+samples are not uniform), then differentiated twice by a Savitzky-Golay filter (cubic local
+polynomials over a window of ``smooth`` seconds, at least 5 samples). The container is taken as
+at rest before the first and after the last sample (the signal is padded with its end values),
+as a robot program starts and ends at standstill. Smoothing with a window ``w`` attenuates the
+acceleration at the sloshing frequency by about ``(wn w)^2 / 60`` for the cubic fit (measured on
+a sine: 0.5 % at 25 rad/s with the default 20 ms window at 500 Hz, 2.7 % with 50 ms).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from toolkit.errors import DataError, ParameterError, check_positive
+from toolkit.slosh import SloshParams, rest_state, simulate_nonlinear, sloshing_angle
+
+__all__ = ["Prediction", "fulcrum_acceleration", "predict", "resample_uniform"]
+
+MAX_SETTLE = 30.0  # s: the longest free sloshing integrated after the path ends
+SETTLE_FRACTION = 0.01  # stop when the amplitude decayed below this fraction of the peak
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predicted sloshing along a container path.
+
+    Attributes
+    ----------
+    t : (N,) ndarray
+        Time [s], uniform, starting at the path's first sample.
+    alpha : (N,) ndarray
+        Sloshing angle [rad].
+    theta, phi : (N,) ndarray
+        Pendulum angles [rad] (eq. 4.6; theta = pi/2 at rest).
+    acc : (N, 3) ndarray
+        Fulcrum acceleration used [m/s^2] (zero after the path ends).
+    t_end : float
+        Time at which the path ends [s].
+    params : SloshParams
+    radius : float or None
+        Container radius [m], when known.
+    """
+
+    t: np.ndarray
+    alpha: np.ndarray
+    theta: np.ndarray
+    phi: np.ndarray
+    acc: np.ndarray
+    t_end: float
+    params: SloshParams
+    radius: float | None = None
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def wall_height(self) -> np.ndarray:
+        """Height of the liquid on the wall above the rest level, ``R tan(alpha)`` [m]."""
+        if self.radius is None:
+            raise ParameterError("the wall height needs the container radius, which is not set")
+        return self.radius * np.tan(np.minimum(self.alpha, np.radians(89.0)))
+
+    def summary(self) -> dict:
+        """Peak angle and wall height with their times (rad, m, s) as a JSON-ready dict."""
+        k = int(np.argmax(self.alpha))
+        out = {
+            "peak_alpha": float(self.alpha[k]),
+            "peak_alpha_deg": math.degrees(float(self.alpha[k])),
+            "t_peak_alpha": float(self.t[k]),
+            "t_end_of_motion": float(self.t_end),
+            "t_final": float(self.t[-1]),
+            "wn": self.params.wn,
+            "xi": self.params.xi,
+        }
+        after = self.t >= self.t_end
+        if np.any(after):
+            out["peak_alpha_after_stop"] = float(np.max(self.alpha[after]))
+        if self.radius is not None:
+            h = self.wall_height
+            out["peak_wall_height"] = float(h[k])
+            out["t_peak_wall_height"] = float(self.t[k])
+            out["radius"] = self.radius
+        return out
+
+
+def resample_uniform(t: np.ndarray, pos: np.ndarray, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Resample a path on a uniform grid.
+
+    Parameters
+    ----------
+    t : (N,) ndarray
+        Strictly increasing times [s].
+    pos : (N, 3) ndarray
+        Positions [m].
+    dt : float, optional
+        Grid step [s]; the median sample interval by default.
+
+    Returns
+    -------
+    tu : (M,) ndarray, pos_u : (M, 3) ndarray
+    """
+    t = np.asarray(t, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    steps = np.diff(t)
+    h = float(np.median(steps)) if dt is None else check_positive("time step", dt, "s")
+    if np.allclose(steps, h, rtol=1e-6, atol=1e-9):
+        return t.copy(), pos.copy()
+    n = int(math.floor((t[-1] - t[0]) / h + 1e-9)) + 1
+    tu = t[0] + h * np.arange(n)
+    return tu, np.column_stack([np.interp(tu, t, pos[:, i]) for i in range(pos.shape[1])])
+
+
+def fulcrum_acceleration(t: np.ndarray, pos: np.ndarray, smooth: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Second derivative of a uniformly sampled path by Savitzky-Golay differentiation.
+
+    Parameters
+    ----------
+    t : (N,) ndarray
+        Uniform times [s].
+    pos : (N, 3) ndarray
+        Positions [m].
+    smooth : float
+        Window length [s]; rounded to an odd number of samples, at least 5.
+
+    Returns
+    -------
+    t : (N,) ndarray, acc : (N, 3) ndarray [m/s^2]
+    """
+    check_positive("smoothing window", smooth, "s")
+    h = float(t[1] - t[0])
+    win = max(5, int(round(smooth / h)) | 1)
+    pad = win  # the container rests before the first and after the last sample
+    padded = np.vstack([np.repeat(pos[:1], pad, 0), pos, np.repeat(pos[-1:], pad, 0)])
+    acc = savgol_filter(padded, win, 3, deriv=2, delta=h, axis=0, mode="nearest")[pad:-pad]
+    return t, acc
+
+
+def _amplitude(P: np.ndarray, params: SloshParams) -> np.ndarray:
+    """Linear free-oscillation amplitude of each state row (rad)."""
+    s, wd = params.sigma, params.wd
+    d_th, d_thd = P[:, 0] - math.pi / 2, P[:, 1]
+    d_ph, d_phd = P[:, 2], P[:, 3]
+    a_th = np.hypot(d_th, (d_thd + s * d_th) / wd)
+    a_ph = np.hypot(d_ph, (d_phd + s * d_ph) / wd)
+    return np.hypot(a_th, a_ph)
+
+
+def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float | None = None,
+            settle: float | None = None, smooth: float = 0.02, max_step: float = 0.005) -> Prediction:
+    """Predict the sloshing caused by a container path.
+
+    Parameters
+    ----------
+    t : (N,) ndarray
+        Strictly increasing times [s], N >= 5.
+    pos : (N, 3) ndarray
+        Container (fulcrum) positions x, y, z in the world frame [m].
+    params : SloshParams
+    radius : float, optional
+        Container radius [m] for the wall height.
+    settle : float, optional
+        Seconds of free sloshing to integrate after the path ends. By default: until the
+        amplitude has decayed below 1 % of its peak, at most 30 s.
+    smooth : float
+        Savitzky-Golay window [s] (see the module notes).
+    max_step : float
+        Largest integration step [s]; finer paths are integrated at their own step.
+
+    Returns
+    -------
+    Prediction
+    """
+    t = np.asarray(t, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] != t.size:
+        raise DataError(f"positions must have shape ({t.size}, 3), got {pos.shape}")
+    if t.size < 5:
+        raise DataError(f"a path needs at least 5 samples, got {t.size}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
+        raise DataError("the path contains NaN or infinite samples")
+    if np.any(np.diff(t) <= 0):
+        k = int(np.argmax(np.diff(t) <= 0))
+        raise DataError(f"time is not strictly increasing at sample {k + 1} (t = {t[k + 1]:.6g} s after {t[k]:.6g} s)")
+    if radius is not None:
+        check_positive("radius", radius, "m")
+    if settle is not None and (not math.isfinite(settle) or settle < 0):
+        raise ParameterError(f"settle time must be >= 0 s, got {settle:.6g} s")
+    step = min(float(np.median(np.diff(t))), check_positive("max step", max_step, "s"))
+    tu, pu = resample_uniform(t, pos, step)
+    tu, acc = fulcrum_acceleration(tu, pu, smooth)
+    substeps = max(1, int(math.ceil(step * params.wn / 0.1)))
+    P = simulate_nonlinear(tu, acc, params, rest_state(), substeps=substeps)
+    ts, accs, Ps = [tu], [acc], [P]
+    t_end = float(tu[-1])
+    if settle is None:
+        peak = float(np.max(_amplitude(P, params)))
+        budget = MAX_SETTLE
+    else:
+        peak, budget = math.inf, settle
+    elapsed = 0.0
+    chunk = 2.0
+    while elapsed < budget - 1e-12:
+        amp_now = float(_amplitude(Ps[-1][-1:], params)[0])
+        if settle is None and amp_now <= SETTLE_FRACTION * peak:
+            break
+        span = min(chunk, budget - elapsed)
+        n = max(1, int(round(span / step)))
+        tt = ts[-1][-1] + step * np.arange(n + 1)
+        zero = np.zeros((n + 1, 3))
+        Pn = simulate_nonlinear(tt, zero, params, Ps[-1][-1], substeps=substeps)
+        ts.append(tt[1:])
+        accs.append(zero[1:])
+        Ps.append(Pn[1:])
+        elapsed += n * step
+    T = np.concatenate(ts)
+    A = np.vstack(accs)
+    P = np.vstack(Ps)
+    alpha = sloshing_angle(P[:, 0], P[:, 2])
+    if not np.all(np.isfinite(alpha)):
+        raise DataError("the predicted sloshing diverged (is the path's acceleration physical?)")
+    return Prediction(t=T, alpha=alpha, theta=P[:, 0], phi=P[:, 2], acc=A, t_end=t_end,
+                      params=params, radius=radius,
+                      settings={"smooth": smooth, "step": step, "substeps": substeps,
+                                "settle": settle})
