@@ -132,6 +132,8 @@ def read_table(path: str | os.PathLike, what: str = "table") -> tuple[list[str] 
         text = p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
         raise DataError(f"{what} {str(p)!r} is not a text file") from None
+    if "\x00" in text:
+        raise DataError(f"{what} {str(p)!r} is not a text file (it holds NUL bytes)")
     lines = [ln.strip() for ln in text.splitlines()]
     lines = [ln for ln in lines if ln and not ln.startswith("#")]
     if not lines:

@@ -1,0 +1,63 @@
+"""Project layout rules: the import arrows of DESIGN.md, module sizes, no sys.path hacks."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("toolkit", "identification", "codegen", "experiments")
+
+
+def _modules(pkg: str):
+    return sorted((ROOT / pkg).rglob("*.py"))
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+def test_toolkit_imports_neither_identification_nor_codegen():
+    for path in _modules("toolkit"):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel == "toolkit/cli.py" or rel.startswith("toolkit/commands/"):
+            continue  # the command line uses everything (lazily)
+        bad = {n for n in _imports(path) if n.split(".")[0] in ("identification", "codegen", "experiments")}
+        assert not bad, f"{rel} imports {bad}"
+
+
+def test_identification_uses_only_the_liquid_model():
+    allowed = {"toolkit", "toolkit.slosh", "toolkit.errors", "toolkit.logs", "toolkit.plotting"}
+    for path in _modules("identification"):
+        used = {n for n in _imports(path) if n.split(".")[0] == "toolkit"}
+        assert used <= allowed, f"{path.name} imports {used - allowed}"
+        assert not {n for n in _imports(path) if n.split(".")[0] in ("codegen", "experiments")}
+
+
+def test_codegen_does_not_import_experiments():
+    for path in _modules("codegen"):
+        assert not {n for n in _imports(path) if n.split(".")[0] == "experiments"}, path.name
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_module_sizes(pkg):
+    for path in _modules(pkg):
+        n = len(path.read_text().splitlines())
+        assert n <= 600, f"{path.relative_to(ROOT)} has {n} lines (limit 600: split it by pipeline stage)"
+
+
+def test_no_sys_path_hacks():
+    for path in [*ROOT.glob("*/**/*.py")]:
+        if ".venv" in path.parts or "out" in path.parts or path.name == "test_layout.py":
+            continue
+        text = path.read_text()
+        assert "sys.path.insert" not in text and "sys.path.append" not in text, path
