@@ -1,0 +1,22 @@
+"""The demo writes a report whose every figure exists and whose numbers are the run's."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from experiments.demo import DemoConfig, run_demo
+
+
+def test_demo_writes_report_with_figures(tmp_path):
+    summary = run_demo(DemoConfig(out=str(tmp_path)))
+    report = (tmp_path / "report.md").read_text()
+    figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
+    assert figures
+    for f in figures:
+        assert (tmp_path / f).stat().st_size > 5_000, f
+    assert "Table 5.2" in report and "23.31" in report
+    assert json.loads((tmp_path / "demo.config.json").read_text())["out"] == str(tmp_path)
+    assert json.loads((tmp_path / "mug.json").read_text())["wn"] == 22.65
+    assert summary["predict"]["predictions"]["identified"]["peak_alpha_deg"] > 15
+    assert "{{" not in report and "{%" not in report
