@@ -1,0 +1,1 @@
+"""Identification of the sloshing model's wn and xi from recorded free oscillations."""
