@@ -6,7 +6,8 @@ Steps (each adds a section to the report):
 1. thesis tables 5.2-5.4: sloshing parameters of the mug and glass, the motions' task positions;
    params files ``mug.json`` and ``glass.json`` for the later steps;
 2. ``slosh predict`` on the Table 5.3 straight-line motion;
-3. validation on the real Bologna recordings, when their folder is given (``--real-data DIR``
+3. the spill constraint: the analytic bound against the numeric truth, and the C backend;
+4. validation on the real Bologna recordings, when their folder is given (``--real-data DIR``
    or the environment variable ``SLOSH_REAL_DATA``); skipped otherwise.
 """
 
@@ -52,7 +53,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     summary: dict = {}
     t0 = time.perf_counter()
 
-    _log("1/3 thesis tables 5.2-5.4")
+    _log("1/4 thesis tables 5.2-5.4")
     from experiments import thesis_tables
 
     t52, t534 = thesis_tables.table_5_2(), thesis_tables.tables_5_3_5_4()
@@ -61,7 +62,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(thesis_tables.section(t52, t534))
     summary["tables"] = {"5.2": t52, "5.3-5.4": t534}
 
-    _log("2/3 slosh predict on the Table 5.3 straight line")
+    _log("2/4 slosh predict on the Table 5.3 straight line")
     from experiments import predict_demo
 
     cfg_p = predict_demo.PredictDemoConfig()
@@ -70,9 +71,20 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(predict_demo.section(res))
     summary["predict"] = res
 
+    _log("3/4 spill constraint: analytic against numeric, C against CasADi")
+    from experiments import constraint_compare
+
+    cfg_c = constraint_compare.CompareConfig()
+    save_config(out, "constraint_compare", cfg_c)
+    cres = constraint_compare.compare(cfg_c)
+    figs = constraint_compare.plot_compare(cres, out)
+    c_check = constraint_compare.c_agreement()
+    report.add(constraint_compare.section(cres, [f.name for f in figs], c_check))
+    summary["constraint"] = {**constraint_compare.public(cres), "c_agreement": c_check}
+
     real = cfg.real_data or os.environ.get("SLOSH_REAL_DATA")
     if real and Path(real).is_dir():
-        _log(f"3/3 validation on the real recordings in {real}")
+        _log(f"4/4 validation on the real recordings in {real}")
         from experiments import validate_real
 
         vcfg = validate_real.ValidateConfig()
@@ -81,7 +93,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log("3/3 real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log("4/4 real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section; "

@@ -28,3 +28,15 @@ def real_data_dir() -> Path:
     if not d or not Path(d).is_dir():
         pytest.skip("real recordings not available (set SLOSH_REAL_DATA to their folder)")
     return Path(d)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory):
+    """Build generated C libraries into a per-run cache, not the user's."""
+    old = os.environ.get("SLOSH_CACHE_DIR")
+    os.environ["SLOSH_CACHE_DIR"] = str(tmp_path_factory.mktemp("slosh-cache"))
+    yield
+    if old is None:
+        os.environ.pop("SLOSH_CACHE_DIR", None)
+    else:
+        os.environ["SLOSH_CACHE_DIR"] = old

@@ -1,0 +1,70 @@
+"""Compile generated C into a shared and a static library with the system C compiler.
+
+The compiler is ``$CC`` (default ``cc``); the flags are strict C99 with every warning an error.
+A :class:`BuildError` carries the compiler's own message.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from toolkit.errors import SloshError
+
+__all__ = ["BuildError", "Libraries", "STRICT_FLAGS", "compile_libraries", "compiler"]
+
+STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
+
+
+class BuildError(SloshError):
+    """The C compiler or archiver failed."""
+
+
+@dataclass(frozen=True)
+class Libraries:
+    """Attributes: ``shared`` (.so) and ``static`` (.a) paths, and the ``sources`` compiled."""
+
+    shared: Path
+    static: Path
+    sources: tuple[Path, ...]
+
+
+def compiler() -> list[str]:
+    """The C compiler command, from ``$CC`` or ``cc``."""
+    cc = shlex.split(os.environ.get("CC", "cc"))
+    if shutil.which(cc[0]) is None:
+        raise BuildError(f"no C compiler: {cc[0]!r} is not on PATH (set CC)")
+    return cc
+
+
+def _run(cmd: list[str], cwd: Path) -> None:
+    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise BuildError(f"{' '.join(cmd)} failed:\n{p.stderr.strip() or p.stdout.strip()}")
+
+
+def compile_libraries(sources: list[Path], out_dir: str | Path, name: str, opt: str = "-O2",
+                      extra_flags: tuple[str, ...] = ()) -> Libraries:
+    """Build ``lib<name>.so`` and ``lib<name>.a`` from ``sources`` in ``out_dir``."""
+    out = Path(out_dir)
+    cc = compiler()
+    flags = [*STRICT_FLAGS, opt, "-fPIC", *extra_flags]
+    objs = []
+    for src in sources:
+        obj = out / (Path(src).stem + ".o")
+        _run([*cc, *flags, "-c", str(src), "-o", str(obj)], out)
+        objs.append(obj)
+    shared = out / f"lib{name}.so"
+    _run([*cc, "-shared", *[str(o) for o in objs], "-o", str(shared), "-lm"], out)
+    static = out / f"lib{name}.a"
+    if static.exists():
+        static.unlink()
+    ar = os.environ.get("AR", "ar")
+    _run([ar, "rcs", str(static), *[str(o) for o in objs]], out)
+    for o in objs:
+        o.unlink()
+    return Libraries(shared=shared, static=static, sources=tuple(Path(s) for s in sources))
