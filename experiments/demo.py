@@ -1,14 +1,15 @@
 """The main job (``make demo`` = ``slosh demo --out out``): every capability of the toolkit on
 built-in defaults, one step each, collected in ``out/report.md`` with its figures.
 
-Steps (each adds a section to the report):
+Steps (each adds a section to the report; later steps use what earlier ones produced):
 
 1. thesis tables 5.2-5.4: sloshing parameters of the mug and glass, the motions' task positions;
-   params files ``mug.json`` and ``glass.json`` for the later steps;
-2. ``slosh predict`` on the Table 5.3 straight-line motion;
-3. the spill constraint: the analytic bound against the numeric truth, and the C backend;
-4. validation on the real Bologna recordings, when their folder is given (``--real-data DIR``
-   or the environment variable ``SLOSH_REAL_DATA``); skipped otherwise.
+2. identification: the shipped synthetic recordings -> ``identified.json`` (used below), the
+   accuracy benchmark, and the real free decay when the real recordings are given;
+3. ``slosh predict`` on the Table 5.3 straight-line motion with the identified parameters;
+4. the spill constraint: the analytic bound against the numeric truth, and the C backend;
+5. validation on the real Bologna recordings with their identified parameters, when their
+   folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
 from __future__ import annotations
@@ -22,23 +23,28 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
+STEPS = 5
+
 
 @dataclass(frozen=True)
 class DemoConfig:
     """Attributes: ``out`` the output folder; ``real_data`` the folder of the real recordings
-    (``None``: skip that step)."""
+    (``None``: skip what needs them); ``accuracy_runs`` recordings per pair in the
+    identification benchmark (0 skips it)."""
 
     out: str = "out"
     real_data: str | None = None
+    accuracy_runs: int = 10
 
 
-def _log(msg: str) -> None:
-    print(f"[demo] {msg}", flush=True)
+def _log(step: int, msg: str) -> None:
+    print(f"[demo {step}/{STEPS}] {msg}", flush=True)
 
 
 def run_demo(cfg: DemoConfig) -> dict:
     from toolkit.logs import save_params
     from toolkit.scenarios import CONTAINERS
+    from toolkit.slosh import SloshParams
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -52,8 +58,10 @@ def run_demo(cfg: DemoConfig) -> dict:
     )
     summary: dict = {}
     t0 = time.perf_counter()
+    real = cfg.real_data or os.environ.get("SLOSH_REAL_DATA")
+    real = real if real and Path(real).is_dir() else None
 
-    _log("1/4 thesis tables 5.2-5.4")
+    _log(1, "thesis tables 5.2-5.4")
     from experiments import thesis_tables
 
     t52, t534 = thesis_tables.table_5_2(), thesis_tables.tables_5_3_5_4()
@@ -62,19 +70,39 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(thesis_tables.section(t52, t534))
     summary["tables"] = {"5.2": t52, "5.3-5.4": t534}
 
-    _log("2/4 slosh predict on the Table 5.3 straight line")
+    _log(2, "identification: example recordings" + (", real free decay" if real else "") + ", accuracy benchmark")
+    from experiments import identification_demo
+
+    icfg = identification_demo.IdentDemoConfig()
+    save_config(out, "identification_demo", icfg)
+    ex = identification_demo.run_example(icfg, out)
+    real_id = identification_demo.run_real(icfg, Path(real), out) if real else None
+    report.add(identification_demo.section(ex, real_id))
+    summary["identification"] = {"example": ex, "real": real_id}
+    identified = SloshParams(ex["wn"], ex["xi"], source="identified.json")
+    if cfg.accuracy_runs > 0:
+        from experiments import identification_accuracy as ia
+
+        acfg = ia.AccuracyConfig(runs=cfg.accuracy_runs)
+        save_config(out, "identification_accuracy", acfg)
+        acc = ia.run(acfg)
+        fig = ia.plot(acc, out / "identification_accuracy.png")
+        report.add(ia.section(acc, fig.name))
+        summary["identification_accuracy"] = acc
+
+    _log(3, "slosh predict on the Table 5.3 straight line")
     from experiments import predict_demo
 
     cfg_p = predict_demo.PredictDemoConfig()
     save_config(out, "predict_demo", cfg_p)
-    res = predict_demo.run(cfg_p, out)
+    res = predict_demo.run(cfg_p, out, identified)
     report.add(predict_demo.section(res))
     summary["predict"] = res
 
-    _log("3/4 spill constraint: analytic against numeric, C against CasADi")
+    _log(4, "spill constraint: analytic against numeric, C against CasADi")
     from experiments import constraint_compare
 
-    cfg_c = constraint_compare.CompareConfig()
+    cfg_c = constraint_compare.CompareConfig(wn=identified.wn, xi=identified.xi)
     save_config(out, "constraint_compare", cfg_c)
     cres = constraint_compare.compare(cfg_c)
     figs = constraint_compare.plot_compare(cres, out)
@@ -82,22 +110,22 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(constraint_compare.section(cres, [f.name for f in figs], c_check))
     summary["constraint"] = {**constraint_compare.public(cres), "c_agreement": c_check}
 
-    real = cfg.real_data or os.environ.get("SLOSH_REAL_DATA")
-    if real and Path(real).is_dir():
-        _log(f"4/4 validation on the real recordings in {real}")
+    if real:
+        _log(5, f"validation on the real recordings in {real}")
         from experiments import validate_real
 
-        vcfg = validate_real.ValidateConfig()
+        r0 = real_id["runs"][0]["kalman"]
+        vcfg = validate_real.ValidateConfig(wn=r0["wn"], xi=r0["xi"])
         save_config(out, "validate_real", vcfg)
         results, vsum = validate_real.run(real, vcfg, out)
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log("4/4 real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(5, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
-            "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section; "
-            "the README lists the figures measured on them."))
+            "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "
+            "real free decay of the identification section; the README lists the figures measured on them."))
 
     report.write(out / "report.md")
     summary["elapsed_s"] = time.perf_counter() - t0

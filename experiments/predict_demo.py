@@ -38,7 +38,9 @@ class PredictDemoConfig:
     dt: float = 0.002
 
 
-def run(cfg: PredictDemoConfig, out_dir: str | Path) -> dict:
+def run(cfg: PredictDemoConfig, out_dir: str | Path, identified=None) -> dict:
+    """Predict with the container's identified parameters (or ``identified``, a SloshParams,
+    e.g. from ``slosh identify``) and with its tank theory."""
     out = Path(out_dir)
     robot = IRB140()
     sc = get_scenario(cfg.scenario)
@@ -51,7 +53,7 @@ def run(cfg: PredictDemoConfig, out_dir: str | Path) -> dict:
         np.savetxt(tmp, np.column_stack([t, pos]), delimiter=",", header="t,x,y,z", comments="", fmt="%.9g")
     results = {}
     for which in ("identified", "theory"):
-        params = cont.params(which)
+        params = identified if (which == "identified" and identified is not None) else cont.params(which)
         pred = predict(t, pos, params, radius=cont.radius)
         results[which] = pred.summary()
         if which == "identified":

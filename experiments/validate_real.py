@@ -190,7 +190,7 @@ def section(results: list[CaseResult], summary: dict, fig_rel: str):
 
     s = Section("Validation on real recordings (Bologna lemniscates)")
     cfg = summary["config"]
-    s.text(f"Model: wn = {cfg['wn']} rad/s, xi = {cfg['xi']} (from the free decay of the same tank), "
+    s.text(f"Model: wn = {cfg['wn']:.4g} rad/s, xi = {cfg['xi']:.4g} (identified from the free decay of the same tank), "
            f"R = {cfg['radius'] * 1e3:.0f} mm. The commanded path drives `slosh predict`; the predicted "
            "wall height R tan(alpha) is compared with the filmed one after estimating the clock offset.")
     s.table(["case", "clock offset [s]", "correlation", "peak model [mm]", "peak filmed [mm]",
@@ -201,7 +201,8 @@ def section(results: list[CaseResult], summary: dict, fig_rel: str):
            f"{summary['median_correlation']:.2f} median) but over-predicts the peak height by "
            f"{100 * summary['median_peak_error']:.0f} % (median): at 30-40 deg the real surface is far from "
            "the planar, first-mode surface the model assumes, and the wave breaks and damps faster. "
-           "Below about 15 deg, the regime the controller is designed for, the model is accurate.")
+           "These runs lie far above the limits a controller uses (7-15 deg), so they test the model's timing more "
+           "than its small-angle amplitude; where it errs, it errs on the safe side (more slosh than real).")
     s.figure(fig_rel, "Filmed and predicted wall height on the real lemniscate runs")
     return s
 

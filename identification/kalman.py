@@ -1,0 +1,252 @@
+"""Identification with a Kalman filter and RTS smoother of the damped oscillator.
+
+Model of one recording (continuous time, sampled at the recorded, irregular instants):
+
+.. math::
+    \\ddot y = -\\omega_n^2 y - 2\\xi\\omega_n \\dot y + w, \\quad \\dot c = w_c, \\quad
+    m_k = y(t_k) + c(t_k) + v_k
+
+with ``w`` a white acceleration noise of intensity ``qa`` (what the linear model misses), ``c``
+an offset that may drift slowly, and ``v_k ~ N(0, r)`` the measurement noise. Each step is
+discretised for its own interval (the transition in closed form, the process noise by
+Simpson's rule), so jittered time stamps and dropped frames (longer intervals: the filter
+bridges the gap by prediction) need no resampling.
+
+Outliers are rejected by innovation gating: a frame whose innovation exceeds ``gate`` standard
+deviations does not update the state and contributes the constant ``gate^2`` to the fit (a
+trimmed likelihood, continuous in the parameters).
+
+``wn``, ``xi`` and ``r`` are the maximum-likelihood estimates (prediction-error method: the
+innovations' Gaussian likelihood, maximised by Nelder-Mead from the envelope method's values);
+their standard errors come from the curvature of the likelihood. filterpy's RTS smoother then
+gives the smoothed signal, whose peaks and envelope are reported beside the fit (Fig. 5.10).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from toolkit.errors import DataError
+
+__all__ = ["KalmanResult", "kalman_identify", "run_filter", "smooth"]
+
+GATE = 4.0  # innovation gate [standard deviations]
+PROCESS_FRACTION = 0.02  # qa sustains this fraction of the initial amplitude in steady state
+
+
+@dataclass(frozen=True)
+class KalmanResult:
+    """Result of the Kalman method on one run.
+
+    Attributes
+    ----------
+    wn, xi : float
+        Maximum-likelihood natural frequency [rad/s] and damping ratio [-].
+    wn_se, xi_se : float
+        Standard errors (inverse curvature of the likelihood).
+    noise : float
+        Measurement noise standard deviation sqrt(r) (signal units).
+    outliers : ndarray of bool
+        Frames rejected by the gate.
+    t, smoothed : ndarray
+        Frame times [s] and the smoothed signal ``y + c`` at them.
+    smoothed_offset : ndarray
+        The smoothed offset ``c``.
+    nll : float
+        -2 log-likelihood at the optimum (trimmed).
+    """
+
+    wn: float
+    xi: float
+    wn_se: float
+    xi_se: float
+    noise: float
+    outliers: np.ndarray
+    t: np.ndarray
+    smoothed: np.ndarray
+    smoothed_offset: np.ndarray
+    nll: float
+    extra: dict = field(default_factory=dict)
+
+
+def _phi(wn: float, xi: float, h: float) -> tuple[float, float, float, float]:
+    """Closed-form transition of the underdamped oscillator over ``h`` (f00, f01, f10, f11)."""
+    sigma = xi * wn
+    wd = wn * math.sqrt(1.0 - xi * xi)
+    e = math.exp(-sigma * h)
+    c, s = math.cos(wd * h), math.sin(wd * h)
+    return e * (c + sigma / wd * s), e * s / wd, -e * wn * wn / wd * s, e * (c - sigma / wd * s)
+
+
+def _discrete(wn: float, xi: float, h: float, qa: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Transition (f00, f01, f10, f11) and process noise (q00, q01, q11) of one step ``h``.
+
+    The noise integral ``qa int_0^h Phi(s) b b^T Phi(s)^T ds`` (``b = [0, 1]``) is taken by
+    Simpson's rule, ample for a noise that only absorbs model mismatch.
+    """
+    F = _phi(wn, xi, h)
+    _, a1, _, b1 = _phi(wn, xi, 0.5 * h)
+    a2, b2 = F[1], F[3]
+    w = qa * h / 6.0
+    q00 = w * (4 * a1 * a1 + a2 * a2)
+    q01 = w * (4 * a1 * b1 + a2 * b2)
+    q11 = w * (1.0 + 4 * b1 * b1 + b2 * b2)
+    return F, (q00, q01, q11)
+
+
+def run_filter(t: np.ndarray, m: np.ndarray, wn: float, xi: float, r: float, qa: float, qc: float,
+               x0: tuple[float, float, float], p0: tuple[float, float, float], gate: float = GATE,
+               keep: bool = False):
+    """Kalman filter with gating. Returns the trimmed -2 log-likelihood and, with ``keep``,
+    the filtered states (N, 3), covariances (N, 3, 3), transitions and process noises, and the
+    gated mask."""
+    x_0, x_1, x_2 = x0
+    P = [[p0[0], 0.0, 0.0], [0.0, p0[1], 0.0], [0.0, 0.0, p0[2]]]
+    nll = 0.0
+    n = t.size
+    if keep:
+        Xs, Ps = np.zeros((n, 3)), np.zeros((n, 3, 3))
+        Fs, Qs = np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
+        gated = np.zeros(n, dtype=bool)
+    g2 = gate * gate
+    t_prev = t[0]
+    for k in range(n):
+        h = t[k] - t_prev
+        t_prev = t[k]
+        if h > 0:
+            (f00, f01, f10, f11), (q00, q01, q11) = _discrete(wn, xi, h, qa)
+            x_0, x_1 = f00 * x_0 + f01 * x_1, f10 * x_0 + f11 * x_1
+            # P = F P F^T + Q for F = [[f00, f01, 0], [f10, f11, 0], [0, 0, 1]]
+            a00 = f00 * P[0][0] + f01 * P[1][0]
+            a01 = f00 * P[0][1] + f01 * P[1][1]
+            a02 = f00 * P[0][2] + f01 * P[1][2]
+            a10 = f10 * P[0][0] + f11 * P[1][0]
+            a11 = f10 * P[0][1] + f11 * P[1][1]
+            a12 = f10 * P[0][2] + f11 * P[1][2]
+            p00 = a00 * f00 + a01 * f01 + q00
+            p01 = a00 * f10 + a01 * f11 + q01
+            p11 = a10 * f10 + a11 * f11 + q11
+            P = [[p00, p01, a02], [p01, p11, a12], [a02, a12, P[2][2] + qc * h]]
+        else:
+            f00 = f11 = 1.0
+            f01 = f10 = 0.0
+            q00 = q01 = q11 = 0.0
+        if keep:
+            Fs[k] = ((f00, f01, 0.0), (f10, f11, 0.0), (0.0, 0.0, 1.0))
+            Qs[k] = ((q00, q01, 0.0), (q01, q11, 0.0), (0.0, 0.0, qc * max(h, 0.0)))
+        # update with H = [1, 0, 1]
+        S = P[0][0] + 2.0 * P[0][2] + P[2][2] + r
+        e = m[k] - (x_0 + x_2)
+        z = e * e / S
+        if z > g2:
+            nll += math.log(S) + g2
+            if keep:
+                gated[k] = True
+        else:
+            nll += math.log(S) + z
+            c0 = (P[0][0] + P[0][2]) / S
+            c1 = (P[1][0] + P[1][2]) / S
+            c2 = (P[2][0] + P[2][2]) / S
+            x_0 += c0 * e
+            x_1 += c1 * e
+            x_2 += c2 * e
+            h0 = P[0][0] + P[2][0]
+            h1 = P[0][1] + P[2][1]
+            h2 = P[0][2] + P[2][2]
+            P = [[P[0][0] - c0 * h0, P[0][1] - c0 * h1, P[0][2] - c0 * h2],
+                 [P[1][0] - c1 * h0, P[1][1] - c1 * h1, P[1][2] - c1 * h2],
+                 [P[2][0] - c2 * h0, P[2][1] - c2 * h1, P[2][2] - c2 * h2]]
+            P[1][0], P[2][0], P[2][1] = P[0][1], P[0][2], P[1][2]
+        if keep:
+            Xs[k] = (x_0, x_1, x_2)
+            Ps[k] = P
+    if keep:
+        return nll, Xs, Ps, Fs, Qs, gated
+    return nll
+
+
+def smooth(Xs, Ps, Fs, Qs) -> np.ndarray:
+    """RTS smoother (filterpy) over the filtered states; returns the smoothed states (N, 3).
+
+    filterpy's ``rts_smoother`` uses ``Fs[k]``/``Qs[k]`` as the step from k to k+1, while the
+    filter above stores the step into k, hence the shift by one.
+    """
+    from filterpy.kalman import KalmanFilter
+
+    kf = KalmanFilter(dim_x=3, dim_z=1)
+    Fn = np.concatenate([Fs[1:], np.eye(3)[None]], axis=0)
+    Qn = np.concatenate([Qs[1:], np.zeros((1, 3, 3))], axis=0)
+    xs, _, _, _ = kf.rts_smoother(Xs, Ps, Fs=Fn, Qs=Qn)
+    return np.asarray(xs)
+
+
+def kalman_identify(t: np.ndarray, y: np.ndarray, wn0: float, xi0: float, noise0: float, amp0: float,
+                    gate: float = GATE) -> KalmanResult:
+    """Maximum-likelihood (wn, xi) of one free decay, starting from ``(wn0, xi0)``.
+
+    Parameters
+    ----------
+    t, y : ndarray
+        Frame times [s] and signal of the free decay (outliers included: the gate handles them).
+    wn0, xi0 : float
+        Starting values (the envelope method's).
+    noise0 : float
+        Starting measurement noise standard deviation.
+    amp0 : float
+        Initial amplitude of the oscillation (sets the prior and the process noise).
+    """
+    if t.size < 10:
+        raise DataError(f"only {t.size} frames in the free decay: too short for the Kalman method")
+    xi0 = min(max(xi0, 1e-4), 0.5)
+    qa = 4.0 * xi0 * wn0**3 * (PROCESS_FRACTION * amp0) ** 2
+    c0 = float(np.median(y))
+    span = float(t[-1] - t[0])
+    qc = (0.1 * max(noise0, 1e-12)) ** 2 / max(span, 1e-9)
+    x0 = (float(y[0]) - c0, 0.0, c0)
+    p0 = ((3 * amp0) ** 2, (3 * amp0 * wn0) ** 2, (amp0 + noise0) ** 2)
+
+    def nll(theta):
+        wn, xi, r = math.exp(theta[0]), math.exp(theta[1]), math.exp(theta[2])
+        if xi >= 0.95:
+            return 1e300
+        return run_filter(t, y, wn, xi, r, qa, qc, x0, p0, gate)
+
+    th0 = np.array([math.log(wn0), math.log(xi0), math.log(max(noise0, 1e-12) ** 2)])
+    # initial simplex: 0.3 % in wn, 25 % in xi, 50 % in r around the envelope's values
+    simplex = np.vstack([th0, th0 + [3e-3, 0, 0], th0 + [0, 0.25, 0], th0 + [0, 0, 0.5]])
+    best = minimize(nll, th0, method="Nelder-Mead",
+                    options={"xatol": 1e-6, "fatol": 1e-4, "maxiter": 2000, "initial_simplex": simplex})
+    th = best.x
+    wn, xi, r = math.exp(th[0]), math.exp(th[1]), math.exp(th[2])
+    H = _hessian(nll, th, np.array([1e-4, 1e-3, 1e-2]))
+    try:
+        cov = 2.0 * np.linalg.inv(H)  # nll = -2 log L
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        se = np.full(3, np.nan)
+    f, Xs, Ps, Fs, Qs, gated = run_filter(t, y, wn, xi, r, qa, qc, x0, p0, gate, keep=True)
+    xs = smooth(Xs, Ps, Fs, Qs)
+    return KalmanResult(wn=wn, xi=xi, wn_se=wn * se[0], xi_se=xi * se[1], noise=math.sqrt(r), outliers=gated,
+                        t=t.copy(), smoothed=xs[:, 0] + xs[:, 2], smoothed_offset=xs[:, 2], nll=float(f),
+                        extra={"qa": qa, "qc": qc, "evaluations": int(best.nfev),
+                               "smoothed_states": xs})
+
+
+def _hessian(f, x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Central-difference Hessian of a scalar function."""
+    n = x.size
+    H = np.zeros((n, n))
+    f0 = f(x)
+    for i in range(n):
+        ei = np.zeros(n)
+        ei[i] = h[i]
+        H[i, i] = (f(x + ei) - 2 * f0 + f(x - ei)) / h[i] ** 2
+        for j in range(i + 1, n):
+            ej = np.zeros(n)
+            ej[j] = h[j]
+            H[i, j] = H[j, i] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) + f(x - ei - ej)) / (4 * h[i] * h[j])
+    return H

@@ -1,0 +1,237 @@
+"""Identification of (wn, xi) from several free-oscillation recordings: per run, pooled, and
+validated on a held-out run (thesis Sec. 5.2.1, Figs. 5.10-5.11, Table 5.2).
+
+Per run: rough frequency (Lomb-Scargle) -> start of the free decay -> outlier screen ->
+envelope method (the thesis's) -> Kalman method (maximum likelihood with gating, from the
+envelope's values) -> smoothed signal. Pooled over runs: the mean of the per-run values (as the
+thesis), their spread (standard deviation across runs) and the standard error of the mean.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from identification.envelope import EnvelopeResult, envelope_fit, free_decay_start, rough_frequency, screen_outliers
+from identification.kalman import KalmanResult, kalman_identify
+from identification.readers import FreeDecayLog
+from toolkit.errors import DataError, InputError
+from toolkit.slosh import SloshParams
+
+__all__ = ["METHODS", "RunResult", "Pooled", "Identification", "identify_run", "identify", "validate_on"]
+
+METHODS = ("envelope", "kalman", "both")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One run's results: ``envelope`` and/or ``kalman``; the free-decay window [s]."""
+
+    log: FreeDecayLog
+    start: float
+    end: float
+    wd_rough: float
+    envelope: EnvelopeResult
+    kalman: KalmanResult | None
+    inliers: np.ndarray  # of the window's frames (outlier screen)
+
+    def best(self) -> tuple[float, float, float, float]:
+        """(wn, xi, wn_se, xi_se) of the most accurate method run."""
+        r = self.kalman if self.kalman is not None else self.envelope
+        return r.wn, r.xi, r.wn_se, r.xi_se
+
+    def window(self) -> tuple[np.ndarray, np.ndarray]:
+        """The frames the methods used (binned when the recording is dense)."""
+        sel = (self.log.t >= self.start) & (self.log.t <= self.end)
+        return bin_dense(self.log.t[sel], self.log.y[sel], self.wd_rough)
+
+    def to_dict(self) -> dict:
+        d = {"file": self.log.file, "start": self.start, "end": self.end, "frames": int(self.window()[0].size),
+             "dropped_frames": self.log.dropped,
+             "envelope": {"wn": self.envelope.wn, "xi": self.envelope.xi, "wn_se": self.envelope.wn_se,
+                          "xi_se": self.envelope.xi_se, "peaks": int(self.envelope.peak_t.size)}}
+        if self.kalman is not None:
+            d["kalman"] = {"wn": self.kalman.wn, "xi": self.kalman.xi, "wn_se": self.kalman.wn_se,
+                           "xi_se": self.kalman.xi_se, "noise": self.kalman.noise,
+                           "outliers": int(self.kalman.outliers.sum())}
+        wn, xi, wn_se, xi_se = self.best()
+        d.update({"wn": wn, "xi": xi, "wn_se": wn_se, "xi_se": xi_se})
+        return d
+
+
+@dataclass(frozen=True)
+class Pooled:
+    """Pooled estimate of one method: mean over runs, spread across runs, standard error."""
+
+    method: str
+    wn: float
+    xi: float
+    wn_std: float
+    xi_std: float
+    wn_sem: float
+    xi_sem: float
+    runs: int
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The result of :func:`identify`."""
+
+    method: str
+    runs: list[RunResult]
+    pooled: dict[str, Pooled]
+    validation: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def main(self) -> Pooled:
+        return self.pooled["kalman"] if "kalman" in self.pooled else self.pooled["envelope"]
+
+    def params(self) -> SloshParams:
+        m = self.main
+        return SloshParams(m.wn, m.xi, source=f"identified ({m.method}, {m.runs} runs)")
+
+    def to_dict(self) -> dict:
+        m = self.main
+        d = {"wn": m.wn, "xi": m.xi, "wn_std": m.wn_std, "xi_std": m.xi_std, "wn_sem": m.wn_sem,
+             "xi_sem": m.xi_sem, "method": self.method, "runs": [r.to_dict() for r in self.runs]}
+        if self.method == "both":
+            for k, p in self.pooled.items():
+                d[k] = {"wn": p.wn, "xi": p.xi, "wn_std": p.wn_std, "xi_std": p.xi_std}
+        if self.validation is not None:
+            d["validation"] = {k: v for k, v in self.validation.items() if not k.startswith("_")}
+        return d
+
+
+SAMPLES_PER_PERIOD = 16  # dense recordings are binned down to this
+
+
+def bin_dense(t: np.ndarray, y: np.ndarray, wd: float) -> tuple[np.ndarray, np.ndarray]:
+    """Median of bins of 1/16 period when the recording has more than 32 frames per period
+    (a 500 Hz force sensor); camera logs (about 9 frames per period) pass unchanged. The bin's
+    median is robust to outliers; the boxcar scales the oscillation by a constant factor, which
+    changes neither its frequency nor its decay."""
+    period = 2 * math.pi / wd
+    if t.size < 2 or (t[-1] - t[0]) / (t.size - 1) > period / (2 * SAMPLES_PER_PERIOD):
+        return t, y
+    width = period / SAMPLES_PER_PERIOD
+    b = np.floor((t - t[0]) / width).astype(np.int64)
+    edges = np.flatnonzero(np.diff(b)) + 1
+    tb = np.array([seg.mean() for seg in np.split(t, edges)])
+    yb = np.array([np.median(seg) for seg in np.split(y, edges)])
+    return tb, yb
+
+
+def identify_run(log: FreeDecayLog, method: str = "both", auto_start: bool = True) -> RunResult:
+    """Identify one run (see the module notes).
+
+    Raises
+    ------
+    DataError
+        Too short to hold two periods, no free decay in the window, too few peaks.
+    """
+    if method not in METHODS:
+        raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    t, y = log.t, log.y
+    name = Path(log.file).name
+    if t.size < 10:
+        raise DataError(f"{name}: only {t.size} valid samples")
+    wd0 = rough_frequency(t, y)
+    period = 2 * math.pi / wd0
+    if t[-1] - t[0] < 2 * period:
+        raise DataError(f"{name}: the window lasts {t[-1] - t[0]:.3g} s, less than two periods of the "
+                        f"dominant oscillation ({period:.3g} s)")
+    start = float(t[0])
+    if auto_start:
+        # the forced motion may dominate the spectrum: locate the free part, then look again
+        for _ in range(2):
+            start = free_decay_start(t, y, wd0)
+            sel = t >= start
+            if sel.sum() >= 10:
+                wd0 = rough_frequency(t[sel], y[sel])
+        period = 2 * math.pi / wd0
+    sel = t >= start
+    tw, yw = t[sel], y[sel]
+    if tw.size < 10 or tw[-1] - tw[0] < 2 * period:
+        raise DataError(f"{name}: no free decay of two periods after the forced motion (free part starts at "
+                        f"{start:.3g} s; crop with --start/--end)")
+    tw, yw = bin_dense(tw, yw, wd0)
+    inl, noise = screen_outliers(tw, yw, wd0)
+    try:
+        env = envelope_fit(tw, yw, wd0, noise, inl)
+    except DataError as e:
+        raise DataError(f"{name}: {e}") from None
+    kal = None
+    if method in ("kalman", "both"):
+        kal = kalman_identify(tw, yw, env.wn, env.xi, env.noise, env.amp0)
+    return RunResult(log=log, start=float(start), end=float(t[-1]), wd_rough=wd0, envelope=env, kalman=kal,
+                     inliers=inl)
+
+
+def _pool(method: str, runs: list[RunResult]) -> Pooled:
+    vals = np.array([(getattr(r, method).wn, getattr(r, method).xi, getattr(r, method).wn_se,
+                      getattr(r, method).xi_se) for r in runs])
+    n = len(runs)
+    if n >= 2:
+        wn_std, xi_std = (float(np.std(vals[:, i], ddof=1)) for i in (0, 1))
+        wn_sem, xi_sem = wn_std / math.sqrt(n), xi_std / math.sqrt(n)
+    else:
+        wn_std, xi_std = float(vals[0, 2]), float(vals[0, 3])
+        wn_sem, xi_sem = wn_std, xi_std
+    return Pooled(method, float(np.mean(vals[:, 0])), float(np.mean(vals[:, 1])), wn_std, xi_std, wn_sem, xi_sem, n)
+
+
+def validate_on(run: RunResult, params: SloshParams) -> dict:
+    """Compare the identified model with a run it was not identified on (Fig. 5.11).
+
+    The model's free response ``e^{-sigma t} (a cos(wd t) + b sin(wd t)) + c`` gets its
+    amplitude, phase and offset from the run by linear least squares on the run's inliers; the
+    frequency and damping are the identified ones.
+    """
+    t, y = run.window()
+    inl = ~run.kalman.outliers if run.kalman is not None else run.inliers
+    tt = t - t[0]
+    e = np.exp(-params.sigma * tt)
+    A = np.column_stack([e * np.cos(params.wd * tt), e * np.sin(params.wd * tt), np.ones_like(tt)])
+    coef, *_ = np.linalg.lstsq(A[inl], y[inl], rcond=None)
+    model = A @ coef
+    res = y[inl] - model[inl]
+    amp = math.hypot(coef[0], coef[1])
+    return {"file": run.log.file, "rms_error": float(np.sqrt(np.mean(res**2))),
+            "correlation": float(np.corrcoef(y[inl], model[inl])[0, 1]), "amplitude": amp,
+            "rms_relative_to_amplitude": float(np.sqrt(np.mean(res**2)) / amp) if amp > 0 else math.nan,
+            "_t": t, "_y": y, "_model": model, "_inliers": inl}
+
+
+def identify(logs: list[FreeDecayLog], method: str = "both", holdout: bool | None = None,
+             auto_start: bool = True) -> Identification:
+    """Identify (wn, xi) from one or more runs.
+
+    Parameters
+    ----------
+    logs : list of FreeDecayLog
+    method : {"envelope", "kalman", "both"}
+    holdout : bool, optional
+        Hold the last run out and validate the model identified on the others on it. By default
+        when there are at least 3 runs.
+    auto_start : bool
+        Find the start of the free decay in each window (else the whole window is free decay).
+    """
+    if not logs:
+        raise InputError("no free-oscillation logs given")
+    runs = [identify_run(log, method, auto_start) for log in logs]
+    holdout = len(runs) >= 3 if holdout is None else holdout
+    if holdout and len(runs) < 2:
+        raise InputError("a held-out validation needs at least 2 runs")
+    fit_runs = runs[:-1] if holdout else runs
+    methods = ("envelope", "kalman") if method == "both" else (method,)
+    pooled = {m: _pool(m, fit_runs) for m in methods}
+    ident = Identification(method=method, runs=runs, pooled=pooled)
+    if holdout:
+        val = validate_on(runs[-1], ident.params())
+        val["identified_on"] = len(fit_runs)
+        ident = Identification(method=method, runs=runs, pooled=pooled, validation=val)
+    return ident

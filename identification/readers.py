@@ -1,0 +1,128 @@
+"""Readers of free-oscillation logs (DESIGN.md formats), one run per file.
+
+- HDF5: datasets ``t`` (s) and ``angle`` (rad): a signed planar angle (N,) or (N, 2) for
+  (dtheta, dphi); a 2-column angle is projected on its principal direction of oscillation.
+- CSV: a header names the columns; the signal is ``--column`` (default ``angle``), time the
+  first column unless ``--time-column`` names another. Lines starting with ``#`` are comments
+  (the first one is kept as the run's description).
+
+Frames may be missing (NaN) and times jittered; rows are sorted by time, NaN frames dropped,
+and the window cropped to ``[start, end]`` seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from toolkit.errors import DataError
+from toolkit.logs import h5_dataset, is_hdf5, open_h5, read_table
+
+__all__ = ["FreeDecayLog", "read_free_decay", "principal_component"]
+
+
+@dataclass(frozen=True)
+class FreeDecayLog:
+    """One recording.
+
+    Attributes
+    ----------
+    file : str
+    t : (N,) ndarray
+        Strictly increasing times of the valid frames [s].
+    y : (N,) ndarray
+        The signal (rad for angles; any unit for a proportional signal such as a force).
+    column : str
+    description : str
+    dropped : int
+        Frames removed because they were NaN.
+    """
+
+    file: str
+    t: np.ndarray
+    y: np.ndarray
+    column: str
+    description: str = ""
+    dropped: int = 0
+
+
+def principal_component(Y: np.ndarray) -> np.ndarray:
+    """Project (N, 2) samples on their principal direction (a signed planar angle)."""
+    ok = np.all(np.isfinite(Y), axis=1)
+    if ok.sum() < 3:
+        return Y[:, 0]
+    Z = Y[ok] - np.mean(Y[ok], axis=0)
+    _, _, vt = np.linalg.svd(Z, full_matrices=False)
+    d = vt[0] if vt[0][np.argmax(np.abs(vt[0]))] > 0 else -vt[0]
+    return Y @ d
+
+
+def read_free_decay(path: str | Path, column: str = "angle", time_column: str | None = None,
+                    start: float | None = None, end: float | None = None) -> FreeDecayLog:
+    """Read one free-oscillation log.
+
+    Parameters
+    ----------
+    path : path
+    column : str
+        Signal column (CSV) or dataset (HDF5).
+    time_column : str, optional
+        Time column (CSV); the first column by default. HDF5 uses ``t``.
+    start, end : float, optional
+        Crop window [s] in the file's time.
+
+    Raises
+    ------
+    DataError
+        Missing, empty or garbled file; no such column; no valid samples; non-finite time.
+    """
+    p = Path(path)
+    description = ""
+    if p.exists() and p.is_file() and p.stat().st_size > 0 and is_hdf5(p):
+        with open_h5(p, "free-oscillation log") as f:
+            t = h5_dataset(f, time_column or "t", "free-oscillation log", 1)
+            y = h5_dataset(f, column, "free-oscillation log", (1, 2))
+            description = str(f.attrs.get("description", ""))
+        if y.shape[0] != t.size:
+            raise DataError(f"{p.name}: {column!r} has {y.shape[0]} samples but 't' has {t.size}")
+        if y.ndim == 2:
+            if y.shape[1] != 2:
+                raise DataError(f"{p.name}: {column!r} must be (N,) or (N, 2), got {y.shape}")
+            y = principal_component(y)
+    else:
+        header, data = read_table(p, "free-oscillation log")
+        if header is None:
+            raise DataError(f"{p.name}: a CSV free-oscillation log needs a header naming its columns")
+        if column not in header:
+            raise DataError(f"{p.name} has no column {column!r} (columns: {', '.join(header)})")
+        tc = time_column if time_column is not None else header[0]
+        if tc not in header:
+            raise DataError(f"{p.name} has no time column {tc!r} (columns: {', '.join(header)})")
+        t, y = data[:, header.index(tc)], data[:, header.index(column)]
+        for line in p.read_text(encoding="utf-8-sig").splitlines():
+            if line.startswith("#"):
+                description = line.lstrip("# ").strip()
+                break
+    if t.size == 0:
+        raise DataError(f"{p.name} holds no samples")
+    if not np.all(np.isfinite(t)):
+        raise DataError(f"{p.name}: the time column holds NaN or infinite values")
+    order = np.argsort(t, kind="stable")
+    t, y = t[order], y[order]
+    keep = np.isfinite(y)
+    if start is not None:
+        keep &= t >= start
+    if end is not None:
+        keep &= t <= end
+    dropped = int(np.sum(~np.isfinite(y)))
+    t, y = t[keep], y[keep]
+    if t.size == 0:
+        what = "in the window" if (start is not None or end is not None) else "(all NaN)"
+        raise DataError(f"{p.name}: no valid samples {what}")
+    dup = np.diff(t) <= 0
+    if np.any(dup):  # repeated time stamps: keep the first
+        k = np.concatenate([[True], ~dup])
+        t, y = t[k], y[k]
+    return FreeDecayLog(file=str(p), t=t, y=y, column=column, description=description, dropped=dropped)
