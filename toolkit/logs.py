@@ -30,6 +30,9 @@ __all__ = [
     "save_params",
     "write_prediction",
     "open_h5",
+    "write_trajectory_log",
+    "read_trajectory_log",
+    "TRAJECTORY_DATASETS",
 ]
 
 
@@ -258,3 +261,54 @@ def write_prediction(path: str | os.PathLike, pred) -> None:
             f.attrs["t_end"] = pred.t_end
             f.attrs["settings"] = json.dumps(pred.settings)
             f.attrs["units"] = "t s, alpha/theta/phi rad, acc m/s^2, wall_height m"
+
+
+# --------------------------------------------------------------------------- trajectory logs
+TRAJECTORY_DATASETS = ("t", "q", "qd", "qdd", "x", "alpha", "theta", "phi", "solve_us", "status")
+
+
+def write_trajectory_log(path: str | os.PathLike, data: dict, attrs: dict, extra: dict | None = None) -> None:
+    """Write the trajectory log of DESIGN.md (HDF5), atomically.
+
+    Parameters
+    ----------
+    data : dict
+        The datasets of :data:`TRAJECTORY_DATASETS` (arrays).
+    attrs : dict
+        ``Ts, qcqp_period, alpha_lim, wn, xi, scenario, solver, x_target, motion_time`` and
+        ``config`` (a dict, stored as a JSON string).
+    extra : dict, optional
+        Further datasets (e.g. ``xref``, ``roundtrip_us``).
+    """
+    import h5py
+
+    missing = [k for k in TRAJECTORY_DATASETS if k not in data]
+    if missing:
+        raise ValueError(f"trajectory log lacks {missing}")
+    with atomic_output(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for k in TRAJECTORY_DATASETS:
+                f.create_dataset(k, data=np.asarray(data[k]))
+            for k, v in (extra or {}).items():
+                f.create_dataset(k, data=np.asarray(v))
+            for k, v in attrs.items():
+                if k == "config":
+                    f.attrs[k] = json.dumps(v, default=_json_default)
+                elif isinstance(v, str):
+                    f.attrs[k] = v
+                else:
+                    f.attrs[k] = np.asarray(v, dtype=float) if np.ndim(v) else float(v)
+            f.attrs["units"] = ("t s; q rad; qd rad/s; qdd rad/s^2; x m and rad (ZYZ); alpha, theta, phi rad; "
+                                "solve_us microseconds; status 0 solved, >0 fallback or failure")
+
+
+def read_trajectory_log(path: str | os.PathLike) -> tuple[dict, dict]:
+    """Read a trajectory log: (datasets, attributes with ``config`` parsed)."""
+    with open_h5(path, "trajectory log") as f:
+        data = {k: np.asarray(f[k][()]) for k in f.keys()}
+        attrs = {k: (json.loads(v) if k == "config" else (v.item() if hasattr(v, "item") and np.ndim(v) == 0 else v))
+                 for k, v in f.attrs.items()}
+    missing = [k for k in TRAJECTORY_DATASETS if k not in data]
+    if missing:
+        raise DataError(f"{path} is not a trajectory log: it lacks {', '.join(missing)}")
+    return data, attrs

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from toolkit.logs import atomic_output  # noqa: E402
 
-__all__ = ["save_figure", "plot_prediction"]
+__all__ = ["save_figure", "plot_prediction", "plot_simulation"]
 
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> None:
@@ -47,3 +47,55 @@ def plot_prediction(pred, path: str | os.PathLike, title: str = "") -> None:
         a.axvline(pred.t_end, color="k", ls="--", lw=0.8)
         a.grid(alpha=0.3)
     save_figure(fig, path)
+
+
+def plot_simulation(res, folder: str | os.PathLike, tag: str = "") -> list:
+    """Task trajectories (Fig. 5.12), joints (Fig. 5.13) and angles (Figs. 5.14-5.16) of a run."""
+    from pathlib import Path
+
+    out = Path(folder)
+    lim = res.config.alpha_lim
+    name = tag or f"{res.config.scenario}_{'inf' if not math.isfinite(lim) else f'{math.degrees(lim):g}'}"
+    files = []
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
+    for i, lab in enumerate(("x", "y", "z")):
+        axes[0].plot(res.t, res.x[:, i], label=lab)
+    axes[0].set_ylabel("position [m]")
+    axes[0].legend(fontsize=8)
+    for i, lab in enumerate(("oz0", "oy", "oz1")):
+        axes[1].plot(res.t, np.degrees(np.unwrap(res.x[:, 3 + i])), label=lab)
+    axes[1].set_ylabel("ZYZ angles [deg]")
+    axes[1].set_xlabel("t [s]")
+    axes[1].legend(fontsize=8)
+    for a in axes:
+        a.grid(alpha=0.3)
+    f = out / f"{name}_task.png"
+    save_figure(fig, f)
+    files.append(f)
+    fig, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
+    for j in range(6):
+        ax.plot(res.t, np.degrees(res.q[:, j]), label=f"q{j + 1}")
+    ax.set_ylabel("joint [deg]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=8, ncol=6)
+    ax.grid(alpha=0.3)
+    f = out / f"{name}_joints.png"
+    save_figure(fig, f)
+    files.append(f)
+    fig, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
+    ax.plot(res.t, np.degrees(res.theta - math.pi / 2), lw=0.8, label=r"$\delta\vartheta$")
+    ax.plot(res.t, np.degrees(res.phi), lw=0.8, label=r"$\delta\varphi$")
+    ax.plot(res.t, np.degrees(res.alpha), color="k", lw=1.2, label=r"$\alpha$")
+    if math.isfinite(lim):
+        ax.axhline(math.degrees(lim), color="C3", ls="--", lw=0.8, label=r"$\alpha_{lim}$")
+    mt = res.motion_time()
+    if math.isfinite(mt):
+        ax.axvline(mt, color="0.5", ls=":", lw=0.8, label="stop")
+    ax.set_ylabel("angle [deg]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=8, ncol=5)
+    ax.grid(alpha=0.3)
+    f = out / f"{name}_angles.png"
+    save_figure(fig, f)
+    files.append(f)
+    return files

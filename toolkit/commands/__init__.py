@@ -3,13 +3,14 @@ that returns a :class:`toolkit.commands.common.CommandResult`. Heavy imports sta
 ``run`` so that ``slosh --help`` is fast. These modules are the only part of :mod:`toolkit`
 that may import :mod:`identification`, :mod:`codegen` or :mod:`experiments` (lazily)."""
 
-from toolkit.commands import constraint, demo, identify, params, predict
+from toolkit.commands import constraint, demo, identify, params, predict, simulate
 
 COMMANDS = {
     "params": params,
     "predict": predict,
     "identify": identify,
     "constraint": constraint,
+    "simulate": simulate,
     "demo": demo,
 }
 

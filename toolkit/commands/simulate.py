@@ -1,0 +1,77 @@
+"""``slosh simulate``: the closed loop of a thesis scenario."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, positive_float
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="closed-loop simulation of the reactive controller carrying the liquid (thesis Sec. 5.2)",
+        description="Simulate the reactive controller (trajectory generation -> QCQP -> joint accelerations) "
+                    "moving the container of a thesis scenario, with the nonlinear liquid as the plant. Writes "
+                    "the trajectory log (HDF5, docs/formats.md): joint state, commands, task pose, sloshing "
+                    "angle [rad], solve times [us], statuses. The run lasts until the container has been within "
+                    "1 mm of the target for 2 s, or --t-max.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
+    p.add_argument("--alpha-lim", required=True, type=angle_deg, metavar="DEG",
+                   help="sloshing limit [deg], or inf for none")
+    p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's "
+                                                    "identified values of Sec. 5.2.1)")
+    p.add_argument("--container", help="mug or glass (default: the scenario's)")
+    p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
+                   help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
+    p.add_argument("--qcqp-period", type=positive_float, default=0.004, metavar="S",
+                   help="period of the QCQP [s], a multiple of the 4 ms command period (0.012: the thesis's)")
+    p.add_argument("--polygon-sides", type=int, default=16, help="sides of the PIQP fallback's polygon")
+    p.add_argument("--t-max", type=positive_float, default=20.0, metavar="S", help="longest run [s]")
+    p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
+    p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> CommandResult:
+    import sys
+
+    from toolkit.errors import InputError
+    from toolkit.scenarios import get_container, get_scenario
+    from toolkit.simulate import SimConfig, simulate
+
+    get_scenario(args.scenario)
+    if args.container:
+        get_container(args.container)
+    if args.polygon_sides < 3:
+        raise InputError(f"--polygon-sides must be at least 3, got {args.polygon_sides}")
+    params = None
+    if args.params:
+        from toolkit.logs import load_params
+
+        params, _ = load_params(args.params)
+    cfg = SimConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, solver=args.solver,
+                    qcqp_period=args.qcqp_period, container=args.container, t_max=args.t_max,
+                    polygon_sides=args.polygon_sides)
+    cfg.controller_config()  # validates the periods before the run
+    res = simulate(cfg, params=params, progress=sys.stderr.isatty())
+    res.write(args.out)
+    data = res.summary()
+    data["out"] = args.out
+    if args.plot:
+        from toolkit.plotting import plot_simulation
+
+        data["figures"] = [str(f) for f in plot_simulation(res, args.plot)]
+    lim = "no limit" if not math.isfinite(args.alpha_lim) else f"alpha_lim {math.degrees(args.alpha_lim):g} deg"
+    mt = data["motion_time"]
+    text = (f"{args.scenario}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
+            f"motion time {mt:.3f} s" if math.isfinite(mt) else
+            f"{args.scenario}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
+            f"the robot did not stop within 1 mm of the target in {data['duration']:.1f} s")
+    text += (f"; final error {1e3 * data['final_error']:.3f} mm; solve {data['solve_us']['median']:.0f} us median, "
+             f"{data['fallbacks']} steps with a non-zero status\nwritten {args.out}")
+    return CommandResult(data, text)

@@ -1,0 +1,165 @@
+"""One control step of the reactive controller (thesis Sec. 4.1, Fig. 4.5): trajectory
+generation -> QCQP -> joint acceleration, with the multi-rate option of Sec. 4.4.
+
+Multi-rate: with ``qcqp_period = m Ts`` the QCQP is solved every m command periods with the
+longer period in its predictions and its spill pulse, and its joint acceleration is held over
+the m command periods (the thesis: 12 ms QCQP, 4 ms commands). The joint bounds computed for
+the longer period keep the joints invariant over the whole hold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from toolkit.errors import ParameterError, check_positive
+from toolkit.otg import OTG
+from toolkit.qcqp import QCQPConfig, QCQPData, data_function
+from toolkit.robot import IRB140
+from toolkit.slosh import SloshParams
+from toolkit.solvers import SOLVERS, IpoptSolver, PolygonSolver, Solution, Status, solve_step
+
+__all__ = ["ControllerConfig", "StepOutput", "ReactiveController"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Configuration of the reactive controller.
+
+    Attributes
+    ----------
+    Ts : float
+        Command period [s] (4 ms: the IRC5's external-control rate).
+    qcqp_period : float
+        Period of the QCQP [s], a whole multiple of ``Ts`` (12 ms in the thesis's experiments).
+    qcqp : QCQPConfig
+        Task limits, weights and alpha_lim; its ``Ts`` is set to ``qcqp_period``.
+    solver : str
+        ``"casadi"`` (exact, ipopt), ``"piqp"`` (inscribed polygon) or ``"c"`` (generated C).
+    polygon_sides : int
+        Sides of the polygon of the PIQP fallback.
+    phase_sync : bool
+        Straight-line trajectory generation when the state allows it.
+    """
+
+    Ts: float = 0.004
+    qcqp_period: float = 0.004
+    qcqp: QCQPConfig = field(default_factory=QCQPConfig)
+    solver: str = "casadi"
+    polygon_sides: int = 16
+    phase_sync: bool = True
+
+    def __post_init__(self) -> None:
+        check_positive("command period Ts", self.Ts, "s")
+        check_positive("QCQP period", self.qcqp_period, "s")
+        m = self.qcqp_period / self.Ts
+        if abs(m - round(m)) > 1e-9 or round(m) < 1:
+            raise ParameterError(f"the QCQP period ({self.qcqp_period:g} s) must be a whole multiple of the command "
+                                 f"period ({self.Ts:g} s)")
+        if self.solver not in SOLVERS:
+            raise ParameterError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        if abs(self.qcqp.Ts - self.qcqp_period) > 1e-12:
+            object.__setattr__(self, "qcqp", self.qcqp.replace(Ts=self.qcqp_period))
+
+    @property
+    def hold(self) -> int:
+        """Command periods per QCQP solve."""
+        return int(round(self.qcqp_period / self.Ts))
+
+
+@dataclass
+class StepOutput:
+    """A step's result: joint acceleration ``u`` (6,) held over the next command period, status
+    (:class:`toolkit.solvers.Status`), solve time [us] (NaN on steps without a solve), the
+    reference, and the problem data of the last solve."""
+
+    u: np.ndarray
+    status: int
+    solve_us: float
+    xref: np.ndarray
+    xdref: np.ndarray
+    solved: bool
+    data: QCQPData | None = None
+    solution: Solution | None = None
+
+
+class ReactiveController:
+    """The thesis's reactive controller for one point-to-point motion.
+
+    Parameters
+    ----------
+    robot : IRB140
+    params : SloshParams
+        The liquid model used by the spill constraint.
+    cfg : ControllerConfig
+    x_target : (4,) array
+        Target task coordinates (x, y, z, oz0) [m, rad], reached at rest.
+    """
+
+    def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> None:
+        self.robot = robot
+        self.params = params
+        self.cfg = cfg
+        self.x_target = np.asarray(x_target, dtype=float)
+        if self.x_target.shape != (4,):
+            raise ParameterError(f"the target must have 4 task coordinates, got shape {self.x_target.shape}")
+        qc = cfg.qcqp
+        self._cfg_vec = qc.vector()
+        self._prm = params.vector()
+        self._data = data_function(robot)
+        self._qdd_max = np.asarray(qc.qdd_max)
+        self.otg = OTG(cfg.qcqp_period, qc.xd_max, qc.xdd_max, phase=cfg.phase_sync)
+        self.fallback = PolygonSolver(cfg.polygon_sides)
+        if cfg.solver == "casadi":
+            self.primary = IpoptSolver()
+        elif cfg.solver == "piqp":
+            self.primary = self.fallback
+        else:
+            from toolkit.solvers import load_c_solver
+
+            self.primary = load_c_solver(robot, qc)
+        self._k = 0
+        self._held: StepOutput | None = None
+
+    def reset(self) -> None:
+        self._k = 0
+        self._held = None
+
+    def problem(self, q: np.ndarray, qd: np.ndarray, dp: np.ndarray, xref: np.ndarray, xdref: np.ndarray) -> QCQPData:
+        """The QCQP data of a state and a reference."""
+        return QCQPData.from_outputs(self._data(q, qd, dp, xref, xdref, self._prm, self._cfg_vec))
+
+    def _unwrap(self, oz0: float) -> float:
+        return self.x_target[3] + math.remainder(oz0 - self.x_target[3], 2 * math.pi)
+
+    def step(self, q: np.ndarray, qd: np.ndarray, dp: np.ndarray) -> StepOutput:
+        """The joint acceleration for the next command period from the joint state and the
+        pendulum deviation ``dp = [dtheta, dtheta_dot, dphi, dphi_dot]``."""
+        k = self._k
+        self._k += 1
+        if self._held is not None and k % self.cfg.hold != 0:
+            h = self._held
+            return StepOutput(h.u, h.status, math.nan, h.xref, h.xdref, False, h.data, h.solution)
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        dp = np.asarray(dp, dtype=float)
+        x = np.asarray(self.robot.fk(q)).ravel()
+        v = np.asarray(self.robot.jac(q)) @ qd
+        x4 = x[:4].copy()
+        x4[3] = self._unwrap(x4[3])
+        if np.all(np.isfinite(x4)) and np.all(np.isfinite(v)):
+            ref = self.otg.update(x4, v[:4], self.x_target)
+            xref, xdref = ref.position, ref.velocity
+        else:
+            xref, xdref = self.x_target.copy(), np.zeros(4)
+        d = self.problem(q, qd, dp, xref, xdref)
+        sol = solve_step(d, self.primary, self.fallback, qd, self._qdd_max, self.cfg.qcqp_period)
+        out = StepOutput(sol.u, sol.status, sol.solve_us, xref, xdref, True, d, sol)
+        self._held = out
+        return out
+
+    @property
+    def status_names(self) -> dict[int, str]:
+        return Status.NAMES

@@ -1,0 +1,240 @@
+"""Closed-loop simulation: the reactive controller drives the simulated robot, whose container
+carries the nonlinear liquid (thesis Sec. 5.2.2); the liquid's state feeds the spill constraint
+every step (the virtual loop of Fig. 4.5).
+
+Scenarios: ``thesis-sim`` (Table 5.3, the mug) and ``thesis-exp`` (Table 5.4, the glass), with
+the identified parameters of Sec. 5.2.1 by default. Task limits (our choice; the thesis does
+not print them): 0.8 m/s and 1.5 m/s^2 per Cartesian axis, 1.5 rad/s and 3 rad/s^2 for oz0,
+which make the unconstrained thesis-sim run peak between 15 and 20 deg like Fig. 5.14.
+
+A run lasts until the container has stayed within 1 mm of the target at rest for 2 s (the
+free sloshing after the stop), or ``t_max``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from toolkit.controller import ControllerConfig, ReactiveController
+from toolkit.errors import ParameterError
+from toolkit.plant import integrate_joints, plant_function
+from toolkit.qcqp import QCQPConfig
+from toolkit.robot import IRB140
+from toolkit.scenarios import get_container, get_scenario
+from toolkit.slosh import SloshParams, rest_state, sloshing_angle
+
+__all__ = ["SimConfig", "SimResult", "simulate", "motion_time"]
+
+STOP_TOL = 1e-3  # m: "reached" = within 1 mm of the target
+STOP_SPEED = 1e-3  # m/s: and slower than this
+FREE_AFTER = 2.0  # s of free sloshing logged after the stop
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """A closed-loop run.
+
+    Attributes
+    ----------
+    scenario : str
+        ``thesis-sim`` or ``thesis-exp``.
+    alpha_lim : float
+        Sloshing limit [rad] or ``inf``.
+    solver : str
+        ``casadi``, ``piqp`` or ``c``.
+    qcqp_period : float
+        [s], a multiple of ``Ts``.
+    Ts : float
+        Command period [s].
+    container : str or None
+        Container name (the scenario's by default).
+    param_set : str
+        ``identified`` or ``theory`` parameters of the container.
+    t_max : float
+        Longest run [s].
+    polygon_sides : int
+        Sides of the PIQP fallback's polygon.
+    orientation : str
+        ``deadbeat`` or ``thesis`` orientation law.
+    """
+
+    scenario: str = "thesis-sim"
+    alpha_lim: float = math.radians(15.0)
+    solver: str = "casadi"
+    qcqp_period: float = 0.004
+    Ts: float = 0.004
+    container: str | None = None
+    param_set: str = "identified"
+    t_max: float = 20.0
+    polygon_sides: int = 16
+    orientation: str = "deadbeat"
+
+    def __post_init__(self) -> None:
+        get_scenario(self.scenario)
+        if self.container is not None:
+            get_container(self.container)
+        if not (math.isfinite(self.t_max) and self.t_max > 0):
+            raise ParameterError(f"t_max must be positive, got {self.t_max!r} s")
+
+    def controller_config(self) -> ControllerConfig:
+        return ControllerConfig(Ts=self.Ts, qcqp_period=self.qcqp_period,
+                                qcqp=QCQPConfig(Ts=self.qcqp_period, alpha_lim=self.alpha_lim,
+                                                orientation=self.orientation),
+                                solver=self.solver, polygon_sides=self.polygon_sides)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["alpha_lim_deg"] = math.degrees(self.alpha_lim) if math.isfinite(self.alpha_lim) else math.inf
+        return d
+
+
+@dataclass
+class SimResult:
+    """The trajectory log of DESIGN.md plus the run's summary."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    x: np.ndarray
+    alpha: np.ndarray
+    theta: np.ndarray
+    phi: np.ndarray
+    solve_us: np.ndarray
+    status: np.ndarray
+    xref: np.ndarray
+    config: SimConfig
+    params: SloshParams
+    x_target: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    @property
+    def Ts(self) -> float:
+        return self.config.Ts
+
+    def motion_time(self) -> float:
+        return motion_time(self.t, self.x, self.x_target)
+
+    def summary(self) -> dict:
+        """Peak alpha, motion time, final error, upright error, solve times, statuses (SI)."""
+        mt = self.motion_time()
+        solved = self.solve_us[np.isfinite(self.solve_us)]
+        st, counts = np.unique(self.status, return_counts=True)
+        up = np.max(np.abs(np.column_stack([self.x[:, 4] - math.pi / 2,
+                                            np.arctan2(np.sin(self.x[:, 5] - math.pi), np.cos(self.x[:, 5] - math.pi))])))
+        final = float(np.linalg.norm(self.x[-1, :3] - self.x_target[:3]))
+        lim = self.config.alpha_lim
+        return {
+            "scenario": self.config.scenario, "solver": self.config.solver, "alpha_lim": lim,
+            "alpha_lim_deg": math.degrees(lim) if math.isfinite(lim) else math.inf,
+            "qcqp_period": self.config.qcqp_period,
+            "peak_alpha": float(np.max(self.alpha)), "peak_alpha_deg": math.degrees(float(np.max(self.alpha))),
+            "limit_excess_deg": (math.degrees(float(np.max(self.alpha)) - lim) if math.isfinite(lim) else None),
+            "motion_time": mt, "stopped": math.isfinite(mt), "final_error": final,
+            "max_upright_error": float(up), "duration": float(self.t[-1]),
+            "solve_us": {"median": float(np.median(solved)) if solved.size else math.nan,
+                         "p99": float(np.percentile(solved, 99)) if solved.size else math.nan,
+                         "max": float(np.max(solved)) if solved.size else math.nan, "solves": int(solved.size)},
+            "status_counts": {str(int(s)): int(c) for s, c in zip(st, counts)},
+            "fallbacks": int(np.sum(self.status != 0)),
+            "wn": self.params.wn, "xi": self.params.xi,
+        }
+
+
+    def write(self, path) -> None:
+        """Write the trajectory log of DESIGN.md."""
+        from toolkit.logs import write_trajectory_log
+
+        data = {"t": self.t, "q": self.q, "qd": self.qd, "qdd": self.qdd, "x": self.x, "alpha": self.alpha,
+                "theta": self.theta, "phi": self.phi, "solve_us": self.solve_us, "status": self.status}
+        c = self.config
+        attrs = {"Ts": c.Ts, "qcqp_period": c.qcqp_period, "alpha_lim": c.alpha_lim, "wn": self.params.wn,
+                 "xi": self.params.xi, "scenario": c.scenario, "solver": c.solver, "x_target": self.x_target,
+                 "motion_time": self.motion_time(), "config": c.to_dict()}
+        write_trajectory_log(path, data, attrs, extra={"xref": self.xref})
+
+
+def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = STOP_TOL) -> float:
+    """Time after which the position stays within ``tol`` of the target (inf if it never does)."""
+    err = np.linalg.norm(x[:, :3] - target[:3], axis=1)
+    out = np.flatnonzero(err > tol)
+    if out.size == 0:
+        return float(t[0])
+    if out[-1] == t.size - 1:
+        return math.inf
+    return float(t[out[-1] + 1])
+
+
+def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
+             progress: bool = False) -> SimResult:
+    """Run the closed loop of one scenario.
+
+    Parameters
+    ----------
+    cfg : SimConfig
+    params : SloshParams, optional
+        The liquid (plant and constraint); the container's ``param_set`` by default.
+    robot : IRB140, optional
+    progress : bool
+        Show a progress bar (stderr).
+    """
+    from tqdm import tqdm
+
+    robot = robot or IRB140()
+    sc = get_scenario(cfg.scenario)
+    cont = get_container(cfg.container or sc.container)
+    params = params or cont.params(cfg.param_set)
+    x_target = robot.fk_np(sc.qT_array())[:4]
+    ctrl = ReactiveController(robot, params, cfg.controller_config(), x_target)
+    plant = plant_function(robot)
+    prm = params.vector()
+    Ts = cfg.Ts
+    n_max = int(math.ceil(cfg.t_max / Ts)) + 1
+    q, qd = sc.q0_array(), np.zeros(6)
+    p = rest_state()
+    rows = {k: [] for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "status", "xref")}
+    settled_since = None
+    bar = tqdm(total=cfg.t_max, unit="s sim", disable=not progress, leave=False,
+               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}]")
+    t_wall = time.perf_counter()
+    for k in range(n_max):
+        t = k * Ts
+        dp = np.array([p[0] - math.pi / 2, p[1], p[2], p[3]])
+        out = ctrl.step(q, qd, dp)
+        u = out.u
+        x = robot.fk_np(q)
+        rows["t"].append(t)
+        rows["q"].append(q)
+        rows["qd"].append(qd)
+        rows["qdd"].append(u)
+        rows["x"].append(x)
+        rows["p"].append(p)
+        rows["solve_us"].append(out.solve_us)
+        rows["status"].append(out.status)
+        rows["xref"].append(out.xref)
+        p_next, _ = plant(p, q, qd, u, prm, Ts)
+        p = np.asarray(p_next).ravel()
+        q, qd = integrate_joints(q, qd, u, Ts)
+        speed = float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd)) if k % 5 == 0 else None
+        err = float(np.linalg.norm(robot.fk_np(q)[:3] - x_target[:3]))
+        if err <= STOP_TOL and (speed is None or speed <= STOP_SPEED):
+            settled_since = t + Ts if settled_since is None else settled_since
+            if t + Ts - settled_since >= FREE_AFTER:
+                break
+        elif err > STOP_TOL:
+            settled_since = None
+        if k % 25 == 0:
+            bar.update(min(25 * Ts, cfg.t_max - bar.n))
+    bar.close()
+    P = np.asarray(rows["p"])
+    res = SimResult(t=np.asarray(rows["t"]), q=np.asarray(rows["q"]), qd=np.asarray(rows["qd"]),
+                    qdd=np.asarray(rows["qdd"]), x=np.asarray(rows["x"]),
+                    alpha=sloshing_angle(P[:, 0], P[:, 2]), theta=P[:, 0], phi=P[:, 2],
+                    solve_us=np.asarray(rows["solve_us"], dtype=float), status=np.asarray(rows["status"], dtype=int),
+                    xref=np.asarray(rows["xref"]), config=cfg, params=params, x_target=x_target,
+                    attrs={"wall_time_s": time.perf_counter() - t_wall})
+    return res

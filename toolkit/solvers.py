@@ -1,0 +1,242 @@
+"""Solvers of the per-step QCQP (:mod:`toolkit.qcqp`) and the commands used when it fails.
+
+- :class:`IpoptSolver`: the reference. The exact QCQP (the quadratic spill constraint itself)
+  by CasADi's ipopt with tight tolerances (1e-10).
+- :class:`PolygonSolver`: the PIQP fallback. The spill ellipse in the plane of the container's
+  horizontal accelerations is replaced by an inscribed N-gon (configurable, one vertex towards
+  the unconstrained optimum), so that every solution of the QP satisfies the true quadratic
+  constraint. Costs at most ``1 - cos(pi / N)`` of the limit's acceleration (1.9 % for N = 16).
+- :func:`solve_step`: the chain used by the controller (exact, then the polygon, then the safe
+  commands below), with a status.
+
+Status codes and the command used (never NaN):
+
+====  ====================  ==========================================================
+code  name                  command
+====  ====================  ==========================================================
+0     SOLVED                the QCQP's optimum
+1     FALLBACK              the exact solver failed; the polygon QP's optimum
+2     SPILL_INFEASIBLE      no command keeps the liquid within alpha_lim (by the linear
+                            bound): the calmest command (the one minimising the bound)
+                            within the task and joint limits
+3     INFEASIBLE            the task limits contradict the joint limits: the calmest
+                            command within the joint limits only
+4     BAD_DATA              non-finite data or a singular Jacobian: joint braking
+                            ``u = clip(-qd / Ts, -qdd_max, qdd_max)`` (0 where qd is NaN)
+====  ====================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from toolkit.errors import ParameterError
+from toolkit.qcqp import QCQPData
+
+__all__ = ["Status", "Solution", "IpoptSolver", "PolygonSolver", "polygon_halfspaces", "solve_step",
+           "braking_command", "load_c_solver", "SOLVERS"]
+
+SOLVERS = ("casadi", "piqp", "c")
+M_LIMIT = 1e6  # |J^-1| beyond this counts as singular
+
+
+class Status:
+    SOLVED = 0
+    FALLBACK = 1
+    SPILL_INFEASIBLE = 2
+    INFEASIBLE = 3
+    BAD_DATA = 4
+    NAMES = {0: "solved", 1: "fallback", 2: "spill_infeasible", 3: "infeasible", 4: "bad_data"}
+
+
+@dataclass
+class Solution:
+    """A step's command: task acceleration ``a`` (4,), joint acceleration ``u`` (6,), status,
+    wall time of the solve [us] and solver details."""
+
+    a: np.ndarray
+    u: np.ndarray
+    status: int
+    solve_us: float = math.nan
+    info: dict = field(default_factory=dict)
+
+
+def braking_command(qd: np.ndarray, qdd_max: np.ndarray, Ts: float) -> np.ndarray:
+    """Joint braking within the acceleration limits; 0 for non-finite velocities."""
+    qd = np.asarray(qd, dtype=float)
+    u = np.clip(-np.where(np.isfinite(qd), qd, 0.0) / Ts, -qdd_max, qdd_max)
+    return np.where(np.isfinite(u), u, 0.0)
+
+
+class IpoptSolver:
+    """The exact QCQP by ipopt (reference; about 2 ms per solve)."""
+
+    name = "casadi"
+
+    def __init__(self, tol: float = 1e-10) -> None:
+        import casadi as ca
+
+        a = ca.SX.sym("a", 4)
+        p = ca.SX.sym("p", 4 + 4 + 24 + 4)  # h, g, M, ell[0:4]
+        h, g, M = p[0:4], p[4:8], ca.reshape(p[8:32], 6, 4)
+        p2, t2, xc, yc = p[32], p[33], p[34], p[35]
+        f = 0.5 * ca.dot(h * a, a) + ca.dot(g, a)
+        con = ca.vertcat(ca.mtimes(M, a), p2 * (a[0] - xc) ** 2 + t2 * (a[1] - yc) ** 2)
+        opts = {"ipopt.tol": tol, "ipopt.constr_viol_tol": tol * 1e-2, "ipopt.print_level": 0,
+                "ipopt.sb": "yes", "print_time": False, "ipopt.max_iter": 200,
+                "ipopt.mu_strategy": "adaptive"}
+        self._nlp = ca.nlpsol("qcqp_ref", "ipopt", {"x": a, "p": p, "f": f, "g": con}, opts)
+
+    def solve(self, d: QCQPData) -> Solution:
+        a0 = np.clip(d.unconstrained(), d.lb, d.ub)
+        sc = float(np.max(d.h))  # the cost scales as Ts^2: normalise it, or the tolerances mean nothing
+        p = np.concatenate([d.h / sc, d.g / sc, d.M.T.ravel(), d.ell[:4]])
+        r2 = d.ell[4] if d.spill_active else 1e30
+        t0 = time.perf_counter()
+        res = self._nlp(x0=a0, p=p, lbx=d.lb, ubx=d.ub, lbg=np.r_[d.ulo, -np.inf], ubg=np.r_[d.uhi, r2])
+        us = (time.perf_counter() - t0) * 1e6
+        stats = self._nlp.stats()
+        a = np.asarray(res["x"]).ravel()
+        ok = bool(stats["success"]) and np.all(np.isfinite(a))
+        return Solution(a, d.u_of(a), Status.SOLVED if ok else Status.FALLBACK, us,
+                        {"iterations": stats.get("iter_count"), "return_status": stats.get("return_status"),
+                         "success": ok})
+
+
+def polygon_halfspaces(ell: np.ndarray, sides: int, toward: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Halfspaces ``G z <= b`` of an N-gon inscribed in ``p2 (X-xc)^2 + t2 (Y-yc)^2 <= r2``.
+
+    Parameters
+    ----------
+    ell : (5,) array ``(p2, t2, xc, yc, r2)`` with ``r2 > 0``.
+    sides : int, >= 3.
+    toward : (2,) array, optional
+        A point whose direction from the centre gets a vertex (the least conservative choice
+        for an optimum there).
+
+    Returns
+    -------
+    G : (sides, 2), b : (sides,)
+    """
+    if sides < 3:
+        raise ParameterError(f"the polygon needs at least 3 sides, got {sides}")
+    p2, t2, xc, yc, r2 = (float(e) for e in ell)
+    if not r2 > 0:
+        raise ParameterError(f"the spill ellipse is empty (r2 = {r2:.3g} rad^2)")
+    ax, ay = math.sqrt(r2 / p2), math.sqrt(r2 / t2)
+    th0 = 0.0
+    if toward is not None:
+        th0 = math.atan2((toward[1] - yc) / ay, (toward[0] - xc) / ax)
+    th = th0 + 2 * math.pi * np.arange(sides + 1) / sides
+    V = np.column_stack([xc + ax * np.cos(th), yc + ay * np.sin(th)])
+    E = V[1:] - V[:-1]
+    G = np.column_stack([E[:, 1], -E[:, 0]])  # outward normals of a counter-clockwise polygon
+    b = np.einsum("ij,ij->i", G, V[:-1])
+    return G, b
+
+
+class PolygonSolver:
+    """The QP with the spill ellipse replaced by an inscribed polygon, solved by PIQP."""
+
+    name = "piqp"
+
+    def __init__(self, sides: int = 16) -> None:
+        if sides < 3:
+            raise ParameterError(f"polygon sides must be at least 3, got {sides}")
+        self.sides = sides
+
+    def _qp(self, P: np.ndarray, c: np.ndarray, G: np.ndarray, hl: np.ndarray, hu: np.ndarray,
+            xl: np.ndarray, xu: np.ndarray) -> tuple[np.ndarray | None, float, int]:
+        import piqp
+
+        s = piqp.DenseSolver()
+        s.settings.eps_abs = 1e-10
+        s.settings.eps_rel = 1e-10
+        s.settings.max_iter = 200
+        s.setup(np.asfortranarray(P), c, None, None, np.asfortranarray(G), hl, hu, xl, xu)
+        t0 = time.perf_counter()
+        st = s.solve()
+        us = (time.perf_counter() - t0) * 1e6
+        ok = st == piqp.PIQP_SOLVED and np.all(np.isfinite(s.result.x))
+        return (np.array(s.result.x) if ok else None), us, int(s.result.info.iter)
+
+    def solve(self, d: QCQPData) -> Solution:
+        sc = float(np.max(d.h))  # normalised cost (see IpoptSolver)
+        P = np.diag(d.h / sc)
+        G, hl, hu = d.M, d.ulo, d.uhi
+        if d.spill_active:
+            if not d.ell[4] > 0:
+                return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.SPILL_INFEASIBLE)
+            Gp, bp = polygon_halfspaces(d.ell, self.sides, toward=d.unconstrained()[:2])
+            Gp4 = np.zeros((self.sides, 4))
+            Gp4[:, :2] = Gp
+            G = np.vstack([G, Gp4])
+            hl = np.r_[hl, np.full(self.sides, -np.inf)]
+            hu = np.r_[hu, bp]
+        a, us, it = self._qp(P, d.g / sc, G, hl, hu, d.lb, d.ub)
+        if a is None:
+            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.INFEASIBLE, us, {"iterations": it})
+        return Solution(a, d.u_of(a), Status.SOLVED, us, {"iterations": it})
+
+    def calmest(self, d: QCQPData, joint_only: bool = False) -> Solution:
+        """The command minimising the spill bound (plus a little tracking) within the limits."""
+        p2, t2, xc, yc, _ = d.ell
+        sc = max(p2, t2)
+        eps = 1e-6 / float(np.max(d.h))
+        P = eps * np.diag(d.h)
+        P[0, 0] += 2 * p2 / sc
+        P[1, 1] += 2 * t2 / sc
+        c = eps * d.g
+        c[0] -= 2 * p2 * xc / sc
+        c[1] -= 2 * t2 * yc / sc
+        big = 1e9
+        lb, ub = (np.full(4, -big), np.full(4, big)) if joint_only else (d.lb, d.ub)
+        a, us, it = self._qp(P, c, d.M, d.ulo, d.uhi, lb, ub)
+        if a is None:
+            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.INFEASIBLE, us, {"iterations": it})
+        return Solution(a, d.u_of(a), Status.SOLVED, us, {"iterations": it})
+
+
+def _data_ok(d: QCQPData) -> bool:
+    return d.is_finite() and float(np.max(np.abs(d.M))) < M_LIMIT and bool(np.all(d.h > 0))
+
+
+def solve_step(d: QCQPData, primary, fallback: PolygonSolver, qd: np.ndarray, qdd_max: np.ndarray,
+               Ts: float) -> Solution:
+    """One step's command with its status (see the module table)."""
+    if not _data_ok(d):
+        return Solution(np.full(4, np.nan), braking_command(qd, qdd_max, Ts), Status.BAD_DATA)
+    if d.spill_active and not d.ell[4] > 0:
+        sol = fallback.calmest(d)
+        if np.all(np.isfinite(sol.u)):
+            sol.status = Status.SPILL_INFEASIBLE
+            return sol
+        sol = fallback.calmest(d, joint_only=True)
+        sol.status = Status.INFEASIBLE if np.all(np.isfinite(sol.u)) else Status.BAD_DATA
+        if sol.status == Status.BAD_DATA:
+            sol.u = braking_command(qd, qdd_max, Ts)
+        return sol
+    sol = primary.solve(d)
+    if sol.status == Status.SOLVED and np.all(np.isfinite(sol.u)):
+        return sol
+    t_primary = sol.solve_us
+    if primary is not fallback:
+        sol = fallback.solve(d)
+        sol.solve_us = (sol.solve_us if math.isfinite(sol.solve_us) else 0.0) + (t_primary if math.isfinite(t_primary) else 0.0)
+        if sol.status == Status.SOLVED and np.all(np.isfinite(sol.u)):
+            sol.status = Status.FALLBACK
+            return sol
+    sol = fallback.calmest(d, joint_only=True)
+    if np.all(np.isfinite(sol.u)):
+        sol.status = Status.INFEASIBLE
+        return sol
+    return Solution(np.full(4, np.nan), braking_command(qd, qdd_max, Ts), Status.BAD_DATA)
+
+
+def load_c_solver(robot, qcqp_cfg):
+    """The generated C solver through its ctypes binding (:mod:`codegen`), built on demand."""
+    raise ParameterError("the generated C solver is not available yet: use --solver casadi or piqp")
