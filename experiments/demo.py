@@ -8,7 +8,8 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
    accuracy benchmark, and the real free decay when the real recordings are given;
 3. ``slosh predict`` on the Table 5.3 straight-line motion with the identified parameters;
 4. the spill constraint: the analytic bound against the numeric truth, and the C backend;
-5. validation on the real Bologna recordings with their identified parameters, when their
+5. the closed loop: the thesis's simulations (Figs. 5.12-5.20) with the exact QCQP and PIQP;
+6. validation on the real Bologna recordings with their identified parameters, when their
    folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
@@ -23,7 +24,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 5
+STEPS = 6
 
 
 @dataclass(frozen=True)
@@ -110,8 +111,17 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(constraint_compare.section(cres, [f.name for f in figs], c_check))
     summary["constraint"] = {**constraint_compare.public(cres), "c_agreement": c_check}
 
+    _log(5, "closed loop: the thesis's simulations")
+    from experiments import thesis_simulations
+
+    tcfg = thesis_simulations.ThesisSimConfig()
+    save_config(out, "thesis_simulations", tcfg)
+    tres = thesis_simulations.run(tcfg, out)
+    report.add(thesis_simulations.section(tres))
+    summary["thesis_simulations"] = thesis_simulations.public(tres)
+
     if real:
-        _log(5, f"validation on the real recordings in {real}")
+        _log(6, f"validation on the real recordings in {real}")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -121,7 +131,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log(5, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(6, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

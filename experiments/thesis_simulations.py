@@ -121,10 +121,32 @@ def plot(runs: dict, cfg: ThesisSimConfig, out: Path) -> list[Path]:
         f = out / fname
         save_figure(fig, f)
         files.append(f)
-    # Fig. 5.19: 7 deg
+    # Fig. 5.19: 7 deg, and why: the demanded against the commanded acceleration at the goal
     name7 = f"{cfg.solver}_7"
     if name7 in runs:
-        files += plot_simulation(runs[name7], out, tag="fig5_19_7deg")[1:]
+        r7 = runs[name7]
+        files += plot_simulation(r7, out, tag="fig5_19_7deg")[1:]
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True, layout="constrained")
+        err = np.linalg.norm(r7.x[:, :3] - r7.x_target[:3], axis=1)
+        axes[0].semilogy(r7.t, np.maximum(err * 1e3, 1e-3))
+        axes[0].axhline(1.0, color="k", lw=0.6, ls=":")
+        axes[0].set_ylabel("distance to target [mm]")
+        axes[1].plot(r7.t, r7.a_demand[:, 1], lw=0.8, label="demanded (OTG) a_y")
+        axes[1].plot(r7.t, r7.a[:, 1], lw=0.8, label="commanded a_y")
+        axes[1].set_ylabel("[m/s$^2$]")
+        axes[1].legend(fontsize=8)
+        axes[2].plot(r7.t, np.degrees(r7.alpha), color="k", lw=1.0, label="alpha")
+        axes[2].axhline(7.0, color="C3", ls="--", lw=0.8)
+        act = np.isfinite(r7.spill) & (r7.spill > -1e-9)
+        axes[2].plot(r7.t[act], np.degrees(r7.alpha[act]), ".", ms=2, color="C3", label="spill constraint active")
+        axes[2].set_ylabel("[deg]")
+        axes[2].set_xlabel("t [s]")
+        axes[2].legend(fontsize=8)
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        f = out / "fig5_19_7deg_why.png"
+        save_figure(fig, f)
+        files.append(f)
     # Fig. 5.20: 4 ms against 12 ms
     r4 = runs[f"{cfg.solver}_{_label(cfg.multirate_limit_deg)}"]
     r12 = runs[f"{cfg.solver}_{_label(cfg.multirate_limit_deg)}_12ms"]
@@ -169,6 +191,22 @@ def section(res: dict):
                      f"{r['solve_us']['median']:.0f} / {r['solve_us']['p99']:.0f}", r["fallbacks"]])
     s.table(["run", "alpha_lim [deg]", "peak alpha [deg]", "motion time [s]", "overhead", "final error [mm]",
              "upright error [rad]", "joint deviation [deg]", "solve median / p99 [us]", "non-zero status"], rows)
+    row = {r["name"]: r for r in res["rows"]}
+    r7 = row.get(f"{c['solver']}_7")
+    if r7 is not None:
+        s.text("Why the controller cannot stop at 7 deg (and why stopping at 10-15 deg is fragile). The trajectory "
+               "generator replans a time-optimal, bang-bang motion from the actual state every cycle; the spill "
+               "constraint only bounds the free response after the next sample. During the motion the start-up "
+               "leaves the liquid swinging close to the limit (light damping: xi = 0.012), so when the generator "
+               "asks for the final full deceleration, the constraint allows braking only in the half of the sloshing "
+               "cycle in which it calms the liquid: the robot overshoots. Every correction of the few millimetres "
+               "of overshoot is again a full-acceleration pulse, which the constraint admits whenever the liquid's "
+               "phase allows and which pumps the liquid back to its limit: a limit cycle around the goal (last "
+               f"figure). At 7 deg the liquid stays within the limit (peak {r7['peak_alpha_deg']:.2f} deg) but the "
+               "robot never settles within 1 mm. At 15 and 10 deg the outcome depends on the sloshing phase at the "
+               "moment of the final braking, i.e. on the task limits: with the limits above it stops with the thesis's "
+               "small overhead, with nearby limits (for example 0.8 m/s and 1.4 m/s^2) it does not stop even at "
+               "15 deg. Stopping needs the braking planned ahead of time (see the tight-limit controller).")
     for f, cap in zip(res["figures"], _captions(res["figures"])):
         s.figure(f, cap)
     return s
@@ -187,6 +225,9 @@ def _captions(figs: list[str]) -> list[str]:
             caps.append("Task z for the limits, start and end enlarged (Fig. 5.17)")
         elif f.startswith("fig5_18"):
             caps.append("Joint q2 for the limits, start and end enlarged (Fig. 5.18)")
+        elif f.startswith("fig5_19_7deg_why"):
+            caps.append("alpha_lim = 7 deg at the goal: the time-optimal demand, the command the spill constraint "
+                        "allows, and the liquid")
         elif f.startswith("fig5_19"):
             caps.append("alpha_lim = 7 deg: " + ("joints" if "joints" in f else "angles") + " (Fig. 5.19)")
         else:

@@ -90,7 +90,7 @@ class OTG:
 
     def update(self, x, v, target) -> OTGOutput:
         """Reference at ``t + Ts`` from the state ``(x, v)`` (4,) to ``target`` (4,) at rest."""
-        from ruckig import Result
+        from ruckig import Result, RuckigError
 
         x = np.asarray(x, dtype=float)
         v = np.asarray(v, dtype=float)
@@ -100,15 +100,23 @@ class OTG:
         inp.current_position = x.tolist()
         inp.current_velocity = v.tolist()
         inp.target_position = target.tolist()
-        inp.max_velocity = vl.tolist()
-        inp.max_acceleration = al.tolist()
-        res = self._otg.update(inp, self._out)
-        if res not in (Result.Working, Result.Finished) and phased:
-            # the scaled limits were rejected: synchronise in time with the plain limits
-            phased = False
-            inp.max_velocity = self.v_max.tolist()
-            inp.max_acceleration = self.a_max.tolist()
-            res = self._otg.update(inp, self._out)
+        res = None
+        # attempts: the (scaled) limits; the plain limits in time synchronisation; and, as ruckig's
+        # second-order solver fails on rare states, a jerk so large that the profile is the same
+        # to within a microsecond of ramp
+        attempts = [(vl, al, math.inf)] if phased else []
+        attempts += [(self.v_max, self.a_max, math.inf), (self.v_max, self.a_max, 1e4 * float(np.max(self.a_max)))]
+        for i, (vm, am, jm) in enumerate(attempts):
+            inp.max_velocity = vm.tolist()
+            inp.max_acceleration = am.tolist()
+            inp.max_jerk = [jm] * 4
+            try:
+                res = self._otg.update(inp, self._out)
+            except RuckigError:
+                res = None
+            if res in (Result.Working, Result.Finished):
+                phased = phased and i == 0
+                break
         if res not in (Result.Working, Result.Finished):
             raise ParameterError(f"trajectory generation failed ({res}) from x = {x}, v = {v} to {target}")
         out = self._out

@@ -138,10 +138,11 @@ def joint_bounds(q, qd, qmin, qmax, qdmax, umax, Ts):
     ``(-umax Ts + sqrt(umax^2 Ts^2 + 8 umax D)) / 2`` when ``D >= 0`` and ``2 (qmax - q) / Ts - qd``
     (negative: move back) otherwise; symmetrically below.
     """
-    sq = ca.sqrt if isinstance(q, (ca.SX, ca.MX)) else math.sqrt
-    ife = ca.if_else if isinstance(q, (ca.SX, ca.MX)) else (lambda c, a, b: a if c else b)
-    fmin = ca.fmin if isinstance(q, (ca.SX, ca.MX)) else min
-    fmax = ca.fmax if isinstance(q, (ca.SX, ca.MX)) else max
+    sym = isinstance(q, (ca.SX, ca.MX, ca.DM))
+    sq = ca.sqrt if sym else math.sqrt
+    ife = ca.if_else if sym else (lambda c, a, b: a if c else b)
+    fmin = ca.fmin if sym else min
+    fmax = ca.fmax if sym else max
     Dp = qmax - q - 0.5 * Ts * qd
     Dm = q - qmin + 0.5 * Ts * qd
     v_hi = ife(Dp >= 0, 0.5 * (-umax * Ts + sq(umax**2 * Ts**2 + 8.0 * umax * fmax(Dp, 0.0))),

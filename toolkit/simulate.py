@@ -110,6 +110,9 @@ class SimResult:
     config: SimConfig
     params: SloshParams
     x_target: np.ndarray
+    a_demand: np.ndarray | None = None  # (N, 4) the QCQP's unconstrained optimum (the OTG's demand)
+    a: np.ndarray | None = None  # (N, 4) the task acceleration commanded
+    spill: np.ndarray | None = None  # (N,) spill constraint value at the command [rad^2] (0: active)
     attrs: dict = field(default_factory=dict)
 
     @property
@@ -155,7 +158,10 @@ class SimResult:
         attrs = {"Ts": c.Ts, "qcqp_period": c.qcqp_period, "alpha_lim": c.alpha_lim, "wn": self.params.wn,
                  "xi": self.params.xi, "scenario": c.scenario, "solver": c.solver, "x_target": self.x_target,
                  "motion_time": self.motion_time(), "config": c.to_dict()}
-        write_trajectory_log(path, data, attrs, extra={"xref": self.xref})
+        extra = {"xref": self.xref}
+        if self.a is not None:
+            extra.update({"a_demand": self.a_demand, "a": self.a, "spill": self.spill})
+        write_trajectory_log(path, data, attrs, extra=extra)
 
 
 def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = STOP_TOL) -> float:
@@ -196,7 +202,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     n_max = int(math.ceil(cfg.t_max / Ts)) + 1
     q, qd = sc.q0_array(), np.zeros(6)
     p = rest_state()
-    rows = {k: [] for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "status", "xref")}
+    rows = {k: [] for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "status", "xref", "a_demand", "a", "spill")}
     settled_since = None
     bar = tqdm(total=cfg.t_max, unit="s sim", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}]")
@@ -216,17 +222,22 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         rows["solve_us"].append(out.solve_us)
         rows["status"].append(out.status)
         rows["xref"].append(out.xref)
-        p_next, _ = plant(p, q, qd, u, prm, Ts)
-        p = np.asarray(p_next).ravel()
-        q, qd = integrate_joints(q, qd, u, Ts)
-        speed = float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd)) if k % 5 == 0 else None
-        err = float(np.linalg.norm(robot.fk_np(q)[:3] - x_target[:3]))
-        if err <= STOP_TOL and (speed is None or speed <= STOP_SPEED):
-            settled_since = t + Ts if settled_since is None else settled_since
-            if t + Ts - settled_since >= FREE_AFTER:
+        d, sol = out.data, out.solution
+        ok = d is not None and sol is not None and np.all(np.isfinite(sol.a))
+        rows["a_demand"].append(d.unconstrained() if d is not None else np.full(4, np.nan))
+        rows["a"].append(sol.a if ok else np.full(4, np.nan))
+        rows["spill"].append(d.spill_value(sol.a) if ok and d.spill_active else np.nan)
+        err = float(np.linalg.norm(x[:3] - x_target[:3]))
+        speed = float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd)) if err <= STOP_TOL else math.inf
+        if err <= STOP_TOL and speed <= STOP_SPEED:
+            settled_since = t if settled_since is None else settled_since
+            if t - settled_since >= FREE_AFTER - 1e-9:
                 break
         elif err > STOP_TOL:
             settled_since = None
+        p_next, _ = plant(p, q, qd, u, prm, Ts)
+        p = np.asarray(p_next).ravel()
+        q, qd = integrate_joints(q, qd, u, Ts)
         if k % 25 == 0:
             bar.update(min(25 * Ts, cfg.t_max - bar.n))
     bar.close()
@@ -236,5 +247,6 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
                     alpha=sloshing_angle(P[:, 0], P[:, 2]), theta=P[:, 0], phi=P[:, 2],
                     solve_us=np.asarray(rows["solve_us"], dtype=float), status=np.asarray(rows["status"], dtype=int),
                     xref=np.asarray(rows["xref"]), config=cfg, params=params, x_target=x_target,
+                    a_demand=np.asarray(rows["a_demand"]), a=np.asarray(rows["a"]), spill=np.asarray(rows["spill"]),
                     attrs={"wall_time_s": time.perf_counter() - t_wall})
     return res
