@@ -106,7 +106,8 @@ class SpillLibrary:
         return float(self._hu(q, qd, u, dp, prm, Ts, alpha_lim)[0][0])
 
 
-def _cache_root() -> Path:
+def cache_root() -> Path:
+    """The folder of generated, built libraries."""
     root = os.environ.get("SLOSH_CACHE_DIR")
     if root:
         return Path(root)
@@ -124,7 +125,7 @@ def cached_spill_library() -> SpillLibrary:
     probe = Path(tempfile.mkdtemp(prefix="slosh-spill-"))
     src = generate_spill_sources(probe)
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*src.sources, src.header))).hexdigest()[:16]
-    dest = _cache_root() / f"spill-{__version__}-{digest}"
+    dest = cache_root() / f"spill-{__version__}-{digest}"
     lib = dest / "libslosh_spill.so"
     if not lib.exists():
         compile_libraries(list(src.sources), probe, "slosh_spill")

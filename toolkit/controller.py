@@ -119,7 +119,7 @@ class ReactiveController:
         else:
             from toolkit.solvers import load_c_solver
 
-            self.primary = load_c_solver(robot, qc)
+            self.primary = load_c_solver(robot, qc, params)
         self._k = 0
         self._held: StepOutput | None = None
 
@@ -154,8 +154,11 @@ class ReactiveController:
             xref, xdref = ref.position, ref.velocity
         else:
             xref, xdref = self.x_target.copy(), np.zeros(4)
-        d = self.problem(q, qd, dp, xref, xdref)
-        sol = solve_step(d, self.primary, self.fallback, qd, self._qdd_max, self.cfg.qcqp_period)
+        if getattr(self.primary, "full_step", False):  # the generated C step: data and solve in C
+            sol, d = self.primary.full(q, qd, dp, xref, xdref)
+        else:
+            d = self.problem(q, qd, dp, xref, xdref)
+            sol = solve_step(d, self.primary, self.fallback, qd, self._qdd_max, self.cfg.qcqp_period)
         out = StepOutput(sol.u, sol.status, sol.solve_us, xref, xdref, True, d, sol)
         self._held = out
         return out

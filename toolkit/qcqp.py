@@ -20,7 +20,8 @@ a diagonal QP ``1/2 h_i a_i^2 + g_i a_i`` with ``h_i = q_p T_s^4/4 + q_v T_s^2``
 
 Constraints:
 
-- task velocity (4.3d) and acceleration (4.3e) bounds: boxes ``lb <= a <= ub``;
+- task velocity (4.3d) and acceleration (4.3e) bounds: boxes ``lb <= a <= ub`` (a velocity
+  already beyond its limit gives full braking rather than an empty box);
 - the two orientation equalities (4.5, ERRATA 9) fix the acceleration of ``(oy, oz1)``. The
   thesis's form ``J_dw u = -(1/Ts)(2 J_dw + Ts Jdot_dw) qd`` keeps ``o_k+1 = o_k`` but flips
   the orientation's velocity each step and lets round-off drift accumulate; we use the
@@ -179,9 +180,10 @@ def _data_function(robot_key: int, robot: IRB140) -> ca.Function:
     dvel = xdref - v[0:4]
     h = wp * Ts**4 / 4.0 + wv * Ts**2
     g = -(wp * cpos * Ts**2 / 2.0 + wv * dvel * Ts)
-    # task velocity and acceleration boxes
-    lb = ca.fmax(-xdd_max, (-xd_max - v[0:4]) / Ts)
-    ub = ca.fmin(xdd_max, (xd_max - v[0:4]) / Ts)
+    # task velocity and acceleration boxes; the velocity bounds are clamped into the
+    # acceleration limits so that a speed beyond its limit gives full braking, not an empty box
+    lb = ca.fmax(-xdd_max, ca.fmin((-xd_max - v[0:4]) / Ts, xdd_max))
+    ub = ca.fmin(xdd_max, ca.fmax((xd_max - v[0:4]) / Ts, -xdd_max))
     # orientation: deadbeat (or the thesis's) law for (oy, oz1)
     e_o = ca.vertcat(x[4] - math.pi / 2, ca.atan2(ca.sin(x[5] - math.pi), ca.cos(x[5] - math.pi)))
     a_dw = -kp_o * e_o - kd_o * v[4:6]

@@ -37,8 +37,8 @@ import numpy as np
 from toolkit.errors import ParameterError
 from toolkit.qcqp import QCQPData
 
-__all__ = ["Status", "Solution", "IpoptSolver", "PolygonSolver", "polygon_halfspaces", "solve_step",
-           "braking_command", "load_c_solver", "SOLVERS"]
+__all__ = ["Status", "Solution", "IpoptSolver", "PolygonSolver", "polygon_halfspaces", "solve_step", "polish",
+           "braking_command", "load_c_solver", "register_solver", "SOLVERS"]
 
 SOLVERS = ("casadi", "piqp", "c")
 M_LIMIT = 1e6  # |J^-1| beyond this counts as singular
@@ -72,8 +72,84 @@ def braking_command(qd: np.ndarray, qdd_max: np.ndarray, Ts: float) -> np.ndarra
     return np.where(np.isfinite(u), u, 0.0)
 
 
+def polish(d: QCQPData, a: np.ndarray, active_tol: float = 1e-7) -> np.ndarray | None:
+    """Exact solution on the active set of a nearly optimal ``a``; ``None`` if it does not verify.
+
+    The constraints within ``active_tol`` of their bounds at ``a`` are made equalities and the
+    KKT system of that equality-constrained problem is solved (Newton; the spill constraint is
+    the only nonlinear one). The result is kept only if it is feasible and its multipliers are
+    non-negative: then it is the QCQP's optimum to rounding. Interior points approach active
+    bounds only as ``mu / z``; this removes that error.
+    """
+    sc = float(np.max(d.h))
+    H, g = d.h / sc, d.g / sc
+    rows, rhs = [], []
+    for i in range(4):
+        for sgn, bound in ((1.0, d.ub[i]), (-1.0, -d.lb[i])):
+            if abs(sgn * a[i] - bound) <= active_tol * max(1.0, abs(bound)):
+                e = np.zeros(4)
+                e[i] = sgn
+                rows.append(e)
+                rhs.append(bound)
+    Ma = d.M @ a
+    for r in range(6):
+        nrm = float(np.linalg.norm(d.M[r]))
+        if nrm == 0:
+            continue
+        for sgn, bound in ((1.0, d.uhi[r]), (-1.0, -d.ulo[r])):
+            if abs(sgn * Ma[r] - bound) <= active_tol * max(nrm, abs(bound)):
+                rows.append(sgn * d.M[r] / nrm)
+                rhs.append(bound / nrm)
+    ell = d.spill_active and abs(d.spill_value(a)) <= active_tol * max(d.ell[4], 1e-300)
+    na = len(rows) + int(ell)
+    if na > 4:
+        return None
+    A = np.array(rows).reshape(len(rows), 4)
+    b = np.array(rhs)
+    x, lam, lam_e = a.copy(), np.zeros(len(rows)), 0.0
+    p2, t2, xc, yc, r2 = d.ell
+    for _ in range(6):
+        n = 4 + na
+        K = np.zeros((n, n))
+        r = np.zeros(n)
+        K[:4, :4] = np.diag(H)
+        grad = H * x + g + A.T @ lam
+        cons = list(A @ x - b)
+        J = [*A]
+        if ell:
+            ge = np.array([2 * p2 * (x[0] - xc), 2 * t2 * (x[1] - yc), 0.0, 0.0]) / r2
+            K[0, 0] += lam_e * 2 * p2 / r2
+            K[1, 1] += lam_e * 2 * t2 / r2
+            grad = grad + lam_e * ge
+            cons.append(d.spill_value(x) / r2)
+            J.append(ge)
+        if na:
+            Jm = np.array(J)
+            K[:4, 4:] = Jm.T
+            K[4:, :4] = Jm
+        r[:4] = -grad
+        r[4:] = -np.array(cons)
+        try:
+            step = np.linalg.solve(K, r)
+        except np.linalg.LinAlgError:
+            return None
+        x = x + step[:4]
+        lam = lam + step[4:4 + len(rows)]
+        if ell:
+            lam_e += step[-1]
+        if np.max(np.abs(step)) <= 1e-15 * (1 + np.max(np.abs(x))):
+            break
+    mult = np.r_[lam, lam_e] if ell else lam
+    viol = d.violation(x)
+    if not (np.all(np.isfinite(x)) and np.all(mult >= -1e-9) and viol["box"] <= 1e-12
+            and viol["joint"] <= 1e-10 and viol["spill"] <= 1e-14 * max(r2, 1e-300)):
+        return None
+    return x
+
+
 class IpoptSolver:
-    """The exact QCQP by ipopt (reference; about 2 ms per solve)."""
+    """The exact QCQP: ipopt (tolerance 1e-10), then the active set solved exactly
+    (:func:`polish`). The reference; about 2 ms per solve."""
 
     name = "casadi"
 
@@ -98,13 +174,18 @@ class IpoptSolver:
         r2 = d.ell[4] if d.spill_active else 1e30
         t0 = time.perf_counter()
         res = self._nlp(x0=a0, p=p, lbx=d.lb, ubx=d.ub, lbg=np.r_[d.ulo, -np.inf], ubg=np.r_[d.uhi, r2])
-        us = (time.perf_counter() - t0) * 1e6
         stats = self._nlp.stats()
         a = np.asarray(res["x"]).ravel()
         ok = bool(stats["success"]) and np.all(np.isfinite(a))
+        polished = False
+        if ok:
+            ap = polish(d, a)
+            if ap is not None:
+                a, polished = ap, True
+        us = (time.perf_counter() - t0) * 1e6
         return Solution(a, d.u_of(a), Status.SOLVED if ok else Status.FALLBACK, us,
                         {"iterations": stats.get("iter_count"), "return_status": stats.get("return_status"),
-                         "success": ok})
+                         "success": ok, "polished": polished})
 
 
 def polygon_halfspaces(ell: np.ndarray, sides: int, toward: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +318,23 @@ def solve_step(d: QCQPData, primary, fallback: PolygonSolver, qd: np.ndarray, qd
     return Solution(np.full(4, np.nan), braking_command(qd, qdd_max, Ts), Status.BAD_DATA)
 
 
-def load_c_solver(robot, qcqp_cfg):
-    """The generated C solver through its ctypes binding (:mod:`codegen`), built on demand."""
-    raise ParameterError("the generated C solver is not available yet: use --solver casadi or piqp")
+_FACTORIES: dict = {}
+
+
+def register_solver(name: str, factory) -> None:
+    """Register a solver factory ``factory(robot, qcqp_cfg, params) -> solver``.
+
+    :mod:`codegen` registers ``"c"`` (the generated C controller) when imported; the toolkit
+    itself never imports :mod:`codegen`.
+    """
+    _FACTORIES[name] = factory
+
+
+def load_c_solver(robot, qcqp_cfg, params):
+    """The solver registered as ``"c"`` (``import codegen.ctrl_binding`` registers it)."""
+    try:
+        factory = _FACTORIES["c"]
+    except KeyError:
+        raise ParameterError("the generated C solver is not registered: import codegen.ctrl_binding "
+                             "(the slosh command does) or use --solver casadi or piqp") from None
+    return factory(robot, qcqp_cfg, params)

@@ -49,6 +49,8 @@ def run(args) -> CommandResult:
         get_container(args.container)
     if args.polygon_sides < 3:
         raise InputError(f"--polygon-sides must be at least 3, got {args.polygon_sides}")
+    if args.solver == "c":
+        import codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
     params = None
     if args.params:
         from toolkit.logs import load_params

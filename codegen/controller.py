@@ -1,0 +1,156 @@
+"""``slosh codegen``: the real-time controller step as C99 (``slosh_ctrl_*``).
+
+Pipeline (one stage per function, like cvxpygen's generator / writer / compiler):
+
+1. :func:`emit_data` - the per-step problem data, :func:`toolkit.qcqp.data_function` (the same
+   CasADi Function the Python controller evaluates), through CasADi's CodeGenerator;
+2. :func:`write_solver` - the QCQP solver and the API from the templates
+   ``slosh_ctrl.h.j2`` / ``slosh_ctrl.c.j2`` (sizes from step 1);
+3. :func:`write_project` - a CMakeLists.txt for users who embed the controller, and a
+   ``slosh_ctrl_config.h`` with the configuration the sources were generated for;
+4. :func:`build` - shared and static libraries with strict C99 flags.
+
+The configuration (task limits, alpha_lim, weights) and the liquid parameters are run-time
+inputs of ``slosh_ctrl_init``; ``slosh_ctrl_config.h`` records the values of this generation
+as defaults (``%.17g``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from codegen.build import Libraries, compile_libraries
+from codegen.emit import EmittedFunction, emit_casadi
+from codegen.render import render
+
+__all__ = ["GeneratedController", "SolverOptions", "emit_data", "write_solver", "write_project", "build",
+           "generate_controller", "cached_controller"]
+
+CG_BASENAME = "slosh_ctrl_data"
+BASENAME = "slosh_ctrl"
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Options of the generated solver.
+
+    Attributes
+    ----------
+    max_iter : int
+        Interior-point iterations at most (the bound on the solve time).
+    tol : float
+        Interior-point tolerance on the scaled primal and dual residuals and the
+        complementarity; the active set is then polished exactly.
+    feas_tol : float
+        Feasibility tolerance of the separable path's joint-row check (relative).
+    m_limit : float
+        Entries of J^-1 beyond this count as a singular configuration.
+    calm_eps : float
+        Weight of tracking in the calmest command.
+    """
+
+    max_iter: int = 40
+    tol: float = 1e-10
+    feas_tol: float = 1e-12
+    m_limit: float = 1e6
+    calm_eps: float = 1e-6
+
+
+@dataclass(frozen=True)
+class GeneratedController:
+    """The generated files and, after :func:`build`, the libraries."""
+
+    folder: Path
+    sources: tuple[Path, ...]
+    header: Path
+    libraries: Libraries | None = None
+
+
+def emit_data(out: Path, robot) -> tuple[Path, Path, EmittedFunction]:
+    """Stage 1: the problem-data Function as C."""
+    from toolkit.qcqp import data_function
+
+    c, h, emitted = emit_casadi({"slosh_ctrl_cg_data": data_function(robot)}, out, CG_BASENAME, "slosh_ctrl_cg_")
+    return c, h, emitted[0]
+
+
+def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverOptions) -> tuple[Path, Path]:
+    """Stage 2: the solver and API from the templates."""
+    from toolkit import __version__
+    from toolkit.qcqp import N_CFG
+
+    ctx = {"version": __version__, "header": f"{BASENAME}.h", "cg_header": cg_header, "data_fn": data.name,
+           "n_cfg": N_CFG, "n_con": 21, "max_iter": opts.max_iter, "tol": opts.tol, "feas_tol": opts.feas_tol,
+           "m_limit": opts.m_limit, "calm_eps": opts.calm_eps, "sz_arg": max(data.sz_arg, 1),
+           "sz_res": max(data.sz_res, 1), "sz_iw": max(data.sz_iw, 1), "sz_w": max(data.sz_w, 1)}
+    h = out / f"{BASENAME}.h"
+    c = out / f"{BASENAME}.c"
+    h.write_text(render("slosh_ctrl.h.j2", **ctx))
+    c.write_text(render("slosh_ctrl.c.j2", **ctx))
+    return c, h
+
+
+def write_project(out: Path, sources: list[Path], cfg_vector, prm, executables: list[dict] | None = None) -> None:
+    """Stage 3: CMakeLists.txt and the configuration header."""
+    (out / "CMakeLists.txt").write_text(render("CMakeLists.txt.j2", project="slosh_ctrl", library="slosh_ctrl",
+                                               sources=[s.name for s in sources], executables=executables or []))
+    vals = [float(v) for v in cfg_vector]
+    (out / "slosh_ctrl_config.h").write_text(render(
+        "slosh_ctrl_config.h.j2", cfg=[v if math.isfinite(v) else ("INFINITY" if v > 0 else "(-INFINITY)") for v in vals],
+        prm=[float(v) for v in prm], n_cfg=len(vals)))
+
+
+def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> GeneratedController:
+    """Stage 4: compile ``libslosh_ctrl.so`` and ``libslosh_ctrl.a``."""
+    libs = compile_libraries(list(gen.sources), gen.folder, "slosh_ctrl", opt="-O2", extra_flags=extra_flags)
+    return GeneratedController(gen.folder, gen.sources, gen.header, libs)
+
+
+def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=None,
+                        opts: SolverOptions = SolverOptions(), compile_: bool = True) -> GeneratedController:
+    """Run the pipeline into ``out_dir``; returns the generated (and built) controller."""
+    from toolkit.qcqp import QCQPConfig
+    from toolkit.robot import IRB140
+    from toolkit.slosh import SloshParams
+
+    robot = robot or IRB140()
+    qcqp_cfg = qcqp_cfg or QCQPConfig()
+    params = params or SloshParams(22.65, 0.012)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    c_cg, h_cg, data = emit_data(out, robot)
+    c_api, h_api = write_solver(out, data, h_cg.name, opts)
+    sources = [c_api, c_cg]
+    write_project(out, sources, qcqp_cfg.vector(), params.vector())
+    gen = GeneratedController(out, tuple(sources), h_api)
+    return build(gen) if compile_ else gen
+
+
+def cached_controller(robot=None) -> Path:
+    """``libslosh_ctrl.so`` generated and built once per toolkit version and source, in the
+    cache folder (``$SLOSH_CACHE_DIR``, else ``$XDG_CACHE_HOME/slosh-toolkit``). The
+    configuration and parameters are run-time inputs, so one library serves every run."""
+    import hashlib
+    import os
+    import shutil
+    import tempfile
+
+    from codegen.spill import cache_root
+    from toolkit import __version__
+
+    probe = Path(tempfile.mkdtemp(prefix="slosh-ctrl-"))
+    gen = generate_controller(probe, robot, compile_=False)
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*gen.sources, gen.header))).hexdigest()[:16]
+    dest = cache_root() / f"ctrl-{__version__}-{digest}"
+    lib = dest / "libslosh_ctrl.so"
+    if not lib.exists():
+        build(gen)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.replace(probe, dest)
+        except OSError:
+            pass
+    shutil.rmtree(probe, ignore_errors=True)
+    return lib
