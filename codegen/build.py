@@ -15,7 +15,7 @@ from pathlib import Path
 
 from toolkit.errors import SloshError
 
-__all__ = ["BuildError", "Libraries", "STRICT_FLAGS", "compile_libraries", "compiler"]
+__all__ = ["BuildError", "Libraries", "STRICT_FLAGS", "compile_libraries", "compile_executable", "compiler"]
 
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
@@ -68,3 +68,15 @@ def compile_libraries(sources: list[Path], out_dir: str | Path, name: str, opt: 
     for o in objs:
         o.unlink()
     return Libraries(shared=shared, static=static, sources=tuple(Path(s) for s in sources))
+
+
+def compile_executable(sources: list[Path], out_dir: str | Path, name: str, opt: str = "-O2",
+                       extra_flags: tuple[str, ...] = (), libs: tuple[str, ...] = ("-lm",),
+                       defines: tuple[str, ...] = ()) -> Path:
+    """Build the executable ``name`` from ``sources`` (strict C99 flags) in ``out_dir``."""
+    out = Path(out_dir)
+    cc = compiler()
+    exe = out / name
+    _run([*cc, *STRICT_FLAGS, opt, *extra_flags, *defines, "-I", str(out), *[str(s) for s in sources], "-o", str(exe),
+          *libs], out)
+    return exe

@@ -26,7 +26,7 @@ from codegen.emit import EmittedFunction, emit_casadi
 from codegen.render import render
 
 __all__ = ["GeneratedController", "SolverOptions", "emit_data", "write_solver", "write_project", "build",
-           "generate_controller", "cached_controller"]
+           "generate_controller", "cached_controller", "build_bench", "copy_runtime"]
 
 CG_BASENAME = "slosh_ctrl_data"
 BASENAME = "slosh_ctrl"
@@ -108,6 +108,30 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
     return GeneratedController(gen.folder, gen.sources, gen.header, libs)
 
 
+RUNTIME = Path(__file__).with_name("runtime")
+
+
+def copy_runtime(out: Path, names: tuple[str, ...]) -> list[Path]:
+    """Copy runtime sources (``codegen/runtime``) beside the generated code."""
+    files = []
+    for n in names:
+        dst = out / n
+        dst.write_text((RUNTIME / n).read_text())
+        files.append(dst)
+    return files
+
+
+def build_bench(gen: GeneratedController, sanitize: bool = False) -> Path:
+    """The C-loop benchmark ``slosh_ctrl_bench`` (optionally with ASan and UBSan)."""
+    from codegen.build import compile_executable
+
+    (src,) = copy_runtime(gen.folder, ("slosh_ctrl_bench.c",))
+    flags = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-g") if sanitize else ()
+    name = "slosh_ctrl_bench_san" if sanitize else "slosh_ctrl_bench"
+    return compile_executable([src, *gen.sources], gen.folder, name, opt="-O1" if sanitize else "-O2",
+                              extra_flags=flags)
+
+
 def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=None,
                         opts: SolverOptions = SolverOptions(), compile_: bool = True) -> GeneratedController:
     """Run the pipeline into ``out_dir``; returns the generated (and built) controller."""
@@ -123,7 +147,9 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     c_cg, h_cg, data = emit_data(out, robot)
     c_api, h_api = write_solver(out, data, h_cg.name, opts)
     sources = [c_api, c_cg]
-    write_project(out, sources, qcqp_cfg.vector(), params.vector())
+    copy_runtime(out, ("slosh_ctrl_bench.c",))
+    write_project(out, sources, qcqp_cfg.vector(), params.vector(),
+                  executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]}])
     gen = GeneratedController(out, tuple(sources), h_api)
     return build(gen) if compile_ else gen
 

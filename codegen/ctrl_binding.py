@@ -8,7 +8,6 @@ once, so a call costs about a microsecond of Python on top of the C time.
 from __future__ import annotations
 
 import ctypes
-import math
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +33,7 @@ class InfoStruct(ctypes.Structure):
 
 def qp_vector(d) -> np.ndarray:
     """A :class:`toolkit.qcqp.QCQPData` as the flat layout of ``slosh_ctrl_qp`` (63 doubles)."""
-    return np.concatenate([d.h, d.g, d.lb, d.ub, d.M.T.ravel(), d.u0, d.ulo, d.uhi, d.ell])
+    return d.flat()
 
 
 class CController:
@@ -165,14 +164,7 @@ class CController:
     def to_qcqp_data(v: np.ndarray, x=None, vel=None, coeffs=None):
         from toolkit.qcqp import QCQPData
 
-        parts, k = {}, 0
-        for name, n in QP_FIELDS:
-            parts[name] = np.array(v[k:k + n])
-            k += n
-        parts["M"] = parts["M"].reshape(4, 6).T
-        nan6 = np.full(6, math.nan)
-        return QCQPData(x=nan6 if x is None else x, v=nan6 if vel is None else vel,
-                        coeffs=nan6 if coeffs is None else coeffs, **parts)
+        return QCQPData.from_flat(v, x, vel, coeffs)
 
 
 def _factory(robot, qcqp_cfg, params):

@@ -241,6 +241,28 @@ class QCQPData:
         d["M"] = d["M"].reshape(4, 6).T
         return cls(**d)
 
+    def flat(self) -> np.ndarray:
+        """The 63 numbers of the solver's input, in the layout of the generated C struct
+        ``slosh_ctrl_qp``: h, g, lb, ub (4 each), M (24, column-major), u0, ulo, uhi (6 each), ell (5)."""
+        return np.concatenate([self.h, self.g, self.lb, self.ub, self.M.T.ravel(), self.u0, self.ulo, self.uhi,
+                               self.ell])
+
+    @classmethod
+    def from_flat(cls, v: np.ndarray, x=None, vel=None, coeffs=None) -> "QCQPData":
+        """Inverse of :meth:`flat` (pose, velocity and coefficients NaN unless given)."""
+        v = np.asarray(v, dtype=float)
+        if v.shape != (63,):
+            raise ParameterError(f"a flat QCQP has 63 numbers, got shape {v.shape}")
+        parts, k = {}, 0
+        for name, n in (("h", 4), ("g", 4), ("lb", 4), ("ub", 4), ("M", 24), ("u0", 6), ("ulo", 6), ("uhi", 6),
+                        ("ell", 5)):
+            parts[name] = v[k:k + n].copy()
+            k += n
+        parts["M"] = parts["M"].reshape(4, 6).T
+        nan6 = np.full(6, np.nan)
+        return cls(x=nan6 if x is None else np.asarray(x, float), v=nan6 if vel is None else np.asarray(vel, float),
+                   coeffs=nan6 if coeffs is None else np.asarray(coeffs, float), **parts)
+
     @property
     def spill_active(self) -> bool:
         """True when the spill constraint is finite (alpha_lim < inf)."""

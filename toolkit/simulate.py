@@ -176,7 +176,7 @@ def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = S
 
 
 def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
-             progress: bool = False) -> SimResult:
+             progress: bool = False, record_qp: bool = False) -> SimResult:
     """Run the closed loop of one scenario.
 
     Parameters
@@ -187,6 +187,9 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     robot : IRB140, optional
     progress : bool
         Show a progress bar (stderr).
+    record_qp : bool
+        Keep each solved step's QCQP (:meth:`toolkit.qcqp.QCQPData.flat`) and joint velocity
+        in ``attrs["qp"]`` (N, 63) and ``attrs["qp_qd"]`` (N, 6), for benchmarks.
     """
     from tqdm import tqdm
 
@@ -203,6 +206,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     q, qd = sc.q0_array(), np.zeros(6)
     p = rest_state()
     rows = {k: [] for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "status", "xref", "a_demand", "a", "spill")}
+    qps, qp_qd = [], []
     settled_since = None
     bar = tqdm(total=cfg.t_max, unit="s sim", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}]")
@@ -223,6 +227,9 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         rows["status"].append(out.status)
         rows["xref"].append(out.xref)
         d, sol = out.data, out.solution
+        if record_qp and out.solved and d is not None:
+            qps.append(d.flat())
+            qp_qd.append(qd)
         ok = d is not None and sol is not None and np.all(np.isfinite(sol.a))
         rows["a_demand"].append(d.unconstrained() if d is not None else np.full(4, np.nan))
         rows["a"].append(sol.a if ok else np.full(4, np.nan))
@@ -249,4 +256,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
                     xref=np.asarray(rows["xref"]), config=cfg, params=params, x_target=x_target,
                     a_demand=np.asarray(rows["a_demand"]), a=np.asarray(rows["a"]), spill=np.asarray(rows["spill"]),
                     attrs={"wall_time_s": time.perf_counter() - t_wall})
+    if record_qp:
+        res.attrs["qp"] = np.asarray(qps).reshape(-1, 63)
+        res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(-1, 6)
     return res

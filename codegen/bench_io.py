@@ -1,0 +1,43 @@
+"""Instance files of the C-loop benchmark ``slosh_ctrl_bench`` (see its source for the format)."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_instances", "read_results", "run_bench"]
+
+REC, OUT = 75, 14
+
+
+def write_instances(path: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: np.ndarray) -> None:
+    """Write N instances: ``qp`` (N, 63), ``qd`` (N, 6), ``qdd_max`` (6,) or (N, 6)."""
+    qp = np.asarray(qp, dtype="<f8").reshape(-1, 63)
+    n = qp.shape[0]
+    qd = np.broadcast_to(np.asarray(qd, dtype="<f8"), (n, 6))
+    qm = np.broadcast_to(np.asarray(qdd_max, dtype="<f8"), (n, 6))
+    with open(path, "wb") as f:
+        f.write(b"SLQP" + struct.pack("<III", 1, n, REC))
+        f.write(np.ascontiguousarray(np.hstack([qp, qd, qm]), dtype="<f8").tobytes())
+
+
+def read_results(path: str | Path, n: int) -> dict:
+    """Results of ``slosh_ctrl_bench``: a (N, 4), u (N, 6), status, path, iterations, ns (N,)."""
+    r = np.fromfile(path, dtype="<f8").reshape(n, OUT)
+    return {"a": r[:, 0:4], "u": r[:, 4:10], "status": r[:, 10].astype(int), "path": r[:, 11].astype(int),
+            "iterations": r[:, 12].astype(int), "ns": r[:, 13]}
+
+
+def run_bench(exe: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: np.ndarray, workdir: str | Path,
+              repeat: int = 20, timeout: float = 600.0) -> tuple[dict, subprocess.CompletedProcess]:
+    """Write the instances, run the benchmark executable, read its results."""
+    w = Path(workdir)
+    inp, out = w / "instances.bin", w / "results.bin"
+    write_instances(inp, qp, qd, qdd_max)
+    p = subprocess.run([str(exe), str(inp), str(out), str(repeat)], capture_output=True, text=True, timeout=timeout)
+    if p.returncode != 0:
+        raise RuntimeError(f"{exe} failed ({p.returncode}): {p.stderr.strip()[:2000]}")
+    return read_results(out, np.asarray(qp).reshape(-1, 63).shape[0]), p

@@ -1,0 +1,91 @@
+/* slosh_ctrl_bench: time slosh_ctrl_solve on recorded QCQP instances, in a C loop.
+ *
+ * usage: slosh_ctrl_bench IN.bin OUT.bin REPEAT
+ *   IN.bin : "SLQP" (4 bytes), uint32 version = 1, uint32 count, uint32 record doubles = 75,
+ *            then count records of 75 little-endian doubles:
+ *            the slosh_ctrl_qp (63: h, g, lb, ub, M, u0, ulo, uhi, ell), qd (6), qdd_max (6)
+ *   OUT.bin: count records of 14 doubles: a (4), u (6), status, path, iterations,
+ *            nanoseconds per solve (the mean over REPEAT solves of this instance)
+ * Ts is taken as 0.004 s for the braking command. Exits 0 on success, 2 on bad input.
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "slosh_ctrl.h"
+
+#define REC 75
+#define OUT 14
+
+static double now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+int main(int argc, char **argv)
+{
+    FILE *in, *out;
+    char magic[4];
+    uint32_t hdr[3];
+    uint32_t i;
+    long repeat;
+    double *buf, *res;
+    volatile double sink = 0.0;
+    if (argc != 4) {
+        fprintf(stderr, "usage: %s IN.bin OUT.bin REPEAT\n", argv[0]);
+        return 2;
+    }
+    repeat = strtol(argv[3], NULL, 10);
+    if (repeat < 1)
+        repeat = 1;
+    in = fopen(argv[1], "rb");
+    if (!in || fread(magic, 1, 4, in) != 4 || memcmp(magic, "SLQP", 4) != 0 || fread(hdr, 4, 3, in) != 3 ||
+        hdr[0] != 1 || hdr[2] != REC) {
+        fprintf(stderr, "%s: not a slosh QCQP instance file\n", argv[1]);
+        return 2;
+    }
+    buf = (double *)malloc(sizeof(double) * REC * (size_t)hdr[1]); /* the benchmark, not the solver, allocates */
+    res = (double *)malloc(sizeof(double) * OUT * (size_t)hdr[1]);
+    if (!buf || !res || fread(buf, sizeof(double) * REC, hdr[1], in) != hdr[1]) {
+        fprintf(stderr, "%s: truncated\n", argv[1]);
+        return 2;
+    }
+    fclose(in);
+    for (i = 0; i < hdr[1]; i++) {
+        slosh_ctrl_qp qp;
+        slosh_ctrl_info info;
+        double a[4], u[6], t0, t1;
+        const double *r = buf + (size_t)i * REC;
+        double *o = res + (size_t)i * OUT;
+        long k;
+        memcpy(&qp, r, sizeof qp);
+        /* warm-up, then the timed repetitions */
+        slosh_ctrl_solve(&qp, r + 63, r + 69, 0.004, a, u, &info);
+        t0 = now_ns();
+        for (k = 0; k < repeat; k++) {
+            slosh_ctrl_solve(&qp, r + 63, r + 69, 0.004, a, u, &info);
+            sink += u[0];
+        }
+        t1 = now_ns();
+        memcpy(o, a, sizeof a);
+        memcpy(o + 4, u, sizeof u);
+        o[10] = info.status;
+        o[11] = info.path;
+        o[12] = info.iterations;
+        o[13] = (t1 - t0) / (double)repeat;
+    }
+    out = fopen(argv[2], "wb");
+    if (!out || fwrite(res, sizeof(double) * OUT, hdr[1], out) != hdr[1]) {
+        fprintf(stderr, "%s: cannot write\n", argv[2]);
+        return 2;
+    }
+    fclose(out);
+    free(buf);
+    free(res);
+    return sink == 12345.678 ? 3 : 0;
+}

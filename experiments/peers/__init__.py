@@ -1,0 +1,1 @@
+"""Peer solvers for the QCQP benchmark."""

@@ -1,0 +1,202 @@
+"""The generated C controller: strict C99, no allocation, no globals, deterministic, exact
+against the Python reference, and never NaN or Inf in a command, also under ASan/UBSan."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import subprocess
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from codegen.bench_io import run_bench
+from codegen.controller import build_bench, generate_controller
+from codegen.ctrl_binding import CController
+from codegen.render import check_no_placeholders
+from toolkit.qcqp import QCQPConfig, QCQPData, data_function
+from toolkit.scenarios import SCENARIOS
+from toolkit.slosh import SloshParams
+from toolkit.solvers import IpoptSolver, Status
+
+PRM = SloshParams(22.65, 0.012)
+CFG = QCQPConfig(alpha_lim=math.radians(10))
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory, robot):
+    return generate_controller(tmp_path_factory.mktemp("ctrl"), robot, CFG, PRM)
+
+
+@pytest.fixture(scope="module")
+def ctrl(gen):
+    return CController(gen.libraries.shared, CFG.vector(), PRM.vector())
+
+
+def _instances(robot, rng, n, tight=False):
+    """Seeded random QCQPs near the thesis motion; with ``tight`` the joint rows are squeezed
+    around a feasible point so that they bind (the interior-point path)."""
+    f = data_function(robot)
+    q0, qT = SCENARIOS["thesis-sim"].q0_array(), SCENARIOS["thesis-sim"].qT_array()
+    out = []
+    while len(out) < n:
+        q = q0 + rng.uniform() * (qT - q0)
+        q[3] = q[5] = 0.0
+        q[4] = -(q[1] + q[2])  # upright, like every state of the controller
+        qd = rng.normal(0, 0.3, 6)
+        qd[3] = qd[5] = 0.0
+        qd[4] = -(qd[1] + qd[2])
+        dp = rng.normal(0, [0.05, 1.0, 0.05, 1.0])
+        x, v = robot.fk_np(q), robot.jac_np(q) @ qd
+        xref = x[:4] + 0.004 * v[:4] + rng.normal(0, 2e-5, 4)
+        xdref = v[:4] + rng.normal(0, 0.006, 4)
+        d = QCQPData.from_outputs(f(q, qd, dp, xref, xdref, PRM.vector(), CFG.vector()))
+        if tight:
+            if not d.ell[4] > 0:
+                continue
+            c = np.clip(np.r_[d.ell[2:4], 0, 0], d.lb, d.ub)
+            af = next((c + t * (rng.uniform(d.lb, d.ub) - c) for t in np.linspace(1, 0, 11)
+                       if d.spill_value(c + t * (rng.uniform(d.lb, d.ub) - c)) <= 0), None)
+            if af is None:
+                continue
+            uf = d.u_of(af)
+            d = replace(d, ulo=uf - d.u0 - rng.uniform(0, 0.5, 6), uhi=uf - d.u0 + rng.uniform(0, 0.5, 6))
+        out.append((q, qd, dp, xref, xdref, d))
+    return out
+
+
+def test_no_allocation_no_globals_no_placeholders(gen):
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("nm not available")
+    undef = subprocess.run([nm, "-u", str(gen.libraries.shared)], capture_output=True, text=True).stdout.split()
+    for bad in ("malloc", "calloc", "realloc", "free"):
+        assert not [s for s in undef if s.split("@")[0] == bad], bad
+    syms = subprocess.run([nm, "--defined-only", str(gen.libraries.static)], capture_output=True, text=True).stdout
+    writable = [ln for ln in syms.splitlines() if len(ln.split()) == 3 and ln.split()[1] in "DdBbCc"]
+    assert not writable, writable
+    for p in gen.folder.iterdir():
+        if p.suffix in (".c", ".h", ".txt"):
+            check_no_placeholders(p.read_text(), p.name)
+
+
+def test_generation_is_deterministic(tmp_path, robot, gen):
+    again = generate_controller(tmp_path, robot, CFG, PRM, compile_=False)
+    for a, b in zip((*gen.sources, gen.header), (*again.sources, again.header)):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_c_data_equals_casadi(ctrl, robot, rng):
+    for q, qd, dp, xref, xdref, d in _instances(robot, rng, 200):
+        c = ctrl.data(q, qd, dp, xref, xdref)
+        ref = d.flat()
+        fin = np.isfinite(ref)
+        assert np.array_equal(np.isfinite(c), fin)
+        np.testing.assert_allclose(c[fin], ref[fin], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("tight", [False, True])
+def test_c_solve_equals_the_exact_reference(ctrl, robot, rng, tight):
+    ref = IpoptSolver()
+    paths = set()
+    checked = 0
+    for *_, d in _instances(robot, rng, 150, tight=tight):
+        sol = ctrl.solve(d)
+        r = ref.solve(d)
+        paths.add(sol.info["path"])
+        if r.status == Status.SOLVED and r.info["polished"]:
+            assert sol.status == Status.SOLVED
+            np.testing.assert_allclose(sol.u, r.u, atol=1e-6)
+            checked += 1
+        assert np.all(np.isfinite(sol.u))
+    assert checked >= 100
+    assert (1 if tight else 0) in paths  # the tight instances exercise the interior point
+
+
+def test_statuses_and_safe_commands(ctrl, robot, rng):
+    *_, d = _instances(robot, rng, 1)[0]
+    bad = replace(d, ell=np.r_[d.ell[:4], -1.0])  # no pulse keeps the liquid within the limit
+    s = ctrl.solve(bad)
+    assert s.status == Status.SPILL_INFEASIBLE and np.all(np.isfinite(s.u))
+    nan = replace(d, g=np.r_[np.nan, d.g[1:]])
+    qd = np.array([0.1, -0.2, np.nan, 0.0, 0.3, 0.0])
+    s = ctrl.solve(nan, qd=np.nan_to_num(qd))
+    assert s.status == Status.BAD_DATA
+    np.testing.assert_allclose(s.u, np.clip(-np.nan_to_num(qd) / CFG.Ts, -np.array(CFG.qdd_max), CFG.qdd_max))
+    empty = replace(d, lb=d.ub + 1.0)
+    assert ctrl.solve(empty).status in (Status.INFEASIBLE, Status.BAD_DATA)
+
+
+def test_hostile_inputs_never_give_nan(ctrl, robot, rng):
+    base = _instances(robot, rng, 20)
+    specials = [np.nan, np.inf, -np.inf, 1e300, -1e300, 1e-300, 0.0]
+    for k in range(600):
+        q, qd, dp, xref, xdref, d = base[k % len(base)]
+        v = d.flat()
+        idx = rng.choice(63, size=rng.integers(1, 5), replace=False)
+        v[idx] = rng.choice(specials, size=idx.size)
+        sol = ctrl.solve(QCQPData.from_flat(v), qd=qd)
+        assert np.all(np.isfinite(sol.u)) and np.all(np.isfinite(sol.a)), (idx, v[idx])
+        assert 0 <= sol.status <= 4
+        # the full step with hostile states, including singular configurations
+        qq = q.copy()
+        j = rng.integers(0, 6)
+        qq[j] = rng.choice([np.nan, np.inf, 1e300, 0.0])
+        if k % 3 == 0:
+            qq = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])  # q5 = 0: the wrist singularity
+        u, a, st = ctrl.step(qq, qd, dp, xref, xdref)
+        assert np.all(np.isfinite(u)) and 0 <= st <= 4
+
+
+def test_same_input_same_bits(ctrl, robot, rng):
+    for q, qd, dp, xref, xdref, _ in _instances(robot, rng, 20, tight=True):
+        u1, a1, s1 = ctrl.step(q, qd, dp, xref, xdref)
+        u2, a2, s2 = ctrl.step(q, qd, dp, xref, xdref)
+        assert s1 == s2 and u1.tobytes() == u2.tobytes() and a1.tobytes() == a2.tobytes()
+
+
+def test_null_arguments(gen):
+    lib = ctypes.CDLL(str(gen.libraries.shared))
+    lib.slosh_ctrl_step.restype = ctypes.c_int
+    assert lib.slosh_ctrl_step(None, None, None, None, None, None, None, None, None) == 5
+    assert lib.slosh_ctrl_solve(None, None, None, ctypes.c_double(0.004), None, None, None) == 5
+
+
+def test_init_rejects_bad_configuration(gen):
+    with pytest.raises(Exception, match="status"):
+        CController(gen.libraries.shared, np.r_[-1.0, CFG.vector()[1:]], PRM.vector())
+    with pytest.raises(Exception, match="status"):
+        CController(gen.libraries.shared, CFG.vector(), [22.65, 1.5, 9.81])
+
+
+def test_c_loop_under_sanitizers(gen, robot, rng, tmp_path):
+    try:
+        exe = build_bench(gen, sanitize=True)
+    except Exception as e:  # a compiler without the sanitizer runtimes
+        pytest.skip(f"sanitizers unavailable: {e}")
+    inst = _instances(robot, rng, 60) + _instances(robot, rng, 60, tight=True)
+    qp = np.array([d.flat() for *_, d in inst])
+    hostile = np.repeat(qp[:20], 10, axis=0)
+    mask = rng.random(hostile.shape) < 0.05
+    hostile[mask] = rng.choice([np.nan, np.inf, -np.inf, 1e300, -1e300], size=mask.sum())
+    allqp = np.vstack([qp, hostile])
+    qd = rng.normal(0, 0.3, (allqp.shape[0], 6))
+    res, proc = run_bench(exe, allqp, qd, np.array(CFG.qdd_max), tmp_path, repeat=1)
+    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr, proc.stderr
+    assert np.all(np.isfinite(res["u"]))
+    assert np.all((res["status"] >= 0) & (res["status"] <= 4))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("deg", [math.inf, 15.0, 10.0, 7.0])
+def test_thesis_runs_c_matches_python_reference(deg):
+    import codegen.ctrl_binding  # noqa: F401
+    from toolkit.simulate import SimConfig, simulate
+
+    lim = math.radians(deg) if math.isfinite(deg) else math.inf
+    rc = simulate(SimConfig(alpha_lim=lim, solver="c", t_max=8.0))
+    rp = simulate(SimConfig(alpha_lim=lim, solver="casadi", t_max=8.0))
+    assert rc.t.size == rp.t.size
+    assert np.max(np.abs(rc.q - rp.q)) <= 1e-6

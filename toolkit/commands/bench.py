@@ -1,0 +1,56 @@
+"""``slosh bench``: the generated C QCQP solver against its peers on recorded instances."""
+
+from __future__ import annotations
+
+import argparse
+
+from toolkit.commands.common import CommandResult, add_json_flag
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="benchmark the generated C solver against ipopt, Clarabel, PIQP and QOCOGEN on recorded instances",
+        description="Record QCQP instances from closed-loop runs of the thesis scenarios (alpha_lim 15, 10, 7 deg), "
+                    "compute an exact reference for each (ipopt, then the active set solved exactly), and time on "
+                    "the same instances: the generated C solver in a C loop and through its Python binding, CasADi's "
+                    "ipopt, Clarabel (SOCP), the PIQP polygon fallback and QOCOGEN's generated C in a C loop. Times "
+                    "in microseconds per solve (median, p99, max); failures; max |u - u_ref| [rad/s^2].",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--instances", type=int, default=10000, help="number of instances (at least 100)")
+    p.add_argument("--repeat", type=int, default=20, help="solves per instance in the C loops")
+    p.add_argument("--skip", nargs="*", default=[], metavar="PEER",
+                   choices=("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen"),
+                   help="peers to leave out")
+    p.add_argument("--plot", metavar="PNG", help="write the distribution figure")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> CommandResult:
+    import sys
+
+    from experiments.solver_benchmark import BenchConfig, plot, public
+    from experiments.solver_benchmark import run as run_bench
+    from toolkit.errors import InputError
+
+    if args.instances < 100:
+        raise InputError(f"--instances must be at least 100, got {args.instances}")
+    if args.repeat < 1:
+        raise InputError(f"--repeat must be at least 1, got {args.repeat}")
+    peers = tuple(p for p in BenchConfig.peers if p not in args.skip)
+    res = run_bench(BenchConfig(instances=args.instances, repeat=args.repeat, peers=peers),
+                    progress=sys.stderr.isatty())
+    data = public(res)
+    if args.plot:
+        data["plot"] = str(plot(res, args.plot))
+    lines = [f"{data['instances']} instances ({data['spill_active']} with the spill constraint active)",
+             f"{'solver':16s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'failures':>9s} {'max|du|':>9s}"]
+    for k, v in data["solvers"].items():
+        if "median_us" in v:
+            lines.append(f"{k:16s} {v['median_us']:10.3f} {v['p99_us']:10.3f} {v['max_us']:10.3f} {v['failures']:9d} "
+                         f"{v['max_abs_diff']:9.1e}")
+        else:
+            lines.append(f"{k:16s} unavailable: {v.get('error', '')}")
+    return CommandResult(data, "\n".join(lines))

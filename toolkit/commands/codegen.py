@@ -1,0 +1,61 @@
+"""``slosh codegen``: the real-time controller step as C99, built."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, positive_float
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "codegen",
+        help="generate the real-time controller step as C99 and build it",
+        description="Emit the controller's real-time part as C99 into DIR: the per-step problem data "
+                    "(kinematics, Jacobian and its inverse, spill coefficients, QP matrices) from the same CasADi "
+                    "Functions the Python controller evaluates, and the exact QCQP solver (slosh_ctrl.h: "
+                    "slosh_ctrl_* API, caller-owned memory, dimension macros, status codes). Writes a "
+                    "CMakeLists.txt and slosh_ctrl_config.h (the configuration below as defaults), and builds "
+                    "libslosh_ctrl.so, libslosh_ctrl.a and the C-loop benchmark slosh_ctrl_bench.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--params", metavar="FILE", help="liquid params file (default: the thesis mug, identified)")
+    p.add_argument("--alpha-lim", type=angle_deg, default=math.radians(15.0), metavar="DEG",
+                   help="sloshing limit [deg] (or inf) of the default configuration")
+    p.add_argument("--Ts", type=positive_float, default=0.004, metavar="S", help="QCQP period [s]")
+    p.add_argument("--no-build", action="store_true", help="only write the sources")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> CommandResult:
+    from pathlib import Path
+
+    from codegen.controller import build_bench, generate_controller
+    from toolkit.qcqp import QCQPConfig
+    from toolkit.scenarios import get_container
+
+    params = get_container("mug").params()
+    if args.params:
+        from toolkit.logs import load_params
+
+        params, _ = load_params(args.params)
+    cfg = QCQPConfig(Ts=args.Ts, alpha_lim=args.alpha_lim)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        from toolkit.errors import InputError
+
+        raise InputError(f"--out {str(out)!r} exists and is not a folder")
+    gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build)
+    files = sorted(str(p.name) for p in out.iterdir() if p.is_file())
+    data = {"out": str(out), "files": files, "sources": [s.name for s in gen.sources], "header": gen.header.name}
+    if gen.libraries is not None:
+        bench = build_bench(gen)
+        data.update({"shared": str(gen.libraries.shared), "static": str(gen.libraries.static), "bench": str(bench)})
+        data["files"] = sorted(str(p.name) for p in out.iterdir() if p.is_file())
+    text = (f"generated {', '.join(data['sources'])} and {data['header']} in {out}"
+            + (f"; built {Path(data['shared']).name}, {Path(data['static']).name} and {Path(data['bench']).name}"
+               if gen.libraries is not None else ""))
+    return CommandResult(data, text)
