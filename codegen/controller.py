@@ -51,7 +51,7 @@ class SolverOptions:
         Weight of tracking in the calmest command.
     """
 
-    max_iter: int = 40
+    max_iter: int = 30
     tol: float = 1e-10
     feas_tol: float = 1e-12
     m_limit: float = 1e6

@@ -9,7 +9,9 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
 3. ``slosh predict`` on the Table 5.3 straight-line motion with the identified parameters;
 4. the spill constraint: the analytic bound against the numeric truth, and the C backend;
 5. the closed loop: the thesis's simulations (Figs. 5.12-5.20) with the exact QCQP and PIQP;
-6. validation on the real Bologna recordings with their identified parameters, when their
+6. the generated C controller (``slosh codegen``) and the solver benchmark (``slosh bench``);
+7. the sloshing angle from depth images (``slosh measure``) on the synthetic renderer;
+8. validation on the real Bologna recordings with their identified parameters, when their
    folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
@@ -24,18 +26,19 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 6
+STEPS = 8
 
 
 @dataclass(frozen=True)
 class DemoConfig:
     """Attributes: ``out`` the output folder; ``real_data`` the folder of the real recordings
     (``None``: skip what needs them); ``accuracy_runs`` recordings per pair in the
-    identification benchmark (0 skips it)."""
+    identification benchmark (0 skips it); ``bench_instances`` QCQPs in the solver benchmark."""
 
     out: str = "out"
     real_data: str | None = None
     accuracy_runs: int = 10
+    bench_instances: int = 10000
 
 
 def _log(step: int, msg: str) -> None:
@@ -120,8 +123,27 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(thesis_simulations.section(tres))
     summary["thesis_simulations"] = thesis_simulations.public(tres)
 
+    _log(6, "generated C controller and solver benchmark")
+    from experiments import solver_benchmark
+
+    bcfg = solver_benchmark.BenchConfig(instances=cfg.bench_instances)
+    save_config(out, "solver_benchmark", bcfg)
+    bres = solver_benchmark.run(bcfg, workdir=out / "codegen")
+    bfig = solver_benchmark.plot(bres, out / "solver_benchmark.png")
+    report.add(solver_benchmark.section(bres, bfig.name))
+    summary["bench"] = solver_benchmark.public(bres)
+
+    _log(7, "sloshing angle from depth images: accuracy and speed")
+    from experiments import measurement_accuracy
+
+    mcfg = measurement_accuracy.MeasurementConfig()
+    save_config(out, "measurement_accuracy", mcfg)
+    mres = measurement_accuracy.run(mcfg)
+    report.add(measurement_accuracy.section(mres))
+    summary["measurement"] = mres
+
     if real:
-        _log(6, f"validation on the real recordings in {real}")
+        _log(8, f"validation on the real recordings in {real}")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -131,7 +153,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log(6, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(8, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

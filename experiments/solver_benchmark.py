@@ -201,10 +201,17 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
         try:
             from experiments.peers.qocogen_peer import run_qocogen
 
-            q = run_qocogen(qp, work / "qocogen", repeat=cfg.repeat)
-            uu = np.array([d.u_of(a) for d, a in zip(datas, q["a"])])
-            solvers["qocogen"] = _summary("qocogen", q["ns"] / 1e3, uu, np.asarray(q["solved"], bool), ref_u, ref_ok)
-        except (ImportError, RuntimeError, OSError) as e:
+            # QOCO's SOCP needs a non-empty cone: instances whose spill constraint is already
+            # infeasible (r2 <= 0) count as unsolved for it (the reference does not solve them either)
+            valid = np.array([bool(np.all(np.isfinite(v[:62]))) and v[62] > 0 for v in qp])
+            q = run_qocogen(qp[valid], work / "qocogen", repeat=cfg.repeat)
+            uu, ok, ns = np.full((n, 6), np.nan), np.zeros(n, bool), np.full(n, np.nan)
+            idx = np.flatnonzero(valid)
+            uu[idx] = np.array([datas[i].u_of(a) for i, a in zip(idx, q["a"])])
+            ok[idx] = np.asarray(q["solved"], bool)
+            ns[idx] = q["ns"]
+            solvers["qocogen"] = _summary("qocogen", ns / 1e3, uu, ok, ref_u, ref_ok)
+        except (ImportError, RuntimeError, OSError, ValueError) as e:
             solvers["qocogen"] = {"error": f"{e.__class__.__name__}: {str(e)[:300]}"}
     c_med = solvers["generated_c"]["median_us"]
     for k, v in solvers.items():

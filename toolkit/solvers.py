@@ -172,8 +172,16 @@ class IpoptSolver:
         sc = float(np.max(d.h))  # the cost scales as Ts^2: normalise it, or the tolerances mean nothing
         p = np.concatenate([d.h / sc, d.g / sc, d.M.T.ravel(), d.ell[:4]])
         r2 = d.ell[4] if d.spill_active else 1e30
+        lbg, ubg = np.r_[d.ulo, -np.inf], np.r_[d.uhi, r2]
         t0 = time.perf_counter()
-        res = self._nlp(x0=a0, p=p, lbx=d.lb, ubx=d.ub, lbg=np.r_[d.ulo, -np.inf], ubg=np.r_[d.uhi, r2])
+        if np.any(d.lb > d.ub) or np.any(lbg > ubg):  # ipopt refuses crossed bounds: infeasible
+            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.FALLBACK,
+                            (time.perf_counter() - t0) * 1e6, {"success": False, "return_status": "crossed bounds"})
+        try:
+            res = self._nlp(x0=a0, p=p, lbx=d.lb, ubx=d.ub, lbg=lbg, ubg=ubg)
+        except RuntimeError as e:
+            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.FALLBACK,
+                            (time.perf_counter() - t0) * 1e6, {"success": False, "return_status": str(e)[:200]})
         stats = self._nlp.stats()
         a = np.asarray(res["x"]).ravel()
         ok = bool(stats["success"]) and np.all(np.isfinite(a))

@@ -1,0 +1,159 @@
+"""Accuracy and speed of the depth-image sloshing-angle measurement on the synthetic renderer.
+
+Seeded frames (Kinect v2, 512 x 424, 1.5 mm depth noise, 1 % dropouts, gripper fingers in every
+other frame) of a cup (inner radius 40 mm, height 100 mm, liquid 70 mm deep on the axis) with
+the liquid tilted by 0-15 deg at random azimuths, seen from steep (80-90 deg) and oblique
+(35-45 deg, where the rim hides about half of the surface) camera elevations. Reported per view
+and true-angle bin: frames answered, median and largest error; and the time per frame (single
+process, fast path with the container pose, and the whole frame without it).
+
+Targets: >= 30 frames per second (aim 100); steep median error <= 0.5 deg; oblique: every
+answered frame within 3 deg, the others flagged NaN.
+
+Usage: ``python -m experiments.measurement_accuracy [--frames 8] [--out DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from toolkit.perception.measure import MeasureConfig, measure_frame
+from toolkit.perception.render import KINECT_V2, Scene, camera_pose, container_pose, render_depth
+
+__all__ = ["MeasurementConfig", "run", "section", "main"]
+
+
+@dataclass(frozen=True)
+class MeasurementConfig:
+    """Attributes: ``angle_bins`` of true angle [deg] (lower, upper); ``views`` (name, elevations
+    [deg]); ``frames`` per (view, elevation, bin); ``seed``; the base ``scene``."""
+
+    angle_bins: tuple[tuple[float, float], ...] = ((0.0, 2.0), (2.0, 6.0), (6.0, 10.0), (10.0, 15.0))
+    views: tuple[tuple[str, tuple[float, ...]], ...] = (("steep", (80.0, 85.0, 90.0)),
+                                                        ("oblique", (35.0, 40.0, 45.0)))
+    frames: int = 6
+    seed: int = 2024
+    scene: Scene = Scene()
+
+
+def run(cfg: MeasurementConfig = MeasurementConfig()) -> dict:
+    rng = np.random.default_rng(cfg.seed)
+    mcfg = MeasureConfig()
+    rows, per_view = [], {}
+    ms_fast, ms_full = [], []
+    for view, elevations in cfg.views:
+        errs_all, n_all, n_ans = [], 0, 0
+        for lo, hi in cfg.angle_bins:
+            errs, n, reasons = [], 0, []
+            for el in elevations:
+                for k in range(cfg.frames):
+                    a = math.radians(rng.uniform(lo, hi))
+                    sc = replace(cfg.scene, alpha=a, azimuth=float(rng.uniform(-math.pi, math.pi)),
+                                 elevation=math.radians(el), fingers=bool(k % 2),
+                                 camera_azimuth=float(rng.uniform(-math.pi, math.pi)))
+                    T = camera_pose(sc.elevation, sc.distance, sc.camera_azimuth, (0.0, 0.0, sc.cup.height / 2))
+                    depth = render_depth(sc, T, rng)
+                    frng = np.random.default_rng([cfg.seed, len(ms_fast)])
+                    t0 = time.perf_counter()
+                    r = measure_frame(depth, KINECT_V2, T, sc.cup.radius, container_pose(sc), sc.cup.height,
+                                      mcfg, frng)
+                    ms_fast.append(1e3 * (time.perf_counter() - t0))
+                    if k == 0:
+                        t0 = time.perf_counter()
+                        measure_frame(depth, KINECT_V2, T, sc.cup.radius, None, None, mcfg, frng)
+                        ms_full.append(1e3 * (time.perf_counter() - t0))
+                    n += 1
+                    reasons.append(r.reason)
+                    if r.ok:
+                        errs.append(math.degrees(abs(r.alpha - a)))
+            e = np.array(errs)
+            rows.append({"view": view, "elevations": list(elevations), "alpha_deg": [lo, hi], "frames": n,
+                         "answered": len(errs), "median_error_deg": float(np.median(e)) if len(e) else math.nan,
+                         "max_error_deg": float(e.max()) if len(e) else math.nan,
+                         "reasons": {x: reasons.count(x) for x in sorted(set(reasons))}})
+            errs_all += errs
+            n_all += n
+            n_ans += len(errs)
+        e = np.array(errs_all)
+        per_view[view] = {"frames": n_all, "answered": n_ans, "answered_fraction": n_ans / n_all,
+                          "median_error_deg": float(np.median(e)) if len(e) else math.nan,
+                          "max_error_deg": float(e.max()) if len(e) else math.nan}
+    speed = {"ms_per_frame": float(np.median(ms_fast)), "ms_per_frame_p95": float(np.percentile(ms_fast, 95)),
+             "ms_per_frame_whole_frame": float(np.median(ms_full)), "fps": 1e3 / float(np.median(ms_fast))}
+    targets = {"fps": 30.0, "fps_aim": 100.0, "steep_median_deg": 0.5, "oblique_max_deg": 3.0}
+    met = {"fps": speed["fps"] >= targets["fps"],
+           "steep_median": per_view["steep"]["median_error_deg"] <= targets["steep_median_deg"],
+           "oblique_max": not (per_view["oblique"]["max_error_deg"] > targets["oblique_max_deg"])}
+    return {"config": asdict(cfg), "rows": rows, "views": per_view, "speed": speed, "targets": targets,
+            "targets_met": met}
+
+
+def _table(res: dict) -> tuple[list[str], list[list]]:
+    header = ["view", "elevation [deg]", "true alpha [deg]", "frames", "answered", "median error [deg]",
+              "max error [deg]", "no answer"]
+    rows = []
+    for r in res["rows"]:
+        rows.append([r["view"], f"{r['elevations'][0]:g}-{r['elevations'][-1]:g}",
+                     f"{r['alpha_deg'][0]:g}-{r['alpha_deg'][1]:g}", r["frames"], r["answered"],
+                     f"{r['median_error_deg']:.3f}", f"{r['max_error_deg']:.3f}",
+                     ", ".join(f"{v} {k}" for k, v in r["reasons"].items() if k != "ok") or "-"])
+    return header, rows
+
+
+def section(res: dict):
+    from experiments.report import Section
+
+    s = Section("Sloshing angle from depth images: accuracy and speed")
+    c = res["config"]
+    sp, v = res["speed"], res["views"]
+    s.text(f"Synthetic Kinect v2 frames (512 x 424, {1e3 * c['scene']['noise']:g} mm depth noise, "
+           f"{100 * c['scene']['dropout']:g} % dropouts, gripper fingers in every other frame), {c['frames']} seeded "
+           "frames per elevation and angle bin, random azimuths of the tilt and of the camera "
+           "(`python -m experiments.measurement_accuracy`). Cylinder (vertical axis) and plane fitted by MSAC; "
+           "frames whose surface is hidden or whose fit is poor are flagged NaN, never answered.")
+    h, rows = _table(res)
+    s.table(h, rows, f"Targets: >= {res['targets']['fps']:g} frames/s, steep median error <= "
+                     f"{res['targets']['steep_median_deg']:g} deg, oblique answers within "
+                     f"{res['targets']['oblique_max_deg']:g} deg. Met: {res['targets_met']}.")
+    s.text(f"Time per frame (one process): {sp['ms_per_frame']:.2f} ms median ({sp['fps']:.0f} frames/s; 95th "
+           f"percentile {sp['ms_per_frame_p95']:.2f} ms) with the container pose (ROI of the projected cylinder), "
+           f"{sp['ms_per_frame_whole_frame']:.2f} ms on the whole frame. Steep views: median error "
+           f"{v['steep']['median_error_deg']:.3f} deg, {100 * v['steep']['answered_fraction']:.0f} % answered. "
+           f"Oblique views: {100 * v['oblique']['answered_fraction']:.0f} % answered, largest error "
+           f"{v['oblique']['max_error_deg']:.3f} deg.")
+    return s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.measurement_accuracy", description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=MeasurementConfig.frames, help="frames per elevation and bin")
+    ap.add_argument("--seed", type=int, default=MeasurementConfig.seed)
+    ap.add_argument("--out", default=None, help="folder for the JSON results and the config")
+    args = ap.parse_args(argv)
+    cfg = MeasurementConfig(frames=args.frames, seed=args.seed)
+    res = run(cfg)
+    h, rows = _table(res)
+    widths = [max(len(str(x)) for x in col) for col in zip(h, *rows)]
+    for r in [h, *rows]:
+        print("  ".join(str(x).ljust(w) for x, w in zip(r, widths)))
+    print(json.dumps({"speed": res["speed"], "views": res["views"], "targets_met": res["targets_met"]}, indent=1))
+    if args.out:
+        from experiments.report import save_config
+        from toolkit.logs import write_json
+
+        out = Path(args.out)
+        save_config(out, "measurement_accuracy", cfg)
+        write_json(out / "measurement_accuracy.json", res)
+    return 0 if all(res["targets_met"].values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""``slosh measure`` through the command line (exit codes, JSON, outputs)."""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+
+from clihelp import assert_bad_input, slosh
+from toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
+
+
+def _log(path, n=3):
+    sc = Scene(elevation=math.radians(85))
+    alphas = np.radians(np.linspace(3, 9, n))
+    depth, T, Tc = render_sequence(sc, alphas, np.full(n, 0.3), np.random.default_rng(4))
+    write_depth_log(path, depth, np.arange(n) / 30.0, T, KINECT_V2, sc.cup.radius, sc.cup.height, Tc)
+    return alphas
+
+
+def test_measure_json_out_and_plot(capsys, tmp_path):
+    alphas = _log(tmp_path / "d.h5")
+    r = slosh(capsys, "measure", tmp_path / "d.h5", "--out", tmp_path / "a.h5", "--plot", tmp_path, "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    for k in ("alpha", "azimuth", "inliers", "ms_per_frame"):
+        assert k in d
+    assert np.max(np.abs(np.array(d["alpha"], dtype=float) - alphas)) < math.radians(0.5)
+    with h5py.File(tmp_path / "a.h5") as f:
+        assert f["alpha"].shape == (3,)
+
+
+def test_measure_bad_input(capsys, tmp_path):
+    assert_bad_input(slosh(capsys, "measure", tmp_path / "none.h5"), "does not exist")
+    p = tmp_path / "bad.h5"
+    with h5py.File(p, "w") as f:
+        f["depth"] = np.zeros((2, 4, 4), dtype=np.float32)
+        f["t"] = np.arange(2.0)
+    assert_bad_input(slosh(capsys, "measure", p), "")
+    q = tmp_path / "text.h5"
+    q.write_text("not hdf5")
+    assert_bad_input(slosh(capsys, "measure", q), "")

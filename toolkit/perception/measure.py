@@ -1,0 +1,365 @@
+"""The sloshing angle of one depth frame and of a whole depth log (thesis Ch. 3).
+
+Per frame: back-project the ROI to a world cloud; take the points in a band below the highest
+points (the rim and the top of the walls); fit a vertical cylinder to them by MSAC (the
+container's axis); fit a plane by MSAC to the points within 80 % of the radius from the axis
+(the liquid surface); the sloshing angle is the angle of the plane's upward normal to the world
+vertical. Every frame carries a quality record, and a frame that is not reliable gets
+``alpha = NaN`` and a short ``reason``; an angle is never reported silently when it may be wrong.
+
+Reasons: ``"ok"``, ``"no container"`` (no cylinder of the right radius), ``"few points"`` (too
+few surface points), ``"no plane"`` (no plane fit), ``"occluded"`` (the visible fraction of the
+surface is below ``min_visible``, e.g. the rim hides it), ``"residual"`` (the plane's RMS residual
+or inlier ratio is out of bounds), ``"implausible"`` (the plane lies above the rim or is tilted
+beyond ``max_alpha``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from toolkit.errors import DataError
+from toolkit.perception.cloud import Cloud, Intrinsics, back_project, cylinder_box, expected_disc_pixels
+from toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
+
+__all__ = ["MeasureConfig", "FrameResult", "LogResult", "measure_frame", "measure_log", "read_depth_log",
+           "DepthLog"]
+
+
+@dataclass(frozen=True)
+class MeasureConfig:
+    """Settings of the measurement (lengths in metres).
+
+    Attributes
+    ----------
+    roi_margin : float
+        Margin around the projected cylinder of the ROI [m].
+    rim_band : float
+        Depth of the band below the highest points used for the cylinder fit [m].
+    top_rank : int
+        The band's top is the ``top_rank``-th highest point (robust to a few stray points).
+    cylinder_threshold, plane_threshold : float
+        MSAC truncation / inlier distances [m].
+    cylinder_iterations, plane_iterations : int
+        MSAC hypotheses.
+    radius_tolerance : float
+        Accepted relative radius error of the cylinder [-].
+    surface_fraction : float
+        Surface points are those within this fraction of the radius from the axis [-].
+    min_points : int
+        Fewest surface points (and plane inliers) for an answer.
+    min_visible : float
+        Smallest visible fraction of the surface for an answer [-].
+    max_residual : float
+        Largest RMS plane residual for an answer [m].
+    min_inlier_ratio : float
+        Smallest fraction of surface points that are plane inliers [-].
+    max_alpha : float
+        Angles above this are implausible [rad].
+    seed : int
+        Seed of the MSAC samples (frame ``i`` uses ``default_rng([seed, i])``).
+    """
+
+    roi_margin: float = 0.015
+    rim_band: float = 0.012
+    top_rank: int = 15
+    cylinder_threshold: float = 0.004
+    plane_threshold: float = 0.005
+    cylinder_iterations: int = 200
+    plane_iterations: int = 150
+    radius_tolerance: float = 0.15
+    surface_fraction: float = 0.8
+    min_points: int = 80
+    min_visible: float = 0.3
+    max_residual: float = 0.003
+    min_inlier_ratio: float = 0.7
+    max_alpha: float = math.radians(45.0)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """The measurement of one frame.
+
+    Attributes
+    ----------
+    alpha : float
+        Sloshing angle [rad]; NaN when the frame is not reliable.
+    azimuth : float
+        Azimuth of the surface normal [rad]; NaN when not reliable.
+    inliers : int
+        Plane inliers.
+    residual : float
+        RMS distance of the plane inliers [m] (NaN without a plane).
+    visible_fraction : float
+        Surface points found / pixels the surface patch would cover if nothing hid it [-].
+    reason : str
+        ``"ok"`` or why the frame has no answer.
+    surface_points : int
+        Points within ``surface_fraction`` of the radius from the axis.
+    center : tuple of float
+        The axis' world x, y [m] (NaN when not found).
+    radius : float
+        Fitted cylinder radius [m] (NaN when not found).
+    normal : tuple of float
+        Upward unit normal of the fitted plane (NaN without a plane).
+    plane_height : float
+        Height of the plane on the axis [m].
+    rim_height : float
+        Top of the rim band [m].
+    """
+
+    alpha: float
+    azimuth: float
+    inliers: int
+    residual: float
+    visible_fraction: float
+    reason: str
+    surface_points: int = 0
+    center: tuple[float, float] = (math.nan, math.nan)
+    radius: float = math.nan
+    normal: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    plane_height: float = math.nan
+    rim_height: float = math.nan
+
+    @property
+    def ok(self) -> bool:
+        return self.reason == "ok"
+
+
+def _fail(reason: str, **kw) -> FrameResult:
+    base = dict(alpha=math.nan, azimuth=math.nan, inliers=0, residual=math.nan, visible_fraction=math.nan)
+    base.update(kw)
+    return FrameResult(reason=reason, **base)
+
+
+def measure_frame(depth: np.ndarray, intr: Intrinsics, T_world_camera: np.ndarray, container_radius: float,
+                  T_world_container: np.ndarray | None = None, container_height: float | None = None,
+                  config: MeasureConfig = MeasureConfig(), rng: np.random.Generator | None = None,
+                  box: tuple[int, int, int, int] | None = None, keep_cloud: bool = False):
+    """Measure the sloshing angle in one depth frame.
+
+    Parameters
+    ----------
+    depth : (H, W) uint16
+        Depth [mm], 0 = no return.
+    intr : Intrinsics
+    T_world_camera : (4, 4) array_like
+    container_radius : float
+        Inner radius of the container [m].
+    T_world_container : (4, 4) array_like, optional
+        Container pose; with it only the ROI of its projected cylinder is processed (fast path).
+    container_height : float, optional
+        Container height [m] (for the ROI).
+    config : MeasureConfig
+    rng : numpy.random.Generator, optional
+        MSAC samples; ``default_rng(config.seed)`` by default.
+    box : (u0, u1, v0, v1), optional
+        ROI when no container pose is given (default: the whole frame).
+    keep_cloud : bool
+        Also return the ROI cloud and the masks of the rim band and surface points.
+
+    Returns
+    -------
+    FrameResult, or (FrameResult, dict) with ``keep_cloud``
+    """
+    rng = rng if rng is not None else np.random.default_rng(config.seed)
+    R = float(container_radius)
+    if T_world_container is not None:
+        box = cylinder_box(T_world_camera, T_world_container, intr, depth.shape, R, container_height,
+                           config.roi_margin)
+    cloud = back_project(depth, intr, T_world_camera, box)
+    res, extra = _measure_cloud(cloud, intr, T_world_camera, R, config, rng)
+    if keep_cloud:
+        extra["cloud"] = cloud
+        return res, extra
+    return res
+
+
+def _measure_cloud(cloud: Cloud, intr: Intrinsics, T_world_camera, R: float, cfg: MeasureConfig,
+                   rng: np.random.Generator) -> tuple[FrameResult, dict]:
+    p = cloud.points
+    extra: dict = {}
+    if len(p) < max(cfg.min_points, cfg.top_rank + 3):
+        return _fail("few points"), extra
+    z = p[:, 2]
+    z_top = float(np.partition(z, len(z) - cfg.top_rank)[len(z) - cfg.top_rank])
+    band = (z > z_top - cfg.rim_band) & (z < z_top + cfg.rim_band / 2)
+    extra["band"] = band
+    cyl = fit_vertical_cylinder(p[band], rng, R, cfg.cylinder_threshold, cfg.cylinder_iterations,
+                                cfg.radius_tolerance)
+    if cyl is None:
+        return _fail("no container", rim_height=z_top), extra
+    c = cyl.center
+    geo = dict(center=(float(c[0]), float(c[1])), radius=cyl.radius, rim_height=z_top)
+    rr = np.hypot(p[:, 0] - c[0], p[:, 1] - c[1])
+    surf = (rr < cfg.surface_fraction * R) & (z < z_top - cfg.cylinder_threshold)
+    extra["surface"] = surf
+    n_surf = int(surf.sum())
+    if n_surf < cfg.min_points:
+        vis = _visible(n_surf, c, cfg.surface_fraction * R, np.array([0.0, 0.0, 1.0]),
+                       float(np.median(z[surf])) if n_surf else z_top, T_world_camera, intr)
+        return _fail("few points", surface_points=n_surf, visible_fraction=vis, **geo), extra
+    plane = fit_plane(p[surf], rng, cfg.plane_threshold, cfg.plane_iterations, min_inliers=cfg.min_points)
+    if plane is None:
+        return _fail("no plane", surface_points=n_surf, **geo), extra
+    n = plane.normal
+    # height of the plane on the axis: n . ((c, h) - point) = 0
+    h = float(plane.point[2] - (n[0] * (c[0] - plane.point[0]) + n[1] * (c[1] - plane.point[1])) / n[2])
+    vis = _visible(n_surf, c, cfg.surface_fraction * R, n, h, T_world_camera, intr)
+    alpha, az = slosh_angle(n)
+    ninl = int(plane.inliers.sum())
+    q = dict(inliers=ninl, residual=plane.rms, visible_fraction=vis, surface_points=n_surf,
+             normal=tuple(float(x) for x in n), plane_height=h, **geo)
+    extra["plane_inliers"] = plane.inliers
+    if not (vis >= cfg.min_visible):
+        return _fail("occluded", **q), extra
+    if plane.rms > cfg.max_residual or ninl < cfg.min_inlier_ratio * n_surf:
+        return _fail("residual", **q), extra
+    if alpha > cfg.max_alpha or h > z_top:
+        return _fail("implausible", **q), extra
+    return FrameResult(alpha=alpha, azimuth=az, reason="ok", **q), extra
+
+
+def _visible(n_found: int, c, radius: float, normal, z0: float, T_world_camera, intr: Intrinsics) -> float:
+    expected = expected_disc_pixels(c, radius, normal, z0, T_world_camera, intr)
+    if not (expected > 0):
+        return math.nan
+    return n_found / expected
+
+
+# --------------------------------------------------------------------------- logs
+@dataclass
+class DepthLog:
+    """An open depth log: the h5py file and its validated metadata (frames are read lazily)."""
+
+    file: object
+    path: str
+    n: int
+    t: np.ndarray
+    intr: Intrinsics
+    T_world_camera: np.ndarray
+    T_world_container: np.ndarray | None
+    container_radius: float
+    container_height: float | None
+
+    def frame(self, i: int) -> np.ndarray:
+        return self.file["depth"][i]
+
+
+def read_depth_log(f, path: str = "depth log") -> DepthLog:
+    """Validate an open h5py file as a depth log.
+
+    Raises
+    ------
+    DataError
+        Missing datasets or attributes, wrong dtype or shape, non-finite values.
+    """
+    what = f"depth log {path!r}"
+    for name in ("depth", "t", "T_world_camera"):
+        if name not in f:
+            raise DataError(f"{what} has no dataset {name!r} (it has: {', '.join(sorted(f.keys())) or 'nothing'})")
+    d = f["depth"]
+    if not hasattr(d, "dtype") or d.dtype != np.uint16:
+        raise DataError(f"dataset 'depth' of {what} must be uint16 millimetres, got {getattr(d, 'dtype', type(d))}")
+    if d.ndim != 3 or d.shape[0] == 0 or min(d.shape[1:]) < 2:
+        raise DataError(f"dataset 'depth' of {what} must have shape (N, H, W) with N >= 1, got {d.shape}")
+    n = d.shape[0]
+    try:
+        t = np.asarray(f["t"][()], dtype=float)
+        Tc = np.asarray(f["T_world_camera"][()], dtype=float)
+    except (TypeError, ValueError):
+        raise DataError(f"{what}: 't' and 'T_world_camera' must be numeric") from None
+    if t.shape != (n,):
+        raise DataError(f"dataset 't' of {what} must have shape ({n},) like the depth frames, got {t.shape}")
+    if Tc.shape != (4, 4) or not np.all(np.isfinite(Tc)):
+        raise DataError(f"dataset 'T_world_camera' of {what} must be a finite (4, 4) matrix, got shape {Tc.shape}")
+    To = None
+    if "T_world_container" in f:
+        To = np.asarray(f["T_world_container"][()], dtype=float)
+        if To.shape != (n, 4, 4):
+            raise DataError(f"dataset 'T_world_container' of {what} must have shape ({n}, 4, 4), got {To.shape}")
+    missing = [k for k in ("fx", "fy", "cx", "cy") if k not in f.attrs]
+    if missing:
+        raise DataError(f"{what} has no camera intrinsics (missing attribute{'s' if len(missing) > 1 else ''} "
+                        f"{', '.join(missing)})")
+    if "container_radius" not in f.attrs:
+        raise DataError(f"{what} has no attribute 'container_radius' [m]")
+    try:
+        k = {a: float(f.attrs[a]) for a in ("fx", "fy", "cx", "cy", "container_radius")}
+        height = float(f.attrs["container_height"]) if "container_height" in f.attrs else None
+    except (TypeError, ValueError):
+        raise DataError(f"{what}: intrinsics and container size must be numbers") from None
+    if not (math.isfinite(k["container_radius"]) and k["container_radius"] > 0):
+        raise DataError(f"{what}: container_radius must be a positive number of metres, got {k['container_radius']}")
+    if height is not None and not (math.isfinite(height) and height > 0):
+        raise DataError(f"{what}: container_height must be a positive number of metres, got {height}")
+    intr = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], int(d.shape[2]), int(d.shape[1]))
+    return DepthLog(f, path, n, t, intr, Tc, To, k["container_radius"], height)
+
+
+@dataclass
+class LogResult:
+    """Per-frame results of a depth log; arrays of length N (angles [rad], residual [m])."""
+
+    t: np.ndarray
+    frames: list[FrameResult]
+    ms_per_frame: float
+    container_radius: float = math.nan
+    extra: dict = field(default_factory=dict)
+
+    def array(self, name: str) -> np.ndarray:
+        return np.array([getattr(r, name) for r in self.frames], dtype=float)
+
+    @property
+    def reasons(self) -> list[str]:
+        return [r.reason for r in self.frames]
+
+
+def measure_log(path: str | os.PathLike, config: MeasureConfig = MeasureConfig(), keep_frame: int | None = None
+                ) -> LogResult:
+    """Measure every frame of a depth log.
+
+    Parameters
+    ----------
+    path : path-like
+        HDF5 depth log (see :mod:`toolkit.perception`).
+    config : MeasureConfig
+    keep_frame : int, optional
+        Keep the cloud, fits and masks of this frame in ``LogResult.extra`` (for plots).
+
+    Returns
+    -------
+    LogResult
+        ``ms_per_frame`` is the measurement time per frame (without reading the file) [ms].
+
+    Raises
+    ------
+    DataError
+        A missing or malformed file.
+    """
+    from toolkit.logs import open_h5
+
+    results = []
+    spent = 0.0
+    extra: dict = {}
+    with open_h5(path, "depth log") as f:
+        log = read_depth_log(f, str(path))
+        for i in range(log.n):
+            frame = log.frame(i)
+            To = log.T_world_container[i] if log.T_world_container is not None else None
+            rng = np.random.default_rng([config.seed, i])
+            t0 = time.perf_counter()
+            out = measure_frame(frame, log.intr, log.T_world_camera, log.container_radius, To,
+                                log.container_height, config, rng, keep_cloud=(i == keep_frame))
+            spent += time.perf_counter() - t0
+            if i == keep_frame:
+                out, extra = out
+                extra.update(index=i, T_world_camera=log.T_world_camera, intr=log.intr)
+            results.append(out)
+    return LogResult(log.t, results, 1e3 * spent / log.n, log.container_radius, extra)
