@@ -64,13 +64,7 @@ class PreparedCall:
         self._fn.argtypes = argtypes
 
     def __call__(self, *args) -> list[np.ndarray]:
-        call_args = list(self._ptrs)
-        for i, (buf, a) in enumerate(zip(self._in, args)):
-            if buf is None:
-                call_args[i] = float(a)
-            else:
-                buf[:] = a
-        status = self._fn(*call_args)
+        status = self.raw(*args)
         if status != 0:
             raise CallError(f"{self.name} returned status {status}")
         return [o.copy() for o in self._out]

@@ -111,25 +111,23 @@ class CController:
         us = (time.perf_counter() - t0) * 1e6
         return Solution(self._a.copy(), self._u.copy(), int(st), us, self.info())
 
-    def step(self, q, qd, dp, xref, xdref) -> tuple[np.ndarray, np.ndarray, int]:
-        """The full C step (data and solve); returns (u, a, status). :meth:`qp` gives its data."""
+    def _set_inputs(self, q, qd, dp, xref, xdref) -> None:
         i = self._in
         i["q"][:] = q
         i["qd"][:] = qd
         i["dp"][:] = dp
         i["xref"][:] = xref
         i["xdref"][:] = xdref
+
+    def step(self, q, qd, dp, xref, xdref) -> tuple[np.ndarray, np.ndarray, int]:
+        """The full C step (data and solve); returns (u, a, status). :meth:`last` gives its data."""
+        self._set_inputs(q, qd, dp, xref, xdref)
         st = self._step(*self._step_args)
         return self._u.copy(), self._a.copy(), int(st)
 
     def data(self, q, qd, dp, xref, xdref) -> np.ndarray:
         """The C problem data (63,) of a state."""
-        i = self._in
-        i["q"][:] = q
-        i["qd"][:] = qd
-        i["dp"][:] = dp
-        i["xref"][:] = xref
-        i["xdref"][:] = xdref
+        self._set_inputs(q, qd, dp, xref, xdref)
         st = self._data(*self._data_args)
         if st != 0:
             raise ParameterError(f"slosh_ctrl_data failed (status {st})")

@@ -11,6 +11,7 @@ from toolkit.errors import InputError
 __all__ = [
     "CommandResult",
     "positive_float",
+    "finite_float",
     "nonneg_float",
     "angle_deg",
     "add_json_flag",
@@ -39,6 +40,14 @@ def positive_float(s: str) -> float:
     v = _number(s)
     if not math.isfinite(v) or v <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive finite number, got {s!r}")
+    return v
+
+
+def finite_float(s: str) -> float:
+    """argparse type: any finite number."""
+    v = _number(s)
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {s!r}")
     return v
 
 

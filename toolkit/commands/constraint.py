@@ -5,18 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, params_from_args,
+from toolkit.commands.common import (CommandResult, finite_float, add_json_flag, add_params_options, params_from_args,
                                      positive_float)
-
-
-def _finite(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {s!r}")
-    return v
 
 
 def add_parser(sub) -> None:
@@ -36,10 +26,10 @@ def add_parser(sub) -> None:
                    help="evaluate the CasADi Function, or the generated, compiled C (built once into a cache)")
     add_params_options(c)
     c.add_argument("--Ts", type=positive_float, default=0.004, help="pulse length = command period [s]")
-    c.add_argument("--theta0", type=_finite, default=0.0, metavar="DEG", help="dtheta = theta - 90 deg [deg]")
-    c.add_argument("--dtheta0", type=_finite, default=0.0, metavar="DEG/S", help="its rate [deg/s]")
-    c.add_argument("--phi0", type=_finite, default=0.0, metavar="DEG", help="dphi [deg]")
-    c.add_argument("--dphi0", type=_finite, default=0.0, metavar="DEG/S", help="its rate [deg/s]")
+    c.add_argument("--theta0", type=finite_float, default=0.0, metavar="DEG", help="dtheta = theta - 90 deg [deg]")
+    c.add_argument("--dtheta0", type=finite_float, default=0.0, metavar="DEG/S", help="its rate [deg/s]")
+    c.add_argument("--phi0", type=finite_float, default=0.0, metavar="DEG", help="dphi [deg]")
+    c.add_argument("--dphi0", type=finite_float, default=0.0, metavar="DEG/S", help="its rate [deg/s]")
     add_json_flag(c)
     c.set_defaults(run=run_coeffs)
 

@@ -5,17 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, positive_float
-
-
-def _time(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {s!r}")
-    return v
+from toolkit.commands.common import CommandResult, add_json_flag, finite_float, positive_float
 
 
 def add_parser(sub) -> None:
@@ -34,9 +24,9 @@ def add_parser(sub) -> None:
     p.add_argument("--column", default="angle", help="signal column/dataset (an angle in rad, or any signal "
                                                       "proportional to it, e.g. a force)")
     p.add_argument("--time-column", default=None, help="time column [s] (CSV; default: the first column)")
-    p.add_argument("--start", type=_time, metavar="S", help="crop: the free decay starts here [s] (turns off the "
+    p.add_argument("--start", type=finite_float, metavar="S", help="crop: the free decay starts here [s] (turns off the "
                                                           "automatic detection of the free decay)")
-    p.add_argument("--end", type=_time, metavar="S", help="crop: end of the window [s]")
+    p.add_argument("--end", type=finite_float, metavar="S", help="crop: end of the window [s]")
     p.add_argument("--method", choices=("envelope", "kalman", "both"), default="both",
                    help="identification method; with 'both' the Kalman values are the result")
     p.add_argument("--holdout", action=argparse.BooleanOptionalAction, default=None,
