@@ -50,7 +50,8 @@ def _run(cmd: list[str], cwd: Path) -> None:
 def compile_libraries(sources: list[Path], out_dir: str | Path, name: str, opt: str = "-O2",
                       extra_flags: tuple[str, ...] = ()) -> Libraries:
     """Build ``lib<name>.so`` and ``lib<name>.a`` from ``sources`` in ``out_dir``."""
-    out = Path(out_dir)
+    out = Path(out_dir).resolve()  # the compiler runs in out_dir: every path absolute
+    sources = [Path(s).resolve() for s in sources]
     cc = compiler()
     flags = [*STRICT_FLAGS, opt, "-fPIC", *extra_flags]
     objs = []
@@ -74,7 +75,8 @@ def compile_executable(sources: list[Path], out_dir: str | Path, name: str, opt:
                        extra_flags: tuple[str, ...] = (), libs: tuple[str, ...] = ("-lm",),
                        defines: tuple[str, ...] = ()) -> Path:
     """Build the executable ``name`` from ``sources`` (strict C99 flags) in ``out_dir``."""
-    out = Path(out_dir)
+    out = Path(out_dir).resolve()
+    sources = [Path(s).resolve() for s in sources]
     cc = compiler()
     exe = out / name
     _run([*cc, *STRICT_FLAGS, opt, *extra_flags, *defines, "-I", str(out), *[str(s) for s in sources], "-o", str(exe),
