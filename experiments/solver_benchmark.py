@@ -180,8 +180,10 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
             ok[i] = st == 0
         solvers["python_binding"] = _summary("python_binding", us, uu, ok, ref_u, ref_ok)
     if "ipopt" in cfg.peers:
-        solvers["ipopt"] = {**_stats(ip_us), "failures": int(np.sum(~ref_ok)), "max_abs_diff": 0.0,
-                            "solved": int(ref_ok.sum()), "note": "reference: ipopt then the exact active set"}
+        solvers["ipopt"] = {**_stats(ip_us), "failures": int(np.sum(~ref_ok)), "unsolved": int(np.sum(~ref_ok)),
+                            "inexact": 0, "max_abs_diff": 0.0, "solved": int(ref_ok.sum()),
+                            "note": "the reference: ipopt, then the exact active set; its failures are the "
+                                    "instances no command solves (spill constraint already infeasible)"}
     if "clarabel" in cfg.peers:
         us, uu, ok = np.zeros(n), np.zeros((n, 6)), np.zeros(n, bool)
         for i, d in enumerate(tqdm(datas, desc="clarabel", disable=not progress, leave=False)):
@@ -272,7 +274,8 @@ def section(res: dict, fig: str):
         if "median_us" not in v:
             rows.append([k, "-", "-", "-", "-", "-", v.get("error", "")])
             continue
-        rows.append([k, v["median_us"], v["p99_us"], v["max_us"], f"{v['failures']} ({v['unsolved']} + {v['inexact']})",
+        split = f" ({v['unsolved']} + {v['inexact']})" if "unsolved" in v else " (reference)"
+        rows.append([k, v["median_us"], v["p99_us"], v["max_us"], f"{v['failures']}{split}",
                      f"{v['max_abs_diff']:.1e}" if math.isfinite(v["max_abs_diff"]) else "-",
                      f"{v.get('ratio_to_generated_c', 1.0):.0f}x" if k != "generated_c" else "1x"])
     s.table(["solver", "median [us]", "p99 [us]", "max [us]", "failures (unsolved + inexact)",
