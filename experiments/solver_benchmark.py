@@ -284,9 +284,10 @@ def section(res: dict, fig: str):
     s.text(f"The generated solver took the separable path on {g['paths']['separable']} instances (median "
            f"{bp.get('separable', math.nan):.3f} us) and the interior point on {g['paths']['interior_point']} "
            f"({bp.get('interior_point', math.nan):.2f} us when used); safe commands: {g['paths']['safe']}. "
-           "The separable path costs about 150-400 floating-point operations (the secular equation's Newton "
-           "steps and four box faces), which at the machine's clock is about 0.05-0.15 us: the measured median "
-           "is within a small factor of that, the rest being branches, divisions and square roots.")
+           "The separable path costs about 150 floating-point operations when the spill constraint is inactive "
+           "and about 400 when it is active (the secular equation's Newton steps and four box faces), i.e. "
+           "0.05-0.4 us at one to three operations per nanosecond: the measured medians sit in that range, "
+           "divisions, square roots and branches taking the rest.")
     s.figure(fig, "Generated C solve times by path (left) and all solvers' median and p99 (right)")
     return s
 
