@@ -139,7 +139,8 @@ def run_demo(cfg: DemoConfig) -> dict:
     mcfg = measurement_accuracy.MeasurementConfig()
     save_config(out, "measurement_accuracy", mcfg)
     mres = measurement_accuracy.run(mcfg)
-    report.add(measurement_accuracy.section(mres))
+    mfigs = measurement_accuracy.example(out)
+    report.add(measurement_accuracy.section(mres, mfigs))
     summary["measurement"] = mres
 
     if real:

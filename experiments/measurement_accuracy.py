@@ -108,7 +108,33 @@ def _table(res: dict) -> tuple[list[str], list[list]]:
     return header, rows
 
 
-def section(res: dict):
+def example(out_dir: str | Path, frames: int = 24, seed: int = 11) -> list[str]:
+    """A rendered depth log of a decaying slosh (steep view, gripper fingers) through
+    ``slosh measure --plot``: writes ``depth_example.h5`` and the two figures; returns their names."""
+    import contextlib
+    import io
+
+    import numpy as np
+
+    from toolkit.cli import main as slosh_main
+    from toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
+
+    out = Path(out_dir)
+    t = np.arange(frames) / 30.0
+    alpha = np.radians(8.0) * np.exp(-0.27 * t) * np.abs(np.cos(22.6 * t / 2))
+    azim = 0.4 + 0.0 * t
+    sc = Scene(elevation=math.radians(80), fingers=True)
+    depth, T, Tc = render_sequence(sc, alpha, azim, np.random.default_rng(seed))
+    log = out / "depth_example.h5"
+    write_depth_log(log, depth, t, T, KINECT_V2, sc.cup.radius, sc.cup.height, Tc)
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = slosh_main(["measure", str(log), "--plot", str(out), "--json"])
+    if code != 0:
+        raise RuntimeError(f"slosh measure failed on the example log (exit {code})")
+    return ["measure_cloud.png", "measure_angle.png"]
+
+
+def section(res: dict, figures: list[str] | None = None):
     from experiments.report import Section
 
     s = Section("Sloshing angle from depth images: accuracy and speed")
@@ -129,6 +155,10 @@ def section(res: dict):
            f"{v['steep']['median_error_deg']:.3f} deg, {100 * v['steep']['answered_fraction']:.0f} % answered. "
            f"Oblique views: {100 * v['oblique']['answered_fraction']:.0f} % answered, largest error "
            f"{v['oblique']['max_error_deg']:.3f} deg.")
+    for f, cap in zip(figures or [], ("`slosh measure --plot` on a rendered frame: the cloud, the rim band fitted by "
+                                      "the vertical cylinder, the surface points and the fitted plane",
+                                      "The measured angle of the rendered decaying slosh over time")):
+        s.figure(f, cap)
     return s
 
 
