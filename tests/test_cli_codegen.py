@@ -1,0 +1,23 @@
+"""``slosh codegen``."""
+
+from __future__ import annotations
+
+from clihelp import assert_bad_input, slosh
+
+
+def test_codegen_writes_sources_without_building(capsys, tmp_path):
+    r = slosh(capsys, "codegen", "--out", tmp_path / "c", "--alpha-lim", "10", "--no-build", "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert {"slosh_ctrl.c", "slosh_ctrl.h", "slosh_ctrl_data.c", "CMakeLists.txt", "slosh_ctrl_config.h"} <= set(d["files"])
+    assert "shared" not in d
+
+
+def test_codegen_bad_input(capsys, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert_bad_input(slosh(capsys, "codegen", "--out", f), "not a folder")
+    assert_bad_input(slosh(capsys, "codegen", "--out", tmp_path / "c", "--alpha-lim", "-5"), "--alpha-lim")
+    assert_bad_input(slosh(capsys, "codegen", "--out", tmp_path / "c", "--Ts", "0"), "--Ts")
+    assert_bad_input(slosh(capsys, "codegen", "--out", tmp_path / "c", "--params", tmp_path / "none.json"),
+                     "does not exist")
