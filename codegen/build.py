@@ -15,7 +15,8 @@ from pathlib import Path
 
 from toolkit.errors import SloshError
 
-__all__ = ["BuildError", "Libraries", "STRICT_FLAGS", "compile_libraries", "compile_executable", "compiler"]
+__all__ = ["BuildError", "Libraries", "STRICT_FLAGS", "compile_libraries", "compile_executable", "compiler",
+           "cache_root", "cached_build"]
 
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
@@ -82,3 +83,41 @@ def compile_executable(sources: list[Path], out_dir: str | Path, name: str, opt:
     _run([*cc, *STRICT_FLAGS, opt, *extra_flags, *defines, "-I", str(out), *[str(s) for s in sources], "-o", str(exe),
           *libs], out)
     return exe
+
+
+def cache_root() -> Path:
+    """The folder of generated, built libraries (``$SLOSH_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/slosh-toolkit``)."""
+    root = os.environ.get("SLOSH_CACHE_DIR")
+    if root:
+        return Path(root)
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "slosh-toolkit"
+
+
+def cached_build(kind: str, generate, build, library: str) -> Path:
+    """Generate sources, and build them only if this toolkit version has not built the same
+    sources before; returns the cached library ``library``.
+
+    ``generate(folder)`` writes the sources and returns the files whose bytes identify them;
+    ``build(folder)`` compiles them in that folder. A concurrent process that wins the race to
+    the cache folder is left alone and its copy used.
+    """
+    import hashlib
+    import tempfile
+
+    from toolkit import __version__
+
+    probe = Path(tempfile.mkdtemp(prefix=f"slosh-{kind}-"))
+    files = generate(probe)
+    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in files)).hexdigest()[:16]
+    dest = cache_root() / f"{kind}-{__version__}-{digest}"
+    lib = dest / library
+    if not lib.exists():
+        build(probe)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.replace(probe, dest)
+        except OSError:  # another process won the race: use its copy
+            pass
+    shutil.rmtree(probe, ignore_errors=True)
+    return lib

@@ -156,27 +156,14 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
 
 def cached_controller(robot=None) -> Path:
     """``libslosh_ctrl.so`` generated and built once per toolkit version and source, in the
-    cache folder (``$SLOSH_CACHE_DIR``, else ``$XDG_CACHE_HOME/slosh-toolkit``). The
-    configuration and parameters are run-time inputs, so one library serves every run."""
-    import hashlib
-    import os
-    import shutil
-    import tempfile
+    cache folder (:func:`codegen.build.cache_root`). The configuration and parameters are
+    run-time inputs, so one library serves every run."""
+    from codegen.build import cached_build
 
-    from codegen.spill import cache_root
-    from toolkit import __version__
+    gens = {}
 
-    probe = Path(tempfile.mkdtemp(prefix="slosh-ctrl-"))
-    gen = generate_controller(probe, robot, compile_=False)
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*gen.sources, gen.header))).hexdigest()[:16]
-    dest = cache_root() / f"ctrl-{__version__}-{digest}"
-    lib = dest / "libslosh_ctrl.so"
-    if not lib.exists():
-        build(gen)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            os.replace(probe, dest)
-        except OSError:
-            pass
-    shutil.rmtree(probe, ignore_errors=True)
-    return lib
+    def generate(folder):
+        gens[folder] = generate_controller(folder, robot, compile_=False)
+        return [*gens[folder].sources, gens[folder].header]
+
+    return cached_build("ctrl", generate, lambda folder: build(gens[folder]), "libslosh_ctrl.so")

@@ -17,8 +17,6 @@ constraint holds (rad^2).
 
 from __future__ import annotations
 
-import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +24,7 @@ import numpy as np
 
 from codegen.api import ApiFunction, write_api
 from codegen.binding import PreparedCall, load_library
-from codegen.build import Libraries, compile_libraries
+from codegen.build import Libraries, cached_build, compile_libraries
 from codegen.emit import emit_casadi
 from codegen.render import render
 
@@ -106,33 +104,17 @@ class SpillLibrary:
         return float(self._hu(q, qd, u, dp, prm, Ts, alpha_lim)[0][0])
 
 
-def cache_root() -> Path:
-    """The folder of generated, built libraries."""
-    root = os.environ.get("SLOSH_CACHE_DIR")
-    if root:
-        return Path(root)
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "slosh-toolkit"
-
-
 def cached_spill_library() -> SpillLibrary:
-    """The spill library, generated and built once per toolkit version and source in a cache
-    folder (``$SLOSH_CACHE_DIR``, else ``$XDG_CACHE_HOME/slosh-toolkit``)."""
-    import shutil
-    import tempfile
+    """The spill library, generated and built once per toolkit version and source in the cache
+    folder (:func:`codegen.build.cache_root`)."""
 
-    from toolkit import __version__
+    srcs = {}
 
-    probe = Path(tempfile.mkdtemp(prefix="slosh-spill-"))
-    src = generate_spill_sources(probe)
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in (*src.sources, src.header))).hexdigest()[:16]
-    dest = cache_root() / f"spill-{__version__}-{digest}"
-    lib = dest / "libslosh_spill.so"
-    if not lib.exists():
-        compile_libraries(list(src.sources), probe, "slosh_spill")
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            os.replace(probe, dest)
-        except OSError:  # another process won the race: use its copy
-            pass
-    shutil.rmtree(probe, ignore_errors=True)
-    return SpillLibrary(lib)
+    def generate(folder):
+        srcs[folder] = generate_spill_sources(folder)
+        return [*srcs[folder].sources, srcs[folder].header]
+
+    def build(folder):
+        compile_libraries(list(srcs[folder].sources), folder, "slosh_spill")
+
+    return SpillLibrary(cached_build("spill", generate, build, "libslosh_spill.so"))
