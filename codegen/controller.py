@@ -109,6 +109,8 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 
 
 RUNTIME = Path(__file__).with_name("runtime")
+# the HIL target's own sources (codegen.hil.target writes them beside the controller)
+HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_otg.c", "slosh_hil_cg.c")
 
 
 def copy_runtime(out: Path, names: tuple[str, ...]) -> list[Path]:
@@ -149,7 +151,8 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     sources = [c_api, c_cg]
     copy_runtime(out, ("slosh_ctrl_bench.c",))
     write_project(out, sources, qcqp_cfg.vector(), params.vector(),
-                  executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]}])
+                  executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]},
+                               {"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]}])
     gen = GeneratedController(out, tuple(sources), h_api)
     return build(gen) if compile_ else gen
 

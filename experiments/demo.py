@@ -11,7 +11,9 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
 5. the closed loop: the thesis's simulations (Figs. 5.12-5.20) with the exact QCQP and PIQP;
 6. the generated C controller (``slosh codegen``) and the solver benchmark (``slosh bench``);
 7. the sloshing angle from depth images (``slosh measure``) on the synthetic renderer;
-8. validation on the real Bologna recordings with their identified parameters, when their
+8. hardware in the loop: ``slosh-hil-target`` against the real-time plant (``slosh hil``),
+   nominal and with dropped and delayed packets;
+9. validation on the real Bologna recordings with their identified parameters, when their
    folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
@@ -26,7 +28,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 8
+STEPS = 9
 
 
 @dataclass(frozen=True)
@@ -143,8 +145,17 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(measurement_accuracy.section(mres, mfigs))
     summary["measurement"] = mres
 
+    _log(8, "hardware in the loop: slosh-hil-target over UDP, nominal and with faults")
+    from experiments import hil_demo
+
+    hcfg = hil_demo.HILDemoConfig()
+    save_config(out, "hil_demo", hcfg)
+    hres = hil_demo.run(hcfg, out)
+    report.add(hil_demo.section(hres))
+    summary["hil"] = hil_demo.public(hres)
+
     if real:
-        _log(8, f"validation on the real recordings in {real}")
+        _log(9, f"validation on the real recordings in {real}")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -154,7 +165,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log(8, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(9, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

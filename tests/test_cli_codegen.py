@@ -11,6 +11,10 @@ def test_codegen_writes_sources_without_building(capsys, tmp_path):
     d = r.json()
     assert {"slosh_ctrl.c", "slosh_ctrl.h", "slosh_ctrl_data.c", "CMakeLists.txt", "slosh_ctrl_config.h"} <= set(d["files"])
     assert "shared" not in d
+    # the HIL target's sources, and its place in the CMake project
+    assert {"slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h",
+            "slosh_hil_cg.c"} <= set(d["files"])
+    assert "add_executable(slosh-hil-target" in (tmp_path / "c" / "CMakeLists.txt").read_text()
 
 
 def test_codegen_bad_input(capsys, tmp_path):

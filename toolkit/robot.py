@@ -229,6 +229,7 @@ class IRB140:
         self.pose = ca.Function("pose", [q], [T], ["q"], ["T"])
         self.kinematics = ca.Function("kinematics", [q, qd], [x, J, jdqd],
                                       ["q", "qd"], ["x", "J", "jdot_qd"])
+        self.task_state = ca.Function("task_state", [q, qd], [x, ca.mtimes(J, qd)], ["q", "qd"], ["x", "v"])
 
     # ----------------------------------------------------------------- numpy helpers
     def fk_np(self, q: np.ndarray) -> np.ndarray:

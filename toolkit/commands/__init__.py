@@ -3,7 +3,7 @@ that returns a :class:`toolkit.commands.common.CommandResult`. Heavy imports sta
 ``run`` so that ``slosh --help`` is fast. These modules are the only part of :mod:`toolkit`
 that may import :mod:`identification`, :mod:`codegen` or :mod:`experiments` (lazily)."""
 
-from toolkit.commands import bench, codegen, constraint, demo, identify, measure, params, predict, simulate
+from toolkit.commands import bench, codegen, constraint, demo, hil, identify, measure, params, predict, simulate
 
 COMMANDS = {
     "params": params,
@@ -13,6 +13,7 @@ COMMANDS = {
     "simulate": simulate,
     "codegen": codegen,
     "bench": bench,
+    "hil": hil,
     "measure": measure,
     "demo": demo,
 }

@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
                     "Functions the Python controller evaluates, and the exact QCQP solver (slosh_ctrl.h: "
                     "slosh_ctrl_* API, caller-owned memory, dimension macros, status codes). Writes a "
                     "CMakeLists.txt and slosh_ctrl_config.h (the configuration below as defaults), and builds "
-                    "libslosh_ctrl.so, libslosh_ctrl.a and the C-loop benchmark slosh_ctrl_bench.",
+                    "libslosh_ctrl.so, libslosh_ctrl.a, the C-loop benchmark slosh_ctrl_bench and the "
+                    "hardware-in-the-loop target slosh-hil-target (UDP, docs/hil.md; run it with 'slosh hil').",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -34,6 +35,8 @@ def run(args) -> CommandResult:
     from pathlib import Path
 
     from codegen.controller import build_bench, generate_controller
+    from codegen.hil.target import add_target
+    from toolkit.robot import IRB140
     from toolkit.qcqp import QCQPConfig
     from toolkit.scenarios import get_container
 
@@ -49,13 +52,16 @@ def run(args) -> CommandResult:
 
         raise InputError(f"--out {str(out)!r} exists and is not a folder")
     gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build)
-    files = sorted(str(p.name) for p in out.iterdir() if p.is_file())
-    data = {"out": str(out), "files": files, "sources": [s.name for s in gen.sources], "header": gen.header.name}
+    hil_sources, target = add_target(out, IRB140(), list(gen.sources), compile_=not args.no_build)
+    data = {"out": str(out), "sources": [s.name for s in gen.sources], "header": gen.header.name,
+            "hil_sources": [s.name for s in hil_sources[:-len(gen.sources)]]}
     if gen.libraries is not None:
         bench = build_bench(gen)
-        data.update({"shared": str(gen.libraries.shared), "static": str(gen.libraries.static), "bench": str(bench)})
-        data["files"] = sorted(str(p.name) for p in out.iterdir() if p.is_file())
+        data.update({"shared": str(gen.libraries.shared), "static": str(gen.libraries.static), "bench": str(bench),
+                     "hil_target": str(target)})
+    data["files"] = sorted(str(p.name) for p in out.iterdir() if p.is_file())
     text = (f"generated {', '.join(data['sources'])} and {data['header']} in {out}"
-            + (f"; built {Path(data['shared']).name}, {Path(data['static']).name} and {Path(data['bench']).name}"
+            + (f"; built {Path(data['shared']).name}, {Path(data['static']).name}, {Path(data['bench']).name} and "
+               f"{Path(data['hil_target']).name}"
                if gen.libraries is not None else ""))
     return CommandResult(data, text)

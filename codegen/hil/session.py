@@ -1,0 +1,139 @@
+"""One HIL session: build (cached) and start the target, run the real-time plant against it,
+stop the target, and put the plant's and the target's records together.
+
+:func:`run_hil` returns a :class:`HILResult`: the trajectory log of DESIGN.md (``write``) with
+the per-cycle ``roundtrip_us``, ``compute_us``, ``deadline_miss`` and ``source`` datasets, and the
+summary of ``slosh hil --json`` (``summary``).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
+from codegen.hil.target import TargetConfig, TargetError, TargetProcess, cached_target, write_config
+
+__all__ = ["HILResult", "run_hil", "stats"]
+
+
+def stats(v: np.ndarray) -> dict:
+    """``{"median", "p99", "max"}`` of the finite entries (NaN when there are none)."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
+
+
+@dataclass
+class HILResult:
+    """A HIL run: the plant's records, the target's counters, the configuration."""
+
+    config: HILConfig
+    run: HILRun
+    target_counters: dict
+    params: object
+    x_target: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    def sim_result(self):
+        """The run as a :class:`toolkit.simulate.SimResult` (angles, motion time, summary)."""
+        from toolkit.simulate import SimResult
+        from toolkit.slosh import sloshing_angle
+
+        r = self.run
+        return SimResult(t=r.t, q=r.q, qd=r.qd, qdd=r.qdd, x=r.x, alpha=sloshing_angle(r.p[:, 0], r.p[:, 2]),
+                         theta=r.p[:, 0], phi=r.p[:, 2], solve_us=r.compute_us, status=r.status,
+                         xref=np.full((r.t.size, 4), np.nan), config=self.config.sim_config(), params=self.params,
+                         x_target=self.x_target)
+
+    def lost_packets(self) -> int:
+        """States that never reached the target plus commands that never reached the plant
+        (the injected drops included)."""
+        c, tc = self.run.counters, self.target_counters
+        states_lost = c["states_sent"] - int(tc.get("received", 0))
+        commands_lost = int(tc.get("sent", 0)) - (c["commands_received"] - c["commands_dropped"])
+        return int(max(states_lost, 0) + max(commands_lost, 0))
+
+    def summary(self) -> dict:
+        """The JSON of ``slosh hil``: cycles, deadline misses, lost packets, compute and
+        round-trip times [us], and the run's outcome (peak angle, motion time, final error)."""
+        r = self.run
+        s = self.sim_result().summary()
+        lim = self.config.alpha_lim
+        return {
+            "cycles": int(r.t.size), "deadline_misses": int(np.sum(r.deadline_miss)),
+            "lost_packets": self.lost_packets(), "compute_us": stats(r.compute_us),
+            "roundtrip_us": stats(r.roundtrip_us),
+            "deadline_miss_rate": float(np.mean(r.deadline_miss)) if r.t.size else 0.0,
+            "extrapolated_commands": int(np.sum(r.source == SOURCE_EXTRAPOLATED)),
+            "reused_commands": int(np.sum(r.source == SOURCE_REUSED)),
+            "send_lateness_us": stats(r.send_lateness_us),
+            "peak_alpha": s["peak_alpha"], "peak_alpha_deg": s["peak_alpha_deg"],
+            "within_limit": bool(not math.isfinite(lim) or s["peak_alpha"] <= lim + math.radians(0.25)),
+            "motion_time": s["motion_time"], "stopped": s["stopped"], "final_error": s["final_error"],
+            "status_counts": s["status_counts"], "plant": dict(r.counters), "target": dict(self.target_counters),
+            "config": self.config.to_dict(),
+        }
+
+    def write(self, path) -> None:
+        """The trajectory log of DESIGN.md plus the HIL datasets and the configuration."""
+        from toolkit.logs import write_trajectory_log
+
+        sr = self.sim_result()
+        r, c = self.run, self.config
+        data = {"t": sr.t, "q": sr.q, "qd": sr.qd, "qdd": sr.qdd, "x": sr.x, "alpha": sr.alpha, "theta": sr.theta,
+                "phi": sr.phi, "solve_us": r.compute_us, "status": r.status}
+        attrs = {"Ts": c.Ts, "qcqp_period": c.Ts, "alpha_lim": c.alpha_lim, "wn": self.params.wn,
+                 "xi": self.params.xi, "scenario": c.scenario, "solver": "hil-c", "x_target": self.x_target,
+                 "motion_time": sr.motion_time(), "config": {**c.to_dict(), "target_counters": self.target_counters,
+                                                             "plant_counters": r.counters}}
+        extra = {"roundtrip_us": r.roundtrip_us, "compute_us": r.compute_us, "deadline_miss": r.deadline_miss,
+                 "source": r.source, "send_lateness_us": r.send_lateness_us}
+        write_trajectory_log(path, data, attrs, extra=extra)
+
+
+def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
+            progress: bool = False) -> HILResult:
+    """Run one HIL session (builds the target on first use, then reuses the cached build).
+
+    Parameters
+    ----------
+    cfg : HILConfig
+    params : SloshParams, optional
+        The liquid (plant and constraint); the container's ``param_set`` by default.
+    robot : IRB140, optional
+    exe : path, optional
+        A ``slosh-hil-target`` built by ``slosh codegen`` (default: the cached build).
+    progress : bool
+        A progress bar on stderr.
+    """
+    from toolkit.qcqp import QCQPConfig
+    from toolkit.robot import IRB140
+    from toolkit.scenarios import get_container, get_scenario
+
+    robot = robot or IRB140()
+    sc = get_scenario(cfg.scenario)
+    params = params or get_container(cfg.container or sc.container).params(cfg.param_set)
+    x_target = robot.fk_np(sc.qT_array())[:4]
+    exe = Path(exe) if exe is not None else cached_target(robot)
+    qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
+    tcfg = TargetConfig(cfg=qc.vector(), prm=params.vector(), target=x_target, stop_after=cfg.stop_after,
+                        grace_us=cfg.grace_us)
+    with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:
+        conf = write_config(Path(tmp) / "target.conf", tcfg)
+        proc = TargetProcess(exe, conf)
+        with proc:
+            run = run_plant(cfg, proc.address, params, robot, x_target, sc.q0_array(), progress=progress)
+            if not proc.alive():
+                raise TargetError(f"slosh-hil-target died during the run (exit {proc.proc.returncode}): "
+                                  f"{proc.proc.stderr.read().strip()}")
+        counters = proc.counters
+        if counters is None:
+            raise TargetError(f"slosh-hil-target printed no counters (exit {proc.returncode}): {proc.stderr.strip()}")
+    return HILResult(config=cfg, run=run, target_counters=counters, params=params, x_target=x_target)

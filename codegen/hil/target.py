@@ -1,0 +1,232 @@
+"""The HIL target ``slosh-hil-target``: generation, build, configuration, process control.
+
+Pipeline (like :mod:`codegen.controller`): :func:`emit_helpers` (the CasADi Functions
+``task_state`` and ``plant_step`` through CasADi's CodeGenerator), :func:`write_target` (the
+main program from ``templates/slosh_hil_target.c.j2``, the runtime sources copied beside it),
+:func:`build_target` (one strict-C99 executable with the generated controller). The
+configuration reaches the process as a text file (:func:`write_config`), so one executable
+serves every run. :class:`TargetProcess` starts it, reads the port it bound, and stops it
+with SIGTERM, collecting its counters.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from codegen.build import compile_executable
+from codegen.emit import EmittedFunction, emit_casadi
+from codegen.render import c_number, render
+from toolkit.errors import SloshError
+
+__all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_target", "add_target", "generate_target",
+           "cached_target", "TargetConfig", "write_config", "TargetProcess", "TargetError", "wait_for_exit"]
+
+TARGET = "slosh-hil-target"
+CG_BASENAME = "slosh_hil_cg"
+RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h")
+POSIX_DEFINES = ()  # the target sets _POSIX_C_SOURCE itself
+
+
+class TargetError(SloshError):
+    """The target process failed to start, or died."""
+
+
+def emit_helpers(out: Path, robot) -> tuple[Path, Path, list[EmittedFunction]]:
+    """Stage 1: ``task_state(q, qd) -> x, v`` and ``plant_step`` (the prediction) as C."""
+    from toolkit.plant import plant_function
+
+    return emit_casadi({"slosh_hil_cg_task": robot.task_state, "slosh_hil_cg_plant": plant_function(robot)},
+                       out, CG_BASENAME, "slosh_hil_cg_")
+
+
+def write_target(out: Path, emitted: list[EmittedFunction], cg_header: str) -> list[Path]:
+    """Stage 2: the main program and the runtime sources; returns the C files to compile."""
+    from codegen.controller import copy_runtime
+    from toolkit import __version__
+
+    task, plant = emitted
+    sz = {k: max(getattr(task, k), getattr(plant, k), 1) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+    main = out / "slosh_hil_target.c"
+    main.write_text(render("slosh_hil_target.c.j2", version=__version__, cg_header=cg_header, task_fn=task.name,
+                           plant_fn=plant.name, **sz))
+    files = copy_runtime(out, RUNTIME_SOURCES)
+    return [main, *[f for f in files if f.suffix == ".c"]]
+
+
+def build_target(out: Path, sources: list[Path]) -> Path:
+    """Stage 3: compile ``slosh-hil-target`` (strict C99 + POSIX sockets)."""
+    return compile_executable(sources, out, TARGET, opt="-O2", libs=("-lm",), defines=POSIX_DEFINES)
+
+
+def add_target(out: str | Path, robot, controller_sources: list[Path], compile_: bool = True
+               ) -> tuple[list[Path], Path | None]:
+    """Stages 1-3 beside a generated controller (its ``controller_sources``) in ``out``."""
+    out = Path(out)
+    c_cg, h_cg, emitted = emit_helpers(out, robot)
+    sources = [*write_target(out, emitted, h_cg.name), c_cg, *controller_sources]
+    return sources, (build_target(out, sources) if compile_ else None)
+
+
+def generate_target(out: str | Path, robot=None, compile_: bool = True) -> tuple[list[Path], Path | None]:
+    """Generate the controller and the target into ``out``; returns the sources and the executable."""
+    from codegen.controller import generate_controller
+    from toolkit.robot import IRB140
+
+    robot = robot or IRB140()
+    gen = generate_controller(out, robot, compile_=False)
+    return add_target(out, robot, list(gen.sources), compile_)
+
+
+def cached_target(robot=None) -> Path:
+    """``slosh-hil-target`` generated and built once per toolkit version and source
+    (:func:`codegen.build.cached_build`)."""
+    from codegen.build import cached_build
+
+    made = {}
+
+    def generate(folder):
+        made[folder], _ = generate_target(folder, robot, compile_=False)
+        return [*made[folder], *sorted(Path(folder).glob("*.h"))]
+
+    return cached_build("hil", generate, lambda folder: build_target(Path(folder), made[folder]), TARGET)
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """What the target needs at run time.
+
+    Attributes
+    ----------
+    cfg : (44,) array
+        :meth:`toolkit.qcqp.QCQPConfig.vector` (its ``Ts`` is the cycle time [s]).
+    prm : (3,) array
+        Liquid parameters ``[wn rad/s, xi, g m/s^2]``.
+    target : (4,) array
+        Target task coordinates ``(x, y, z, oz0)`` [m, rad].
+    stop_after : int
+        Cycles without any state before the spill-safe stop [cycles].
+    grace_us : float
+        Wait beyond a state's expected arrival before answering from the prediction [us].
+    max_cycles : int
+        Commands before the target exits by itself (0: until SIGTERM).
+    """
+
+    cfg: np.ndarray
+    prm: np.ndarray
+    target: np.ndarray
+    stop_after: int = 25
+    grace_us: float = 1000.0
+    max_cycles: int = 0
+
+    def __post_init__(self) -> None:
+        from toolkit.errors import ParameterError
+        from toolkit.qcqp import N_CFG
+
+        for name, v, n in (("cfg", self.cfg, N_CFG), ("prm", self.prm, 3), ("target", self.target, 4)):
+            if np.shape(v) != (n,):
+                raise ParameterError(f"target configuration {name} must have {n} numbers, got shape {np.shape(v)}")
+        if not np.all(np.isfinite(self.target)):
+            raise ParameterError(f"target position must be finite, got {self.target}")
+        if not 1 <= self.stop_after <= 10**6:
+            raise ParameterError(f"stop_after must be 1..1e6 cycles, got {self.stop_after}")
+        if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
+            raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
+
+
+def write_config(path: str | Path, c: TargetConfig) -> Path:
+    """The target's configuration file (``%.17g`` numbers; ``inf`` as ``inf``)."""
+
+    def nums(v):
+        return " ".join("inf" if x == math.inf else "-inf" if x == -math.inf else c_number(float(x)) for x in v)
+
+    text = ("# slosh-hil-target configuration (docs/hil.md)\n"
+            f"cfg {nums(c.cfg)}\nprm {nums(c.prm)}\ntarget {nums(c.target)}\n"
+            f"stop_after {c.stop_after}\ngrace_us {c_number(float(c.grace_us))}\nmax_cycles {c.max_cycles}\n")
+    path = Path(path)
+    path.write_text(text)
+    return path
+
+
+class TargetProcess:
+    """``slosh-hil-target`` as a child process.
+
+    Use as a context manager: it starts the process, waits for the line that names the port
+    it bound, and on exit sends SIGTERM and parses the counters it prints.
+    """
+
+    def __init__(self, exe: str | Path, config: str | Path, bind: str = "127.0.0.1", port: int = 0,
+                 start_timeout: float = 10.0) -> None:
+        self.cmd = [str(exe), "--config", str(config), "--bind", bind, "--port", str(port)]
+        self.start_timeout = start_timeout
+        self.proc: subprocess.Popen | None = None
+        self.address: tuple[str, int] | None = None
+        self.counters: dict | None = None
+        self.stderr = ""
+
+    def __enter__(self) -> "TargetProcess":
+        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self._read_line(self.start_timeout)
+        if not line.startswith("slosh-hil-target listening on "):
+            self.stop()
+            raise TargetError(f"{TARGET} did not start: {line.strip() or self.stderr.strip() or 'no output'}")
+        host, port = line.rsplit(" ", 1)[1].strip().rsplit(":", 1)
+        self.address = (host, int(port))
+        return self
+
+    def _read_line(self, timeout: float) -> str:
+        import selectors
+
+        sel = selectors.DefaultSelector()
+        sel.register(self.proc.stdout, selectors.EVENT_READ)
+        ready = sel.select(timeout)
+        sel.close()
+        if not ready:
+            return ""
+        return self.proc.stdout.readline()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = 5.0) -> dict | None:
+        """SIGTERM, wait, and parse the counters (None if the process printed none)."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, err = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate()
+        self.stderr = err or ""
+        for line in reversed((out or "").splitlines()):
+            if line.startswith("{"):
+                try:
+                    self.counters = json.loads(line)
+                except json.JSONDecodeError:
+                    self.counters = None
+                break
+        self.returncode = self.proc.returncode
+        return self.counters
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def wait_for_exit(proc: TargetProcess, timeout: float) -> bool:
+    """True when the process ended within ``timeout`` s (used with ``max_cycles``)."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if not proc.alive():
+            return True
+        time.sleep(0.01)
+    return False
+

@@ -1,0 +1,183 @@
+/* slosh_hil_packet: encoder and decoder of the HIL packets (layout in slosh_hil_packet.h). */
+#include "slosh_hil_packet.h"
+
+#include <math.h>
+#include <string.h>
+
+/* CRC-32, reflected polynomial 0xEDB88320, four bits per step (a 16-entry table). */
+uint32_t slosh_hil_crc32(const unsigned char *buf, size_t n)
+{
+    static const uint32_t table[16] = {
+        0x00000000u, 0x1DB71064u, 0x3B6E20C8u, 0x26D930ACu, 0x76DC4190u, 0x6B6B51F4u, 0x4DB26158u, 0x5005713Cu,
+        0xEDB88320u, 0xF00F9344u, 0xD6D6A3E8u, 0xCB61B38Cu, 0x9B64C2B0u, 0x86D3D2D4u, 0xA00AE278u, 0xBDBDF21Cu};
+    uint32_t crc = 0xFFFFFFFFu;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        crc ^= buf[i];
+        crc = (crc >> 4) ^ table[crc & 15u];
+        crc = (crc >> 4) ^ table[crc & 15u];
+    }
+    return crc ^ 0xFFFFFFFFu;
+}
+
+static void put_u16(unsigned char *b, uint16_t v) { b[0] = (unsigned char)(v & 0xFFu); b[1] = (unsigned char)(v >> 8); }
+
+static void put_u32(unsigned char *b, uint32_t v)
+{
+    int i;
+    for (i = 0; i < 4; i++)
+        b[i] = (unsigned char)((v >> (8 * i)) & 0xFFu);
+}
+
+static void put_u64(unsigned char *b, uint64_t v)
+{
+    int i;
+    for (i = 0; i < 8; i++)
+        b[i] = (unsigned char)((v >> (8 * i)) & 0xFFu);
+}
+
+static void put_f64(unsigned char *b, double x)
+{
+    uint64_t v;
+    memcpy(&v, &x, sizeof v);
+    put_u64(b, v);
+}
+
+static uint16_t get_u16(const unsigned char *b) { return (uint16_t)(b[0] | (b[1] << 8)); }
+
+static uint32_t get_u32(const unsigned char *b)
+{
+    return (uint32_t)b[0] | ((uint32_t)b[1] << 8) | ((uint32_t)b[2] << 16) | ((uint32_t)b[3] << 24);
+}
+
+static uint64_t get_u64(const unsigned char *b)
+{
+    uint64_t v = 0;
+    int i;
+    for (i = 7; i >= 0; i--)
+        v = (v << 8) | b[i];
+    return v;
+}
+
+static double get_f64(const unsigned char *b)
+{
+    uint64_t v = get_u64(b);
+    double x;
+    memcpy(&x, &v, sizeof x);
+    return x;
+}
+
+static void put_header(unsigned char *b, uint16_t type, uint16_t length, uint16_t flags, uint32_t seq)
+{
+    memcpy(b, "SLSH", 4);
+    put_u16(b + 4, SLOSH_HIL_VERSION);
+    put_u16(b + 6, type);
+    put_u16(b + 8, length);
+    put_u16(b + 10, flags);
+    put_u32(b + 12, seq);
+}
+
+static size_t put_vec(unsigned char *b, const double *x, int n)
+{
+    int i;
+    for (i = 0; i < n; i++)
+        put_f64(b + 8 * i, x[i]);
+    return (size_t)(8 * n);
+}
+
+static int get_vec(const unsigned char *b, double *x, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; i++) {
+        x[i] = get_f64(b + 8 * i);
+        ok = ok && isfinite(x[i]);
+    }
+    return ok;
+}
+
+static int check_header(const unsigned char *buf, size_t n, uint16_t type, size_t length)
+{
+    if (n < SLOSH_HIL_HEADER_BYTES + 4)
+        return SLOSH_HIL_E_LENGTH;
+    if (memcmp(buf, "SLSH", 4) != 0)
+        return SLOSH_HIL_E_MAGIC;
+    if (get_u16(buf + 4) != SLOSH_HIL_VERSION)
+        return SLOSH_HIL_E_VERSION;
+    if (get_u16(buf + 6) != type)
+        return SLOSH_HIL_E_TYPE;
+    if (n != length || get_u16(buf + 8) != length)
+        return SLOSH_HIL_E_LENGTH;
+    if (slosh_hil_crc32(buf, n - 4) != get_u32(buf + n - 4))
+        return SLOSH_HIL_E_CHECKSUM;
+    return SLOSH_HIL_OK;
+}
+
+size_t slosh_hil_encode_state(const slosh_hil_state *s, unsigned char *buf)
+{
+    size_t o = SLOSH_HIL_HEADER_BYTES;
+    put_header(buf, SLOSH_HIL_STATE, SLOSH_HIL_STATE_BYTES, s->flags, s->seq);
+    put_u64(buf + o, s->t_ns);
+    o += 8;
+    o += put_vec(buf + o, s->q, 6);
+    o += put_vec(buf + o, s->qd, 6);
+    o += put_vec(buf + o, s->liquid, 4);
+    put_u32(buf + o, slosh_hil_crc32(buf, o));
+    return o + 4;
+}
+
+size_t slosh_hil_encode_command(const slosh_hil_command *c, unsigned char *buf)
+{
+    size_t o = SLOSH_HIL_HEADER_BYTES;
+    put_header(buf, SLOSH_HIL_COMMAND, SLOSH_HIL_COMMAND_BYTES, c->flags, c->seq);
+    put_u64(buf + o, c->t_ns);
+    o += 8;
+    o += put_vec(buf + o, c->q_ref, 6);
+    o += put_vec(buf + o, c->qd_ref, 6);
+    o += put_vec(buf + o, c->u, 6);
+    put_u32(buf + o, (uint32_t)c->status);
+    put_u32(buf + o + 4, c->info);
+    put_u64(buf + o + 8, c->compute_ns);
+    o += 16;
+    put_u32(buf + o, slosh_hil_crc32(buf, o));
+    return o + 4;
+}
+
+int slosh_hil_decode_state(const unsigned char *buf, size_t n, slosh_hil_state *out)
+{
+    size_t o = SLOSH_HIL_HEADER_BYTES;
+    int ok, e = check_header(buf, n, SLOSH_HIL_STATE, SLOSH_HIL_STATE_BYTES);
+    if (e != SLOSH_HIL_OK)
+        return e;
+    out->flags = get_u16(buf + 10);
+    out->seq = get_u32(buf + 12);
+    out->t_ns = get_u64(buf + o);
+    o += 8;
+    ok = get_vec(buf + o, out->q, 6);
+    ok = get_vec(buf + o + 48, out->qd, 6) && ok;
+    ok = get_vec(buf + o + 96, out->liquid, 4) && ok;
+    if (!ok || (out->flags != SLOSH_HIL_LIQUID_STATE && out->flags != SLOSH_HIL_LIQUID_ANGLE))
+        return SLOSH_HIL_E_VALUE;
+    return SLOSH_HIL_OK;
+}
+
+int slosh_hil_decode_command(const unsigned char *buf, size_t n, slosh_hil_command *out)
+{
+    size_t o = SLOSH_HIL_HEADER_BYTES;
+    int ok, e = check_header(buf, n, SLOSH_HIL_COMMAND, SLOSH_HIL_COMMAND_BYTES);
+    if (e != SLOSH_HIL_OK)
+        return e;
+    out->flags = get_u16(buf + 10);
+    out->seq = get_u32(buf + 12);
+    out->t_ns = get_u64(buf + o);
+    o += 8;
+    ok = get_vec(buf + o, out->q_ref, 6);
+    ok = get_vec(buf + o + 48, out->qd_ref, 6) && ok;
+    ok = get_vec(buf + o + 96, out->u, 6) && ok;
+    o += 144;
+    out->status = (int32_t)get_u32(buf + o);
+    out->info = get_u32(buf + o + 4);
+    out->compute_ns = get_u64(buf + o + 8);
+    if (!ok || (out->flags & ~(uint16_t)(SLOSH_HIL_EXTRAPOLATED | SLOSH_HIL_STOPPING)) != 0)
+        return SLOSH_HIL_E_VALUE;
+    return SLOSH_HIL_OK;
+}

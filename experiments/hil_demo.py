@@ -1,0 +1,120 @@
+"""Hardware in the loop: ``slosh-hil-target`` (the generated controller as a C process) against
+the real-time plant over UDP, nominal and with faults; the table and the latency figures of the
+report.
+
+    python -m experiments.hil_demo --out out/hil
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+__all__ = ["HILDemoConfig", "run", "section", "public"]
+
+
+@dataclass(frozen=True)
+class HILDemoConfig:
+    """Attributes: ``scenario``; ``alpha_lim_deg`` [deg]; ``cases``: (name, drop rate [-],
+    delay [ms], axis lag [s]) of each run; ``t_max`` [s] per run; ``seed`` of the drops."""
+
+    scenario: str = "thesis-sim"
+    alpha_lim_deg: float = 15.0
+    cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0), ("5 % drops", 0.05, 0.0, 0.0),
+                                  ("1 ms delay each way", 0.0, 1.0, 0.0), ("4 ms axis lag", 0.0, 0.0, 0.004)))
+    t_max: float = 12.0
+    seed: int = 0
+
+
+def _slug(name: str) -> str:
+    import re
+
+    return re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
+
+
+def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
+    """Run every case; writes ``hil_<case>.h5`` and ``hil_latency_<case>.png`` into ``out``."""
+    from codegen.hil.figures import plot_latency
+    from codegen.hil.plant import HILConfig
+    from codegen.hil.session import run_hil
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name, drop, delay, lag in cfg.cases:
+        hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(cfg.alpha_lim_deg), t_max=cfg.t_max,
+                       drop_rate=drop, delay_ms=delay, lag=lag, seed=cfg.seed)
+        res = run_hil(hc, progress=progress)
+        slug = _slug(name)
+        res.write(out / f"hil_{slug}.h5")
+        fig = plot_latency(res, out / f"hil_latency_{slug}.png",
+                           title=f"HIL {cfg.scenario}, alpha_lim {cfg.alpha_lim_deg:g} deg: {name}")
+        s = res.summary()
+        s.pop("config")
+        rows.append({"case": name, "figure": fig.name, **s})
+    return {"config": asdict(cfg), "cases": rows}
+
+
+def public(res: dict) -> dict:
+    keep = ("case", "cycles", "deadline_misses", "lost_packets", "compute_us", "roundtrip_us", "peak_alpha_deg",
+            "motion_time", "stopped", "within_limit", "extrapolated_commands", "reused_commands")
+    return {"config": res["config"], "cases": [{k: r[k] for k in keep} for r in res["cases"]]}
+
+
+def section(res: dict):
+    from experiments.report import Section
+
+    c = res["config"]
+    s = Section("Hardware in the loop: the generated controller as a real-time process")
+    s.text(f"`slosh hil`: `slosh-hil-target` (C99: the generated step, the C trajectory generator that reproduces "
+           f"ruckig bit for bit, UDP on loopback; docs/hil.md) answers a state packet every 4 ms from the Python "
+           f"plant, which runs on a `perf_counter` schedule on the other core of this 2-core machine. "
+           f"{c['scenario']}, alpha_lim {c['alpha_lim_deg']:g} deg. A deadline miss is a command that arrives "
+           f"after its 4 ms slot; lost packets count both directions (the injected drops included); the "
+           f"target answers a missing state from its own prediction, the plant reuses the last command when "
+           f"none arrives.")
+    rows = []
+    for r in res["cases"]:
+        cu, rt = r["compute_us"], r["roundtrip_us"]
+        rows.append([r["case"], r["cycles"], r["deadline_misses"], r["lost_packets"],
+                     r["extrapolated_commands"], r["reused_commands"],
+                     f"{cu['median']:.1f} / {cu['p99']:.1f} / {cu['max']:.1f}",
+                     f"{rt['median']:.0f} / {rt['p99']:.0f} / {rt['max']:.0f}", f"{r['peak_alpha_deg']:.2f}",
+                     f"{r['motion_time']:.3f}" if math.isfinite(r["motion_time"]) else "not stopped"])
+    s.table(["case", "cycles", "deadline misses", "lost packets", "answered from prediction", "last command reused",
+             "compute [us] median / p99 / max", "round trip [us] median / p99 / max", "peak alpha [deg]",
+             "motion time [s]"], rows,
+            "Each run lasts until the container has been within 1 mm of the target at rest for 2 s.")
+    s.text("The round trip includes the injected delay and, for states answered from the prediction, the target's "
+           "grace period (1 ms). The controller assumes that the robot executes its commands: with a first-order "
+           "axis lag of a few milliseconds it still stops within the limit, at a 10 ms lag it does not (the deadbeat "
+           "orientation law and the one-step spill bound act on a motion the robot no longer follows).")
+    for r in res["cases"]:
+        s.figure(r["figure"], f"Latency per cycle and the sloshing angle, {r['case']}")
+    return s
+
+
+def main(argv=None) -> int:
+    import json
+    import sys
+
+    from experiments.report import save_config
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.hil_demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/hil", help="output folder")
+    ap.add_argument("--alpha-lim", type=float, default=HILDemoConfig.alpha_lim_deg, help="limit [deg]")
+    ap.add_argument("--scenario", default=HILDemoConfig.scenario, help="thesis-sim or thesis-exp")
+    a = ap.parse_args(argv)
+    cfg = HILDemoConfig(scenario=a.scenario, alpha_lim_deg=a.alpha_lim)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(out, "hil_demo", cfg)
+    res = run(cfg, out, progress=sys.stderr.isatty())
+    print(json.dumps(public(res), indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

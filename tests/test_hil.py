@@ -1,0 +1,295 @@
+"""slosh-hil-target and slosh hil: the target's answers, its fault logic (garbage, order,
+extrapolation, the spill-safe stop, signals), and short end-to-end runs.
+
+Timing is never asserted (deadline misses depend on the machine's load); the tests check what
+the target computes and counts."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from codegen.hil import packets as pk
+
+TS = 0.004
+
+
+@pytest.fixture(scope="module")
+def target_exe():
+    from codegen.hil.target import cached_target
+
+    return cached_target()
+
+
+@pytest.fixture(scope="module")
+def scenario(robot):
+    from toolkit.scenarios import get_container, get_scenario
+
+    sc = get_scenario("thesis-sim")
+    params = get_container(sc.container).params()
+    return sc, params, robot.fk_np(sc.qT_array())[:4]
+
+
+def make_config(tmp_path, scenario, alpha_deg=10.0, **kw):
+    from codegen.hil.target import TargetConfig, write_config
+    from toolkit.qcqp import QCQPConfig
+
+    _, params, x_target = scenario
+    qc = QCQPConfig(Ts=TS, alpha_lim=math.radians(alpha_deg))
+    return write_config(tmp_path / "target.conf", TargetConfig(qc.vector(), params.vector(), x_target, **kw))
+
+
+class Harness:
+    """A hand-driven plant: a UDP socket to a running target."""
+
+    def __init__(self, proc):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.connect(proc.address)
+
+    def send_state(self, seq, q, qd, dp, flags=pk.LIQUID_STATE):
+        self.sock.send(pk.encode_state(pk.State(seq, int(seq * TS * 1e9), q, qd, dp, flags)))
+
+    def recv(self, timeout=0.5):
+        self.sock.settimeout(timeout)
+        try:
+            cmd, code = pk.decode_command(self.sock.recv(1024))
+        except socket.timeout:
+            return None
+        assert code == 0
+        return cmd
+
+    def close(self):
+        self.sock.close()
+
+
+def test_target_answers_like_the_python_controller(target_exe, tmp_path, scenario, robot):
+    """One state -> one command: the generated step with the C OTG equals the Python controller
+    (ruckig OTG + the same generated step) to the OTG's tolerance."""
+    import codegen.ctrl_binding  # noqa: F401  (registers the "c" solver)
+    from codegen.hil.target import TargetProcess
+    from toolkit.controller import ControllerConfig, ReactiveController
+    from toolkit.qcqp import QCQPConfig
+
+    sc, params, x_target = scenario
+    rng = np.random.default_rng(11)
+    ctrl = ReactiveController(robot, params, ControllerConfig(qcqp=QCQPConfig(Ts=TS, alpha_lim=math.radians(10)),
+                                                              solver="c"), x_target)
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e5)) as proc:
+        h = Harness(proc)
+        for seq in range(20):
+            q = sc.q0_array() + rng.normal(scale=0.05, size=6)
+            qd = rng.normal(scale=0.2, size=6)
+            dp = rng.normal(scale=[0.05, 0.5, 0.05, 0.5])
+            h.send_state(seq, q, qd, dp)
+            cmd = h.recv()
+            assert cmd is not None and cmd.seq == seq and not cmd.extrapolated
+            ref = ctrl.step(q, qd, dp)
+            assert cmd.status == ref.status
+            np.testing.assert_allclose(cmd.u, ref.u, rtol=0, atol=1e-6)
+            np.testing.assert_array_equal(cmd.q_ref, q + TS * qd + 0.5 * TS * TS * cmd.u)
+            np.testing.assert_array_equal(cmd.qd_ref, qd + TS * cmd.u)
+            assert cmd.compute_ns > 0
+        h.close()
+    assert proc.returncode == 0
+    assert proc.counters["accepted"] == 20 and proc.counters["malformed"] == 0
+
+
+def test_garbage_is_counted_and_ignored(target_exe, tmp_path, scenario):
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    rng = np.random.default_rng(12)
+    good = pk.encode_state(pk.State(0, 0, sc.q0_array(), np.zeros(6), np.zeros(4)))
+    bad_crc = bytearray(good)
+    bad_crc[40] ^= 0x10
+    nan = pk.encode_state(pk.State(0, 0, np.full(6, np.nan), np.zeros(6), np.zeros(4)))
+    garbage = [b"", b"x", rng.integers(0, 256, 156, dtype=np.uint8).tobytes(), good[:-3], bytes(bad_crc), nan,
+               b"XLSH" + good[4:], pk.encode_command(pk.Command(0, 0, np.zeros(6), np.zeros(6), np.zeros(6), 0, 0, 0))]
+    with TargetProcess(target_exe, make_config(tmp_path, scenario)) as proc:
+        h = Harness(proc)
+        for g in garbage:
+            h.sock.send(g)
+        assert h.recv(timeout=0.05) is None  # no answer to garbage
+        h.sock.send(good)  # and it still works
+        cmd = h.recv()
+        assert cmd is not None and cmd.seq == 0
+        h.close()
+    c = proc.counters
+    assert proc.returncode == 0
+    assert c["received"] == len(garbage) + 1 and c["malformed"] == len(garbage) and c["accepted"] == 1
+    assert c["malformed_by"] == {"length": 3, "magic": 2, "version": 0, "type": 1, "checksum": 1, "value": 1}
+
+
+def test_order_stale_lost_and_extrapolation(target_exe, tmp_path, scenario):
+    """Out-of-order and duplicate packets are ignored; a missing state is answered from the
+    prediction; its late packet is then stale; gaps count as lost."""
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=20000)) as proc:
+        h = Harness(proc)
+        h.send_state(5, q, qd, dp)
+        c5 = h.recv()
+        assert c5.seq == 5 and not c5.extrapolated
+        h.send_state(3, q, qd, dp)  # older: out of order
+        h.send_state(5, q, qd, dp)  # duplicate: out of order
+        c6 = h.recv(timeout=0.5)  # nothing for cycle 6: answered from the prediction after Ts + grace
+        assert c6 is not None and c6.seq == 6 and c6.extrapolated and not c6.stopping
+        # the prediction is the state the command of cycle 5 leads to
+        np.testing.assert_allclose(c6.q_ref, c5.q_ref + TS * c5.qd_ref + 0.5 * TS * TS * c6.u, rtol=0, atol=1e-15)
+        h.send_state(6, q, qd, dp)  # cycle 6 was answered: stale
+        h.send_state(8, c6.q_ref, c6.qd_ref, dp)  # cycle 7 never sent: lost
+        c8 = h.recv()
+        assert c8.seq == 8 and not c8.extrapolated
+        h.close()
+    c = proc.counters
+    assert (c["out_of_order"], c["stale"], c["lost"], c["accepted"]) == (2, 1, 1, 2)
+    assert c["extrapolated"] >= 1 and c["malformed"] == 0
+
+
+def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path, scenario, robot):
+    """A moving robot whose states stop coming: the target extrapolates, then stops it; along the
+    commanded motion the liquid stays within the limit and the robot comes to rest."""
+    import codegen.ctrl_binding  # noqa: F401
+    from codegen.hil.target import TargetProcess
+    from toolkit.plant import plant_function
+    from toolkit.simulate import SimConfig, simulate
+    from toolkit.slosh import sloshing_angle
+
+    _, params, _ = scenario
+    lim = math.radians(10)
+    sim = simulate(SimConfig(scenario="thesis-sim", alpha_lim=lim, solver="c", t_max=0.5))
+    k = sim.t.size - 1  # mid-motion, fast, the liquid near its limit
+    q, qd = sim.q[k], sim.qd[k]
+    p = np.array([sim.theta[k], 0.0, sim.phi[k], 0.0])
+    # the pendulum rates are not logged: take them from the angles' differences
+    p[1] = (sim.theta[k] - sim.theta[k - 1]) / TS
+    p[3] = (sim.phi[k] - sim.phi[k - 1]) / TS
+    assert np.linalg.norm(robot.jac_np(q)[:3] @ qd) > 0.3  # really moving
+    cmds = []
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, stop_after=5)) as proc:
+        h = Harness(proc)
+        h.send_state(0, q, qd, np.array([p[0] - math.pi / 2, p[1], p[2], p[3]]))
+        while len(cmds) < 250:
+            c = h.recv(timeout=1.0)
+            assert c is not None
+            cmds.append(c)
+        h.close()
+    assert cmds[0].seq == 0 and not cmds[0].extrapolated
+    assert all(c.extrapolated for c in cmds[1:]) and [c.seq for c in cmds] == list(range(250))
+    assert not any(c.stopping for c in cmds[:5]) and all(c.stopping for c in cmds[5:])
+    plant = plant_function(robot)
+    alpha = []
+    for c in cmds:  # the motion the commands describe, and the liquid along it
+        np.testing.assert_allclose(c.q_ref, q + TS * qd + 0.5 * TS * TS * c.u, rtol=0, atol=1e-12)
+        assert c.status in (0, 2)
+        p = np.asarray(plant(p, q, qd, c.u, params.vector(), TS)[0]).ravel()
+        q, qd = c.q_ref, c.qd_ref
+        alpha.append(float(sloshing_angle(p[0], p[2])))
+    assert max(alpha) <= lim + math.radians(0.25)
+    assert np.max(np.abs(qd)) < 1e-3  # at rest
+    assert proc.counters["stopping"] >= 245
+
+
+def test_angle_feedback_is_differentiated(target_exe, tmp_path, scenario):
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e5)) as proc:
+        h = Harness(proc)
+        for seq, ang in enumerate((0.0, 0.01, 0.02)):
+            h.send_state(seq, sc.q0_array(), np.zeros(6), np.array([ang, 99.0, -ang, 99.0]), pk.LIQUID_ANGLE)
+            c = h.recv()
+            assert c is not None and c.seq == seq and np.all(np.isfinite(c.u))
+        h.close()
+    assert proc.counters["accepted"] == 3
+
+
+@pytest.mark.parametrize("content, fragment", [
+    ("prm 22 0.01 9.81\ntarget 0 0 0 0\n", "needs the lines cfg"),
+    ("bogus 1\n", "unknown key bogus"),
+    ("stop_after 0\n", "bad value of stop_after"),
+])
+def test_bad_configuration_exits_2(target_exe, tmp_path, content, fragment):
+    import subprocess
+
+    f = tmp_path / "bad.conf"
+    f.write_text(content)
+    p = subprocess.run([str(target_exe), "--config", str(f)], capture_output=True, text=True, timeout=10)
+    assert p.returncode == 2 and fragment in p.stderr
+
+
+def test_bad_arguments_exit_2(target_exe, tmp_path):
+    import subprocess
+
+    for args in ([], ["--port", "70000", "--config", "x"], ["--frobnicate"], ["--config", str(tmp_path / "none")]):
+        p = subprocess.run([str(target_exe), *args], capture_output=True, text=True, timeout=10)
+        assert p.returncode == 2 and p.stderr
+
+
+def test_sigint_ends_the_target_cleanly(target_exe, tmp_path, scenario):
+    import signal
+
+    from codegen.hil.target import TargetProcess
+
+    proc = TargetProcess(target_exe, make_config(tmp_path, scenario))
+    with proc:
+        proc.proc.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+    assert proc.returncode == 0 and proc.counters["received"] == 0
+
+
+def test_end_to_end_reaches_the_target_within_the_limit(target_exe, tmp_path):
+    from codegen.hil.plant import HILConfig
+    from codegen.hil.session import run_hil
+    from toolkit.logs import read_trajectory_log
+
+    lim = math.radians(15)
+    res = run_hil(HILConfig(alpha_lim=lim, t_max=8.0), exe=target_exe)
+    s = res.summary()
+    assert s["stopped"] and s["final_error"] <= 1e-3
+    assert s["peak_alpha"] <= lim + math.radians(0.25)
+    assert s["lost_packets"] == 0 and s["target"]["malformed"] == 0
+    assert s["cycles"] == res.run.t.size and np.isfinite(s["compute_us"]["median"])
+    res.write(tmp_path / "hil.h5")
+    data, attrs = read_trajectory_log(tmp_path / "hil.h5")
+    assert {"roundtrip_us", "compute_us", "deadline_miss", "source"} <= set(data)
+    assert attrs["solver"] == "hil-c" and attrs["config"]["drop_rate"] == 0.0
+
+
+def test_end_to_end_with_dropped_packets(target_exe):
+    from codegen.hil.plant import HILConfig
+    from codegen.hil.session import run_hil
+
+    lim = math.radians(15)
+    res = run_hil(HILConfig(alpha_lim=lim, t_max=8.0, drop_rate=0.05, seed=3), exe=target_exe)
+    s = res.summary()
+    dropped = s["plant"]["states_dropped"] + s["plant"]["commands_dropped"]
+    assert dropped > 0 and s["lost_packets"] >= dropped
+    assert s["peak_alpha"] <= lim + math.radians(0.25)
+    assert s["extrapolated_commands"] > 0 and s["target"]["extrapolated"] > 0
+    assert np.all(np.isfinite(res.run.q)) and np.all(np.isfinite(res.run.qdd))
+
+
+def test_cli_hil(capsys, tmp_path):
+    from clihelp import assert_bad_input, slosh
+
+    r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--t-max", "0.4", "--out",
+              tmp_path / "h.h5", "--plot", tmp_path / "figs", "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert {"cycles", "deadline_misses", "lost_packets", "compute_us", "roundtrip_us"} <= set(d)
+    assert set(d["compute_us"]) == {"median", "p99", "max"} and d["cycles"] == 101
+    assert (tmp_path / "h.h5").is_file() and (tmp_path / "figs" / "hil_latency.png").is_file()
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--drop-rate", "1",
+                           "--out", tmp_path / "x.h5"), "--drop-rate")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "nope", "--alpha-lim", "15", "--out", tmp_path / "x.h5"),
+                     "nope")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--target",
+                           tmp_path / "none", "--out", tmp_path / "x.h5"), "not a file")

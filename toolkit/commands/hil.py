@@ -1,0 +1,101 @@
+"""``slosh hil``: the generated controller as a real-time C process, fed over UDP by a
+real-time simulated plant (hardware in the loop, docs/hil.md)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, nonneg_float, positive_float
+
+
+def _rate(s: str) -> float:
+    v = nonneg_float(s)
+    if v >= 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {s!r}")
+    return v
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "hil",
+        help="hardware-in-the-loop run: slosh-hil-target (C) against a real-time plant over UDP",
+        description="Start slosh-hil-target (the generated controller step, the C trajectory generator and a UDP "
+                    "loop; built once and cached, or --target from 'slosh codegen') on a loopback port, and run "
+                    "the simulated robot and the nonlinear liquid in real time against it: a state packet every "
+                    "command period (perf_counter schedule), the command back within the period or it is a "
+                    "deadline miss. Faults: --drop-rate drops packets in both directions, --delay-ms delays "
+                    "them; the target answers missing states from its prediction and, after --stop-after cycles "
+                    "without data, stops the robot within the spill constraint; the plant reuses the last "
+                    "command it got. Writes the trajectory log (HDF5) with per-cycle round-trip time [us], "
+                    "target compute time [us], deadline flags and command sources.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
+    p.add_argument("--alpha-lim", required=True, type=angle_deg, metavar="DEG",
+                   help="sloshing limit [deg], or inf for none")
+    p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's)")
+    p.add_argument("--container", help="mug or glass (default: the scenario's)")
+    p.add_argument("--drop-rate", type=_rate, default=0.0, metavar="P",
+                   help="probability of dropping each packet, in both directions [0, 1)")
+    p.add_argument("--delay-ms", type=nonneg_float, default=0.0, metavar="D",
+                   help="extra one-way delay of every packet [ms]")
+    p.add_argument("--lag", type=nonneg_float, default=0.0, metavar="S",
+                   help="first-order axis lag time constant of the simulated robot [s] (0: exact tracking)")
+    p.add_argument("--feedback", choices=("state", "angle"), default="state",
+                   help="send the pendulum state, or only the measured angles (the target differentiates)")
+    p.add_argument("--stop-after", type=int, default=25, metavar="N",
+                   help="target cycles without a state before its spill-safe stop")
+    p.add_argument("--grace-us", type=nonneg_float, default=1000.0, metavar="US",
+                   help="target's wait past a state's expected arrival before it extrapolates [us]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the packet drops")
+    p.add_argument("--t-max", type=positive_float, default=20.0, metavar="S", help="longest run [s] (real time)")
+    p.add_argument("--target", metavar="EXE", help="a slosh-hil-target built by 'slosh codegen' "
+                                                   "(default: build once into the cache)")
+    p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
+    p.add_argument("--plot", metavar="DIR", help="write the latency figure and the run's figures")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> CommandResult:
+    import sys
+    from pathlib import Path
+
+    from codegen.hil.plant import HILConfig
+    from codegen.hil.session import run_hil
+    from toolkit.errors import InputError
+
+    if args.target and not Path(args.target).is_file():
+        raise InputError(f"--target {args.target!r} is not a file (build it with 'slosh codegen')")
+    if not 1 <= args.stop_after <= 10**6:
+        raise InputError(f"--stop-after must be 1..1000000 cycles, got {args.stop_after}")
+    params = None
+    if args.params:
+        from toolkit.logs import load_params
+
+        params, _ = load_params(args.params)
+    cfg = HILConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, container=args.container,
+                    t_max=args.t_max, drop_rate=args.drop_rate, delay_ms=args.delay_ms, lag=args.lag,
+                    feedback=args.feedback, stop_after=args.stop_after, grace_us=args.grace_us, seed=args.seed)
+    res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty())
+    res.write(args.out)
+    data = res.summary()
+    data["out"] = args.out
+    if args.plot:
+        from codegen.hil.figures import plot_latency
+        from toolkit.plotting import plot_simulation
+
+        figs = [plot_latency(res, Path(args.plot) / "hil_latency.png")]
+        figs += plot_simulation(res.sim_result(), args.plot)
+        data["figures"] = [str(f) for f in figs]
+    lim = "no limit" if not math.isfinite(args.alpha_lim) else f"alpha_lim {math.degrees(args.alpha_lim):g} deg"
+    mt = data["motion_time"]
+    text = (f"{args.scenario}, {lim}, HIL: {data['cycles']} cycles, {data['deadline_misses']} deadline misses, "
+            f"{data['lost_packets']} lost packets; compute {data['compute_us']['median']:.1f} us median "
+            f"(max {data['compute_us']['max']:.1f}), round trip {data['roundtrip_us']['median']:.0f} us median "
+            f"(p99 {data['roundtrip_us']['p99']:.0f}, max {data['roundtrip_us']['max']:.0f}); "
+            f"peak alpha {data['peak_alpha_deg']:.2f} deg, "
+            + (f"motion time {mt:.3f} s" if math.isfinite(mt) else "the robot did not stop at the target")
+            + f"\nwritten {args.out}")
+    return CommandResult(data, text)
