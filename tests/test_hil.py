@@ -293,3 +293,17 @@ def test_cli_hil(capsys, tmp_path):
                      "nope")
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--target",
                            tmp_path / "none", "--out", tmp_path / "x.h5"), "not a file")
+
+
+def test_target_calls_no_allocator(target_exe):
+    """The target's own code (loop, codec, OTG, generated step) never calls the allocator; only
+    libc's stdio may, at start-up and exit."""
+    import shutil
+    import subprocess
+
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("nm not available")
+    undef = subprocess.run([nm, "-u", str(target_exe)], capture_output=True, text=True).stdout.split()
+    names = {s.split("@")[0] for s in undef}
+    assert names and not names & {"malloc", "calloc", "realloc", "free"}
