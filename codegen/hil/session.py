@@ -56,7 +56,8 @@ class HILResult:
         """States that never reached the target plus commands that never reached the plant
         (the injected drops included)."""
         c, tc = self.run.counters, self.target_counters
-        states_lost = c["states_sent"] - int(tc.get("received", 0))
+        # states still held by --delay-ms when the run ended were never due: not lost
+        states_lost = c["states_sent"] - c.get("states_unsent", 0) - int(tc.get("received", 0))
         commands_lost = int(tc.get("sent", 0)) - (c["commands_received"] - c["commands_dropped"])
         return int(max(states_lost, 0) + max(commands_lost, 0))
 
