@@ -9,11 +9,12 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
 3. ``slosh predict`` on the Table 5.3 straight-line motion with the identified parameters;
 4. the spill constraint: the analytic bound against the numeric truth, and the C backend;
 5. the closed loop: the thesis's simulations (Figs. 5.12-5.20) with the exact QCQP and PIQP;
-6. the generated C controller (``slosh codegen``) and the solver benchmark (``slosh bench``);
-7. the sloshing angle from depth images (``slosh measure``) on the synthetic renderer;
-8. hardware in the loop: ``slosh-hil-target`` against the real-time plant (``slosh hil``),
+6. tight limits: the reactive against the shaped controller at inf, 15, 10, 7, 5 deg;
+7. the generated C controller (``slosh codegen``) and the solver benchmark (``slosh bench``);
+8. the sloshing angle from depth images (``slosh measure``) on the synthetic renderer;
+9. hardware in the loop: ``slosh-hil-target`` against the real-time plant (``slosh hil``),
    nominal and with dropped and delayed packets;
-9. validation on the real Bologna recordings with their identified parameters, when their
+10. validation on the real Bologna recordings with their identified parameters, when their
    folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
@@ -28,7 +29,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 9
+STEPS = 10
 
 
 @dataclass(frozen=True)
@@ -125,7 +126,17 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(thesis_simulations.section(tres))
     summary["thesis_simulations"] = thesis_simulations.public(tres)
 
-    _log(6, "generated C controller and solver benchmark")
+    _log(6, "tight limits: reactive against shaped at inf, 15, 10, 7, 5 deg")
+    from experiments import tight_limits
+
+    lcfg = tight_limits.TightConfig()
+    save_config(out, "tight_limits", lcfg)
+    lres = tight_limits.run(lcfg)
+    lfigs = tight_limits.plot(lres, out)
+    report.add(tight_limits.section(lres, [f.name for f in lfigs]))
+    summary["tight_limits"] = tight_limits.public(lres)
+
+    _log(7, "generated C controller and solver benchmark")
     from experiments import solver_benchmark
 
     bcfg = solver_benchmark.BenchConfig(instances=cfg.bench_instances)
@@ -135,7 +146,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(solver_benchmark.section(bres, bfig.name))
     summary["bench"] = solver_benchmark.public(bres)
 
-    _log(7, "sloshing angle from depth images: accuracy and speed")
+    _log(8, "sloshing angle from depth images: accuracy and speed")
     from experiments import measurement_accuracy
 
     mcfg = measurement_accuracy.MeasurementConfig()
@@ -145,7 +156,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(measurement_accuracy.section(mres, mfigs))
     summary["measurement"] = mres
 
-    _log(8, "hardware in the loop: slosh-hil-target over UDP, nominal and with faults")
+    _log(9, "hardware in the loop: slosh-hil-target over UDP, nominal and with faults")
     from experiments import hil_demo
 
     hcfg = hil_demo.HILDemoConfig()
@@ -155,7 +166,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     summary["hil"] = hil_demo.public(hres)
 
     if real:
-        _log(9, f"validation on the real recordings in {real}")
+        _log(10, f"validation on the real recordings in {real}")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -165,7 +176,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log(9, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(10, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

@@ -18,10 +18,14 @@ from toolkit.errors import ParameterError, check_positive
 from toolkit.otg import OTG
 from toolkit.qcqp import QCQPConfig, QCQPData, data_function
 from toolkit.robot import IRB140
+from toolkit.shaping import ShapedReference, ShapingConfig
 from toolkit.slosh import SloshParams
 from toolkit.solvers import SOLVERS, IpoptSolver, PolygonSolver, Solution, Status, solve_step
 
-__all__ = ["ControllerConfig", "StepOutput", "ReactiveController"]
+__all__ = ["ControllerConfig", "StepOutput", "ReactiveController", "ShapedController", "make_controller",
+           "CONTROLLERS"]
+
+CONTROLLERS = ("reactive", "shaped")
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,11 @@ class ControllerConfig:
         Sides of the polygon of the PIQP fallback.
     phase_sync : bool
         Straight-line trajectory generation when the state allows it.
+    controller : str
+        ``"reactive"`` (the thesis's) or ``"shaped"`` (input-shaped reference for tight limits,
+        :mod:`toolkit.shaping`).
+    shaping : ShapingConfig
+        Parameters of the shaped reference.
     """
 
     Ts: float = 0.004
@@ -50,8 +59,12 @@ class ControllerConfig:
     solver: str = "casadi"
     polygon_sides: int = 16
     phase_sync: bool = True
+    controller: str = "reactive"
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
 
     def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         check_positive("command period Ts", self.Ts, "s")
         check_positive("QCQP period", self.qcqp_period, "s")
         m = self.qcqp_period / self.Ts
@@ -150,8 +163,7 @@ class ReactiveController:
         x4 = x[:4].copy()
         x4[3] = self._unwrap(x4[3])
         if np.all(np.isfinite(x4)) and np.all(np.isfinite(v)):
-            ref = self.otg.update(x4, v[:4], self.x_target)
-            xref, xdref = ref.position, ref.velocity
+            xref, xdref = self.reference(x4, v[:4])
         else:
             xref, xdref = self.x_target.copy(), np.zeros(4)
         if getattr(self.primary, "full_step", False):  # the generated C step: data and solve in C
@@ -163,6 +175,44 @@ class ReactiveController:
         self._held = out
         return out
 
+    def reference(self, x4: np.ndarray, v4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reference (position, velocity) (4,) at the next sample: trajectory generation
+        from the actual task state to the target (thesis Sec. 4.1.1)."""
+        ref = self.otg.update(x4, v4, self.x_target)
+        return ref.position, ref.velocity
+
     @property
     def status_names(self) -> dict[int, str]:
         return Status.NAMES
+
+
+class ShapedController(ReactiveController):
+    """The reactive controller with the input-shaped reference of :mod:`toolkit.shaping`: it
+    stops at the target under tight limits (7 and 5 deg) and leaves the liquid calm; under
+    loose ones it is the reactive controller. Same parameters."""
+
+    def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> None:
+        super().__init__(robot, params, cfg, x_target)
+        qc = cfg.qcqp
+        self.shaped = ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, qc.alpha_lim, params.wn, params.xi,
+                                      params.g, self.x_target, cfg.shaping, phase=cfg.phase_sync)
+
+    def reset(self) -> None:
+        super().reset()
+        s = self.shaped
+        self.shaped = ShapedReference(s.Ts, s.xd_max, s.xdd_max, s.alpha_lim, self.params.wn, self.params.xi,
+                                      self.params.g, self.x_target, self.cfg.shaping, phase=self.cfg.phase_sync)
+
+    def reference(self, x4: np.ndarray, v4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.shaped.update(x4, v4)
+
+    @property
+    def mode(self) -> str | None:
+        """``reactive`` or ``shaped`` (decided at the first step)."""
+        return self.shaped.mode
+
+
+def make_controller(robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> ReactiveController:
+    """The controller ``cfg.controller`` names."""
+    cls = ShapedController if cfg.controller == "shaped" else ReactiveController
+    return cls(robot, params, cfg, x_target)

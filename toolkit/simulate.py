@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from toolkit.controller import ControllerConfig, ReactiveController
+from toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
 from toolkit.errors import ParameterError
 from toolkit.plant import integrate_joints, plant_function
 from toolkit.qcqp import QCQPConfig
@@ -27,7 +27,7 @@ from toolkit.robot import IRB140
 from toolkit.scenarios import get_container, get_scenario
 from toolkit.slosh import SloshParams, rest_state, sloshing_angle
 
-__all__ = ["SimConfig", "SimResult", "simulate", "motion_time"]
+__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time"]
 
 STOP_TOL = 1e-3  # m: "reached" = within 1 mm of the target
 STOP_SPEED = 1e-3  # m/s: and slower than this
@@ -60,6 +60,8 @@ class SimConfig:
         Sides of the PIQP fallback's polygon.
     orientation : str
         ``deadbeat`` or ``thesis`` orientation law.
+    controller : str
+        ``reactive`` (the thesis's) or ``shaped`` (:mod:`toolkit.shaping`).
     """
 
     scenario: str = "thesis-sim"
@@ -72,9 +74,12 @@ class SimConfig:
     t_max: float = 20.0
     polygon_sides: int = 16
     orientation: str = "deadbeat"
+    controller: str = "reactive"
 
     def __post_init__(self) -> None:
         get_scenario(self.scenario)
+        if self.controller not in CONTROLLERS:
+            raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         if self.container is not None:
             get_container(self.container)
         if not (math.isfinite(self.t_max) and self.t_max > 0):
@@ -84,7 +89,7 @@ class SimConfig:
         return ControllerConfig(Ts=self.Ts, qcqp_period=self.qcqp_period,
                                 qcqp=QCQPConfig(Ts=self.qcqp_period, alpha_lim=self.alpha_lim,
                                                 orientation=self.orientation),
-                                solver=self.solver, polygon_sides=self.polygon_sides)
+                                solver=self.solver, polygon_sides=self.polygon_sides, controller=self.controller)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -113,6 +118,7 @@ class SimResult:
     a_demand: np.ndarray | None = None  # (N, 4) the QCQP's unconstrained optimum (the OTG's demand)
     a: np.ndarray | None = None  # (N, 4) the task acceleration commanded
     spill: np.ndarray | None = None  # (N,) spill constraint value at the command [rad^2] (0: active)
+    p_last: np.ndarray | None = None  # (4,) the pendulum state at the last sample (for the free decay)
     attrs: dict = field(default_factory=dict)
 
     @property
@@ -132,7 +138,8 @@ class SimResult:
         final = float(np.linalg.norm(self.x[-1, :3] - self.x_target[:3]))
         lim = self.config.alpha_lim
         return {
-            "scenario": self.config.scenario, "solver": self.config.solver, "alpha_lim": lim,
+            "scenario": self.config.scenario, "solver": self.config.solver, "controller": self.config.controller,
+            "alpha_lim": lim,
             "alpha_lim_deg": math.degrees(lim) if math.isfinite(lim) else math.inf,
             "qcqp_period": self.config.qcqp_period,
             "peak_alpha": float(np.max(self.alpha)), "peak_alpha_deg": math.degrees(float(np.max(self.alpha))),
@@ -198,7 +205,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     cont = get_container(cfg.container or sc.container)
     params = params or cont.params(cfg.param_set)
     x_target = robot.fk_np(sc.qT_array())[:4]
-    ctrl = ReactiveController(robot, params, cfg.controller_config(), x_target)
+    ctrl = make_controller(robot, params, cfg.controller_config(), x_target)
     plant = plant_function(robot)
     prm = params.vector()
     Ts = cfg.Ts
@@ -255,8 +262,38 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
                     solve_us=np.asarray(rows["solve_us"], dtype=float), status=np.asarray(rows["status"], dtype=int),
                     xref=np.asarray(rows["xref"]), config=cfg, params=params, x_target=x_target,
                     a_demand=np.asarray(rows["a_demand"]), a=np.asarray(rows["a"]), spill=np.asarray(rows["spill"]),
-                    attrs={"wall_time_s": time.perf_counter() - t_wall})
+                    p_last=P[-1],
+                    attrs={"wall_time_s": time.perf_counter() - t_wall,
+                           "mode": getattr(ctrl, "mode", "reactive")})
     if record_qp:
         res.attrs["qp"] = np.asarray(qps).reshape(-1, 63)
         res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(-1, 6)
     return res
+
+
+def residual_slosh_time(res: SimResult, threshold: float = math.radians(1.0), extra: float = 20.0,
+                        robot: IRB140 | None = None) -> float:
+    """Time [s] from the stop (the motion time) until the sloshing angle stays below
+    ``threshold`` [rad]: the run's log, continued by the free decay with the robot held at its
+    final pose for up to ``extra`` s. NaN when the robot did not stop; inf when the liquid is
+    still above the threshold at the end."""
+    mt = res.motion_time()
+    if not math.isfinite(mt):
+        return math.nan
+    robot = robot or IRB140()
+    plant = plant_function(robot)
+    prm = res.params.vector()
+    Ts = res.config.Ts
+    t, alpha = res.t, res.alpha
+    above = np.flatnonzero(alpha > threshold)
+    if above.size and above[-1] == alpha.size - 1:  # still above at the end of the log: continue it
+        if res.p_last is None:
+            return math.inf
+        p = np.asarray(res.p_last, float)
+        q, z = res.q[-1], np.zeros(6)
+        for j in range(int(round(extra / Ts))):
+            p = np.asarray(plant(p, q, z, z, prm, Ts)[0]).ravel()
+            if sloshing_angle(p[0], p[2]) <= threshold:
+                return max(float(t[-1]) + (j + 1) * Ts - mt, 0.0)
+        return math.inf
+    return max(float(t[above[-1] + 1]) - mt, 0.0) if above.size else 0.0

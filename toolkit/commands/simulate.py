@@ -27,6 +27,10 @@ def add_parser(sub) -> None:
     p.add_argument("--container", help="mug or glass (default: the scenario's)")
     p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
                    help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
+    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+                   help="reactive: the thesis's (trajectory generation from the actual state each cycle); shaped: "
+                        "a ZV-shaped reference when the limit is tight (stops at 7 and 5 deg, calm liquid; "
+                        "docs/controller.md), else the reactive one")
     p.add_argument("--qcqp-period", type=positive_float, default=0.004, metavar="S",
                    help="period of the QCQP [s], a multiple of the 4 ms command period (0.012: the thesis's)")
     p.add_argument("--polygon-sides", type=int, default=16, help="sides of the PIQP fallback's polygon")
@@ -58,18 +62,20 @@ def run(args) -> CommandResult:
         params, _ = load_params(args.params)
     cfg = SimConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, solver=args.solver,
                     qcqp_period=args.qcqp_period, container=args.container, t_max=args.t_max,
-                    polygon_sides=args.polygon_sides)
+                    polygon_sides=args.polygon_sides, controller=args.controller)
     cfg.controller_config()  # validates the periods before the run
     res = simulate(cfg, params=params, progress=sys.stderr.isatty())
     res.write(args.out)
     data = res.summary()
     data["out"] = args.out
+    data["mode"] = res.attrs["mode"]
     if args.plot:
         from toolkit.plotting import plot_simulation
 
         data["figures"] = [str(f) for f in plot_simulation(res, args.plot)]
     lim = "no limit" if not math.isfinite(args.alpha_lim) else f"alpha_lim {math.degrees(args.alpha_lim):g} deg"
     mt = data["motion_time"]
+    lim += f", {args.controller} controller" + (f" ({res.attrs['mode']} mode)" if args.controller == "shaped" else "")
     text = (f"{args.scenario}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
             f"motion time {mt:.3f} s" if math.isfinite(mt) else
             f"{args.scenario}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
