@@ -92,14 +92,19 @@ def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverO
     return c, h
 
 
-def write_project(out: Path, sources: list[Path], cfg_vector, prm, executables: list[dict] | None = None) -> None:
+def write_project(out: Path, sources: list[Path], cfg_vector, prm, executables: list[dict] | None = None,
+                  controller: str = "reactive", shaping=None) -> None:
     """Stage 3: CMakeLists.txt and the configuration header."""
+    from toolkit.shaping import ShapingConfig
+
+    shaping = ShapingConfig() if shaping is None else shaping
     (out / "CMakeLists.txt").write_text(render("CMakeLists.txt.j2", project="slosh_ctrl", library="slosh_ctrl",
                                                sources=[s.name for s in sources], executables=executables or []))
     vals = [float(v) for v in cfg_vector]
     (out / "slosh_ctrl_config.h").write_text(render(
         "slosh_ctrl_config.h.j2", cfg=[v if math.isfinite(v) else ("INFINITY" if v > 0 else "(-INFINITY)") for v in vals],
-        prm=[float(v) for v in prm], n_cfg=len(vals)))
+        prm=[float(v) for v in prm], n_cfg=len(vals), controller=1 if controller == "shaped" else 0,
+        shaping=[float(v) for v in shaping.vector()]))
 
 
 def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> GeneratedController:
@@ -110,7 +115,7 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 
 RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (codegen.hil.target writes them beside the controller)
-HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_otg.c", "slosh_hil_cg.c")
+HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_otg.c", "slosh_ref.c", "slosh_hil_cg.c")
 
 
 def copy_runtime(out: Path, names: tuple[str, ...]) -> list[Path]:
@@ -135,8 +140,11 @@ def build_bench(gen: GeneratedController, sanitize: bool = False) -> Path:
 
 
 def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=None,
-                        opts: SolverOptions = SolverOptions(), compile_: bool = True) -> GeneratedController:
-    """Run the pipeline into ``out_dir``; returns the generated (and built) controller."""
+                        opts: SolverOptions = SolverOptions(), compile_: bool = True,
+                        controller: str = "reactive") -> GeneratedController:
+    """Run the pipeline into ``out_dir``; returns the generated (and built) controller.
+    ``controller`` (``reactive`` or ``shaped``) is recorded in ``slosh_ctrl_config.h`` as the
+    default of the reference generator ``slosh_ref`` (the step itself is the same)."""
     from toolkit.qcqp import QCQPConfig
     from toolkit.robot import IRB140
     from toolkit.slosh import SloshParams
@@ -152,7 +160,8 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     copy_runtime(out, ("slosh_ctrl_bench.c",))
     write_project(out, sources, qcqp_cfg.vector(), params.vector(),
                   executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]},
-                               {"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]}])
+                               {"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]}],
+                  controller=controller)
     gen = GeneratedController(out, tuple(sources), h_api)
     return build(gen) if compile_ else gen
 

@@ -10,7 +10,8 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
 4. the spill constraint: the analytic bound against the numeric truth, and the C backend;
 5. the closed loop: the thesis's simulations (Figs. 5.12-5.20) with the exact QCQP and PIQP;
 6. tight limits: the reactive against the shaped controller at inf, 15, 10, 7, 5 deg;
-7. the generated C controller (``slosh codegen``) and the solver benchmark (``slosh bench``);
+7. the generated C controller (``slosh codegen``), the solver benchmark (``slosh bench``) and the
+   time of the whole C step of both controllers;
 8. the sloshing angle from depth images (``slosh measure``) on the synthetic renderer;
 9. hardware in the loop: ``slosh-hil-target`` against the real-time plant (``slosh hil``),
    nominal and with dropped and delayed packets;
@@ -145,6 +146,13 @@ def run_demo(cfg: DemoConfig) -> dict:
     bfig = solver_benchmark.plot(bres, out / "solver_benchmark.png")
     report.add(solver_benchmark.section(bres, bfig.name))
     summary["bench"] = solver_benchmark.public(bres)
+    from experiments import step_benchmark
+
+    scfg = step_benchmark.StepBenchConfig()
+    save_config(out, "step_benchmark", scfg)
+    sres = step_benchmark.run(scfg, workdir=out / "codegen")
+    report.add(step_benchmark.section(sres))
+    summary["step_bench"] = sres
 
     _log(8, "sloshing angle from depth images: accuracy and speed")
     from experiments import measurement_accuracy

@@ -15,6 +15,16 @@ def test_codegen_writes_sources_without_building(capsys, tmp_path):
     assert {"slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h",
             "slosh_hil_cg.c"} <= set(d["files"])
     assert "add_executable(slosh-hil-target" in (tmp_path / "c" / "CMakeLists.txt").read_text()
+    assert "#define SLOSH_CTRL_DEFAULT_CONTROLLER 0" in (tmp_path / "c" / "slosh_ctrl_config.h").read_text()
+
+
+def test_codegen_shaped_controller_default(capsys, tmp_path):
+    r = slosh(capsys, "codegen", "--out", tmp_path / "s", "--alpha-lim", "5", "--controller", "shaped", "--no-build",
+              "--json")
+    assert r.code == 0, r.err
+    assert r.json()["controller"] == "shaped"
+    assert {"slosh_ref.c", "slosh_ref.h"} <= set(r.json()["files"])
+    assert "#define SLOSH_CTRL_DEFAULT_CONTROLLER 1" in (tmp_path / "s" / "slosh_ctrl_config.h").read_text()
 
 
 def test_codegen_bad_input(capsys, tmp_path):

@@ -307,3 +307,14 @@ def test_target_calls_no_allocator(target_exe):
     undef = subprocess.run([nm, "-u", str(target_exe)], capture_output=True, text=True).stdout.split()
     names = {s.split("@")[0] for s in undef}
     assert names and not names & {"malloc", "calloc", "realloc", "free"}
+
+
+def test_end_to_end_shaped_controller_stops_at_5_deg(target_exe):
+    from codegen.hil.plant import HILConfig
+    from codegen.hil.session import run_hil
+
+    lim = math.radians(5)
+    res = run_hil(HILConfig(alpha_lim=lim, t_max=8.0, controller="shaped"), exe=target_exe)
+    s = res.summary()
+    assert s["stopped"] and s["final_error"] <= 1e-3 and s["peak_alpha"] <= lim + math.radians(0.25)
+    assert s["config"]["controller"] == "shaped"

@@ -75,6 +75,8 @@ class HILConfig:
         Seed of the packet drops.
     orientation : str
         ``deadbeat`` or ``thesis`` orientation law.
+    controller : str
+        ``reactive`` or ``shaped`` (the target's reference, :mod:`toolkit.shaping`).
     """
 
     scenario: str = "thesis-sim"
@@ -91,6 +93,7 @@ class HILConfig:
     grace_us: float = 1000.0
     seed: int = 0
     orientation: str = "deadbeat"
+    controller: str = "reactive"
 
     def __post_init__(self) -> None:
         from toolkit.scenarios import get_container, get_scenario
@@ -107,6 +110,8 @@ class HILConfig:
                 raise ParameterError(f"HIL {name} out of range: {v!r} {unit}".rstrip())
         if not (self.alpha_lim > 0):
             raise ParameterError(f"alpha_lim must be positive or inf, got {self.alpha_lim!r} rad")
+        if self.controller not in ("reactive", "shaped"):
+            raise ParameterError(f"controller must be 'reactive' or 'shaped', got {self.controller!r}")
         if self.feedback not in ("state", "angle"):
             raise ParameterError(f"feedback must be 'state' or 'angle', got {self.feedback!r}")
 
@@ -121,7 +126,7 @@ class HILConfig:
 
         return SimConfig(scenario=self.scenario, alpha_lim=self.alpha_lim, solver="c", qcqp_period=self.Ts,
                          Ts=self.Ts, container=self.container, param_set=self.param_set, t_max=self.t_max,
-                         orientation=self.orientation)
+                         orientation=self.orientation, controller=self.controller)
 
 
 @dataclass

@@ -124,8 +124,10 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     x_target = robot.fk_np(sc.qT_array())[:4]
     exe = Path(exe) if exe is not None else cached_target(robot)
     qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
+    from toolkit.shaping import ShapingConfig
+
     tcfg = TargetConfig(cfg=qc.vector(), prm=params.vector(), target=x_target, stop_after=cfg.stop_after,
-                        grace_us=cfg.grace_us)
+                        grace_us=cfg.grace_us, controller=cfg.controller, shaping=ShapingConfig().vector())
     with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:
         conf = write_config(Path(tmp) / "target.conf", tcfg)
         proc = TargetProcess(exe, conf)

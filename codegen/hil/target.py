@@ -31,7 +31,7 @@ __all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_t
 
 TARGET = "slosh-hil-target"
 CG_BASENAME = "slosh_hil_cg"
-RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h")
+RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 POSIX_DEFINES = ()  # the target sets _POSIX_C_SOURCE itself
 
 
@@ -117,6 +117,10 @@ class TargetConfig:
         Wait beyond a state's expected arrival before answering from the prediction [us].
     max_cycles : int
         Commands before the target exits by itself (0: until SIGTERM).
+    controller : str
+        ``reactive`` or ``shaped`` (the reference, :mod:`toolkit.shaping`).
+    shaping : (4,) array
+        :meth:`toolkit.shaping.ShapingConfig.vector`.
     """
 
     cfg: np.ndarray
@@ -125,6 +129,8 @@ class TargetConfig:
     stop_after: int = 25
     grace_us: float = 1000.0
     max_cycles: int = 0
+    controller: str = "reactive"
+    shaping: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         from toolkit.errors import ParameterError
@@ -137,6 +143,8 @@ class TargetConfig:
             raise ParameterError(f"target position must be finite, got {self.target}")
         if not 1 <= self.stop_after <= 10**6:
             raise ParameterError(f"stop_after must be 1..1e6 cycles, got {self.stop_after}")
+        if self.controller not in ("reactive", "shaped"):
+            raise ParameterError(f"target controller must be 'reactive' or 'shaped', got {self.controller!r}")
         if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
 
@@ -149,7 +157,10 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
 
     text = ("# slosh-hil-target configuration (docs/hil.md)\n"
             f"cfg {nums(c.cfg)}\nprm {nums(c.prm)}\ntarget {nums(c.target)}\n"
-            f"stop_after {c.stop_after}\ngrace_us {c_number(float(c.grace_us))}\nmax_cycles {c.max_cycles}\n")
+            f"stop_after {c.stop_after}\ngrace_us {c_number(float(c.grace_us))}\nmax_cycles {c.max_cycles}\n"
+            f"controller {1 if c.controller == 'shaped' else 0}\n")
+    if c.shaping is not None:
+        text += f"shaping {nums(c.shaping)}\n"
     path = Path(path)
     path.write_text(text)
     return path

@@ -23,6 +23,11 @@ def add_parser(sub) -> None:
     p.add_argument("--skip", nargs="*", default=[], metavar="PEER",
                    choices=("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen"),
                    help="peers to leave out")
+    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+                   help="also time the whole controller step in C (task state, reference, QCQP step) for this "
+                        "controller, replaying recorded runs (thesis-sim 15/10/7/5 deg, thesis-exp 7 deg)")
+    p.add_argument("--step-repeat", type=int, default=50, metavar="N",
+                   help="replays per run in the step benchmark (0: skip it)")
     p.add_argument("--plot", metavar="PNG", help="write the distribution figure")
     add_json_flag(p)
     p.set_defaults(run=run)
@@ -45,6 +50,16 @@ def run(args) -> CommandResult:
     data = public(res)
     if args.plot:
         data["plot"] = str(plot(res, args.plot))
+    if args.step_repeat < 0:
+        raise InputError(f"--step-repeat must be >= 0, got {args.step_repeat}")
+    if args.step_repeat > 0:
+        from experiments.step_benchmark import StepBenchConfig
+        from experiments.step_benchmark import run as run_steps
+
+        steps = run_steps(StepBenchConfig(controllers=(args.controller,), repeat=args.step_repeat),
+                          progress=sys.stderr.isatty())
+        data["step"] = {"controller": args.controller, **steps["controllers"][args.controller],
+                        "runs": steps["runs"]}
     lines = [f"{data['instances']} instances ({data['spill_active']} with the spill constraint active)",
              f"{'solver':16s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'failures':>9s} {'max|du|':>9s}"]
     for k, v in data["solvers"].items():
@@ -53,4 +68,9 @@ def run(args) -> CommandResult:
                          f"{v['max_abs_diff']:9.1e}")
         else:
             lines.append(f"{k:16s} unavailable: {v.get('error', '')}")
+    if "step" in data:
+        st = data["step"]
+        lines.append(f"whole step in C, {st['controller']} controller ({st['steps']} steps of "
+                     f"{len(st['runs'])} runs): median {st['median']:.2f} us, p99 {st['p99']:.2f} us, "
+                     f"max {st['max']:.2f} us")
     return CommandResult(data, "\n".join(lines))

@@ -26,6 +26,9 @@ def add_parser(sub) -> None:
     p.add_argument("--alpha-lim", type=angle_deg, default=math.radians(15.0), metavar="DEG",
                    help="sloshing limit [deg] (or inf) of the default configuration")
     p.add_argument("--Ts", type=positive_float, default=0.004, metavar="S", help="QCQP period [s]")
+    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+                   help="default reference of the generated code (slosh_ctrl_config.h) and of slosh-hil-target: "
+                        "the thesis's reactive one, or the shaped one for tight limits (docs/controller.md)")
     p.add_argument("--no-build", action="store_true", help="only write the sources")
     add_json_flag(p)
     p.set_defaults(run=run)
@@ -51,9 +54,11 @@ def run(args) -> CommandResult:
         from toolkit.errors import InputError
 
         raise InputError(f"--out {str(out)!r} exists and is not a folder")
-    gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build)
+    gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build,
+                              controller=args.controller)
     hil_sources, target = add_target(out, IRB140(), list(gen.sources), compile_=not args.no_build)
-    data = {"out": str(out), "sources": [s.name for s in gen.sources], "header": gen.header.name,
+    data = {"out": str(out), "controller": args.controller, "sources": [s.name for s in gen.sources],
+            "header": gen.header.name,
             "hil_sources": [s.name for s in hil_sources[:-len(gen.sources)]]}
     if gen.libraries is not None:
         bench = build_bench(gen)

@@ -36,6 +36,8 @@ def add_parser(sub) -> None:
                    help="sloshing limit [deg], or inf for none")
     p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's)")
     p.add_argument("--container", help="mug or glass (default: the scenario's)")
+    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+                   help="the target's reference: the thesis's reactive one, or the shaped one for tight limits")
     p.add_argument("--drop-rate", type=_rate, default=0.0, metavar="P",
                    help="probability of dropping each packet, in both directions [0, 1)")
     p.add_argument("--delay-ms", type=nonneg_float, default=0.0, metavar="D",
@@ -77,7 +79,8 @@ def run(args) -> CommandResult:
         params, _ = load_params(args.params)
     cfg = HILConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, container=args.container,
                     t_max=args.t_max, drop_rate=args.drop_rate, delay_ms=args.delay_ms, lag=args.lag,
-                    feedback=args.feedback, stop_after=args.stop_after, grace_us=args.grace_us, seed=args.seed)
+                    feedback=args.feedback, controller=args.controller, stop_after=args.stop_after,
+                    grace_us=args.grace_us, seed=args.seed)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty())
     res.write(args.out)
     data = res.summary()

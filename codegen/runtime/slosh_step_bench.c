@@ -1,0 +1,249 @@
+/* slosh_step_bench: time the whole controller step in a C loop, on the states of a recorded run.
+ *
+ * One step is what the controller does every cycle (toolkit.controller.ReactiveController.step
+ * and ShapedController, the HIL target's control()): the task state (x, v) of the joint state
+ * (the CasADi Function task_state, slosh_hil_cg_task), oz0 unwrapped next to the target, the
+ * reference (slosh_ref_update, reactive or shaped; the target at rest when the state is not
+ * finite), and the QCQP step (slosh_ctrl_step). Every record is one step, in order, from one
+ * reference state at the start: the reference has memory (the mode, the nominal motion, the
+ * shaper's buffer), so the sequence is replayed as a whole.
+ *
+ * usage: slosh_step_bench IN.bin OUT.bin REPEAT
+ *
+ * IN.bin, little-endian (codegen/step_bench.py write_step_input):
+ *   "SLST" (4 bytes), uint32 version = 1, uint32 count, uint32 n_cfg = SLOSH_CTRL_NCFG (44),
+ *   uint32 record doubles = 16;
+ *   then the run's configuration, doubles: cfg (n_cfg: toolkit.qcqp.QCQPConfig.vector(), its Ts
+ *   is the step period), prm (3: wn, xi, g), target (4: x, y, z, oz0), controller (1: 0 reactive,
+ *   1 shaped), phase (1: nonzero = phase synchronisation), shaping (4: ShapingConfig.vector());
+ *   then count records of 16 doubles: q (6), qd (6), dp (4: dtheta, dtheta_dot, dphi, dphi_dot).
+ * OUT.bin, little-endian: "SLSO" (4 bytes), uint32 version = 1, uint32 count, uint32 record
+ *   doubles = 11; then count records of 11 doubles: u (6), status (slosh_ctrl_step's), reference
+ *   return code (SLOSH_REF_*), reference mode after the step (-1, 0, 1) + 10 * tail flag,
+ *   ns_min, ns_mean: the step's wall time [ns] (CLOCK_MONOTONIC, around the whole step), the
+ *   minimum and the mean over the REPEAT replays of the sequence.
+ * The sequence is replayed REPEAT times, each from a reset reference; the outputs of every replay
+ * must equal the first one's bit for bit (else exit 3: not deterministic). Exits 0 on success,
+ * 2 on bad input or configuration, 3 on a replay that differs.
+ * The benchmark allocates its buffers at start-up; the timed steps allocate nothing.
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "slosh_ctrl.h"
+#include "slosh_hil_cg.h"
+#include "slosh_ref.h"
+
+#define NQ SLOSH_CTRL_NQ
+#define REC 16
+#define OUT 11
+#define PI 3.14159265358979323846
+#define SZ_ARG 16
+#define SZ_RES 16
+#define SZ_IW 256
+#define SZ_W 1024
+
+typedef struct {
+    const double *arg[SZ_ARG];
+    double *res[SZ_RES];
+    long long iw[SZ_IW];
+    double w[SZ_W];
+} task_work;
+
+static long long now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (long long)ts.tv_sec * 1000000000LL + (long long)ts.tv_nsec;
+}
+
+static int task_state(task_work *t, const double q[NQ], const double qd[NQ], double x[6], double v[6])
+{
+    t->arg[0] = q;
+    t->arg[1] = qd;
+    t->res[0] = x;
+    t->res[1] = v;
+    return slosh_hil_cg_task(t->arg, t->res, t->iw, t->w, 0);
+}
+
+/* One controller step; returns the slosh_ctrl status, writes u and the reference code. */
+static int step(task_work *t, slosh_ref *ref, slosh_ctrl_mem *ctrl, const double target[4], const double *rec,
+                double u[NQ], int *ref_rc)
+{
+    double x[6], v[6], x4[4], xref[4], xdref[4];
+    const double *q = rec, *qd = rec + 6, *dp = rec + 12;
+    int i, finite = task_state(t, q, qd, x, v) == 0;
+    for (i = 0; i < 6; i++)
+        finite = finite && isfinite(x[i]) && isfinite(v[i]);
+    for (i = 0; i < 4; i++)
+        x4[i] = x[i];
+    x4[3] = target[3] + remainder(x4[3] - target[3], 2 * PI);
+    if (finite) {
+        *ref_rc = slosh_ref_update(ref, x4, v, xref, xdref);
+    } else { /* as the controllers: the target at rest, the reference not advanced */
+        memcpy(xref, target, sizeof xref);
+        memset(xdref, 0, sizeof xdref);
+        *ref_rc = SLOSH_REF_BAD_INPUT;
+    }
+    return slosh_ctrl_step(ctrl, q, qd, dp, xref, xdref, u, NULL, NULL);
+}
+
+static int read_u32(FILE *f, uint32_t *x)
+{
+    unsigned char b[4];
+    if (fread(b, 1, 4, f) != 4)
+        return 0;
+    *x = (uint32_t)b[0] | ((uint32_t)b[1] << 8) | ((uint32_t)b[2] << 16) | ((uint32_t)b[3] << 24);
+    return 1;
+}
+
+static void put_u32(unsigned char *b, uint32_t x)
+{
+    b[0] = (unsigned char)(x & 0xFF);
+    b[1] = (unsigned char)((x >> 8) & 0xFF);
+    b[2] = (unsigned char)((x >> 16) & 0xFF);
+    b[3] = (unsigned char)((x >> 24) & 0xFF);
+}
+
+/* little-endian doubles in place (a no-op on little-endian hosts) */
+static void from_le(double *x, size_t n)
+{
+    const uint32_t one = 1;
+    size_t i;
+    if (*(const unsigned char *)&one == 1)
+        return;
+    for (i = 0; i < n; i++) {
+        unsigned char *b = (unsigned char *)&x[i], c;
+        int k;
+        for (k = 0; k < 4; k++) {
+            c = b[k];
+            b[k] = b[7 - k];
+            b[7 - k] = c;
+        }
+    }
+}
+
+int main(int argc, char **argv)
+{
+    static task_work tw;                 /* the CasADi work arrays */
+    static slosh_ctrl_mem ctrl;
+    static slosh_ref ref;
+    FILE *in, *out;
+    char magic[4];
+    uint32_t version, count, n_cfg, n_rec;
+    double conf[SLOSH_CTRL_NCFG + 3 + 4 + 2 + 4];
+    const double *cfg = conf, *prm = conf + SLOSH_CTRL_NCFG, *target = prm + 3, *shaping = target + 6;
+    double *recs, *res, *first, *ns_min, *ns_sum;
+    long long sa, sr, si, sw;
+    long repeat, rep;
+    uint32_t k;
+    int controller, phase;
+    unsigned char hdr[16];
+
+    if (argc != 4) {
+        fprintf(stderr, "usage: %s IN.bin OUT.bin REPEAT\n", argv[0]);
+        return 2;
+    }
+    repeat = strtol(argv[3], NULL, 10);
+    if (repeat < 1)
+        repeat = 1;
+    if (slosh_hil_cg_task_work(&sa, &sr, &si, &sw) != 0 || sa > SZ_ARG || sr > SZ_RES || si > SZ_IW || sw > SZ_W) {
+        fprintf(stderr, "slosh_step_bench: task_state needs more work space than compiled in\n");
+        return 2;
+    }
+    in = fopen(argv[1], "rb");
+    if (!in || fread(magic, 1, 4, in) != 4 || memcmp(magic, "SLST", 4) != 0 || !read_u32(in, &version) ||
+        !read_u32(in, &count) || !read_u32(in, &n_cfg) || !read_u32(in, &n_rec) || version != 1 ||
+        n_cfg != SLOSH_CTRL_NCFG || n_rec != REC || count == 0) {
+        fprintf(stderr, "%s: not a slosh step input file (version 1, %d cfg, %d doubles a record)\n", argv[1],
+                SLOSH_CTRL_NCFG, REC);
+        return 2;
+    }
+    recs = (double *)malloc(sizeof(double) * REC * (size_t)count);
+    res = (double *)malloc(sizeof(double) * OUT * (size_t)count);
+    first = (double *)malloc(sizeof(double) * 8 * (size_t)count);
+    ns_min = (double *)malloc(sizeof(double) * (size_t)count);
+    ns_sum = (double *)malloc(sizeof(double) * (size_t)count);
+    if (!recs || !res || !first || !ns_min || !ns_sum) {
+        fprintf(stderr, "slosh_step_bench: out of memory\n");
+        return 2;
+    }
+    if (fread(conf, sizeof conf, 1, in) != 1 || fread(recs, sizeof(double) * REC, count, in) != count) {
+        fprintf(stderr, "%s: truncated\n", argv[1]);
+        return 2;
+    }
+    fclose(in);
+    from_le(conf, sizeof conf / sizeof conf[0]);
+    from_le(recs, (size_t)REC * count);
+    /* after the target: controller (0/1, anything else is refused by slosh_ref_init), phase */
+    controller = target[4] == 0.0 ? SLOSH_REF_REACTIVE : target[4] == 1.0 ? SLOSH_REF_SHAPED : -1;
+    phase = target[5] != 0.0;
+    if (slosh_ctrl_init(&ctrl, cfg, prm) != SLOSH_CTRL_SOLVED ||
+        slosh_ref_init(&ref, controller, cfg[0], cfg + 2, cfg + 6, cfg[1], prm[0], prm[1], prm[2], target, shaping,
+                       phase) != SLOSH_REF_OK) {
+        fprintf(stderr, "%s: the configuration is not valid (slosh_ctrl_init or slosh_ref_init refused it)\n",
+                argv[1]);
+        return 2;
+    }
+    for (k = 0; k < count; k++) {
+        ns_min[k] = HUGE_VAL;
+        ns_sum[k] = 0.0;
+    }
+    for (rep = 0; rep < repeat; rep++) {
+        slosh_ref_reset(&ref);
+        for (k = 0; k < count; k++) {
+            double u[NQ], row[8];
+            int ref_rc, status, i;
+            long long t0, t1;
+            t0 = now_ns();
+            status = step(&tw, &ref, &ctrl, target, recs + (size_t)k * REC, u, &ref_rc);
+            t1 = now_ns();
+            if ((double)(t1 - t0) < ns_min[k])
+                ns_min[k] = (double)(t1 - t0);
+            ns_sum[k] += (double)(t1 - t0);
+            for (i = 0; i < NQ; i++)
+                row[i] = u[i];
+            row[6] = status;
+            row[7] = ref_rc + 16 * (slosh_ref_mode(&ref) + 1) + 256 * slosh_ref_tail(&ref); /* replay check */
+            if (rep == 0) {
+                double *o = res + (size_t)k * OUT;
+                memcpy(first + (size_t)k * 8, row, sizeof row);
+                memcpy(o, u, sizeof u);
+                o[6] = status;
+                o[7] = ref_rc;
+                o[8] = slosh_ref_mode(&ref) + 10 * slosh_ref_tail(&ref);
+            } else if (memcmp(first + (size_t)k * 8, row, sizeof row) != 0) {
+                fprintf(stderr, "slosh_step_bench: replay %ld differs from the first at step %lu\n", rep,
+                        (unsigned long)k);
+                return 3;
+            }
+        }
+    }
+    for (k = 0; k < count; k++) {
+        res[(size_t)k * OUT + 9] = ns_min[k];
+        res[(size_t)k * OUT + 10] = ns_sum[k] / (double)repeat;
+    }
+    from_le(res, (size_t)OUT * count); /* to little-endian (the same swap) */
+    memcpy(hdr, "SLSO", 4);
+    put_u32(hdr + 4, 1);
+    put_u32(hdr + 8, count);
+    put_u32(hdr + 12, OUT);
+    out = fopen(argv[2], "wb");
+    if (!out || fwrite(hdr, 1, sizeof hdr, out) != sizeof hdr ||
+        fwrite(res, sizeof(double) * OUT, count, out) != count) {
+        fprintf(stderr, "%s: cannot write\n", argv[2]);
+        return 2;
+    }
+    fclose(out);
+    free(recs);
+    free(res);
+    free(first);
+    free(ns_min);
+    free(ns_sum);
+    return 0;
+}

@@ -1,0 +1,148 @@
+"""The C-loop benchmark of the whole controller step (``codegen/runtime/slosh_step_bench.c``).
+
+One step is what the controller does every cycle: task state, reference (``slosh_ref``: reactive
+or shaped), QCQP step (``slosh_ctrl_step``). The benchmark replays the joint states of a recorded
+closed-loop run (:func:`toolkit.simulate.simulate`) in order, REPEAT times, and reports each
+step's command, status and wall time (the minimum and the mean over the replays). The file
+layouts are documented in the C file's header.
+
+* :func:`write_step_input` - the input file from a run (the pendulum deviation ``dp`` is
+  recomputed by replaying the plant on the run's joint motion, which gives the run's own states
+  bit for bit: :class:`toolkit.simulate.SimResult` keeps the angles, not their rates);
+* :func:`build_step_bench` - generate the controller and the HIL helpers
+  (:func:`codegen.hil.target.generate_target`) and compile the benchmark beside them;
+* :func:`run_step_bench` - run it and read its output.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from toolkit.errors import ParameterError, SloshError
+
+__all__ = ["MAGIC_IN", "MAGIC_OUT", "BENCH", "write_step_input", "read_step_output", "build_step_bench",
+           "run_step_bench", "StepBenchError"]
+
+MAGIC_IN = b"SLST"
+MAGIC_OUT = b"SLSO"
+VERSION = 1
+N_REC = 16  # q (6), qd (6), dp (4)
+N_OUT = 11  # u (6), status, ref code, mode + 10 tail, ns_min, ns_mean
+BENCH = "slosh_step_bench"
+BENCH_SOURCES = ("slosh_step_bench.c", "slosh_ref.c", "slosh_ref.h")
+CONTROLLER_CODES = {"reactive": 0, "shaped": 1}
+
+
+class StepBenchError(SloshError):
+    """The benchmark refused its input or failed."""
+
+
+def _pendulum_deviations(res, robot=None) -> np.ndarray:
+    """``dp`` (N, 4) of every step of ``res``: the plant replayed from rest on the run's joint
+    motion (as :func:`toolkit.simulate.simulate` computed it), checked against the run's angles."""
+    from toolkit.plant import plant_function
+    from toolkit.robot import IRB140
+    from toolkit.slosh import rest_state
+
+    robot = robot or IRB140()
+    plant = plant_function(robot)
+    prm = res.params.vector()
+    Ts = res.config.Ts
+    p = rest_state()
+    dp = np.empty((len(res.t), 4))
+    for k in range(len(res.t)):
+        dp[k] = (p[0] - math.pi / 2, p[1], p[2], p[3])
+        if p[0] != res.theta[k] or p[2] != res.phi[k]:
+            raise ParameterError(f"replaying the plant does not reproduce the run's liquid at step {k}")
+        p = np.asarray(plant(p, res.q[k], res.qd[k], res.qdd[k], prm, Ts)[0]).ravel()
+    return dp
+
+
+def write_step_input(path, sim_result, controller_cfg, params, x_target, robot=None) -> Path:
+    """Write the benchmark's input file for the run ``sim_result``.
+
+    Parameters
+    ----------
+    path : path
+        The file to write.
+    sim_result : toolkit.simulate.SimResult
+        A closed-loop run (its ``q``, ``qd`` and, for ``dp``, its plant).
+    controller_cfg : toolkit.controller.ControllerConfig
+        The controller (``qcqp.vector()``, ``controller``, ``phase_sync``, ``shaping``); its QCQP
+        must run every command period (``hold == 1``: the benchmark times every record as a step).
+    params : toolkit.slosh.SloshParams
+        The controller's liquid model.
+    x_target : (4,) array
+    """
+    if controller_cfg.hold != 1:
+        raise ParameterError(f"the step benchmark needs the QCQP every command period, got hold = {controller_cfg.hold}")
+    if controller_cfg.controller not in CONTROLLER_CODES:
+        raise ParameterError(f"unknown controller {controller_cfg.controller!r}")
+    cfg = np.asarray(controller_cfg.qcqp.vector(), float)
+    target = np.asarray(x_target, float)
+    if target.shape != (4,):
+        raise ParameterError(f"the target must have 4 task coordinates, got shape {target.shape}")
+    conf = np.concatenate([cfg, np.asarray(params.vector(), float), target,
+                           [float(CONTROLLER_CODES[controller_cfg.controller]), float(bool(controller_cfg.phase_sync))],
+                           np.asarray(controller_cfg.shaping.vector(), float)])
+    dp = _pendulum_deviations(sim_result, robot)
+    recs = np.hstack([np.asarray(sim_result.q, float), np.asarray(sim_result.qd, float), dp])
+    path = Path(path)
+    with path.open("wb") as f:
+        f.write(MAGIC_IN + struct.pack("<IIII", VERSION, recs.shape[0], cfg.size, N_REC))
+        f.write(conf.astype("<f8").tobytes())
+        f.write(np.ascontiguousarray(recs).astype("<f8").tobytes())
+    return path
+
+
+def read_step_output(path) -> dict:
+    """The benchmark's output file as arrays: ``u`` (N, 6), ``status`` (N,), ``ref_rc`` (N,),
+    ``mode`` (N,) and ``tail`` (N,) after each step, ``ns`` (N,) the per-step minimum wall time
+    over the replays [ns] and ``ns_mean`` (N,) the mean."""
+    b = Path(path).read_bytes()
+    if len(b) < 16 or b[:4] != MAGIC_OUT:
+        raise StepBenchError(f"{path}: not a step benchmark output")
+    version, count, n_out = struct.unpack("<III", b[4:16])
+    if version != VERSION or n_out != N_OUT or len(b) != 16 + 8 * n_out * count:
+        raise StepBenchError(f"{path}: unexpected layout (version {version}, {n_out} doubles, {len(b)} bytes)")
+    a = np.frombuffer(b, dtype="<f8", offset=16).reshape(count, n_out).astype(float)
+    mt = a[:, 8].astype(int)
+    tail = (mt >= 9).astype(int)  # mode + 10 tail, mode in -1..1
+    return {"u": a[:, :6].copy(), "status": a[:, 6].astype(int), "ref_rc": a[:, 7].astype(int),
+            "mode": mt - 10 * tail, "tail": tail, "ns": a[:, 9].copy(), "ns_mean": a[:, 10].copy()}
+
+
+def build_step_bench(folder, robot=None) -> Path:
+    """Generate the controller and the task-state Function into ``folder`` and compile
+    ``slosh_step_bench`` there (strict C99, -O2); returns the executable."""
+    from codegen.build import compile_executable
+    from codegen.controller import copy_runtime
+    from codegen.hil.target import generate_target
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    sources, _ = generate_target(folder, robot, compile_=False)
+    copy_runtime(folder, BENCH_SOURCES)
+    names = {Path(s).name for s in sources}
+    srcs = [Path(s) for s in sources if Path(s).name != "slosh_hil_target.c"]
+    srcs = [folder / "slosh_step_bench.c", *srcs]
+    if "slosh_ref.c" not in names:  # codegen.hil.target may copy it already
+        srcs.append(folder / "slosh_ref.c")
+    return compile_executable(srcs, folder, BENCH, opt="-O2")
+
+
+def run_step_bench(exe, input, repeat: int = 1, output=None, timeout: float = 600.0) -> dict:
+    """Run the benchmark on ``input`` (:func:`write_step_input`) ``repeat`` times; returns
+    :func:`read_step_output`'s arrays."""
+    input = Path(input)
+    output = Path(output) if output is not None else input.with_name(input.stem + ".out.bin")
+    p = subprocess.run([str(exe), str(input), str(output), str(int(repeat))], capture_output=True, text=True,
+                       timeout=timeout)
+    if p.returncode != 0:
+        raise StepBenchError(f"{exe} exited with {p.returncode}: {p.stderr.strip() or p.stdout.strip()}")
+    return read_step_output(output)
