@@ -19,16 +19,37 @@ __all__ = ["TightConfig", "run", "section", "public", "plot"]
 
 @dataclass(frozen=True)
 class TightConfig:
-    """Attributes: ``scenarios``; ``limits_deg`` [deg] (``inf``: none); ``controllers``;
+    """Attributes: ``scenarios``; ``limits_deg`` [deg] (``inf``: none); ``controllers``
+    (``capped``: candidate (a), :func:`capped_controller` with ``capped_k``);
     ``solver`` of the QCQP (``c``: the generated step); ``t_max`` [s] per run; ``calm_deg``
     [deg]: residual sloshing lasts until alpha stays below it."""
 
     scenarios: tuple = ("thesis-sim", "thesis-exp")
     limits_deg: tuple = (math.inf, 15.0, 10.0, 7.0, 5.0)
-    controllers: tuple = ("reactive", "shaped")
+    controllers: tuple = ("reactive", "shaped", "capped")
     solver: str = "c"
+    capped_k: float = 2.0
     t_max: float = 20.0
     calm_deg: float = 1.0
+
+
+def capped_controller(k: float):
+    """Candidate (a) of issue 9, for comparison only: the reactive controller whose trajectory
+    generator caps the x and y accelerations at ``g tan(alpha_lim) / (k sqrt 2)`` in every
+    phase (a braking-aware limit derived from the constraint's static bound)."""
+    from toolkit.controller import ReactiveController
+    from toolkit.otg import OTG
+
+    def make(robot, params, ccfg, x_target):
+        ctrl = ReactiveController(robot, params, ccfg, x_target)
+        qc = ccfg.qcqp
+        a = np.array(qc.xdd_max, float)
+        if math.isfinite(qc.alpha_lim):
+            a[:2] = np.minimum(a[:2], params.g * math.tan(qc.alpha_lim) / (k * math.sqrt(2.0)))
+        ctrl.otg = OTG(ccfg.qcqp_period, qc.xd_max, a, phase=ccfg.phase_sync)
+        return ctrl
+
+    return make
 
 
 def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> dict:
@@ -43,7 +64,12 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
     combos = [(s, c, lim) for s in cfg.scenarios for c in cfg.controllers for lim in cfg.limits_deg]
     for sc, ctrl, lim in tqdm(combos, disable=not progress, leave=False, unit="run"):
         a = math.radians(lim) if math.isfinite(lim) else math.inf
-        res = simulate(SimConfig(scenario=sc, alpha_lim=a, solver=cfg.solver, controller=ctrl, t_max=cfg.t_max))
+        factory = capped_controller(cfg.capped_k) if ctrl == "capped" else None
+        res = simulate(SimConfig(scenario=sc, alpha_lim=a, solver=cfg.solver,
+                                 controller="reactive" if ctrl == "capped" else ctrl, t_max=cfg.t_max),
+                       controller_factory=factory)
+        if ctrl == "capped":
+            res.attrs["mode"] = "capped"
         s = res.summary()
         resid = residual_slosh_time(res, math.radians(cfg.calm_deg))
         rows.append({"scenario": sc, "controller": ctrl, "mode": res.attrs["mode"], "alpha_lim_deg": lim,
@@ -100,7 +126,7 @@ def plot(res: dict, out: Path) -> list[Path]:
             continue
         fig, axes = plt.subplots(2, len(lims), figsize=(5.2 * len(lims), 5.6), sharex=True, squeeze=False)
         for j, lim in enumerate(lims):
-            for ctrl, color in (("reactive", "C0"), ("shaped", "C3")):
+            for ctrl, color in (("reactive", "C0"), ("capped", "C2"), ("shaped", "C3")):
                 r = R.get((sc, ctrl, lim))
                 if r is None:
                     continue
@@ -145,7 +171,7 @@ def plot(res: dict, out: Path) -> list[Path]:
         figs.append(p)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for sc, ls in zip(res["config"]["scenarios"], ("-", "--")):
-        for ctrl, color in (("reactive", "C0"), ("shaped", "C3")):
+        for ctrl, color in (("reactive", "C0"), ("capped", "C2"), ("shaped", "C3")):
             rows = [x for x in res["rows"] if x["scenario"] == sc and x["controller"] == ctrl
                     and math.isfinite(x["alpha_lim_deg"])]
             lims = [x["alpha_lim_deg"] for x in rows]
@@ -197,7 +223,9 @@ def section(res: dict, figures: list[str]):
            "is the reactive one (mode column). Compared measures (the candidates of issue 9, prototyped): an "
            "acceleration cap on the whole reactive plan (+8 % at 15 deg, +101 % at 10 deg, never stops at 7), a "
            "braking-only cap with a braking-distance override (stops, but fragile in its margin and leaves 3-8 s "
-           "of residual sloshing), the shaped reference (chosen). An N-step MPC was not needed.")
+           "of residual sloshing), the shaped reference (chosen). An N-step MPC was not needed. The `capped` rows "
+           "below rerun candidate (a) here: the reactive controller with its x and y accelerations capped at "
+           f"g tan(alpha_lim)/({res['config']['capped_k']:g} sqrt 2) in every phase.")
     c = res["config"]
     rows = []
     for r in res["rows"]:

@@ -183,7 +183,7 @@ def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = S
 
 
 def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
-             progress: bool = False, record_qp: bool = False) -> SimResult:
+             progress: bool = False, record_qp: bool = False, controller_factory=None) -> SimResult:
     """Run the closed loop of one scenario.
 
     Parameters
@@ -197,6 +197,9 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     record_qp : bool
         Keep each solved step's QCQP (:meth:`toolkit.qcqp.QCQPData.flat`) and joint velocity
         in ``attrs["qp"]`` (N, 63) and ``attrs["qp_qd"]`` (N, 6), for benchmarks.
+    controller_factory : callable, optional
+        ``(robot, params, ControllerConfig, x_target) -> controller`` for experimental
+        controllers (default: :func:`toolkit.controller.make_controller`).
     """
     from tqdm import tqdm
 
@@ -205,7 +208,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     cont = get_container(cfg.container or sc.container)
     params = params or cont.params(cfg.param_set)
     x_target = robot.fk_np(sc.qT_array())[:4]
-    ctrl = make_controller(robot, params, cfg.controller_config(), x_target)
+    ctrl = (controller_factory or make_controller)(robot, params, cfg.controller_config(), x_target)
     plant = plant_function(robot)
     prm = params.vector()
     Ts = cfg.Ts
