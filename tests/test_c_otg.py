@@ -30,6 +30,8 @@ import pytest
 from codegen.build import compile_libraries
 from toolkit.otg import OTG
 
+from otghelp import ruckig_second_order_fails
+
 RUNTIME = Path(__file__).resolve().parents[1] / "codegen" / "runtime"
 VMAX = np.array([0.82, 0.82, 0.82, 1.5])
 AMAX = np.array([1.28, 1.28, 1.28, 3.0])
@@ -100,22 +102,6 @@ def _assert_same(c: COut, r, where: str) -> None:
     assert c.finished == r.finished, where
     assert c.rc == (FINISHED if r.finished else WORKING), where
     assert c.phase_synchronised == r.phase_synchronised, where
-
-
-def _ruckig_second_order_fails(x, v, target, Ts, v_max, a_max) -> bool:
-    """Whether ruckig's second-order solver (time synchronisation, the axes' own limits) finds
-    no trajectory: the case where OTG falls back to a jerk-limited profile."""
-    from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
-
-    inp = InputParameter(4)
-    inp.synchronization = Synchronization.Time
-    inp.max_jerk = [math.inf] * 4
-    inp.current_position, inp.current_velocity, inp.target_position = list(x), list(v), list(target)
-    inp.max_velocity, inp.max_acceleration = list(v_max), list(a_max)
-    try:
-        return Ruckig(4, Ts).update(inp, OutputParameter(4)) not in (Result.Working, Result.Finished)
-    except RuckigError:
-        return True
 
 
 def _random_limits(rng):
@@ -216,7 +202,7 @@ def test_closed_loop_matches_ruckig(lib):
                 o = c.update(xc, vc, target)
                 assert o.rc in (WORKING, FINISHED), (k, it)
                 if same and o.attempt == ATTEMPT_ROBUST:
-                    assert _ruckig_second_order_fails(xc, vc, target, TS, VMAX, AMAX), (k, it)
+                    assert ruckig_second_order_fails(xc, vc, target, TS, VMAX, AMAX), (k, it)
                     same = False  # OTG's jerk-limited fallback from here on: another trajectory
                     n_robust += 1
             if r_done is None:
@@ -255,7 +241,7 @@ def test_closed_loop_lockstep_matches_ruckig(lib):
             n_steps += 1
             if o.attempt == ATTEMPT_ROBUST:
                 n_robust += 1
-                assert _ruckig_second_order_fails(x, v, target, TS, VMAX, AMAX)
+                assert ruckig_second_order_fails(x, v, target, TS, VMAX, AMAX)
                 assert o.duration <= r.duration + TOL_T  # time-optimal, the jerk-limited one is longer
                 assert r.duration - o.duration < 0.02
                 assert np.max(np.abs(o.position - r.position)) < 1e-4

@@ -28,6 +28,8 @@ from toolkit.errors import ParameterError
 from toolkit.otg import OTG
 from toolkit.shaping import ShapedReference, ShapingConfig, zv_shaper
 
+from otghelp import ruckig_second_order_fails
+
 RUNTIME = Path(__file__).resolve().parents[1] / "codegen" / "runtime"
 REACTIVE, SHAPED = 0, 1
 OK, BAD_INPUT, OTG_FAILED = 0, 1, 2
@@ -116,22 +118,6 @@ class CRef:
         return D, a1.value, a2.value
 
 
-def _ruckig_second_order_fails(x, v, target, Ts, v_max, a_max) -> bool:
-    """Whether ruckig's second-order solver (time synchronisation, the axes' own limits) finds
-    no trajectory: where toolkit.otg.OTG falls back to a jerk-limited profile."""
-    from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
-
-    inp = InputParameter(4)
-    inp.synchronization = Synchronization.Time
-    inp.max_jerk = [math.inf] * 4
-    inp.current_position, inp.current_velocity, inp.target_position = list(x), list(v), list(target)
-    inp.max_velocity, inp.max_acceleration = list(v_max), list(a_max)
-    try:
-        return Ruckig(4, Ts).update(inp, OutputParameter(4)) not in (Result.Working, Result.Finished)
-    except RuckigError:
-        return True
-
-
 def _record_otg_calls(monkeypatch, replan: bool) -> list:
     """Record every toolkit.otg.OTG.update call as (otg, x, v, target), to check the fallback's
     cause; with ``replan``, make every call plan afresh (a new ruckig instance) instead of
@@ -171,7 +157,7 @@ def _check_step(xc, vc, xr, vr, calls, where) -> int:
         return 0
     assert len(calls) == 1, where
     o, x, v, t = calls[0]
-    assert _ruckig_second_order_fails(x, v, t, o.Ts, o.v_max, o.a_max), (where, xc - xr, vc - vr)
+    assert ruckig_second_order_fails(x, v, t, o.Ts, o.v_max, o.a_max), (where, xc - xr, vc - vr)
     assert np.all(np.abs(xc - xr) <= o.a_max * o.Ts**2 + TOL), (where, xc - xr)
     assert np.all(np.abs(vc - vr) <= 2 * o.a_max * o.Ts + TOL), (where, vc - vr)
     return 1

@@ -184,6 +184,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     miss = np.zeros(n_max, dtype=bool)
     source = np.full(n_max, SOURCE_REUSED, dtype=int)
     sent_at = np.full(n_max, np.nan)
+    answered = np.zeros(n_max, dtype=bool)  # a command of this cycle came through (on time or late)
     c = {"states_sent": 0, "states_dropped": 0, "commands_received": 0, "commands_dropped": 0, "malformed": 0,
          "late_commands": 0, "unexpected_commands": 0, "reused": 0}
 
@@ -248,6 +249,8 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
                 while in_q and in_q[0][0] <= now:
                     t_arr, data = in_q.popleft()
                     got, _ = pk.decode_command(data)
+                    if got is not None and got.seq < n_max:
+                        answered[got.seq] = True
                     if got is None:
                         c["malformed"] += 1
                     elif got.seq == k and cmd is None and t_arr < slot_end:
@@ -301,12 +304,14 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
             if got is not None and got.seq < n:
                 c["late_commands"] += 1
                 miss[got.seq] = True
+                answered[got.seq] = True
     finally:
         if gc_was:
             gc.enable()
         sock.close()
         bar.close()
     c["states_unsent"] = len(out_q)
+    c["commands_missing"] = int(n - np.sum(answered[:n]))  # cycles whose command never came through
     return HILRun(t=np.arange(n) * Ts, q=rec["q"][:n], qd=rec["qd"][:n], qdd=rec["qdd"][:n], p=rec["p"][:n],
                   x=rec["x"][:n], status=status[:n], compute_us=compute[:n], roundtrip_us=roundtrip[:n],
                   deadline_miss=miss[:n], source=source[:n], send_lateness_us=send_late[:n], counters=c)

@@ -58,7 +58,7 @@ class HILResult:
         c, tc = self.run.counters, self.target_counters
         # states still held by --delay-ms when the run ended were never due: not lost
         states_lost = c["states_sent"] - c.get("states_unsent", 0) - int(tc.get("received", 0))
-        commands_lost = int(tc.get("sent", 0)) - (c["commands_received"] - c["commands_dropped"])
+        commands_lost = c.get("commands_missing", 0)  # of the run's cycles (the target goes on after it)
         return int(max(states_lost, 0) + max(commands_lost, 0))
 
     def summary(self) -> dict:
