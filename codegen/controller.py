@@ -115,7 +115,9 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 
 RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (codegen.hil.target writes them beside the controller)
-HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_otg.c", "slosh_ref.c", "slosh_hil_cg.c")
+HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hil_cg.c")
+# the trajectory generator and the reactive/shaped reference (runtime C, twins of toolkit.otg and toolkit.shaping)
+REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 
 
 def copy_runtime(out: Path, names: tuple[str, ...]) -> list[Path]:
@@ -156,7 +158,9 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     out.mkdir(parents=True, exist_ok=True)
     c_cg, h_cg, data = emit_data(out, robot)
     c_api, h_api = write_solver(out, data, h_cg.name, opts)
-    sources = [c_api, c_cg]
+    # the reference generators (reactive and shaped) ship in the library beside the step
+    ref = [f for f in copy_runtime(out, REFERENCE_SOURCES) if f.suffix == ".c"]
+    sources = [c_api, c_cg, *ref]
     copy_runtime(out, ("slosh_ctrl_bench.c",))
     write_project(out, sources, qcqp_cfg.vector(), params.vector(),
                   executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]},

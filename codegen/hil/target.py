@@ -31,7 +31,7 @@ __all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_t
 
 TARGET = "slosh-hil-target"
 CG_BASENAME = "slosh_hil_cg"
-RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
+RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h")  # slosh_otg and slosh_ref come with the controller
 POSIX_DEFINES = ()  # the target sets _POSIX_C_SOURCE itself
 
 
