@@ -17,6 +17,8 @@ __all__ = [
     "add_json_flag",
     "add_params_options",
     "params_from_args",
+    "add_run_options",
+    "add_controller_option",
 ]
 
 
@@ -104,3 +106,21 @@ def params_from_args(args: argparse.Namespace, default=None):
     if default is not None:
         return default, {}
     raise InputError("no sloshing model: give --wn W --xi X or --params FILE")
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """The closed-loop run's scenario options: ``--scenario --alpha-lim [--params] [--container]``."""
+    p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
+    p.add_argument("--alpha-lim", required=True, type=angle_deg, metavar="DEG",
+                   help="sloshing limit [deg], or inf for none")
+    p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's "
+                                                    "identified values of Sec. 5.2.1)")
+    p.add_argument("--container", help="mug or glass (default: the scenario's)")
+
+
+def add_controller_option(p: argparse.ArgumentParser, what: str = "the controller") -> None:
+    """``--controller reactive|shaped``."""
+    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+                   help=f"{what}: reactive, the thesis's (trajectory generation from the actual state each cycle); "
+                        "shaped, a ZV-shaped reference when the limit is tight (stops at 7 and 5 deg with calm "
+                        "liquid; docs/controller.md), else the reactive one")

@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, nonneg_float, positive_float
+from toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, nonneg_float,
+                                     positive_float)
 
 
 def _rate(s: str) -> float:
@@ -31,13 +32,8 @@ def add_parser(sub) -> None:
                     "target compute time [us], deadline flags and command sources.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
-    p.add_argument("--alpha-lim", required=True, type=angle_deg, metavar="DEG",
-                   help="sloshing limit [deg], or inf for none")
-    p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's)")
-    p.add_argument("--container", help="mug or glass (default: the scenario's)")
-    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
-                   help="the target's reference: the thesis's reactive one, or the shaped one for tight limits")
+    add_run_options(p)
+    add_controller_option(p, "the target's reference")
     p.add_argument("--drop-rate", type=_rate, default=0.0, metavar="P",
                    help="probability of dropping each packet, in both directions [0, 1)")
     p.add_argument("--delay-ms", type=nonneg_float, default=0.0, metavar="D",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, positive_float
+from toolkit.commands.common import CommandResult, add_controller_option, add_json_flag, add_run_options, positive_float
 
 
 def add_parser(sub) -> None:
@@ -19,18 +19,10 @@ def add_parser(sub) -> None:
                     "1 mm of the target for 2 s, or --t-max.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
-    p.add_argument("--alpha-lim", required=True, type=angle_deg, metavar="DEG",
-                   help="sloshing limit [deg], or inf for none")
-    p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's "
-                                                    "identified values of Sec. 5.2.1)")
-    p.add_argument("--container", help="mug or glass (default: the scenario's)")
+    add_run_options(p)
     p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
                    help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
-    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
-                   help="reactive: the thesis's (trajectory generation from the actual state each cycle); shaped: "
-                        "a ZV-shaped reference when the limit is tight (stops at 7 and 5 deg, calm liquid; "
-                        "docs/controller.md), else the reactive one")
+    add_controller_option(p)
     p.add_argument("--qcqp-period", type=positive_float, default=0.004, metavar="S",
                    help="period of the QCQP [s], a multiple of the 4 ms command period (0.012: the thesis's)")
     p.add_argument("--polygon-sides", type=int, default=16, help="sides of the PIQP fallback's polygon")
