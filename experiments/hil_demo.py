@@ -17,13 +17,15 @@ __all__ = ["HILDemoConfig", "run", "section", "public"]
 
 @dataclass(frozen=True)
 class HILDemoConfig:
-    """Attributes: ``scenario``; ``alpha_lim_deg`` [deg]; ``cases``: (name, drop rate [-],
-    delay [ms], axis lag [s]) of each run; ``t_max`` [s] per run; ``seed`` of the drops."""
+    """Attributes: ``scenario``; ``alpha_lim_deg`` [deg] (of the cases that give none); ``cases``:
+    (name, drop rate [-], delay [ms], axis lag [s][, controller, alpha_lim [deg]]) of each run;
+    ``t_max`` [s] per run; ``seed`` of the drops."""
 
     scenario: str = "thesis-sim"
     alpha_lim_deg: float = 15.0
     cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0), ("5 % drops", 0.05, 0.0, 0.0),
-                                  ("1 ms delay each way", 0.0, 1.0, 0.0), ("4 ms axis lag", 0.0, 0.0, 0.004)))
+                                  ("1 ms delay each way", 0.0, 1.0, 0.0), ("4 ms axis lag", 0.0, 0.0, 0.004),
+                                  ("shaped controller at 5 deg, 5 % drops", 0.05, 0.0, 0.0, "shaped", 5.0)))
     t_max: float = 12.0
     seed: int = 0
 
@@ -43,22 +45,23 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name, drop, delay, lag in cfg.cases:
-        hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(cfg.alpha_lim_deg), t_max=cfg.t_max,
-                       drop_rate=drop, delay_ms=delay, lag=lag, seed=cfg.seed)
+    for name, drop, delay, lag, *rest in cfg.cases:
+        ctrl, lim = (rest + ["reactive", cfg.alpha_lim_deg][len(rest):])[:2]
+        hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(lim), t_max=cfg.t_max, drop_rate=drop,
+                       delay_ms=delay, lag=lag, seed=cfg.seed, controller=ctrl)
         res = run_hil(hc, progress=progress)
         slug = _slug(name)
         res.write(out / f"hil_{slug}.h5")
         fig = plot_latency(res, out / f"hil_latency_{slug}.png",
-                           title=f"HIL {cfg.scenario}, alpha_lim {cfg.alpha_lim_deg:g} deg: {name}")
+                           title=f"HIL {cfg.scenario}, alpha_lim {lim:g} deg: {name}")
         s = res.summary()
         s.pop("config")
-        rows.append({"case": name, "figure": fig.name, **s})
+        rows.append({"case": name, "controller": ctrl, "alpha_lim_deg": lim, "figure": fig.name, **s})
     return {"config": asdict(cfg), "cases": rows}
 
 
 def public(res: dict) -> dict:
-    keep = ("case", "cycles", "deadline_misses", "lost_packets", "compute_us", "roundtrip_us", "peak_alpha_deg",
+    keep = ("case", "controller", "alpha_lim_deg", "cycles", "deadline_misses", "lost_packets", "compute_us", "roundtrip_us", "peak_alpha_deg",
             "motion_time", "stopped", "within_limit", "extrapolated_commands", "reused_commands")
     return {"config": res["config"], "cases": [{k: r[k] for k in keep} for r in res["cases"]]}
 
@@ -71,19 +74,19 @@ def section(res: dict):
     s.text(f"`slosh hil`: `slosh-hil-target` (C99: the generated step, the C trajectory generator that reproduces "
            f"ruckig bit for bit, UDP on loopback; docs/hil.md) answers a state packet every 4 ms from the Python "
            f"plant, which runs on a `perf_counter` schedule on the other core of this 2-core machine. "
-           f"{c['scenario']}, alpha_lim {c['alpha_lim_deg']:g} deg. A deadline miss is a command that arrives "
+           f"{c['scenario']}. A deadline miss is a command that arrives "
            f"after its 4 ms slot; lost packets count both directions (the injected drops included); the "
            f"target answers a missing state from its own prediction, the plant reuses the last command when "
            f"none arrives.")
     rows = []
     for r in res["cases"]:
         cu, rt = r["compute_us"], r["roundtrip_us"]
-        rows.append([r["case"], r["cycles"], r["deadline_misses"], r["lost_packets"],
+        rows.append([r["case"], r["controller"], f"{r['alpha_lim_deg']:g}", r["cycles"], r["deadline_misses"], r["lost_packets"],
                      r["extrapolated_commands"], r["reused_commands"],
                      f"{cu['median']:.1f} / {cu['p99']:.1f} / {cu['max']:.1f}",
                      f"{rt['median']:.0f} / {rt['p99']:.0f} / {rt['max']:.0f}", f"{r['peak_alpha_deg']:.2f}",
                      f"{r['motion_time']:.3f}" if math.isfinite(r["motion_time"]) else "not stopped"])
-    s.table(["case", "cycles", "deadline misses", "lost packets", "answered from prediction", "last command reused",
+    s.table(["case", "controller", "alpha_lim [deg]", "cycles", "deadline misses", "lost packets", "answered from prediction", "last command reused",
              "compute [us] median / p99 / max", "round trip [us] median / p99 / max", "peak alpha [deg]",
              "motion time [s]"], rows,
             "Each run lasts until the container has been within 1 mm of the target at rest for 2 s.")

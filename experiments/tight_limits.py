@@ -20,7 +20,9 @@ __all__ = ["TightConfig", "run", "section", "public", "plot"]
 @dataclass(frozen=True)
 class TightConfig:
     """Attributes: ``scenarios``; ``limits_deg`` [deg] (``inf``: none); ``controllers``
-    (``capped``: candidate (a), :func:`capped_controller` with ``capped_k``);
+    (``capped``: candidate (a), :func:`capped_controller` with ``capped_k``); the model-error
+    runs: the shaped controller on thesis-sim at ``robust_limits_deg`` with the plant's wn scaled by
+    ``robust_wn_scales`` (the controller keeps the identified model);
     ``solver`` of the QCQP (``c``: the generated step); ``t_max`` [s] per run; ``calm_deg``
     [deg]: residual sloshing lasts until alpha stays below it."""
 
@@ -29,6 +31,8 @@ class TightConfig:
     controllers: tuple = ("reactive", "shaped", "capped")
     solver: str = "c"
     capped_k: float = 2.0
+    robust_limits_deg: tuple = (7.0, 5.0)
+    robust_wn_scales: tuple = (0.9, 0.95, 1.05, 1.1)
     t_max: float = 20.0
     calm_deg: float = 1.0
 
@@ -90,7 +94,22 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
                                           and math.isfinite(free["motion_time"]) else math.nan)
         r["within_limit"] = r["limit_excess_deg"] is None or r["limit_excess_deg"] <= 0.25
     goals = _goals(rows)
-    return {"config": asdict(cfg), "rows": rows, "goals": goals, "_results": results}
+    from dataclasses import replace
+
+    from toolkit.scenarios import get_container, get_scenario
+
+    model = get_container(get_scenario("thesis-sim").container).params()
+    robust = []
+    for lim in cfg.robust_limits_deg:
+        for sc_wn in cfg.robust_wn_scales:
+            res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(lim), solver=cfg.solver,
+                                     controller="shaped", t_max=cfg.t_max),
+                           plant_params=replace(model, wn=model.wn * sc_wn))
+            s = res.summary()
+            robust.append({"alpha_lim_deg": lim, "wn_scale": sc_wn, "peak_alpha_deg": s["peak_alpha_deg"],
+                           "motion_time": s["motion_time"], "stopped": s["stopped"], "final_error": s["final_error"],
+                           "residual_slosh_s": residual_slosh_time(res, math.radians(cfg.calm_deg))})
+    return {"config": asdict(cfg), "rows": rows, "goals": goals, "robust": robust, "_results": results}
 
 
 def _goals(rows: list[dict]) -> dict:
@@ -245,6 +264,14 @@ def section(res: dict, figures: list[str]):
     s.text(f"Goals: stops within 1 mm at 7 and 5 deg: {g['stops_at_7_and_5']}; liquid within the limit + 0.25 deg: "
            f"{g['within_limit']}; largest overhead at 15 and 10 deg against the reactive controller: "
            f"{100 * g['overhead_15_10_max']:+.1f} % (goal <= 5 %): {g['overhead_ok']}.")
+    if res.get("robust"):
+        s.table(["alpha_lim [deg]", "plant wn / model wn", "peak alpha [deg]", "motion time [s]", "final error [mm]",
+                 f"residual slosh > {c['calm_deg']:g} deg [s]"],
+                [[f"{r['alpha_lim_deg']:g}", f"{r['wn_scale']:g}", _fmt(r["peak_alpha_deg"], "{:.2f}"),
+                  _fmt(r["motion_time"]), _fmt(1e3 * r["final_error"], "{:.3f}"), _fmt(r["residual_slosh_s"], "{:.2f}")]
+                 for r in res["robust"]],
+                "Model error: the shaped controller on thesis-sim with the plant's natural frequency off the model's "
+                "(the shaper and the spill constraint keep the identified wn).")
     caps = {"tight_thesis-sim.png": "thesis-sim at 7 and 5 deg: the reactive controller hunts around the goal "
                                     "with the liquid at the limit; the shaped one stops and leaves the liquid calm",
             "tight_thesis-exp.png": "thesis-exp at 7 and 5 deg: the reactive controller drifts and spills; the "

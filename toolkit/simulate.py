@@ -183,7 +183,8 @@ def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = S
 
 
 def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
-             progress: bool = False, record_qp: bool = False, controller_factory=None) -> SimResult:
+             progress: bool = False, record_qp: bool = False, controller_factory=None,
+             plant_params: SloshParams | None = None) -> SimResult:
     """Run the closed loop of one scenario.
 
     Parameters
@@ -197,6 +198,9 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     record_qp : bool
         Keep each solved step's QCQP (:meth:`toolkit.qcqp.QCQPData.flat`) and joint velocity
         in ``attrs["qp"]`` (N, 63) and ``attrs["qp_qd"]`` (N, 6), for benchmarks.
+    plant_params : SloshParams, optional
+        The liquid of the plant when it differs from the controller's model ``params`` (model
+        error); the log's angles are the plant's.
     controller_factory : callable, optional
         ``(robot, params, ControllerConfig, x_target) -> controller`` for experimental
         controllers (default: :func:`toolkit.controller.make_controller`).
@@ -210,7 +214,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     x_target = robot.fk_np(sc.qT_array())[:4]
     ctrl = (controller_factory or make_controller)(robot, params, cfg.controller_config(), x_target)
     plant = plant_function(robot)
-    prm = params.vector()
+    prm = (plant_params or params).vector()
     Ts = cfg.Ts
     n_max = int(math.ceil(cfg.t_max / Ts)) + 1
     q, qd = sc.q0_array(), np.zeros(6)
@@ -267,7 +271,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
                     a_demand=np.asarray(rows["a_demand"]), a=np.asarray(rows["a"]), spill=np.asarray(rows["spill"]),
                     p_last=P[-1],
                     attrs={"wall_time_s": time.perf_counter() - t_wall,
-                           "mode": getattr(ctrl, "mode", "reactive")})
+                           "mode": getattr(ctrl, "mode", "reactive"), "plant_prm": prm})
     if record_qp:
         res.attrs["qp"] = np.asarray(qps).reshape(-1, 63)
         res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(-1, 6)
@@ -285,7 +289,7 @@ def residual_slosh_time(res: SimResult, threshold: float = math.radians(1.0), ex
         return math.nan
     robot = robot or IRB140()
     plant = plant_function(robot)
-    prm = res.params.vector()
+    prm = res.attrs.get("plant_prm", res.params.vector())
     Ts = res.config.Ts
     t, alpha = res.t, res.alpha
     above = np.flatnonzero(alpha > threshold)
