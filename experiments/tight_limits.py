@@ -239,12 +239,14 @@ def section(res: dict, figures: list[str]):
            "the horizontal acceleration capped at g tan(alpha_lim)/2 removes what the QCQP did not track. The "
            "QCQP with its spill constraint runs unchanged. Shaping costs about half a sloshing period, so it is "
            "used only when the unshaped motion's predicted peak exceeds 1.2 alpha_lim; otherwise the reference "
-           "is the reactive one (mode column). Compared measures (the candidates of issue 9, prototyped): an "
-           "acceleration cap on the whole reactive plan (+8 % at 15 deg, +101 % at 10 deg, never stops at 7), a "
-           "braking-only cap with a braking-distance override (stops, but fragile in its margin and leaves 3-8 s "
-           "of residual sloshing), the shaped reference (chosen). An N-step MPC was not needed. The `capped` rows "
-           "below rerun candidate (a) here: the reactive controller with its x and y accelerations capped at "
-           f"g tan(alpha_lim)/({res['config']['capped_k']:g} sqrt 2) in every phase.")
+           "is the reactive one (mode column). Candidates compared by measurement while designing it: an "
+           "acceleration cap on the whole reactive plan (with the cap g tan(alpha_lim)/1.4 along the line: +8 % at "
+           "15 deg, +101 % at 10 deg, and it still hunts at 7 deg), a braking-only cap with a braking-distance "
+           "override (stops, but only for some margins, and leaves 3-8 s of residual sloshing), and the shaped "
+           "reference (chosen: the only one calm at the goal). An N-step MPC was not needed. The `capped` rows "
+           "below rerun the first candidate with a safer cap, the x and y accelerations at "
+           f"g tan(alpha_lim)/({res['config']['capped_k']:g} sqrt 2) in every phase: it stops, but 18-144 % "
+           "slower, with 2-4 s of residual sloshing.")
     c = res["config"]
     rows = []
     for r in res["rows"]:

@@ -120,3 +120,19 @@ def test_cli_simulate_controller(capsys, tmp_path):
     assert d["mode"] == "shaped" and d["stopped"] and d["peak_alpha_deg"] <= 5.25
     assert_bad_input(slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "5", "--controller", "mpc",
                            "--out", tmp_path / "x.h5"), "--controller")
+
+
+def test_shaped_stops_with_a_model_error():
+    """The plant's wn 5 % above the model's: still stops within the limit (+0.25 deg)."""
+    from dataclasses import replace
+
+    import codegen.ctrl_binding  # noqa: F401
+    from toolkit.scenarios import get_container
+    from toolkit.simulate import SimConfig, simulate
+
+    model = get_container("mug").params()
+    res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(5), solver="c", controller="shaped",
+                             t_max=10.0), plant_params=replace(model, wn=1.05 * model.wn))
+    s = res.summary()
+    assert s["stopped"] and s["final_error"] <= 1e-3 and s["peak_alpha"] <= math.radians(5.25)
+    assert res.params.wn == model.wn and res.attrs["plant_prm"][0] == pytest.approx(1.05 * model.wn)
