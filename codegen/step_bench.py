@@ -6,9 +6,8 @@ closed-loop run (:func:`toolkit.simulate.simulate`) in order, REPEAT times, and 
 step's command, status and wall time (the minimum and the mean over the replays). The file
 layouts are documented in the C file's header.
 
-* :func:`write_step_input` - the input file from a run (the pendulum deviation ``dp`` is
-  recomputed by replaying the plant on the run's joint motion, which gives the run's own states
-  bit for bit: :class:`toolkit.simulate.SimResult` keeps the angles, not their rates);
+* :func:`write_step_input` - the input file from a run (its joint states and the pendulum
+  deviation ``dp`` from the run's pendulum state);
 * :func:`build_step_bench` - generate the controller and the HIL helpers
   (:func:`codegen.hil.target.generate_target`) and compile the benchmark beside them;
 * :func:`run_step_bench` - run it and read its output.
@@ -42,28 +41,7 @@ class StepBenchError(SloshError):
     """The benchmark refused its input or failed."""
 
 
-def _pendulum_deviations(res, robot=None) -> np.ndarray:
-    """``dp`` (N, 4) of every step of ``res``: the plant replayed from rest on the run's joint
-    motion (as :func:`toolkit.simulate.simulate` computed it), checked against the run's angles."""
-    from toolkit.plant import plant_function
-    from toolkit.robot import IRB140
-    from toolkit.slosh import rest_state
-
-    robot = robot or IRB140()
-    plant = plant_function(robot)
-    prm = res.params.vector()
-    Ts = res.config.Ts
-    p = rest_state()
-    dp = np.empty((len(res.t), 4))
-    for k in range(len(res.t)):
-        dp[k] = (p[0] - math.pi / 2, p[1], p[2], p[3])
-        if p[0] != res.theta[k] or p[2] != res.phi[k]:
-            raise ParameterError(f"replaying the plant does not reproduce the run's liquid at step {k}")
-        p = np.asarray(plant(p, res.q[k], res.qd[k], res.qdd[k], prm, Ts)[0]).ravel()
-    return dp
-
-
-def write_step_input(path, sim_result, controller_cfg, params, x_target, robot=None) -> Path:
+def write_step_input(path, sim_result, controller_cfg, params, x_target) -> Path:
     """Write the benchmark's input file for the run ``sim_result``.
 
     Parameters
@@ -71,7 +49,7 @@ def write_step_input(path, sim_result, controller_cfg, params, x_target, robot=N
     path : path
         The file to write.
     sim_result : toolkit.simulate.SimResult
-        A closed-loop run (its ``q``, ``qd`` and, for ``dp``, its plant).
+        A closed-loop run (its ``q``, ``qd`` and pendulum state ``p``).
     controller_cfg : toolkit.controller.ControllerConfig
         The controller (``qcqp.vector()``, ``controller``, ``phase_sync``, ``shaping``); its QCQP
         must run every command period (``hold == 1``: the benchmark times every record as a step).
@@ -80,7 +58,8 @@ def write_step_input(path, sim_result, controller_cfg, params, x_target, robot=N
     x_target : (4,) array
     """
     if controller_cfg.hold != 1:
-        raise ParameterError(f"the step benchmark needs the QCQP every command period, got hold = {controller_cfg.hold}")
+        raise ParameterError("the step benchmark needs the QCQP every command period, got hold = "
+                             f"{controller_cfg.hold}")
     if controller_cfg.controller not in CONTROLLER_CODES:
         raise ParameterError(f"unknown controller {controller_cfg.controller!r}")
     cfg = np.asarray(controller_cfg.qcqp.vector(), float)
@@ -90,7 +69,10 @@ def write_step_input(path, sim_result, controller_cfg, params, x_target, robot=N
     conf = np.concatenate([cfg, np.asarray(params.vector(), float), target,
                            [float(CONTROLLER_CODES[controller_cfg.controller]), float(bool(controller_cfg.phase_sync))],
                            np.asarray(controller_cfg.shaping.vector(), float)])
-    dp = _pendulum_deviations(sim_result, robot)
+    if sim_result.p is None:
+        raise ParameterError("the run has no pendulum state (SimResult.p): record it with toolkit.simulate.simulate")
+    P = np.asarray(sim_result.p, float)
+    dp = np.column_stack([P[:, 0] - math.pi / 2, P[:, 1:]])
     recs = np.hstack([np.asarray(sim_result.q, float), np.asarray(sim_result.qd, float), dp])
     path = Path(path)
     with path.open("wb") as f:

@@ -17,14 +17,14 @@ __all__ = ["HILDemoConfig", "run", "section", "public"]
 
 @dataclass(frozen=True)
 class HILDemoConfig:
-    """Attributes: ``scenario``; ``alpha_lim_deg`` [deg] (of the cases that give none); ``cases``:
-    (name, drop rate [-], delay [ms], axis lag [s][, controller, alpha_lim [deg]]) of each run;
-    ``t_max`` [s] per run; ``seed`` of the drops."""
+    """Attributes: ``scenario``; ``cases``: (name, drop rate [-], delay [ms], axis lag [s],
+    controller, alpha_lim [deg]) of each run; ``t_max`` [s] per run; ``seed`` of the drops."""
 
     scenario: str = "thesis-sim"
-    alpha_lim_deg: float = 15.0
-    cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0), ("5 % drops", 0.05, 0.0, 0.0),
-                                  ("1 ms delay each way", 0.0, 1.0, 0.0), ("4 ms axis lag", 0.0, 0.0, 0.004),
+    cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0, "reactive", 15.0),
+                                  ("5 % drops", 0.05, 0.0, 0.0, "reactive", 15.0),
+                                  ("1 ms delay each way", 0.0, 1.0, 0.0, "reactive", 15.0),
+                                  ("4 ms axis lag", 0.0, 0.0, 0.004, "reactive", 15.0),
                                   ("shaped controller at 5 deg, 5 % drops", 0.05, 0.0, 0.0, "shaped", 5.0)))
     t_max: float = 12.0
     seed: int = 0
@@ -45,8 +45,7 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name, drop, delay, lag, *rest in cfg.cases:
-        ctrl, lim = (rest + ["reactive", cfg.alpha_lim_deg][len(rest):])[:2]
+    for name, drop, delay, lag, ctrl, lim in cfg.cases:
         hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(lim), t_max=cfg.t_max, drop_rate=drop,
                        delay_ms=delay, lag=lag, seed=cfg.seed, controller=ctrl)
         res = run_hil(hc, progress=progress)
@@ -61,8 +60,8 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
 
 
 def public(res: dict) -> dict:
-    keep = ("case", "controller", "alpha_lim_deg", "cycles", "deadline_misses", "lost_packets", "compute_us", "roundtrip_us", "peak_alpha_deg",
-            "motion_time", "stopped", "within_limit", "extrapolated_commands", "reused_commands")
+    keep = ("case", "controller", "alpha_lim_deg", "cycles", "deadline_misses", "lost_packets", "compute_us",
+            "roundtrip_us", "peak_alpha_deg", "motion_time", "stopped", "within_limit", "extrapolated_commands", "reused_commands")
     return {"config": res["config"], "cases": [{k: r[k] for k in keep} for r in res["cases"]]}
 
 
@@ -81,12 +80,14 @@ def section(res: dict):
     rows = []
     for r in res["cases"]:
         cu, rt = r["compute_us"], r["roundtrip_us"]
-        rows.append([r["case"], r["controller"], f"{r['alpha_lim_deg']:g}", r["cycles"], r["deadline_misses"], r["lost_packets"],
+        rows.append([r["case"], r["controller"], f"{r['alpha_lim_deg']:g}", r["cycles"], r["deadline_misses"],
+                     r["lost_packets"],
                      r["extrapolated_commands"], r["reused_commands"],
                      f"{cu['median']:.1f} / {cu['p99']:.1f} / {cu['max']:.1f}",
                      f"{rt['median']:.0f} / {rt['p99']:.0f} / {rt['max']:.0f}", f"{r['peak_alpha_deg']:.2f}",
                      f"{r['motion_time']:.3f}" if math.isfinite(r["motion_time"]) else "not stopped"])
-    s.table(["case", "controller", "alpha_lim [deg]", "cycles", "deadline misses", "lost packets", "answered from prediction", "last command reused",
+    s.table(["case", "controller", "alpha_lim [deg]", "cycles", "deadline misses", "lost packets",
+             "answered from prediction", "last command reused",
              "compute [us] median / p99 / max", "round trip [us] median / p99 / max", "peak alpha [deg]",
              "motion time [s]"], rows,
             "Each run lasts until the container has been within 1 mm of the target at rest for 2 s.")
@@ -107,10 +108,12 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m experiments.hil_demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/hil", help="output folder")
-    ap.add_argument("--alpha-lim", type=float, default=HILDemoConfig.alpha_lim_deg, help="limit [deg]")
+    ap.add_argument("--alpha-lim", type=float, help="limit of the reactive controller's cases [deg] (default: 15)")
     ap.add_argument("--scenario", default=HILDemoConfig.scenario, help="thesis-sim or thesis-exp")
     a = ap.parse_args(argv)
-    cfg = HILDemoConfig(scenario=a.scenario, alpha_lim_deg=a.alpha_lim)
+    cases = HILDemoConfig.cases if a.alpha_lim is None else tuple(
+        (*c[:5], a.alpha_lim if c[4] == "reactive" else c[5]) for c in HILDemoConfig.cases)
+    cfg = HILDemoConfig(scenario=a.scenario, cases=cases)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     save_config(out, "hil_demo", cfg)

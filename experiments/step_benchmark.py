@@ -31,9 +31,9 @@ class StepBenchConfig:
 
 
 def _stats_us(ns: np.ndarray) -> dict:
-    us = np.asarray(ns, float) * 1e-3
-    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "max": float(np.max(us)),
-            "steps": int(us.size)}
+    from toolkit.simulate import stats
+
+    return {**stats(np.asarray(ns, float) * 1e-3), "steps": int(np.size(ns))}
 
 
 def run(cfg: StepBenchConfig, workdir: str | Path | None = None, progress: bool = False) -> dict:

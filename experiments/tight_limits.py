@@ -121,7 +121,8 @@ def _goals(rows: list[dict]) -> dict:
     return {"stops_at_7_and_5": all(r["stopped"] and r["final_error"] <= 1e-3 for r in tight),
             "within_limit": all(r["within_limit"] for r in sh),
             "overhead_15_10_max": max((r["overhead_vs_reactive"] for r in loose), default=math.nan),
-            "overhead_ok": all(r["overhead_vs_reactive"] <= 0.05 for r in loose if math.isfinite(r["overhead_vs_reactive"]))}
+            "overhead_ok": all(r["overhead_vs_reactive"] <= 0.05 for r in loose
+                               if math.isfinite(r["overhead_vs_reactive"]))}
 
 
 def public(res: dict) -> dict:

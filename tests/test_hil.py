@@ -166,11 +166,7 @@ def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path
     lim = math.radians(10)
     sim = simulate(SimConfig(scenario="thesis-sim", alpha_lim=lim, solver="c", t_max=0.5))
     k = sim.t.size - 1  # mid-motion, fast, the liquid near its limit
-    q, qd = sim.q[k], sim.qd[k]
-    p = np.array([sim.theta[k], 0.0, sim.phi[k], 0.0])
-    # the pendulum rates are not logged: take them from the angles' differences
-    p[1] = (sim.theta[k] - sim.theta[k - 1]) / TS
-    p[3] = (sim.phi[k] - sim.phi[k - 1]) / TS
+    q, qd, p = sim.q[k], sim.qd[k], sim.p[k]
     assert np.linalg.norm(robot.jac_np(q)[:3] @ qd) > 0.3  # really moving
     cmds = []
     with TargetProcess(target_exe, make_config(tmp_path, scenario, stop_after=5)) as proc:

@@ -193,15 +193,16 @@ class ShapedController(ReactiveController):
 
     def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> None:
         super().__init__(robot, params, cfg, x_target)
-        qc = cfg.qcqp
-        self.shaped = ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, qc.alpha_lim, params.wn, params.xi,
-                                      params.g, self.x_target, cfg.shaping, phase=cfg.phase_sync)
+        self.shaped = self._new_reference()
+
+    def _new_reference(self) -> ShapedReference:
+        cfg, qc, prm = self.cfg, self.cfg.qcqp, self.params
+        return ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, qc.alpha_lim, prm.wn, prm.xi, prm.g,
+                               self.x_target, cfg.shaping, phase=cfg.phase_sync)
 
     def reset(self) -> None:
         super().reset()
-        s = self.shaped
-        self.shaped = ShapedReference(s.Ts, s.xd_max, s.xdd_max, s.alpha_lim, self.params.wn, self.params.xi,
-                                      self.params.g, self.x_target, self.cfg.shaping, phase=self.cfg.phase_sync)
+        self.shaped = self._new_reference()
 
     def reference(self, x4: np.ndarray, v4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.shaped.update(x4, v4)

@@ -27,11 +27,40 @@ from toolkit.robot import IRB140
 from toolkit.scenarios import get_container, get_scenario
 from toolkit.slosh import SloshParams, rest_state, sloshing_angle
 
-__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time"]
+__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time", "StopRule", "stats"]
 
 STOP_TOL = 1e-3  # m: "reached" = within 1 mm of the target
 STOP_SPEED = 1e-3  # m/s: and slower than this
 FREE_AFTER = 2.0  # s of free sloshing logged after the stop
+
+
+class StopRule:
+    """The end of a run: the container has been within ``STOP_TOL`` of the target and slower
+    than ``STOP_SPEED`` for ``FREE_AFTER`` s (the free sloshing after the stop is logged).
+    Shared by the simulator and the HIL plant."""
+
+    def __init__(self) -> None:
+        self.settled_since: float | None = None
+
+    def done(self, t: float, err: float, speed) -> bool:
+        """Whether the run ends at ``t`` [s] with position error ``err`` [m]; ``speed()`` [m/s]
+        is evaluated only near the target."""
+        if err <= STOP_TOL:
+            if speed() <= STOP_SPEED:
+                self.settled_since = t if self.settled_since is None else self.settled_since
+                return t - self.settled_since >= FREE_AFTER - 1e-9
+        else:
+            self.settled_since = None
+        return False
+
+
+def stats(v) -> dict:
+    """``{"median", "p99", "max"}`` of the finite entries of ``v`` (NaN when there are none)."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
 
 
 @dataclass(frozen=True)
@@ -118,7 +147,7 @@ class SimResult:
     a_demand: np.ndarray | None = None  # (N, 4) the QCQP's unconstrained optimum (the OTG's demand)
     a: np.ndarray | None = None  # (N, 4) the task acceleration commanded
     spill: np.ndarray | None = None  # (N,) spill constraint value at the command [rad^2] (0: active)
-    p_last: np.ndarray | None = None  # (4,) the pendulum state at the last sample (for the free decay)
+    p: np.ndarray | None = None  # (N, 4) pendulum state [theta, theta_dot, phi, phi_dot] at t_k
     attrs: dict = field(default_factory=dict)
 
     @property
@@ -146,9 +175,7 @@ class SimResult:
             "limit_excess_deg": (math.degrees(float(np.max(self.alpha)) - lim) if math.isfinite(lim) else None),
             "motion_time": mt, "stopped": math.isfinite(mt), "final_error": final,
             "max_upright_error": float(up), "duration": float(self.t[-1]),
-            "solve_us": {"median": float(np.median(solved)) if solved.size else math.nan,
-                         "p99": float(np.percentile(solved, 99)) if solved.size else math.nan,
-                         "max": float(np.max(solved)) if solved.size else math.nan, "solves": int(solved.size)},
+            "solve_us": {**stats(solved), "solves": int(solved.size)},
             "status_counts": {str(int(s)): int(c) for s, c in zip(st, counts)},
             "fallbacks": int(np.sum(self.status != 0)),
             "wn": self.params.wn, "xi": self.params.xi,
@@ -221,7 +248,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     p = rest_state()
     rows = {k: [] for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "status", "xref", "a_demand", "a", "spill")}
     qps, qp_qd = [], []
-    settled_since = None
+    stop = StopRule()
     bar = tqdm(total=cfg.t_max, unit="s sim", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}]")
     t_wall = time.perf_counter()
@@ -248,14 +275,9 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         rows["a_demand"].append(d.unconstrained() if d is not None else np.full(4, np.nan))
         rows["a"].append(sol.a if ok else np.full(4, np.nan))
         rows["spill"].append(d.spill_value(sol.a) if ok and d.spill_active else np.nan)
-        err = float(np.linalg.norm(x[:3] - x_target[:3]))
-        speed = float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd)) if err <= STOP_TOL else math.inf
-        if err <= STOP_TOL and speed <= STOP_SPEED:
-            settled_since = t if settled_since is None else settled_since
-            if t - settled_since >= FREE_AFTER - 1e-9:
-                break
-        elif err > STOP_TOL:
-            settled_since = None
+        if stop.done(t, float(np.linalg.norm(x[:3] - x_target[:3])),
+                     lambda: float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd))):
+            break
         p_next, _ = plant(p, q, qd, u, prm, Ts)
         p = np.asarray(p_next).ravel()
         q, qd = integrate_joints(q, qd, u, Ts)
@@ -269,7 +291,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
                     solve_us=np.asarray(rows["solve_us"], dtype=float), status=np.asarray(rows["status"], dtype=int),
                     xref=np.asarray(rows["xref"]), config=cfg, params=params, x_target=x_target,
                     a_demand=np.asarray(rows["a_demand"]), a=np.asarray(rows["a"]), spill=np.asarray(rows["spill"]),
-                    p_last=P[-1],
+                    p=P,
                     attrs={"wall_time_s": time.perf_counter() - t_wall,
                            "mode": getattr(ctrl, "mode", "reactive"), "plant_prm": prm})
     if record_qp:
@@ -294,9 +316,9 @@ def residual_slosh_time(res: SimResult, threshold: float = math.radians(1.0), ex
     t, alpha = res.t, res.alpha
     above = np.flatnonzero(alpha > threshold)
     if above.size and above[-1] == alpha.size - 1:  # still above at the end of the log: continue it
-        if res.p_last is None:
+        if res.p is None:
             return math.inf
-        p = np.asarray(res.p_last, float)
+        p = np.asarray(res.p[-1], float)
         q, z = res.q[-1], np.zeros(6)
         for j in range(int(round(extra / Ts))):
             p = np.asarray(plant(p, q, z, z, prm, Ts)[0]).ravel()

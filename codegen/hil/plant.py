@@ -163,7 +163,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     from tqdm import tqdm
 
     from toolkit.plant import integrate_joints, plant_function
-    from toolkit.simulate import FREE_AFTER, STOP_SPEED, STOP_TOL
+    from toolkit.simulate import StopRule
     from toolkit.slosh import rest_state
 
     Ts = cfg.Ts
@@ -200,7 +200,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     in_q: deque = deque()
     bar = tqdm(total=cfg.t_max, unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s real time [{elapsed}<{remaining}]")
-    settled_since = None
+    stop = StopRule()
     n = n_max
     gc_was = gc.isenabled()
     gc.disable()
@@ -278,14 +278,10 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
                 c["reused"] += 1
             u_act = beta * u_act + (1.0 - beta) * u_cmd if beta > 0 else u_cmd
             rec["qdd"][k] = u_act
-            err = float(np.linalg.norm(x[:3] - x_target[:3]))
-            if err <= STOP_TOL and float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd)) <= STOP_SPEED:
-                settled_since = k * Ts if settled_since is None else settled_since
-                if k * Ts - settled_since >= FREE_AFTER - 1e-9:
-                    n = k + 1
-                    break
-            elif err > STOP_TOL:
-                settled_since = None
+            if stop.done(k * Ts, float(np.linalg.norm(x[:3] - x_target[:3])),
+                         lambda: float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd))):
+                n = k + 1
+                break
             p_next, _ = plant(p, q, qd, u_act, prm, Ts)
             p = np.asarray(p_next).ravel()
             q, qd = integrate_joints(q, qd, u_act, Ts)

@@ -17,17 +17,9 @@ import numpy as np
 
 from codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
 from codegen.hil.target import TargetConfig, TargetError, TargetProcess, cached_target, write_config
+from toolkit.simulate import stats
 
-__all__ = ["HILResult", "run_hil", "stats"]
-
-
-def stats(v: np.ndarray) -> dict:
-    """``{"median", "p99", "max"}`` of the finite entries (NaN when there are none)."""
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"median": math.nan, "p99": math.nan, "max": math.nan}
-    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
+__all__ = ["HILResult", "run_hil"]
 
 
 @dataclass
@@ -48,7 +40,7 @@ class HILResult:
 
         r = self.run
         return SimResult(t=r.t, q=r.q, qd=r.qd, qdd=r.qdd, x=r.x, alpha=sloshing_angle(r.p[:, 0], r.p[:, 2]),
-                         theta=r.p[:, 0], phi=r.p[:, 2], solve_us=r.compute_us, status=r.status,
+                         theta=r.p[:, 0], phi=r.p[:, 2], p=r.p, solve_us=r.compute_us, status=r.status,
                          xref=np.full((r.t.size, 4), np.nan), config=self.config.sim_config(), params=self.params,
                          x_target=self.x_target)
 

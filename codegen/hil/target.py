@@ -15,7 +15,6 @@ import json
 import math
 import signal
 import subprocess
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,12 +26,11 @@ from codegen.render import c_number, render
 from toolkit.errors import SloshError
 
 __all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_target", "add_target", "generate_target",
-           "cached_target", "TargetConfig", "write_config", "TargetProcess", "TargetError", "wait_for_exit"]
+           "cached_target", "TargetConfig", "write_config", "TargetProcess", "TargetError"]
 
 TARGET = "slosh-hil-target"
 CG_BASENAME = "slosh_hil_cg"
 RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h")  # slosh_otg and slosh_ref come with the controller
-POSIX_DEFINES = ()  # the target sets _POSIX_C_SOURCE itself
 
 
 class TargetError(SloshError):
@@ -62,8 +60,9 @@ def write_target(out: Path, emitted: list[EmittedFunction], cg_header: str) -> l
 
 
 def build_target(out: Path, sources: list[Path]) -> Path:
-    """Stage 3: compile ``slosh-hil-target`` (strict C99 + POSIX sockets)."""
-    return compile_executable(sources, out, TARGET, opt="-O2", libs=("-lm",), defines=POSIX_DEFINES)
+    """Stage 3: compile ``slosh-hil-target`` (strict C99 + POSIX sockets: the main program sets
+    ``_POSIX_C_SOURCE`` itself)."""
+    return compile_executable(sources, out, TARGET, opt="-O2", libs=("-lm",))
 
 
 def add_target(out: str | Path, robot, controller_sources: list[Path], compile_: bool = True
@@ -230,14 +229,4 @@ class TargetProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-
-def wait_for_exit(proc: TargetProcess, timeout: float) -> bool:
-    """True when the process ended within ``timeout`` s (used with ``max_cycles``)."""
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if not proc.alive():
-            return True
-        time.sleep(0.01)
-    return False
 
