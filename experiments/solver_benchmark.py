@@ -138,7 +138,10 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
     from toolkit.scenarios import get_container
     from toolkit.solvers import IpoptSolver, PolygonSolver, Status
 
-    work = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="slosh-bench-"))
+    if workdir is None:  # a private folder that goes with the run, also on success
+        with tempfile.TemporaryDirectory(prefix="slosh-bench-") as tmp:
+            return run(cfg, progress, tmp)
+    work = Path(workdir)
     qp, qd = record_instances(cfg, progress)
     n = qp.shape[0]
     qcfg = QCQPConfig()

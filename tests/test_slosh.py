@@ -60,7 +60,7 @@ def test_rim_angle():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"wn": 0.0, "xi": 0.01}, "natural frequency wn must be positive"),
+    ({"wn": 0.0, "xi": 0.01}, r"natural frequency wn must lie in \(0, 1000\] rad/s, got 0"),
     ({"wn": -3.0, "xi": 0.01}, "natural frequency wn"),
     ({"wn": float("nan"), "xi": 0.01}, "natural frequency wn"),
     ({"wn": 20.0, "xi": 1.0}, "damping ratio xi"),

@@ -1,8 +1,11 @@
 """The ``slosh`` command: a thin dispatcher over :mod:`toolkit.commands`.
 
 Contract (all commands): ``--help`` states units; ``--json`` prints one JSON object on stdout;
-outputs are written to a temporary file and renamed; bad input exits 2 with a one-line reason on
-stderr and no traceback; internal errors exit 1 (set ``SLOSH_DEBUG=1`` for the traceback).
+every number is checked against its plausible range (:mod:`toolkit.limits`) and every output
+path against the inputs and the file system before any work (:mod:`toolkit.outputs`); outputs
+are written to a temporary file and renamed, and a failing run removes what it wrote; bad input
+exits 2 with a one-line reason on stderr and no traceback (warnings are held back and printed
+after a successful run only); internal errors exit 1 (set ``SLOSH_DEBUG=1`` for the traceback).
 """
 
 from __future__ import annotations
@@ -13,11 +16,13 @@ import math
 import os
 import sys
 import traceback
+import warnings
 from collections.abc import Sequence
 
 from toolkit.commands import COMMANDS
 from toolkit.commands.common import CommandResult
 from toolkit.errors import InputError
+from toolkit.outputs import check_outputs, transaction
 
 __all__ = ["main", "build_parser"]
 
@@ -64,20 +69,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    try:
-        result: CommandResult = args.run(args)
-    except InputError as e:
-        print(f"slosh {args.command}: error: {_one_line(str(e))}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"slosh {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except Exception as e:  # internal error: one line, traceback on request
-        if os.environ.get("SLOSH_DEBUG"):
-            traceback.print_exc()
-        print(f"slosh {args.command}: internal error: {e.__class__.__name__}: {_one_line(str(e))}",
-              file=sys.stderr)
-        return 1
+    io = getattr(args, "_io", None)
+    inputs = io.input_paths(args) if io is not None else []
+    with warnings.catch_warnings(record=True) as caught:
+        try:
+            check_outputs(io.outputs(args) if io is not None else [], inputs)
+            with transaction(inputs):
+                result: CommandResult = args.run(args)
+        except InputError as e:
+            print(f"slosh {args.command}: error: {_one_line(str(e))}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"slosh {args.command}: interrupted", file=sys.stderr)
+            return 130
+        except Exception as e:  # internal error: one line, traceback on request
+            if os.environ.get("SLOSH_DEBUG"):
+                traceback.print_exc()
+            print(f"slosh {args.command}: internal error: {e.__class__.__name__}: {_one_line(str(e))}",
+                  file=sys.stderr)
+            return 1
+    # warnings of a successful run: one line each, after the run (a failing run prints only its reason)
+    for w in {(str(w.message), w.category.__name__): None for w in caught}:
+        print(f"slosh {args.command}: warning: {_one_line(w[0])} ({w[1]})", file=sys.stderr)
     if getattr(args, "json", False):
         print(json.dumps(_json_safe(result.data), allow_nan=False))
     elif result.text:

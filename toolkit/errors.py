@@ -42,12 +42,19 @@ def _fmt(value: Any) -> str:
     return repr(value)
 
 
+def _as_float(name: str, value: Any) -> float:
+    """``float(value)``; booleans and strings are not numbers (``True`` is not 1 rad/s)."""
+    if isinstance(value, (bool, str, bytes)):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+
+
 def check_finite(name: str, value: float, unit: str = "") -> float:
     """Return ``float(value)`` or raise :class:`ParameterError` if it is not a finite number."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+    v = _as_float(name, value)
     if not math.isfinite(v):
         raise ParameterError(f"{name} must be finite, got {_fmt(v)}{(' ' + unit) if unit else ''}")
     return v
@@ -55,10 +62,7 @@ def check_finite(name: str, value: float, unit: str = "") -> float:
 
 def check_positive(name: str, value: float, unit: str = "", allow_inf: bool = False) -> float:
     """Return ``float(value)`` or raise :class:`ParameterError` unless ``value > 0``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+    v = _as_float(name, value)
     if math.isnan(v) or (math.isinf(v) and not allow_inf) or v <= 0.0:
         u = f" {unit}" if unit else ""
         raise ParameterError(f"{name} must be positive{' (or inf)' if allow_inf else ''}, got {_fmt(v)}{u}")

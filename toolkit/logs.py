@@ -1,8 +1,8 @@
 """File formats of slosh-toolkit (see ``docs/formats.md``) and atomic output.
 
-Every writer goes through :func:`atomic_output`: the data are written to a temporary file in
-the destination folder and renamed over the destination only when complete, so a failure
-leaves nothing behind. Every reader raises :class:`toolkit.errors.DataError` with a one-line
+Every writer goes through :func:`toolkit.outputs.atomic_output`: the data are written to a
+temporary file in the destination folder and renamed over the destination only when complete,
+so a failure leaves nothing behind. Every reader raises :class:`toolkit.errors.DataError` with a one-line
 reason on a missing, empty, garbled or inconsistent file.
 """
 
@@ -12,13 +12,12 @@ import contextlib
 import json
 import math
 import os
-import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from toolkit.errors import DataError, InputError
+from toolkit.errors import DataError
+from toolkit.outputs import atomic_output
 from toolkit.slosh import SloshParams
 
 __all__ = [
@@ -34,36 +33,6 @@ __all__ = [
     "read_trajectory_log",
     "TRAJECTORY_DATASETS",
 ]
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it to ``path`` if the block succeeds.
-
-    The parent folder is created if needed. On an exception the temporary file is removed
-    and the destination is left untouched.
-    """
-    dest = Path(path)
-    if dest.exists() and dest.is_dir():
-        raise InputError(f"output {str(dest)!r} is a directory")
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.replace(tmp_path, dest)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp_path.unlink()
-        raise
-
-
-def _umask() -> int:
-    old = os.umask(0)
-    os.umask(old)
-    return old
 
 
 def write_json(path: str | os.PathLike, obj: dict) -> None:

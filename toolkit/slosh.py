@@ -72,13 +72,13 @@ class SloshParams:
     Attributes
     ----------
     wn : float
-        Natural frequency omega_n of the first mode [rad/s], > 0.
+        Natural frequency omega_n of the first mode [rad/s], in (0, 1000] (:mod:`toolkit.limits`).
     xi : float
         Damping ratio [-], 0 <= xi < 1 (the constraint of Sec. 4.3 assumes an underdamped mode).
     mass : float or None
-        Sloshing mass M [kg], > 0; only scales the damping coefficient C (ERRATA 3).
+        Sloshing mass M [kg], in (0, 1e4]; only scales the damping coefficient C (ERRATA 3).
     g : float
-        Gravitational acceleration [m/s^2], > 0.
+        Gravitational acceleration [m/s^2], in [0.1, 100].
     source : str
         Where the values come from (free text: "theory", "identified", a file name).
     """
@@ -90,11 +90,12 @@ class SloshParams:
     source: str = ""
 
     def __post_init__(self) -> None:
-        check_positive("natural frequency wn", self.wn, "rad/s")
-        check_range("damping ratio xi", self.xi, 0.0, 1.0, hi_open=True)
+        from toolkit.limits import check
+
+        for key, value in (("wn", self.wn), ("xi", self.xi), ("g", self.g)):
+            object.__setattr__(self, key, check(key, value))
         if self.mass is not None:
-            check_positive("sloshing mass M", self.mass, "kg")
-        check_positive("gravity g", self.g, "m/s^2")
+            object.__setattr__(self, "mass", check("mass", self.mass))
 
     @property
     def L(self) -> float:
@@ -147,9 +148,9 @@ class Liquid:
     name : str
         Label.
     viscosity : float
-        Kinematic viscosity nu [m^2/s], > 0.
+        Kinematic viscosity nu [m^2/s], in [1e-9, 1].
     density : float
-        Density rho [kg/m^3], > 0.
+        Density rho [kg/m^3], in [1, 1e5].
     """
 
     name: str
@@ -157,8 +158,10 @@ class Liquid:
     density: float
 
     def __post_init__(self) -> None:
-        check_positive("kinematic viscosity", self.viscosity, "m^2/s")
-        check_positive("density", self.density, "kg/m^3")
+        from toolkit.limits import check
+
+        object.__setattr__(self, "viscosity", check("viscosity", self.viscosity))
+        object.__setattr__(self, "density", check("density", self.density))
 
 
 #: Water at 20 degC.
@@ -237,9 +240,9 @@ def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
     Parameters
     ----------
     radius : float
-        Inner radius R [m], > 0.
+        Inner radius R [m], in [1e-4, 10] (:mod:`toolkit.limits`).
     fill : float
-        Liquid depth d [m], > 0.
+        Liquid depth d [m], in [1e-4, 100].
     liquid : Liquid
         Viscosity and density.
     alpha_lim : float
@@ -253,8 +256,10 @@ def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
     -------
     TankTheory
     """
-    R = check_positive("radius", radius, "m")
-    d = check_positive("fill depth", fill, "m")
+    from toolkit.limits import check
+
+    R = check("radius", radius)
+    d = check("fill", fill)
     check_range("alpha_lim", alpha_lim, 0.0, math.pi / 2, "rad", lo_open=True, hi_open=True)
     wn = math.sqrt(XI_11 * g / R * math.tanh(XI_11 * d / R))
     galileo = liquid.viscosity / math.sqrt(g * (2.0 * R) ** 3)
@@ -268,8 +273,10 @@ def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
 
 def rim_angle(freeboard: float, radius: float) -> float:
     """Sloshing angle [rad] at which a plane liquid surface reaches the rim: ``atan(F / R)``."""
-    F = check_positive("freeboard", freeboard, "m")
-    R = check_positive("radius", radius, "m")
+    from toolkit.limits import check
+
+    F = check("freeboard", freeboard)
+    R = check("radius", radius)
     return math.atan2(F, R)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from toolkit.commands.common import CommandResult, add_json_flag
+from toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
 
 
 def add_parser(sub) -> None:
@@ -18,18 +18,19 @@ def add_parser(sub) -> None:
                     "in microseconds per solve (median, p99, max); failures; max |u - u_ref| [rad/s^2].",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--instances", type=int, default=10000, help="number of instances (at least 100)")
-    p.add_argument("--repeat", type=int, default=20, help="solves per instance in the C loops")
+    p.add_argument("--instances", type=arg_int("instances"), default=10000, help="number of instances, 100..1e6")
+    p.add_argument("--repeat", type=arg_int("repeat"), default=20, help="solves per instance in the C loops, 1..10000")
     p.add_argument("--skip", nargs="*", default=[], metavar="PEER",
                    choices=("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen"),
                    help="peers to leave out")
     p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
                    help="also time the whole controller step in C (task state, reference, QCQP step) for this "
                         "controller, replaying recorded runs (thesis-sim 15/10/7/5 deg, thesis-exp 7 deg)")
-    p.add_argument("--step-repeat", type=int, default=50, metavar="N",
-                   help="replays per run in the step benchmark (0: skip it)")
+    p.add_argument("--step-repeat", type=arg_int("step_repeat"), default=50, metavar="N",
+                   help="replays per run in the step benchmark, 0..100000 (0: skip it)")
     p.add_argument("--plot", metavar="PNG", help="write the distribution figure")
     add_json_flag(p)
+    declare_io(p, files=("plot",))
     p.set_defaults(run=run)
 
 
@@ -38,20 +39,12 @@ def run(args) -> CommandResult:
 
     from experiments.solver_benchmark import BenchConfig, plot, public
     from experiments.solver_benchmark import run as run_bench
-    from toolkit.errors import InputError
-
-    if args.instances < 100:
-        raise InputError(f"--instances must be at least 100, got {args.instances}")
-    if args.repeat < 1:
-        raise InputError(f"--repeat must be at least 1, got {args.repeat}")
     peers = tuple(p for p in BenchConfig.peers if p not in args.skip)
     res = run_bench(BenchConfig(instances=args.instances, repeat=args.repeat, peers=peers),
                     progress=sys.stderr.isatty())
     data = public(res)
     if args.plot:
         data["plot"] = str(plot(res, args.plot))
-    if args.step_repeat < 0:
-        raise InputError(f"--step-repeat must be >= 0, got {args.step_repeat}")
     if args.step_repeat > 0:
         from experiments.step_benchmark import StepBenchConfig
         from experiments.step_benchmark import run as run_steps

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, positive_float
+from toolkit.commands.common import CommandResult, add_json_flag, arg_angle_deg, arg_float, declare_io
 
 
 def add_parser(sub) -> None:
@@ -23,14 +23,15 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--params", metavar="FILE", help="liquid params file (default: the thesis mug, identified)")
-    p.add_argument("--alpha-lim", type=angle_deg, default=math.radians(15.0), metavar="DEG",
+    p.add_argument("--alpha-lim", type=arg_angle_deg(), default=math.radians(15.0), metavar="DEG",
                    help="sloshing limit [deg] (or inf) of the default configuration")
-    p.add_argument("--Ts", type=positive_float, default=0.004, metavar="S", help="QCQP period [s]")
+    p.add_argument("--Ts", type=arg_float("Ts"), default=0.004, metavar="S", help="QCQP period [s], in [1e-4, 0.1]")
     p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
                    help="default reference of the generated code (slosh_ctrl_config.h) and of slosh-hil-target: "
                         "the thesis's reactive one, or the shaped one for tight limits (docs/controller.md)")
     p.add_argument("--no-build", action="store_true", help="only write the sources")
     add_json_flag(p)
+    declare_io(p, inputs=("params",), dirs=("out",))
     p.set_defaults(run=run)
 
 
@@ -49,11 +50,9 @@ def run(args) -> CommandResult:
 
         params, _ = load_params(args.params)
     cfg = QCQPConfig(Ts=args.Ts, alpha_lim=args.alpha_lim)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        from toolkit.errors import InputError
+    from toolkit.outputs import track_tree
 
-        raise InputError(f"--out {str(out)!r} exists and is not a folder")
+    out = track_tree(args.out)  # a failing generation or build removes what it added to the folder
     gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build,
                               controller=args.controller)
     hil_sources, target = add_target(out, IRB140(), list(gen.sources), compile_=not args.no_build)

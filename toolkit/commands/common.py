@@ -7,9 +7,16 @@ import math
 from dataclasses import dataclass, field
 
 from toolkit.errors import InputError
+from toolkit.limits import arg_angle_deg, arg_float, arg_int
+
 
 __all__ = [
     "CommandResult",
+    "IOSpec",
+    "declare_io",
+    "arg_float",
+    "arg_int",
+    "arg_angle_deg",
     "positive_float",
     "finite_float",
     "nonneg_float",
@@ -28,6 +35,54 @@ class CommandResult:
 
     data: dict = field(default_factory=dict)
     text: str = ""
+
+
+@dataclass(frozen=True)
+class IOSpec:
+    """Which options of a command name files it reads and files or folders it writes.
+
+    The CLI checks the outputs against the inputs before any work
+    (:func:`toolkit.outputs.check_outputs`) and runs the command in a
+    :func:`toolkit.outputs.transaction` that protects the inputs and removes the outputs of a
+    failing run.
+
+    Attributes
+    ----------
+    inputs : tuple of str
+        Argument names (``args.<name>``) holding an input path or a list of them.
+    files, dirs : tuple of str
+        Argument names holding an output file, or an output folder.
+    """
+
+    inputs: tuple[str, ...] = ()
+    files: tuple[str, ...] = ()
+    dirs: tuple[str, ...] = ()
+
+    def input_paths(self, args: argparse.Namespace) -> list[str]:
+        out: list[str] = []
+        for name in self.inputs:
+            v = getattr(args, name, None)
+            if v is None:
+                continue
+            out.extend(v if isinstance(v, (list, tuple)) else [v])
+        return [str(x) for x in out]
+
+    def outputs(self, args: argparse.Namespace) -> list:
+        from toolkit.outputs import Output
+
+        res = []
+        for kind, names in (("file", self.files), ("dir", self.dirs)):
+            for name in names:
+                v = getattr(args, name, None)
+                if v is not None:
+                    res.append(Output(str(v), "--" + name.replace("_", "-"), kind))
+        return res
+
+
+def declare_io(p: argparse.ArgumentParser, inputs: tuple[str, ...] = (), files: tuple[str, ...] = (),
+               dirs: tuple[str, ...] = ()) -> None:
+    """Declare the command's input and output options (see :class:`IOSpec`)."""
+    p.set_defaults(_io=IOSpec(tuple(inputs), tuple(files), tuple(dirs)))
 
 
 def _number(s: str) -> float:
@@ -76,8 +131,8 @@ def add_json_flag(p: argparse.ArgumentParser) -> None:
 def add_params_options(p: argparse.ArgumentParser, required: bool = True) -> None:
     """``--wn W --xi X | --params FILE``."""
     g = p.add_argument_group("sloshing model (give --wn and --xi, or --params)")
-    g.add_argument("--wn", type=positive_float, metavar="W", help="natural frequency [rad/s]")
-    g.add_argument("--xi", type=float, metavar="X", help="damping ratio [-], 0 <= xi < 1")
+    g.add_argument("--wn", type=arg_float("wn"), metavar="W", help="natural frequency [rad/s], in (0, 1000]")
+    g.add_argument("--xi", type=arg_float("xi"), metavar="X", help="damping ratio [-], 0 <= xi < 1")
     g.add_argument("--params", metavar="FILE",
                    help="params file (JSON written by 'slosh identify --out' or 'slosh params --out')")
     p.set_defaults(_params_required=required)
@@ -111,8 +166,8 @@ def params_from_args(args: argparse.Namespace, default=None):
 def add_run_options(p: argparse.ArgumentParser) -> None:
     """The closed-loop run's scenario options: ``--scenario --alpha-lim [--params] [--container]``."""
     p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
-    p.add_argument("--alpha-lim", required=True, type=angle_deg, metavar="DEG",
-                   help="sloshing limit [deg], or inf for none")
+    p.add_argument("--alpha-lim", required=True, type=arg_angle_deg(), metavar="DEG",
+                   help="sloshing limit [deg] in (0, 90), or inf for none")
     p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's "
                                                     "identified values of Sec. 5.2.1)")
     p.add_argument("--container", help="mug or glass (default: the scenario's)")

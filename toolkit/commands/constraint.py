@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, finite_float, add_json_flag, add_params_options, params_from_args,
-                                     positive_float)
+from toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, arg_float, arg_int, declare_io,
+                                     params_from_args)
 
 
 def add_parser(sub) -> None:
@@ -25,12 +25,14 @@ def add_parser(sub) -> None:
     c.add_argument("--backend", choices=("casadi", "c"), default="casadi",
                    help="evaluate the CasADi Function, or the generated, compiled C (built once into a cache)")
     add_params_options(c)
-    c.add_argument("--Ts", type=positive_float, default=0.004, help="pulse length = command period [s]")
-    c.add_argument("--theta0", type=finite_float, default=0.0, metavar="DEG", help="dtheta = theta - 90 deg [deg]")
-    c.add_argument("--dtheta0", type=finite_float, default=0.0, metavar="DEG/S", help="its rate [deg/s]")
-    c.add_argument("--phi0", type=finite_float, default=0.0, metavar="DEG", help="dphi [deg]")
-    c.add_argument("--dphi0", type=finite_float, default=0.0, metavar="DEG/S", help="its rate [deg/s]")
+    c.add_argument("--Ts", type=arg_float("Ts"), default=0.004, help="pulse length = command period [s], in [1e-4, 0.1]")
+    c.add_argument("--theta0", type=arg_float("angle0_deg"), default=0.0, metavar="DEG",
+                   help="dtheta = theta - 90 deg [deg], in (-90, 90)")
+    c.add_argument("--dtheta0", type=arg_float("rate0_deg"), default=0.0, metavar="DEG/S", help="its rate [deg/s]")
+    c.add_argument("--phi0", type=arg_float("angle0_deg"), default=0.0, metavar="DEG", help="dphi [deg], in (-90, 90)")
+    c.add_argument("--dphi0", type=arg_float("rate0_deg"), default=0.0, metavar="DEG/S", help="its rate [deg/s]")
     add_json_flag(c)
+    declare_io(c, inputs=("params",))
     c.set_defaults(run=run_coeffs)
 
     m = csub.add_parser("compare", help="compare the analytic constraint with the numeric truth",
@@ -40,11 +42,13 @@ def add_parser(sub) -> None:
                                     "period) and for the nonlinear pendulum at 5-30 deg.",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_params_options(m, required=False)
-    m.add_argument("--Ts", type=positive_float, default=0.004, help="pulse length = command period [s]")
-    m.add_argument("--samples", type=int, default=2000, help="random cases for the linear comparison")
-    m.add_argument("--seed", type=int, default=20171001, help="random seed")
+    m.add_argument("--Ts", type=arg_float("Ts"), default=0.004, help="pulse length = command period [s], in [1e-4, 0.1]")
+    m.add_argument("--samples", type=arg_int("samples"), default=2000,
+                   help="random cases for the linear comparison, 10..1e6")
+    m.add_argument("--seed", type=arg_int("seed"), default=20171001, help="random seed")
     m.add_argument("--plot", metavar="DIR", help="write the figures into DIR")
     add_json_flag(m)
+    declare_io(m, inputs=("params",), dirs=("plot",))
     m.set_defaults(run=run_compare)
 
 
@@ -85,7 +89,9 @@ def run_compare(args) -> CommandResult:
     res = compare(cfg, progress=sys.stderr.isatty())
     data = public(res)
     if args.plot:
-        Path(args.plot).mkdir(parents=True, exist_ok=True)
+        from toolkit.outputs import ensure_dir
+
+        ensure_dir(args.plot)
         data["figures"] = [str(p) for p in plot_compare(res, args.plot)]
     lin = data["linear"]
     lines = [f"linear model, {cfg.samples} cases: analytic / numeric per axis in "

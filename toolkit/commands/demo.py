@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from toolkit.commands.common import CommandResult, add_json_flag
+from toolkit.commands.common import CommandResult, add_json_flag, declare_io
 
 
 def add_parser(sub) -> None:
@@ -19,6 +19,7 @@ def add_parser(sub) -> None:
     p.add_argument("--real-data", metavar="DIR",
                    help="folder of the real Bologna recordings (default: $SLOSH_REAL_DATA; skipped if unset)")
     add_json_flag(p)
+    declare_io(p, inputs=("real_data",), dirs=("out",))
     p.set_defaults(run=run)
 
 

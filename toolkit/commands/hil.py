@@ -6,15 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, nonneg_float,
-                                     positive_float)
-
-
-def _rate(s: str) -> float:
-    v = nonneg_float(s)
-    if v >= 1:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {s!r}")
-    return v
+from toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
+                                     arg_int, declare_io)
 
 
 def add_parser(sub) -> None:
@@ -34,25 +27,27 @@ def add_parser(sub) -> None:
     )
     add_run_options(p)
     add_controller_option(p, "the target's reference")
-    p.add_argument("--drop-rate", type=_rate, default=0.0, metavar="P",
+    p.add_argument("--drop-rate", type=arg_float("drop_rate"), default=0.0, metavar="P",
                    help="probability of dropping each packet, in both directions [0, 1)")
-    p.add_argument("--delay-ms", type=nonneg_float, default=0.0, metavar="D",
-                   help="extra one-way delay of every packet [ms]")
-    p.add_argument("--lag", type=nonneg_float, default=0.0, metavar="S",
-                   help="first-order axis lag time constant of the simulated robot [s] (0: exact tracking)")
+    p.add_argument("--delay-ms", type=arg_float("delay_ms"), default=0.0, metavar="D",
+                   help="extra one-way delay of every packet [ms], at most 1000")
+    p.add_argument("--lag", type=arg_float("lag"), default=0.0, metavar="S",
+                   help="first-order axis lag time constant of the simulated robot [s], at most 10 (0: exact tracking)")
     p.add_argument("--feedback", choices=("state", "angle"), default="state",
                    help="send the pendulum state, or only the measured angles (the target differentiates)")
-    p.add_argument("--stop-after", type=int, default=25, metavar="N",
+    p.add_argument("--stop-after", type=arg_int("stop_after"), default=25, metavar="N",
                    help="target cycles without a state before its spill-safe stop")
-    p.add_argument("--grace-us", type=nonneg_float, default=1000.0, metavar="US",
+    p.add_argument("--grace-us", type=arg_float("grace_us"), default=1000.0, metavar="US",
                    help="target's wait past a state's expected arrival before it extrapolates [us]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the packet drops")
-    p.add_argument("--t-max", type=positive_float, default=20.0, metavar="S", help="longest run [s] (real time)")
+    p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the packet drops")
+    p.add_argument("--t-max", type=arg_float("t_max"), default=20.0, metavar="S",
+                   help="longest run [s] (real time), at most 600")
     p.add_argument("--target", metavar="EXE", help="a slosh-hil-target built by 'slosh codegen' "
                                                    "(default: build once into the cache)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write the latency figure and the run's figures")
     add_json_flag(p)
+    declare_io(p, inputs=("params", "target"), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 

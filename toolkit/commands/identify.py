@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, finite_float, positive_float
+from toolkit.commands.common import CommandResult, add_json_flag, arg_float, declare_io
 
 
 def add_parser(sub) -> None:
@@ -24,19 +24,20 @@ def add_parser(sub) -> None:
     p.add_argument("--column", default="angle", help="signal column/dataset (an angle in rad, or any signal "
                                                       "proportional to it, e.g. a force)")
     p.add_argument("--time-column", default=None, help="time column [s] (CSV; default: the first column)")
-    p.add_argument("--start", type=finite_float, metavar="S", help="crop: the free decay starts here [s] (turns off the "
+    p.add_argument("--start", type=arg_float("crop_time"), metavar="S", help="crop: the free decay starts here [s] (turns off the "
                                                           "automatic detection of the free decay)")
-    p.add_argument("--end", type=finite_float, metavar="S", help="crop: end of the window [s]")
+    p.add_argument("--end", type=arg_float("crop_time"), metavar="S", help="crop: end of the window [s]")
     p.add_argument("--method", choices=("envelope", "kalman", "both"), default="both",
                    help="identification method; with 'both' the Kalman values are the result")
     p.add_argument("--holdout", action=argparse.BooleanOptionalAction, default=None,
                    help="hold the last run out for validation (default: with 3 or more runs)")
-    p.add_argument("--radius", type=positive_float, metavar="R", help="tank radius [m]: compare with tank theory "
+    p.add_argument("--radius", type=arg_float("radius"), metavar="R", help="tank radius [m] in [1e-4, 10]: compare with tank theory "
                                                                       "and store in the params file")
-    p.add_argument("--fill", type=positive_float, metavar="D", help="liquid depth [m] (with --radius)")
+    p.add_argument("--fill", type=arg_float("fill"), metavar="D", help="liquid depth [m] in [1e-4, 100] (with --radius)")
     p.add_argument("--out", metavar="PARAMS.json", help="write the params file read by --params elsewhere")
     p.add_argument("--plot", metavar="DIR", help="write the figures (peaks and envelope; held-out validation)")
     add_json_flag(p)
+    declare_io(p, inputs=("logs",), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 

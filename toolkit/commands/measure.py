@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag
+from toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
 
 
 def add_parser(sub) -> None:
@@ -25,8 +25,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="OUT.h5",
                    help="write t, alpha, azimuth, inliers, residual, visible_fraction to this HDF5 file")
     p.add_argument("--plot", metavar="DIR", help="draw the fitted cloud of one frame and the angle over time here")
-    p.add_argument("--seed", type=int, default=0, help="seed of the MSAC samples")
+    p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the MSAC samples")
     add_json_flag(p)
+    declare_io(p, inputs=("depth",), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, angle_deg, positive_float
+from toolkit.commands.common import CommandResult, add_json_flag, arg_angle_deg, arg_float, declare_io
 
 
 def add_parser(sub) -> None:
@@ -19,19 +19,20 @@ def add_parser(sub) -> None:
                     "('slosh identify') are authoritative.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--radius", type=positive_float, required=True, metavar="R", help="inner radius [m]")
-    p.add_argument("--fill", type=positive_float, required=True, metavar="D", help="liquid depth [m]")
-    p.add_argument("--viscosity", type=positive_float, default=1.004e-6, metavar="NU",
-                   help="kinematic viscosity [m^2/s] (water at 20 C; milk 1.13e-6)")
-    p.add_argument("--density", type=positive_float, default=998.2, metavar="RHO",
-                   help="density [kg/m^3] (water at 20 C; milk 1030)")
-    p.add_argument("--alpha-lim", type=angle_deg, default=math.radians(15.0), metavar="DEG",
+    p.add_argument("--radius", type=arg_float("radius"), required=True, metavar="R", help="inner radius [m], in [1e-4, 10]")
+    p.add_argument("--fill", type=arg_float("fill"), required=True, metavar="D", help="liquid depth [m], in [1e-4, 100]")
+    p.add_argument("--viscosity", type=arg_float("viscosity"), default=1.004e-6, metavar="NU",
+                   help="kinematic viscosity [m^2/s], in [1e-9, 1] (water at 20 C; milk 1.13e-6)")
+    p.add_argument("--density", type=arg_float("density"), default=998.2, metavar="RHO",
+                   help="density [kg/m^3], in [1, 1e5] (water at 20 C; milk 1030)")
+    p.add_argument("--alpha-lim", type=arg_angle_deg(), default=math.radians(15.0), metavar="DEG",
                    help="sloshing limit used for the sloshing mass [deg], below 90")
-    p.add_argument("--freeboard", type=positive_float, metavar="F",
-                   help="height of the rim above the liquid at rest [m]; reports the angle atan(F/R) "
+    p.add_argument("--freeboard", type=arg_float("freeboard"), metavar="F",
+                   help="height of the rim above the liquid at rest [m], at most 10; reports the angle atan(F/R) "
                         "at which the liquid reaches the rim, a natural alpha_lim")
     p.add_argument("--out", metavar="FILE", help="also write a params file (JSON) for --params")
     add_json_flag(p)
+    declare_io(p, files=("out",))
     p.set_defaults(run=run)
 
 

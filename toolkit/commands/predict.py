@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, nonneg_float,
-                                     params_from_args, positive_float)
+from toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, arg_float, declare_io,
+                                     params_from_args)
 
 
 def add_parser(sub) -> None:
@@ -23,16 +23,17 @@ def add_parser(sub) -> None:
     )
     p.add_argument("trajectory", metavar="TRAJECTORY", help="container path (CSV or HDF5)")
     add_params_options(p)
-    p.add_argument("--radius", type=positive_float, metavar="R",
-                   help="container radius [m] for the wall height (default: the params file's radius)")
-    p.add_argument("--settle", type=nonneg_float, metavar="S",
-                   help="seconds of free sloshing after the path ends (default: until the amplitude is "
+    p.add_argument("--radius", type=arg_float("radius"), metavar="R",
+                   help="container radius [m] in [1e-4, 10] for the wall height (default: the params file's radius)")
+    p.add_argument("--settle", type=arg_float("settle"), metavar="S",
+                   help="seconds of free sloshing after the path ends, at most 600 (default: until the amplitude is "
                         "below 1%% of its peak, at most 30 s)")
-    p.add_argument("--smooth", type=positive_float, default=0.02, metavar="S",
-                   help="differentiation window [s]")
+    p.add_argument("--smooth", type=arg_float("smooth"), default=0.02, metavar="S",
+                   help="differentiation window [s], in [1e-4, 10]")
     p.add_argument("--out", required=True, metavar="OUT.h5", help="output HDF5 file")
     p.add_argument("--plot", metavar="PNG", help="also draw the path's acceleration and the angle")
     add_json_flag(p)
+    declare_io(p, inputs=("trajectory", "params"), files=("out", "plot"))
     p.set_defaults(run=run)
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_controller_option, add_json_flag, add_run_options, positive_float
+from toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
+                                     arg_int, declare_io)
 
 
 def add_parser(sub) -> None:
@@ -23,13 +24,15 @@ def add_parser(sub) -> None:
     p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
                    help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
     add_controller_option(p)
-    p.add_argument("--qcqp-period", type=positive_float, default=0.004, metavar="S",
-                   help="period of the QCQP [s], a multiple of the 4 ms command period (0.012: the thesis's)")
-    p.add_argument("--polygon-sides", type=int, default=16, help="sides of the PIQP fallback's polygon")
-    p.add_argument("--t-max", type=positive_float, default=20.0, metavar="S", help="longest run [s]")
+    p.add_argument("--qcqp-period", type=arg_float("qcqp_period"), default=0.004, metavar="S",
+                   help="period of the QCQP [s] in [1e-4, 0.1], a multiple of the 4 ms command period (0.012: the thesis's)")
+    p.add_argument("--polygon-sides", type=arg_int("polygon_sides"), default=16,
+                   help="sides of the PIQP fallback's polygon, 3..1024")
+    p.add_argument("--t-max", type=arg_float("t_max"), default=20.0, metavar="S", help="longest run [s], at most 600")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
     add_json_flag(p)
+    declare_io(p, inputs=("params",), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 
