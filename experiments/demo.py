@@ -15,7 +15,9 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
 8. the sloshing angle from depth images (``slosh measure``) on the synthetic renderer;
 9. hardware in the loop: ``slosh-hil-target`` against the real-time plant (``slosh hil``),
    nominal and with dropped and delayed packets;
-10. validation on the real Bologna recordings with their identified parameters, when their
+10. hostile input: how the command line answers outputs over inputs, special files, absurd
+   numbers and broken files (``docs/inputs.md``);
+11. validation on the real Bologna recordings with their identified parameters, when their
    folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
@@ -30,7 +32,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 10
+STEPS = 11
 
 
 @dataclass(frozen=True)
@@ -173,8 +175,17 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(hil_demo.section(hres))
     summary["hil"] = hil_demo.public(hres)
 
+    _log(10, "hostile input: outputs over inputs, special files, absurd numbers, broken files")
+    from experiments import hostile_demo
+
+    xcfg = hostile_demo.HostileDemoConfig()
+    save_config(out, "hostile_demo", xcfg)
+    xres = hostile_demo.run(xcfg)
+    report.add(hostile_demo.section(xres))
+    summary["hostile"] = xres
+
     if real:
-        _log(10, f"validation on the real recordings in {real}")
+        _log(11, f"validation on the real recordings in {real}")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -184,7 +195,7 @@ def run_demo(cfg: DemoConfig) -> dict:
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
     else:
-        _log(10, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(11, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

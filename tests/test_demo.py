@@ -20,3 +20,4 @@ def test_demo_writes_report_with_figures(tmp_path):
     assert json.loads((tmp_path / "mug.json").read_text())["wn"] == 22.65
     assert summary["predict"]["predictions"]["identified"]["peak_alpha_deg"] > 15
     assert "{{" not in report and "{%" not in report
+    assert all(r["code"] == 2 and r["intact"] for r in summary["hostile"]) and "Hostile input" in report

@@ -85,9 +85,9 @@ LIMITS: dict[str, Limit] = {
     # periods and durations
     "Ts": _L("period Ts", 1e-4, 0.1, "s"),
     "qcqp_period": _L("QCQP period", 1e-4, 0.1, "s"),
-    "t_max": _L("run length --t-max", 0.0, 600.0, "s", lo_open=True),
-    "settle": _L("settling time --settle", 0.0, 600.0, "s"),
-    "smooth": _L("differentiation window --smooth", 1e-4, 10.0, "s"),
+    "t_max": _L("run length", 0.0, 600.0, "s", lo_open=True),
+    "settle": _L("settling time", 0.0, 600.0, "s"),
+    "smooth": _L("differentiation window", 1e-4, 10.0, "s"),
     "crop_time": _L("crop time", -1e6, 1e6, "s"),
     "lag": _L("axis lag", 0.0, 10.0, "s"),
     "delay_ms": _L("packet delay", 0.0, 1000.0, "ms"),
@@ -188,9 +188,26 @@ def arg_angle_deg(key: str = "alpha_lim_deg") -> Callable[[str], float]:
     return parse
 
 
+#: Where each quantity is given (for the documentation).
+WHERE: dict[str, str] = {
+    "wn": "`--wn`; params file `wn`", "xi": "`--xi`; params file `xi`", "mass": "params file `M`",
+    "g": "(Python API)", "radius": "`--radius`; params file `radius`", "fill": "`--fill`; params file `fill`",
+    "viscosity": "`params --viscosity`", "density": "`params --density`", "freeboard": "`params --freeboard`",
+    "alpha_lim_deg": "`--alpha-lim`", "Ts": "`--Ts` (constraint, codegen)", "qcqp_period": "`simulate --qcqp-period`",
+    "t_max": "`--t-max` (simulate, hil)", "settle": "`predict --settle`", "smooth": "`predict --smooth`",
+    "crop_time": "`identify --start/--end`", "lag": "`hil --lag`", "delay_ms": "`hil --delay-ms`",
+    "grace_us": "`hil --grace-us`", "drop_rate": "`hil --drop-rate`",
+    "angle0_deg": "`constraint coeffs --theta0/--phi0`", "rate0_deg": "`constraint coeffs --dtheta0/--dphi0`",
+    "instances": "`bench --instances`", "repeat": "`bench --repeat`", "step_repeat": "`bench --step-repeat`",
+    "samples": "`constraint compare --samples`", "polygon_sides": "`simulate --polygon-sides`",
+    "stop_after": "`hil --stop-after`", "seed": "`--seed`", "path_time": "path file `t`",
+    "path_position": "path file `x, y, z`", "path_samples": "path file rows",
+}
+
+
 def markdown_table() -> str:
-    """The table of :data:`LIMITS` as Markdown (README and docs/formats.md)."""
-    rows = ["| input | quantity | range | unit |", "|---|---|---|---|"]
+    """The table of :data:`LIMITS` as Markdown (``docs/inputs.md``; a test keeps them equal)."""
+    rows = ["| quantity | given as | range | unit |", "|---|---|---|---|"]
     for k, lim in LIMITS.items():
-        rows.append(f"| `{k}` | {lim.name} | {lim.interval()} | {lim.unit} |")
+        rows.append(f"| {lim.name} | {WHERE.get(k, k)} | {lim.interval()} | {lim.unit} |")
     return "\n".join(rows)

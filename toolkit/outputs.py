@@ -70,6 +70,11 @@ class Output:
 
 
 # --------------------------------------------------------------------------- checks
+def _short(s: str) -> str:
+    """A path as messages show it: long ones cut in the middle, so that the reason stays readable."""
+    return s if len(s) <= 80 else f"{s[:48]}...{s[-24:]}"
+
+
 def _real(p: str | os.PathLike) -> str:
     return os.path.realpath(os.path.abspath(os.fspath(p)))
 
@@ -116,6 +121,11 @@ def _check_special(p: Path, option: str, shown: str, kind: str) -> None:
         st = os.lstat(p)
     except FileNotFoundError:
         return
+    except NotADirectoryError:
+        q = p.parent
+        while q != q.parent and not os.path.isfile(q):
+            q = q.parent
+        raise OutputError(f"{option} {shown!r}: {str(q)!r} is a file, not a folder") from None
     except OSError as e:
         raise OutputError(f"{option} {shown!r}: cannot inspect it ({os.strerror(e.errno)})") from None
     mode = st.st_mode
@@ -171,12 +181,12 @@ def check_outputs(outputs: Iterable[Output], inputs: Iterable[str | os.PathLike]
     for o in outputs:
         if o.path is None:
             continue
-        shown = os.fspath(o.path)
+        shown = _short(os.fspath(o.path))
         if shown == "":
             raise OutputError(f"{o.option}: empty path")
         if "\x00" in shown:
             raise OutputError(f"{o.option} {shown[:60]!r}: the path holds a NUL byte")
-        p = Path(shown)
+        p = Path(os.fspath(o.path))
         _check_names(p, o.option, shown)
         _check_special(p, o.option, shown, o.kind)
         real = _real(p)
@@ -230,15 +240,12 @@ _ACTIVE: contextvars.ContextVar[_Transaction | None] = contextvars.ContextVar("s
 def transaction(inputs: Iterable[str | os.PathLike] = ()) -> Iterator[None]:
     """Run a block whose outputs are all removed (or restored) if it raises.
 
-    ``inputs`` are protected: :func:`atomic_output` refuses to write over them. Nested
-    transactions join the outer one.
+    ``inputs`` are protected: :func:`atomic_output` refuses to write over them. A nested
+    transaction rolls back its own outputs when it fails; when it succeeds they become the
+    outer one's, rolled back if that one fails.
     """
-    if _ACTIVE.get() is not None:
-        outer = _ACTIVE.get()
-        outer.protected.extend(_real(i) for i in inputs if i is not None)
-        yield
-        return
-    txn = _Transaction(protected=[_real(i) for i in inputs if i is not None])
+    outer = _ACTIVE.get()
+    txn = _Transaction(protected=[*(outer.protected if outer else []), *(_real(i) for i in inputs if i is not None)])
     token = _ACTIVE.set(txn)
     try:
         yield
@@ -246,7 +253,13 @@ def transaction(inputs: Iterable[str | os.PathLike] = ()) -> Iterator[None]:
         txn.rollback()
         raise
     else:
-        txn.commit()
+        if outer is None:
+            txn.commit()
+        else:
+            outer.created.extend(txn.created)
+            outer.replaced.extend(txn.replaced)
+            outer.dirs.extend(txn.dirs)
+            outer.trees.extend(txn.trees)
     finally:
         _ACTIVE.reset(token)
 
@@ -344,7 +357,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     :func:`transaction`.
     """
     dest = Path(path)
-    shown = os.fspath(path)
+    shown = _short(os.fspath(path))
     _check_special(dest, "output", shown, "file")
     txn = _ACTIVE.get()
     real = _real(dest)

@@ -1,0 +1,143 @@
+"""How ``slosh`` answers hostile input: a sample of the cases of ``tests/test_hostile_cli.py``
+run through the real command line in a scratch folder, with the answer, and whether every input
+is intact and nothing is left behind (``docs/inputs.md``).
+
+Usage: ``python -m experiments.hostile_demo [--out DIR]`` (prints the table; with ``--out``
+also writes ``hostile_inputs.json`` and its configuration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from experiments.report import Section, save_config
+
+__all__ = ["HostileDemoConfig", "CASES", "run", "section", "main"]
+
+_P = ["predict", "path.csv", "--params", "params.json"]
+
+#: (what, argv) run in a scratch folder holding path.csv, params.json, a FIFO and a symbolic link.
+CASES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("output is the input", (*_P, "--out", "path.csv")),
+    ("figure over the input", (*_P, "--out", "p.h5", "--plot", "path.csv")),
+    ("params file as the log", ("simulate", "--scenario", "thesis-sim", "--alpha-lim", "15", "--params",
+                                "params.json", "--out", "params.json")),
+    ("the system's /dev/null", (*_P, "--out", "/dev/null")),
+    ("a FIFO", (*_P, "--out", "fifo")),
+    ("a symbolic link", (*_P, "--out", "link.h5")),
+    ("a pseudo file system", (*_P, "--out", "p.h5", "--plot", "/proc/x.png")),
+    ("a path under a file", (*_P, "--out", "path.csv/p.h5")),
+    ("a 256-byte name", (*_P, "--out", "n" * 253 + ".h5")),
+    ("--wn 1e308", ("predict", "path.csv", "--wn", "1e308", "--xi", "0.01", "--out", "p.h5")),
+    ("--settle 1e308", (*_P, "--settle", "1e308", "--out", "p.h5")),
+    ("--instances 1e20", ("bench", "--instances", "1e20")),
+    ("--step-repeat -1", ("bench", "--step-repeat", "-1", "--plot", "b.png")),
+    ("--radius 5e-324", ("params", "--radius", "5e-324", "--fill", "0.05")),
+    ("--Ts 1e300", ("codegen", "--out", "gen", "--Ts", "1e300")),
+    ('"wn": true in a params file', ("predict", "path.csv", "--params", "bool.json", "--out", "p.h5")),
+    ("100,000-deep JSON", ("predict", "path.csv", "--params", "deep.json", "--out", "p.h5")),
+    ("non-UTF-8 bytes in a CSV", ("predict", "latin1.csv", "--params", "params.json", "--out", "p.h5")),
+)
+
+
+@dataclass(frozen=True)
+class HostileDemoConfig:
+    """Attributes: ``cases`` the names of :data:`CASES` to run (all by default)."""
+
+    cases: tuple[str, ...] = field(default_factory=lambda: tuple(name for name, _ in CASES))
+
+
+def _scratch(folder: Path) -> None:
+    t = np.linspace(0.0, 1.0, 101)
+    np.savetxt(folder / "path.csv", np.column_stack([t, 0.1 * t**2, 0 * t, 0 * t]), delimiter=",",
+               header="t,x,y,z", comments="")
+    (folder / "params.json").write_text(json.dumps({"wn": 22.65, "xi": 0.012}))
+    (folder / "bool.json").write_text('{"wn": true, "xi": 0.012}')
+    (folder / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (folder / "latin1.csv").write_bytes("t,x,y,z\n0,0,0,0\n0.1,0.5\xb5,0,0\n".encode("latin-1"))
+    os.mkfifo(folder / "fifo")
+    os.symlink("path.csv", folder / "link.h5")
+
+
+def _snapshot(root: Path) -> dict[str, str]:
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for n in (*dirnames, *filenames):
+            p = Path(dirpath) / n
+            kind = "link" if p.is_symlink() else "dir" if p.is_dir() else "fifo" if p.is_fifo() else "file"
+            out[str(p.relative_to(root))] = (hashlib.sha256(p.read_bytes()).hexdigest() if kind == "file" else kind)
+    return out
+
+
+def run(cfg: HostileDemoConfig) -> list[dict]:
+    """Run the cases; one row each: ``case, command, code, answer, intact``."""
+    from toolkit.cli import main
+
+    rows = []
+    wanted = set(cfg.cases)
+    with tempfile.TemporaryDirectory(prefix="slosh-hostile-") as tmp:
+        root = Path(tmp)
+        _scratch(root)
+        here = os.getcwd()
+        os.chdir(root)
+        try:
+            for name, argv in CASES:
+                if name not in wanted:
+                    continue
+                before = _snapshot(root)
+                err = io.StringIO()
+                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                    try:
+                        code = main(list(argv))
+                    except SystemExit as e:  # argparse's usage errors
+                        code = int(e.code or 0)
+                lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
+                shown = " ".join(a if len(a) < 40 else a[:12] + "..." for a in argv)
+                rows.append({"case": name, "command": f"slosh {shown}", "code": code,
+                             "answer": lines[-1] if lines else "", "lines": len(lines),
+                             "intact": _snapshot(root) == before})
+        finally:
+            os.chdir(here)
+    return rows
+
+
+def section(rows: list[dict]) -> Section:
+    ok = sum(r["code"] == 2 and r["lines"] == 1 and r["intact"] for r in rows)
+    s = Section("Hostile input: how slosh answers")
+    s.text(f"{len(rows)} hostile inputs through the real command line in a scratch folder: {ok} of them "
+           "answered with exit code 2 and one line before any work, every input intact and nothing left "
+           "behind. The full suite is `tests/test_hostile_cli.py` and `tests/test_readers_hostile.py`; the "
+           "limits and rules are in `docs/inputs.md`.")
+    s.table(["case", "exit", "answer (stderr)", "inputs intact, nothing left"],
+            [[r["case"], r["code"], f"`{r['answer'][:150]}`", "yes" if r["intact"] else "NO"] for r in rows])
+    return s
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", help="folder for hostile_inputs.json and its configuration")
+    args = ap.parse_args(argv)
+    cfg = HostileDemoConfig()
+    rows = run(cfg)
+    for r in rows:
+        print(f"{r['code']}  {'intact' if r['intact'] else 'TOUCHED'}  {r['case']}: {r['answer']}")
+    if args.out:
+        from toolkit.logs import write_json
+
+        save_config(args.out, "hostile_demo", cfg)
+        write_json(Path(args.out) / "hostile_inputs.json", {"config": asdict(cfg), "rows": rows})
+    return 0 if all(r["code"] == 2 and r["intact"] for r in rows) else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
