@@ -304,6 +304,11 @@ static int phase_limits(const slosh_otg *otg, const double x[NAX], const double 
 
 static int positive(double s) { return isfinite(s) && s > 0.0; }
 
+/* Entry guard: |x| < SLOSH_OTG_FLUSH_BELOW -> the zero of its sign (see slosh_otg.h): a
+ * subnormal costs ~100 cycles per operation on x86; products of up to three values of at least
+ * 1e-100 stay normal. fabs and copysign are bit operations; everything else passes bit for bit. */
+static double flush(double x) { return fabs(x) < SLOSH_OTG_FLUSH_BELOW ? copysign(0.0, x) : x; }
+
 static int settings_ok(const slosh_otg *otg)
 {
     int i;
@@ -320,10 +325,10 @@ int slosh_otg_init(slosh_otg *otg, double Ts, const double v_max[NAX], const dou
     int i;
     if (otg == 0)
         return SLOSH_OTG_BAD_INPUT;
-    otg->Ts = Ts;
+    otg->Ts = flush(Ts);
     for (i = 0; i < NAX; ++i) {
-        otg->v_max[i] = v_max ? v_max[i] : 0.0;
-        otg->a_max[i] = a_max ? a_max[i] : 0.0;
+        otg->v_max[i] = v_max ? flush(v_max[i]) : 0.0;
+        otg->a_max[i] = a_max ? flush(a_max[i]) : 0.0;
     }
     otg->phase = phase != 0;
     return settings_ok(otg) ? 0 : SLOSH_OTG_BAD_INPUT;
@@ -333,10 +338,18 @@ int slosh_otg_update(const slosh_otg *otg, const double x[NAX], const double v[N
                      slosh_otg_out *out)
 {
     prof q[NAX];
-    double vl[NAX], al[NAX], T = 0.0;
+    double vl[NAX], al[NAX], T = 0.0, xf[NAX], vf[NAX], tf[NAX];
     int i, ok = 0, attempt, finite = 1;
     if (out == 0)
         return SLOSH_OTG_BAD_INPUT;
+    for (i = 0; i < NAX; ++i) { /* the entry guard: flushed copies */
+        xf[i] = x ? flush(x[i]) : 0.0;
+        vf[i] = v ? flush(v[i]) : 0.0;
+        tf[i] = target ? flush(target[i]) : 0.0;
+    }
+    x = x ? xf : 0;
+    v = v ? vf : 0;
+    target = target ? tf : 0;
     out->duration = 0.0;
     out->finished = 0;
     out->phase_synchronised = 0;

@@ -47,6 +47,10 @@ extern "C" {
 
 #define SLOSH_OTG_NAX 4
 #define SLOSH_OTG_PARALLEL_TOL 1e-3 /* relative: velocity parallel to the displacement below this */
+/* Inputs (Ts, limits, state, target) with 0 < |x| < SLOSH_OTG_FLUSH_BELOW are taken as the zero
+ * of their sign: subnormals cost ~100x per operation; products of up to three values of at least
+ * 1e-100 stay normal. (ruckig takes them as they are: a difference on inputs no robot produces.) */
+#define SLOSH_OTG_FLUSH_BELOW 1e-100
 
 /* return codes */
 #define SLOSH_OTG_WORKING 0   /* the reference is on its way to the target */

@@ -190,6 +190,9 @@ static double tan_lim(const slosh_ref *r)
 
 static int positive(double x) { return isfinite(x) && x > 0.0; }
 
+/* Entry guard, as slosh_otg's: |x| < SLOSH_OTG_FLUSH_BELOW -> the zero of its sign (see slosh_ref.h) */
+static double flush(double x) { return fabs(x) < SLOSH_OTG_FLUSH_BELOW ? copysign(0.0, x) : x; }
+
 /* ---- the API ---------------------------------------------------------------------------- */
 
 unsigned long slosh_ref_size(void) { return (unsigned long)sizeof(slosh_ref); }
@@ -227,7 +230,7 @@ int slosh_ref_init(slosh_ref *r, int controller, double Ts, const double xd_max[
     for (i = 0; i < NAX; i++) {
         r->xd_max[i] = xd_max ? xd_max[i] : 0.0;
         r->xdd_max[i] = xdd_max ? xdd_max[i] : 0.0;
-        r->target[i] = target ? target[i] : 0.0;
+        r->target[i] = target ? flush(target[i]) : 0.0;
         ok = ok && target && isfinite(target[i]);
     }
     slosh_ref_reset(r);
@@ -312,9 +315,16 @@ static int from_otg(const slosh_otg *otg, const double x[NAX], const double v[NA
 
 int slosh_ref_update(slosh_ref *r, const double x4[4], const double v4[4], double xref[4], double xdref[4])
 {
+    double xf[NAX], vf[NAX];
     int i, finite = x4 != NULL && v4 != NULL;
     if (xref == NULL || xdref == NULL)
-        return SLOSH_REF_BAD_INPUT;
+        return SLOSH_REF_BAD_INPUT; /* nothing written */
+    for (i = 0; i < NAX; i++) { /* the entry guard: flushed copies */
+        xf[i] = x4 ? flush(x4[i]) : 0.0;
+        vf[i] = v4 ? flush(v4[i]) : 0.0;
+    }
+    x4 = x4 ? xf : NULL;
+    v4 = v4 ? vf : NULL;
     for (i = 0; finite && i < NAX; i++)
         finite = isfinite(x4[i]) && isfinite(v4[i]);
     if (r == NULL || !r->initialised || !finite) {

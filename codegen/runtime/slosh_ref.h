@@ -44,7 +44,11 @@
  *     Python controller does not call the reference then either);
  *   - where toolkit.otg.OTG raises (no profile), slosh_otg brakes and slosh_ref_update returns
  *     that braking reference with SLOSH_REF_OTG_FAILED;
- *   - where the nominal limits underflow to 0 (alpha_lim ~ 1e-300), the mode is reactive.
+ *   - inputs (the state x4, v4; the target; Ts and the limits through slosh_otg_init) with
+ *     0 < |x| < SLOSH_OTG_FLUSH_BELOW (1e-100) are taken as the zero of their sign, as in
+ *     slosh_otg (subnormals cost ~100x per operation); the Python takes them as they are;
+ *   - where the nominal limits fall below SLOSH_OTG_FLUSH_BELOW (alpha_lim ~ 1e-100), the mode
+ *     is reactive.
  */
 #ifndef SLOSH_REF_H
 #define SLOSH_REF_H
@@ -108,8 +112,10 @@ int slosh_ref_init(slosh_ref *r, int controller, double Ts, const double xd_max[
                    const double shaping[4], int phase);
 
 /* The reference (xref, xdref) (4) at the next sample from the task state (x4, v4) (4).
- * Returns SLOSH_REF_OK; SLOSH_REF_BAD_INPUT (uninitialised r, NULL or non-finite x4/v4: xref =
- * target, xdref = 0, the state untouched); or SLOSH_REF_OTG_FAILED. Outputs always finite. */
+ * Returns SLOSH_REF_OK; SLOSH_REF_BAD_INPUT (xref or xdref NULL: nothing written; r NULL or
+ * uninitialised, x4/v4 NULL or non-finite: xref = the target where finite, else x4 where
+ * finite, else 0, xdref = 0, the state untouched); or SLOSH_REF_OTG_FAILED. Outputs always
+ * finite. */
 int slosh_ref_update(slosh_ref *r, const double x4[4], const double v4[4], double xref[4], double xdref[4]);
 
 /* Back to "undecided", as just after init (the configuration is kept). */
