@@ -98,7 +98,9 @@ class QCQPConfig:
     orientation: str = "deadbeat"
 
     def __post_init__(self) -> None:
-        check_positive("QCQP period Ts", self.Ts, "s")
+        from toolkit.limits import check
+
+        check("Ts", self.Ts, name="QCQP period Ts")
         check_positive("alpha_lim", self.alpha_lim, "rad", allow_inf=True)
         for name, n in (("xd_max", 4), ("xdd_max", 4), ("qdd_max", 6), ("wp", 4), ("wv", 4)):
             v = getattr(self, name)

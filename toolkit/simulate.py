@@ -111,8 +111,9 @@ class SimConfig:
             raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         if self.container is not None:
             get_container(self.container)
-        if not (math.isfinite(self.t_max) and self.t_max > 0):
-            raise ParameterError(f"t_max must be positive, got {self.t_max!r} s")
+        from toolkit.limits import check
+
+        check("t_max", self.t_max, name="t_max")
 
     def controller_config(self) -> ControllerConfig:
         return ControllerConfig(Ts=self.Ts, qcqp_period=self.qcqp_period,

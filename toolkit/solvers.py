@@ -21,7 +21,8 @@ code  name                  command
                             within the task and joint limits
 3     INFEASIBLE            the task limits contradict the joint limits: the calmest
                             command within the joint limits only
-4     BAD_DATA              non-finite data or a singular Jacobian: joint braking
+4     BAD_DATA              non-finite data, a singular Jacobian, or no command within
+                            the joint limits alone: joint braking
                             ``u = clip(-qd / Ts, -qdd_max, qdd_max)`` (0 where qd is NaN)
 ====  ====================  ==========================================================
 """
