@@ -115,7 +115,7 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 
 RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (codegen.hil.target writes them beside the controller)
-HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hil_cg.c")
+HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c", "slosh_hil_cg.c")
 # the trajectory generator and the reactive/shaped reference (runtime C, twins of toolkit.otg and toolkit.shaping)
 REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 

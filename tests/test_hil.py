@@ -1,5 +1,6 @@
-"""slosh-hil-target and slosh hil: the target's answers, its fault logic (garbage, order,
-extrapolation, the spill-safe stop, signals), and short end-to-end runs.
+"""slosh-hil-target and slosh hil: the target's answers, its fault logic (garbage, absurd
+numbers, order, sequence jumps, foreign senders, keys, extrapolation, the spill-safe stop,
+signals, its parent's death), standalone use from 'slosh codegen', and short end-to-end runs.
 
 Timing is never asserted (deadline misses depend on the machine's load); the tests check what
 the target computes and counts."""
@@ -44,24 +45,42 @@ def make_config(tmp_path, scenario, alpha_deg=10.0, **kw):
 
 
 class Harness:
-    """A hand-driven plant: a UDP socket to a running target."""
+    """A hand-driven plant: a UDP socket to a running target (``proc``, or :meth:`connect` later)."""
 
-    def __init__(self, proc):
+    def __init__(self, proc=None, key=None):
+        self.key = key
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
+        host, port = self.sock.getsockname()
+        self.address = f"{host}:{port}"  # ADDR:PORT
+        if proc is not None:
+            self.connect(proc)
+
+    def connect(self, proc):
         self.sock.connect(proc.address)
 
-    def send_state(self, seq, q, qd, dp, flags=pk.LIQUID_STATE):
-        self.sock.send(pk.encode_state(pk.State(seq, int(seq * TS * 1e9), q, qd, dp, flags)))
+    def send_state(self, seq, q, qd, dp, flags=pk.LIQUID_STATE, key="same"):
+        key = self.key if key == "same" else key
+        self.sock.send(pk.encode_state(pk.State(seq, int(seq * TS * 1e9), q, qd, dp, flags), key))
 
     def recv(self, timeout=0.5):
         self.sock.settimeout(timeout)
         try:
-            cmd, code = pk.decode_command(self.sock.recv(1024))
+            cmd, code = pk.decode_command(self.sock.recv(1024), self.key)
         except socket.timeout:
             return None
-        assert code == 0
+        assert code == 0, pk.REASONS[code]
+        assert np.all(np.isfinite(cmd.q_ref)) and np.all(np.isfinite(cmd.qd_ref)) and np.all(np.isfinite(cmd.u))
         return cmd
+
+    def recv_seq(self, seq, fresh=True, timeout=2.0, limit=1000):
+        """The command of cycle ``seq`` (fresh: not extrapolated), skipping the others."""
+        for _ in range(limit):
+            cmd = self.recv(timeout)
+            assert cmd is not None, f"no command for cycle {seq}"
+            if cmd.seq == seq and not (fresh and cmd.extrapolated):
+                return cmd
+        raise AssertionError(f"no command for cycle {seq} among {limit}")
 
     def close(self):
         self.sock.close()
@@ -108,8 +127,11 @@ def test_garbage_is_counted_and_ignored(target_exe, tmp_path, scenario):
     bad_crc = bytearray(good)
     bad_crc[40] ^= 0x10
     nan = pk.encode_state(pk.State(0, 0, np.full(6, np.nan), np.zeros(6), np.zeros(4)))
+    absurd = pk.encode_state(pk.State(0, 0, np.full(6, 1.797e308), np.full(6, 1.797e308), np.zeros(4)))
+    keyed = pk.encode_state(pk.State(0, 0, sc.q0_array(), np.zeros(6), np.zeros(4)), b"k" * 16)
     garbage = [b"", b"x", rng.integers(0, 256, 156, dtype=np.uint8).tobytes(), good[:-3], bytes(bad_crc), nan,
-               b"XLSH" + good[4:], pk.encode_command(pk.Command(0, 0, np.zeros(6), np.zeros(6), np.zeros(6), 0, 0, 0))]
+               b"XLSH" + good[4:], pk.encode_command(pk.Command(0, 0, np.zeros(6), np.zeros(6), np.zeros(6), 0, 0, 0)),
+               absurd, keyed]
     with TargetProcess(target_exe, make_config(tmp_path, scenario)) as proc:
         h = Harness(proc)
         for g in garbage:
@@ -122,7 +144,28 @@ def test_garbage_is_counted_and_ignored(target_exe, tmp_path, scenario):
     c = proc.counters
     assert proc.returncode == 0
     assert c["received"] == len(garbage) + 1 and c["malformed"] == len(garbage) and c["accepted"] == 1
-    assert c["malformed_by"] == {"length": 3, "magic": 2, "version": 0, "type": 1, "checksum": 1, "value": 1}
+    assert c["malformed_by"] == {"length": 3, "magic": 2, "version": 0, "type": 1, "checksum": 1, "value": 1,
+                                 "range": 1, "keying": 1, "auth": 0}
+    assert c["foreign"] == 0 and c["keyed"] is False and c["peer"] == h.address
+
+
+def test_absurd_state_is_rejected_and_no_command_is_ever_non_finite(target_exe, tmp_path, scenario):
+    """The issue's packet (finite, absurd: q = qd = 1.797e308) is rejected as range and gets no
+    answer; every number of every later command, the predicted ones included, is finite."""
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=0, stop_after=5)) as proc:
+        h = Harness(proc)
+        h.send_state(0, np.full(6, 1.797e308), np.full(6, 1.797e308), np.zeros(4))
+        h.send_state(1, np.full(6, 12.0), np.full(6, 30.0), np.array([3.0, 300.0, -3.0, -300.0]))  # at the bounds
+        first = h.recv_seq(1)
+        cmds = [h.recv() for _ in range(20)]  # predicted: the state stopped coming
+        h.close()
+    assert first.status in (0, 2, 3, 4)
+    assert all(c is not None and c.extrapolated for c in cmds) and cmds[-1].stopping
+    c = proc.counters
+    assert c["malformed_by"]["range"] == 1 and c["accepted"] == 1 and c["guarded"] == 0
 
 
 def test_order_stale_lost_and_extrapolation(target_exe, tmp_path, scenario):
@@ -151,6 +194,138 @@ def test_order_stale_lost_and_extrapolation(target_exe, tmp_path, scenario):
     c = proc.counters
     assert (c["out_of_order"], c["stale"], c["lost"], c["accepted"]) == (2, 1, 1, 2)
     assert c["extrapolated"] >= 1 and c["malformed"] == 0
+
+
+def test_sequence_jump_resynchronises(target_exe, tmp_path, scenario):
+    """seq = 0xFFFFFFFF (valid, accepted) does not lock the plant out: its next packets are out
+    of order, and the third with consecutive numbers resynchronises; so do a restarted plant
+    (back to 0) and the wrap-around."""
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e6)) as proc:
+        h = Harness(proc)
+        for k in range(5):
+            h.send_state(k, q, qd, dp)
+            h.recv_seq(k)
+        h.send_state(0xFFFFFFFF, q, qd, dp)  # one valid packet from the future
+        h.recv_seq(0xFFFFFFFF)
+        for k in (5, 6, 7):  # 5 and 6 are out of order; 7 resynchronises
+            h.send_state(k, q, qd, dp)
+        assert h.recv_seq(7).seq == 7
+        h.send_state(8, q, qd, dp)
+        h.recv_seq(8)
+        for k in (0, 1, 2, 3):  # the plant restarts
+            h.send_state(k, q, qd, dp)
+        h.recv_seq(2)
+        h.recv_seq(3)
+        for k in (0xFFFFFFFE, 0xFFFFFFFF, 0, 1, 2):  # a jump ahead, then the wrap-around
+            h.send_state(k, q, qd, dp)
+        h.recv_seq(0xFFFFFFFF)
+        h.recv_seq(2)
+        h.close()
+    c = proc.counters
+    assert c["seq_resyncs"] == 3 and c["out_of_order"] == 6
+    assert c["received"] == c["accepted"] + c["out_of_order"] + c["stale"] + c["malformed"] + c["foreign"]
+
+
+def test_a_plant_behind_the_prediction_resynchronises(target_exe, tmp_path, scenario):
+    """States that keep arriving after their cycle was answered from the prediction (stale) do not
+    leave the target answering blind: three consecutive ones resynchronise."""
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=0, stop_after=1000)) as proc:
+        h = Harness(proc)
+        h.send_state(0, q, qd, dp)
+        h.recv_seq(0)
+        h.recv_seq(4, fresh=False)  # cycles 1..4 answered from the prediction
+        for k in (1, 2, 3):
+            h.send_state(k, q, qd, dp)
+        assert not h.recv_seq(3).extrapolated  # the third resynchronised: answered from its state
+        h.close()
+    c = proc.counters
+    assert c["seq_resyncs"] >= 1 and c["stale"] >= 2 and c["accepted"] >= 2
+
+
+def test_the_session_belongs_to_its_first_sender(target_exe, tmp_path, scenario):
+    """A valid packet from another port is counted as foreign and ignored: the commands keep
+    going to the first sender."""
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e6)) as proc:
+        a, b = Harness(proc), Harness(proc)
+        a.send_state(0, q, qd, dp)
+        a.recv_seq(0)
+        b.send_state(1, q + 0.1, qd, dp)  # the intruder
+        assert b.recv(timeout=0.05) is None
+        a.send_state(1, q, qd, dp)
+        c1 = a.recv_seq(1)
+        np.testing.assert_array_equal(c1.q_ref, q + 0.5 * TS * TS * c1.u)  # from a's state, not b's
+        a.close()
+        b.close()
+    c = proc.counters
+    assert c["foreign"] == 1 and c["accepted"] == 2 and c["peer"] == a.address
+
+
+def test_peer_option_binds_the_session(target_exe, tmp_path, scenario):
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
+    a, b = Harness(), Harness()
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e6), peer=a.address) as proc:
+        a.connect(proc)
+        b.connect(proc)
+        b.send_state(0, q, qd, dp)  # first, but not the peer
+        assert b.recv(timeout=0.05) is None
+        a.send_state(0, q, qd, dp)
+        a.recv_seq(0)
+    a.close()
+    b.close()
+    c = proc.counters
+    assert c["foreign"] == 1 and c["accepted"] == 1 and c["malformed"] == 0
+
+
+def test_keyed_session(target_exe, tmp_path, scenario):
+    """--key-file: keyed states get keyed commands; unkeyed packets (keying) and packets keyed
+    with another key (auth) are rejected."""
+    from codegen.hil.target import TargetProcess
+
+    sc, _, _ = scenario
+    key = bytes(range(100, 132))
+    (tmp_path / "key").write_bytes(key)
+    q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e6), key_file=tmp_path / "key") as proc:
+        h = Harness(proc, key=key)
+        h.send_state(0, q, qd, dp, key=None)
+        h.send_state(0, q, qd, dp, key=b"another key, 21")
+        h.send_state(0, q, qd, dp)
+        c0 = h.recv_seq(0)
+        h.sock.settimeout(1.0)
+        h.send_state(1, q, qd, dp)
+        raw = h.sock.recv(1024)
+        assert len(raw) == pk.COMMAND_BYTES + pk.TAG_BYTES and pk.decode_command(raw)[1] == 8  # keyed
+        assert pk.decode_command(raw, key)[0].seq == 1 and c0.seq == 0
+        h.close()
+    c = proc.counters
+    assert c["keyed"] is True and c["accepted"] == 2
+    assert c["malformed_by"]["keying"] == 1 and c["malformed_by"]["auth"] == 1
+
+
+def test_keyed_end_to_end(target_exe, tmp_path):
+    from codegen.hil.plant import HILConfig
+    from codegen.hil.session import run_hil
+
+    (tmp_path / "key").write_bytes(b"a shared secret of the session\n")
+    res = run_hil(HILConfig(t_max=0.3), exe=target_exe, key_file=tmp_path / "key")
+    s = res.summary()
+    assert s["target"]["keyed"] is True and s["target"]["accepted"] > 0 and s["target"]["malformed"] == 0
+    assert s["plant"]["malformed"] == 0 and s["plant"]["commands_received"] > 0
 
 
 def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path, scenario, robot):
@@ -229,6 +404,138 @@ def test_bad_arguments_exit_2(target_exe, tmp_path):
         assert p.returncode == 2 and p.stderr
 
 
+@pytest.mark.parametrize("args, fragment", [
+    (["--peer", "127.0.0.1"], "--peer needs"),
+    (["--peer", "localhost:5"], "--peer needs"),
+    (["--peer", "127.0.0.1:0"], "--peer needs"),
+    (["--peer", "127.0.0.1:70000"], "--peer needs"),
+    (["--die-with-parent", "x"], "--die-with-parent needs"),
+    (["--die-with-parent", "0"], "--die-with-parent needs"),
+    (["--key-file", "KEYDIR/none"], "cannot open key file"),
+    (["--key-file", "KEYDIR/short"], "16 to 1024 bytes"),
+])
+def test_bad_options_exit_2(target_exe, tmp_path, scenario, args, fragment):
+    import subprocess
+
+    (tmp_path / "short").write_bytes(b"0123456789\n")
+    args = [a.replace("KEYDIR", str(tmp_path)) for a in args]
+    p = subprocess.run([str(target_exe), "--config", str(make_config(tmp_path, scenario)), *args], capture_output=True,
+                       text=True, timeout=10)
+    assert p.returncode == 2 and fragment in p.stderr, p.stderr
+
+
+def test_die_with_parent_refuses_a_parent_that_is_gone(target_exe, tmp_path, scenario):
+    import os
+    import subprocess
+
+    not_parent = os.getppid()  # alive, but not the target's parent
+    p = subprocess.run([str(target_exe), "--config", str(make_config(tmp_path, scenario)), "--die-with-parent",
+                        str(not_parent)], capture_output=True, text=True, timeout=10)
+    assert p.returncode == 1 and "is gone" in p.stderr
+
+
+def _children(pid):
+    """Process ids whose parent is ``pid`` (from /proc)."""
+    from pathlib import Path
+
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _gone(pid):
+    """The process has exited (no /proc entry, or a zombie nobody reaped yet)."""
+    from pathlib import Path
+
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except OSError:
+        return True
+
+
+def test_killing_slosh_hil_ends_the_target(target_exe, tmp_path):
+    """SIGKILL of 'slosh hil' (no chance to clean up) still ends its slosh-hil-target
+    (--die-with-parent: PR_SET_PDEATHSIG)."""
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if not Path("/proc/self/stat").exists():
+        pytest.skip("needs /proc")
+    hil = subprocess.Popen([sys.executable, "-m", "toolkit.cli", "hil", "--scenario", "thesis-sim", "--alpha-lim", "15",
+                            "--t-max", "60", "--target", str(target_exe), "--out", str(tmp_path / "h.h5")],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        kids = []
+        while not kids and time.monotonic() < deadline and hil.poll() is None:
+            kids = [k for k in _children(hil.pid) if Path(f"/proc/{k}/exe").resolve() == Path(target_exe).resolve()]
+            time.sleep(0.05)
+        assert kids, "slosh hil did not start its target"
+        (target,) = kids
+        hil.send_signal(signal.SIGKILL)
+        hil.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while not _gone(target) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert _gone(target), "slosh-hil-target survived its parent"
+    finally:
+        if hil.poll() is None:
+            hil.kill()
+            hil.wait()
+
+
+def test_codegen_target_serves_target_conf_standalone(capsys, tmp_path):
+    """'slosh codegen --out DIR' writes DIR/target.conf (what 'slosh hil' would start for the
+    scenario); 'DIR/slosh-hil-target --config DIR/target.conf --port 0' names its port on its
+    first line and answers a state packet of docs/hil.md with a finite command."""
+    import json
+    import signal
+    import subprocess
+
+    from clihelp import slosh
+
+    from codegen.hil.target import scenario_config, write_config
+    from toolkit.qcqp import QCQPConfig
+    from toolkit.scenarios import get_container, get_scenario
+
+    out = tmp_path / "gen"
+    r = slosh(capsys, "codegen", "--out", out, "--json")
+    assert r.code == 0, r.err
+    assert "target.conf" in r.json()["files"]
+    want = write_config(tmp_path / "want.conf", scenario_config("thesis-sim", QCQPConfig(),
+                                                                get_container("mug").params(), "reactive"))
+    assert (out / "target.conf").read_text() == want.read_text()
+    p = subprocess.Popen([str(out / "slosh-hil-target"), "--config", str(out / "target.conf"), "--port", "0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline()
+        assert line.startswith("slosh-hil-target listening on 127.0.0.1:"), line
+        port = int(line.strip().rsplit(":", 1)[1])
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(5.0)
+        q0 = get_scenario("thesis-sim").q0_array()
+        sock.sendto(pk.encode_state(pk.State(0, 0, q0, np.zeros(6), np.zeros(4))), ("127.0.0.1", port))
+        cmd, code = pk.decode_command(sock.recv(1024))
+        sock.close()
+        assert code == 0 and cmd.seq == 0 and cmd.status == 0 and not cmd.extrapolated
+        assert np.all(np.isfinite(cmd.u)) and np.all(np.isfinite(cmd.q_ref)) and np.all(np.isfinite(cmd.qd_ref))
+    finally:
+        p.send_signal(signal.SIGTERM)
+        stdout, _ = p.communicate(timeout=10)
+    assert p.returncode == 0 and json.loads(stdout.strip().splitlines()[-1])["accepted"] == 1
+
+
 def test_sigint_ends_the_target_cleanly(target_exe, tmp_path, scenario):
     import signal
 
@@ -267,7 +574,9 @@ def test_end_to_end_with_dropped_packets(target_exe):
     res = run_hil(HILConfig(alpha_lim=lim, t_max=8.0, drop_rate=0.05, seed=3), exe=target_exe)
     s = res.summary()
     dropped = s["plant"]["states_dropped"] + s["plant"]["commands_dropped"]
-    assert dropped > 0 and s["lost_packets"] >= dropped
+    # a dropped state is lost; a dropped command may be made up for: after a sequence
+    # resynchronisation the target answers a cycle it had answered from its prediction again
+    assert dropped > 0 and s["lost_packets"] >= s["plant"]["states_dropped"] > 0
     assert s["peak_alpha"] <= lim + math.radians(0.25)
     assert s["extrapolated_commands"] > 0 and s["target"]["extrapolated"] > 0
     assert np.all(np.isfinite(res.run.q)) and np.all(np.isfinite(res.run.qdd))
@@ -289,6 +598,27 @@ def test_cli_hil(capsys, tmp_path):
                      "nope")
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--target",
                            tmp_path / "none", "--out", tmp_path / "x.h5"), "not a file")
+    (tmp_path / "short.key").write_bytes(b"short\n")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--key-file",
+                           tmp_path / "short.key", "--out", tmp_path / "x.h5"), "--key-file", "16 to 1024 bytes")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--peer", "nowhere",
+                           "--out", tmp_path / "x.h5"), "peer", "IPV4ADDR:PORT")
+
+
+def test_cli_hil_keyed_with_peer(capsys, tmp_path):
+    """--key-file and --peer: the plant binds the peer address, every packet is keyed."""
+    from clihelp import slosh
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()  # a port that was free a moment ago
+    (tmp_path / "hil.key").write_bytes(bytes(range(48)))
+    r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--alpha-lim", "15", "--t-max", "0.2", "--key-file",
+              tmp_path / "hil.key", "--peer", f"127.0.0.1:{port}", "--out", tmp_path / "h.h5", "--json")
+    assert r.code == 0, r.err
+    t = r.json()["target"]
+    assert t["keyed"] is True and t["peer"] == f"127.0.0.1:{port}" and t["accepted"] > 0 and t["malformed"] == 0
 
 
 def test_target_calls_no_allocator(target_exe):

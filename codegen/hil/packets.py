@@ -6,28 +6,50 @@ it. A state packet (plant -> target, 156 bytes) carries ``t_ns u64, q f64[6], qd
 liquid f64[4]``; a command packet (target -> plant, 188 bytes) carries ``t_ns u64, q_ref
 f64[6], qd_ref f64[6], u f64[6], status i32, info u32, compute_ns u64``.
 
+With a shared key (``key=bytes``) a packet is *keyed*: header flag :data:`KEYED`, 32 more bytes
+in its length, and the HMAC-SHA256 tag of all its bytes (the CRC included) appended. A receiver
+with a key accepts only keyed packets, one without only unkeyed ones (reason ``keying``).
+
 Decoding never raises on bad bytes: it returns ``None`` and the reason, so that the caller can
-count and ignore garbage.
+count and ignore garbage. The checks and their order are those of the C codec: length, magic,
+version, type, keying, length, checksum, tag (``auth``), finite numbers and known flags
+(``value``), and for states the bounds of :data:`BOUNDS` (``range``).
 """
 
 from __future__ import annotations
 
+import hmac
 import math
 import struct
 import zlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["VERSION", "STATE", "COMMAND", "STATE_BYTES", "COMMAND_BYTES", "LIQUID_STATE", "LIQUID_ANGLE",
-           "EXTRAPOLATED", "STOPPING", "State", "Command", "encode_state", "encode_command", "decode_state",
-           "decode_command", "DecodeError", "REASONS"]
+__all__ = ["VERSION", "STATE", "COMMAND", "STATE_BYTES", "COMMAND_BYTES", "TAG_BYTES", "KEYED", "LIQUID_STATE",
+           "LIQUID_ANGLE", "EXTRAPOLATED", "STOPPING", "BOUNDS", "Q_MAX", "QD_MAX", "ANGLE_MAX", "RATE_MAX",
+           "T_NS_MAX", "State", "Command", "encode_state", "encode_command", "decode_state", "decode_command",
+           "state_in_range", "load_key", "KEY_MIN_BYTES", "KEY_MAX_BYTES", "DecodeError", "REASONS"]
 
 VERSION = 1
 STATE, COMMAND = 1, 2
 MAGIC = b"SLSH"
 LIQUID_STATE, LIQUID_ANGLE = 0x1, 0x2
 EXTRAPOLATED, STOPPING = 0x1, 0x2
+KEYED = 0x8000  # header flag of both types: an HMAC-SHA256 tag follows the CRC
+TAG_BYTES = 32
+
+# |x| <= bound for the numbers of a state packet (the literals of slosh_hil_packet.h)
+Q_MAX = 12.566370614359172  # q [rad]: 4 pi, two turns
+QD_MAX = 31.415926535897931  # qd [rad/s]: 10 pi, five turns per second
+ANGLE_MAX = 3.1415926535897931  # liquid[0], liquid[2] (dtheta, dphi) [rad]: pi
+RATE_MAX = 314.15926535897933  # liquid[1], liquid[3] (their rates) [rad/s]: 100 pi
+T_NS_MAX = 2**63 - 1  # t_ns [ns]
+BOUNDS = {"q": Q_MAX, "qd": QD_MAX, "liquid_angle": ANGLE_MAX, "liquid_rate": RATE_MAX, "t_ns": T_NS_MAX}
+
+# the shared key of keyed sessions: every byte of the key file
+KEY_MIN_BYTES, KEY_MAX_BYTES = 16, 1024
 
 _HEADER = struct.Struct("<4sHHHHI")
 _STATE = struct.Struct("<Q16d")
@@ -39,7 +61,8 @@ if (STATE_BYTES, COMMAND_BYTES) != (156, 188):  # the layout is fixed by docs/hi
     raise RuntimeError(f"HIL packet layout changed: {STATE_BYTES}, {COMMAND_BYTES} bytes")
 
 # the decode results of slosh_hil_packet.h
-REASONS = {0: "ok", 1: "length", 2: "magic", 3: "version", 4: "type", 5: "checksum", 6: "value"}
+REASONS = {0: "ok", 1: "length", 2: "magic", 3: "version", 4: "type", 5: "checksum", 6: "value", 7: "range",
+           8: "keying", 9: "auth"}
 
 
 class DecodeError(ValueError):
@@ -84,66 +107,118 @@ class Command:
         return bool(self.flags & STOPPING)
 
 
-def _seal(body: bytearray) -> bytes:
+def load_key(path: str | Path) -> bytes:
+    """The shared key of ``--key-file``: every byte of the file (a trailing newline included),
+    16 to 1024 bytes; :class:`toolkit.errors.InputError` otherwise (slosh-hil-target applies the
+    same rule)."""
+    from toolkit.errors import InputError
+
+    try:
+        key = Path(path).read_bytes()
+    except OSError as e:
+        raise InputError(f"--key-file {str(path)!r}: cannot read it ({e.strerror or e})") from None
+    if not KEY_MIN_BYTES <= len(key) <= KEY_MAX_BYTES:
+        raise InputError(f"--key-file {str(path)!r}: the key must have {KEY_MIN_BYTES} to {KEY_MAX_BYTES} bytes, "
+                         f"got {len(key)}")
+    return key
+
+
+def _tag(key: bytes, body) -> bytes:
+    return hmac.digest(key, bytes(body), "sha256")
+
+
+def _seal(body: bytearray, key: bytes | None) -> bytes:
     body += _CRC.pack(zlib.crc32(body) & 0xFFFFFFFF)
+    if key is not None:
+        body += _tag(key, body)
     return bytes(body)
 
 
-def encode_state(s: State) -> bytes:
-    """The 156 bytes of a state packet."""
+def _header(kind: int, base: int, flags: int, seq: int, key: bytes | None) -> bytearray:
+    keyed = key is not None
+    flags = (int(flags) & ~KEYED) | (KEYED if keyed else 0)
+    return bytearray(_HEADER.pack(MAGIC, VERSION, kind, base + (TAG_BYTES if keyed else 0), flags, seq & 0xFFFFFFFF))
+
+
+def encode_state(s: State, key: bytes | None = None) -> bytes:
+    """The 156 bytes of a state packet (188 keyed, with ``key``). The numbers are not checked:
+    the target does that (a plant may send what it measures)."""
     vals = np.concatenate([np.asarray(s.q, float).ravel(), np.asarray(s.qd, float).ravel(),
                            np.asarray(s.liquid, float).ravel()])
     if vals.size != 16:
         raise ValueError(f"state packet needs q (6), qd (6) and liquid (4), got {vals.size} numbers")
-    body = bytearray(_HEADER.pack(MAGIC, VERSION, STATE, STATE_BYTES, s.flags, s.seq & 0xFFFFFFFF))
+    body = _header(STATE, STATE_BYTES, s.flags, s.seq, key)
     body += _STATE.pack(int(s.t_ns), *vals.tolist())
-    return _seal(body)
+    return _seal(body, key)
 
 
-def encode_command(c: Command) -> bytes:
-    """The 188 bytes of a command packet (the target's side; used by tests)."""
+def encode_command(c: Command, key: bytes | None = None) -> bytes:
+    """The 188 bytes of a command packet (220 keyed; the target's side, used by tests). Like the C
+    encoder it refuses a command with a number that is not finite (``ValueError``)."""
     vals = np.concatenate([np.asarray(c.q_ref, float), np.asarray(c.qd_ref, float), np.asarray(c.u, float)])
-    body = bytearray(_HEADER.pack(MAGIC, VERSION, COMMAND, COMMAND_BYTES, c.flags, c.seq & 0xFFFFFFFF))
+    if vals.size != 18:
+        raise ValueError(f"command packet needs q_ref, qd_ref and u (6 each), got {vals.size} numbers")
+    if not np.all(np.isfinite(vals)):
+        raise ValueError("a command packet's numbers must be finite")
+    body = _header(COMMAND, COMMAND_BYTES, c.flags, c.seq, key)
     body += _COMMAND.pack(int(c.t_ns), *vals.tolist(), int(c.status), int(c.info), int(c.compute_ns))
-    return _seal(body)
+    return _seal(body, key)
 
 
-def _check(buf: bytes, kind: int, length: int) -> int:
+def _check(buf: bytes, kind: int, base: int, key: bytes | None) -> int:
     if len(buf) < _HEADER.size + _CRC.size:
         return 1
-    magic, version, typ, n, _flags, _seq = _HEADER.unpack_from(buf)
+    magic, version, typ, n, flags, _seq = _HEADER.unpack_from(buf)
     if magic != MAGIC:
         return 2
     if version != VERSION:
         return 3
     if typ != kind:
         return 4
+    keyed = bool(flags & KEYED)
+    if keyed != (key is not None):
+        return 8
+    length = base + (TAG_BYTES if keyed else 0)
     if len(buf) != length or n != length:
         return 1
-    if zlib.crc32(buf[:-4]) & 0xFFFFFFFF != _CRC.unpack_from(buf, len(buf) - 4)[0]:
+    if zlib.crc32(buf[:base - 4]) & 0xFFFFFFFF != _CRC.unpack_from(buf, base - 4)[0]:
         return 5
+    if keyed and not hmac.compare_digest(_tag(key, buf[:base]), bytes(buf[base:])):
+        return 9
     return 0
 
 
-def decode_state(buf: bytes) -> tuple[State | None, int]:
+def state_in_range(s: State) -> bool:
+    """The state's numbers within :data:`BOUNDS` (what the decoder requires, reason ``range``)."""
+    liquid = np.asarray(s.liquid, float)
+    return bool(0 <= s.t_ns <= T_NS_MAX and np.all(np.abs(s.q) <= Q_MAX) and np.all(np.abs(s.qd) <= QD_MAX)
+                and np.all(np.abs(liquid[[0, 2]]) <= ANGLE_MAX) and np.all(np.abs(liquid[[1, 3]]) <= RATE_MAX))
+
+
+def decode_state(buf: bytes, key: bytes | None = None) -> tuple[State | None, int]:
     """``(State, 0)`` or ``(None, code)`` with a code of :data:`REASONS`."""
-    e = _check(buf, STATE, STATE_BYTES)
+    e = _check(buf, STATE, STATE_BYTES, key)
     if e:
         return None, e
     _, _, _, _, flags, seq = _HEADER.unpack_from(buf)
+    flags &= ~KEYED
     t_ns, *v = _STATE.unpack_from(buf, _HEADER.size)
     if not all(math.isfinite(x) for x in v) or flags not in (LIQUID_STATE, LIQUID_ANGLE):
         return None, 6
     a = np.array(v)
-    return State(seq, t_ns, a[0:6], a[6:12], a[12:16], flags), 0
+    s = State(seq, t_ns, a[0:6], a[6:12], a[12:16], flags)
+    if not state_in_range(s):
+        return None, 7
+    return s, 0
 
 
-def decode_command(buf: bytes) -> tuple[Command | None, int]:
+def decode_command(buf: bytes, key: bytes | None = None) -> tuple[Command | None, int]:
     """``(Command, 0)`` or ``(None, code)`` with a code of :data:`REASONS`."""
-    e = _check(buf, COMMAND, COMMAND_BYTES)
+    e = _check(buf, COMMAND, COMMAND_BYTES, key)
     if e:
         return None, e
     _, _, _, _, flags, seq = _HEADER.unpack_from(buf)
+    flags &= ~KEYED
     t_ns, *rest = _COMMAND.unpack_from(buf, _HEADER.size)
     v, status, info, compute_ns = rest[:18], rest[18], rest[19], rest[20]
     if not all(math.isfinite(x) for x in v) or flags & ~(EXTRAPOLATED | STOPPING):

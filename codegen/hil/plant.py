@@ -15,7 +15,9 @@ schedule does not drift):
    (:func:`toolkit.plant.plant_function`).
 
 Faults: ``drop_rate`` drops each packet, in both directions, with that probability
-(seeded); ``delay_ms`` holds each packet that long in both directions. The run ends like
+(seeded); ``delay_ms`` holds each packet that long in both directions. With a shared ``key``
+every packet is keyed (HMAC-SHA256, docs/hil.md); ``peer`` is the plant's own UDP address (the
+one the target is bound to). The run ends like
 :func:`toolkit.simulate.simulate`: 2 s after the container is within 1 mm of the target at
 rest, or at ``t_max``.
 """
@@ -35,7 +37,7 @@ import numpy as np
 from codegen.hil import packets as pk
 from toolkit.errors import ParameterError
 
-__all__ = ["HILConfig", "HILRun", "run_plant", "SOURCE_FRESH", "SOURCE_EXTRAPOLATED", "SOURCE_REUSED",
+__all__ = ["HILConfig", "HILRun", "run_plant", "parse_peer", "SOURCE_FRESH", "SOURCE_EXTRAPOLATED", "SOURCE_REUSED",
            "STATUS_NO_COMMAND"]
 
 SOURCE_FRESH, SOURCE_EXTRAPOLATED, SOURCE_REUSED = 0, 1, 2
@@ -77,6 +79,10 @@ class HILConfig:
         ``deadbeat`` or ``thesis`` orientation law.
     controller : str
         ``reactive`` or ``shaped`` (the target's reference, :mod:`toolkit.shaping`).
+    peer : str or None
+        The plant's UDP address ``ADDR:PORT``: the plant binds it and the target accepts
+        packets from it only (None: an ephemeral loopback port, the target binds to the first
+        sender).
     """
 
     scenario: str = "thesis-sim"
@@ -94,6 +100,7 @@ class HILConfig:
     seed: int = 0
     orientation: str = "deadbeat"
     controller: str = "reactive"
+    peer: str | None = None
 
     def __post_init__(self) -> None:
         from toolkit.scenarios import get_container, get_scenario
@@ -114,6 +121,8 @@ class HILConfig:
             raise ParameterError(f"controller must be 'reactive' or 'shaped', got {self.controller!r}")
         if self.feedback not in ("state", "angle"):
             raise ParameterError(f"feedback must be 'state' or 'angle', got {self.feedback!r}")
+        if self.peer is not None:
+            parse_peer(self.peer)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -148,6 +157,21 @@ class HILRun:
     counters: dict
 
 
+def parse_peer(s: str) -> tuple[str, int]:
+    """``"ADDR:PORT"`` (IPv4, port 1..65535) as ``(addr, port)``; :class:`ParameterError` otherwise."""
+    import ipaddress
+
+    host, sep, port = str(s).rpartition(":")
+    try:
+        ipaddress.IPv4Address(host)
+        p = int(port, 10)
+    except ValueError:
+        p = 0
+    if not sep or not 1 <= p <= 65535:
+        raise ParameterError(f"peer must be IPV4ADDR:PORT with a port 1..65535, got {s!r}")
+    return host, p
+
+
 def _sleep_until(t: float) -> None:
     while True:
         dt = t - time.perf_counter()
@@ -158,8 +182,8 @@ def _sleep_until(t: float) -> None:
 
 
 def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target: np.ndarray, q0: np.ndarray,
-              progress: bool = False) -> HILRun:
-    """The real-time loop against a running target at ``address``."""
+              progress: bool = False, key: bytes | None = None) -> HILRun:
+    """The real-time loop against a running target at ``address`` (keyed packets with ``key``)."""
     from tqdm import tqdm
 
     from toolkit.plant import integrate_joints, plant_function
@@ -193,7 +217,13 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     u_act, u_last = np.zeros(6), np.zeros(6)
     plant(p, q, qd, u_act, prm, Ts)  # warm up
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind((address[0], 0))
+    try:
+        sock.bind(parse_peer(cfg.peer) if cfg.peer is not None else (address[0], 0))
+    except OSError as e:
+        sock.close()
+        from toolkit.errors import InputError
+
+        raise InputError(f"peer {cfg.peer!r}: the plant cannot bind it ({e.strerror or e})") from None
     sock.connect(address)
     sock.setblocking(False)
     out_q: deque = deque()
@@ -214,7 +244,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
             liquid = np.array([p[0] - math.pi / 2, p[1], p[2], p[3]])
             if flags == pk.LIQUID_ANGLE:
                 liquid[[1, 3]] = 0.0
-            pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), q, qd, liquid, flags))
+            pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), q, qd, liquid, flags), key)
             _sleep_until(t_k)
             now = time.perf_counter()
             sent_at[k] = now
@@ -248,7 +278,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
                 now = time.perf_counter()
                 while in_q and in_q[0][0] <= now:
                     t_arr, data = in_q.popleft()
-                    got, _ = pk.decode_command(data)
+                    got, _ = pk.decode_command(data, key)
                     if got is not None and got.seq < n_max:
                         answered[got.seq] = True
                     if got is None:
@@ -296,7 +326,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
                 time.sleep(0.001)
                 continue
             c["commands_received"] += 1
-            got, _ = pk.decode_command(data)
+            got, _ = pk.decode_command(data, key)
             if got is not None and got.seq < n:
                 c["late_commands"] += 1
                 miss[got.seq] = True

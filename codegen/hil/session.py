@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
-from codegen.hil.target import TargetConfig, TargetError, TargetProcess, cached_target, write_config
+from codegen.hil.target import TargetError, TargetProcess, cached_target, scenario_config, write_config
 from toolkit.simulate import stats
 
 __all__ = ["HILResult", "run_hil"]
@@ -92,7 +92,7 @@ class HILResult:
 
 
 def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
-            progress: bool = False) -> HILResult:
+            progress: bool = False, key_file: str | Path | None = None) -> HILResult:
     """Run one HIL session (builds the target on first use, then reuses the cached build).
 
     Parameters
@@ -105,7 +105,13 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
         A ``slosh-hil-target`` built by ``slosh codegen`` (default: the cached build).
     progress : bool
         A progress bar on stderr.
+    key_file : path, optional
+        The shared key (:func:`codegen.hil.packets.load_key`): every packet keyed with HMAC-SHA256.
+
+    The target is bound to the plant (``cfg.peer``, or the plant's first packet) and dies with
+    this process (``--die-with-parent``).
     """
+    from codegen.hil.packets import load_key
     from toolkit.qcqp import QCQPConfig
     from toolkit.robot import IRB140
     from toolkit.scenarios import get_container, get_scenario
@@ -113,18 +119,16 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     robot = robot or IRB140()
     sc = get_scenario(cfg.scenario)
     params = params or get_container(cfg.container or sc.container).params(cfg.param_set)
-    x_target = robot.fk_np(sc.qT_array())[:4]
+    key = load_key(key_file) if key_file is not None else None
     exe = Path(exe) if exe is not None else cached_target(robot)
     qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
-    from toolkit.shaping import ShapingConfig
-
-    tcfg = TargetConfig(cfg=qc.vector(), prm=params.vector(), target=x_target, stop_after=cfg.stop_after,
-                        grace_us=cfg.grace_us, controller=cfg.controller, shaping=ShapingConfig().vector())
+    tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
+    x_target = tcfg.target
     with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:
         conf = write_config(Path(tmp) / "target.conf", tcfg)
-        proc = TargetProcess(exe, conf)
+        proc = TargetProcess(exe, conf, peer=cfg.peer, key_file=key_file, die_with_parent=True)
         with proc:
-            run = run_plant(cfg, proc.address, params, robot, x_target, sc.q0_array(), progress=progress)
+            run = run_plant(cfg, proc.address, params, robot, x_target, sc.q0_array(), progress=progress, key=key)
             if not proc.alive():
                 raise TargetError(f"slosh-hil-target died during the run (exit {proc.proc.returncode}): "
                                   f"{proc.proc.stderr.read().strip()}")

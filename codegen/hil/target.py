@@ -4,15 +4,17 @@ Pipeline (like :mod:`codegen.controller`): :func:`emit_helpers` (the CasADi Func
 ``task_state`` and ``plant_step`` through CasADi's CodeGenerator), :func:`write_target` (the
 main program from ``templates/slosh_hil_target.c.j2``, the runtime sources copied beside it),
 :func:`build_target` (one strict-C99 executable with the generated controller). The
-configuration reaches the process as a text file (:func:`write_config`), so one executable
-serves every run. :class:`TargetProcess` starts it, reads the port it bound, and stops it
-with SIGTERM, collecting its counters.
+configuration reaches the process as a text file (:func:`write_config`; :func:`scenario_config`
+builds it for a scenario, as ``slosh hil`` and ``slosh codegen`` write it), so one executable
+serves every run. :class:`TargetProcess` starts it (bound to its peer, keyed, dying with this
+process), reads the port it bound, and stops it with SIGTERM, collecting its counters.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 from dataclasses import dataclass
@@ -26,11 +28,12 @@ from codegen.render import c_number, render
 from toolkit.errors import SloshError
 
 __all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_target", "add_target", "generate_target",
-           "cached_target", "TargetConfig", "write_config", "TargetProcess", "TargetError"]
+           "cached_target", "TargetConfig", "scenario_config", "write_config", "TargetProcess", "TargetError"]
 
 TARGET = "slosh-hil-target"
 CG_BASENAME = "slosh_hil_cg"
-RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h")  # slosh_otg and slosh_ref come with the controller
+# slosh_otg and slosh_ref come with the controller
+RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_hmac.c", "slosh_hmac.h")
 
 
 class TargetError(SloshError):
@@ -148,6 +151,23 @@ class TargetConfig:
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
 
 
+def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "reactive", robot=None, stop_after: int = 25,
+                    grace_us: float = 1000.0) -> TargetConfig:
+    """The target's configuration for a scenario: ``qcqp_cfg`` (:class:`toolkit.qcqp.QCQPConfig`),
+    the liquid ``params`` (:class:`toolkit.slosh.SloshParams`), the scenario's target pose, the
+    default shaping. ``slosh hil`` starts the target with it, ``slosh codegen`` writes it as
+    ``target.conf`` (for the scenario's default run)."""
+    from toolkit.robot import IRB140
+    from toolkit.scenarios import get_scenario
+    from toolkit.shaping import ShapingConfig
+
+    sc = get_scenario(scenario)
+    robot = robot or IRB140()
+    x_target = np.asarray(robot.fk_np(sc.qT_array())[:4], float)
+    return TargetConfig(cfg=qcqp_cfg.vector(), prm=params.vector(), target=x_target, stop_after=stop_after,
+                        grace_us=grace_us, controller=controller, shaping=ShapingConfig().vector())
+
+
 def write_config(path: str | Path, c: TargetConfig) -> Path:
     """The target's configuration file (``%.17g`` numbers; ``inf`` as ``inf``)."""
 
@@ -170,11 +190,24 @@ class TargetProcess:
 
     Use as a context manager: it starts the process, waits for the line that names the port
     it bound, and on exit sends SIGTERM and parses the counters it prints.
+
+    ``peer`` (``"ADDR:PORT"``) binds the session to that sender (default: the first one);
+    ``key_file`` keys it (HMAC-SHA256, docs/hil.md); ``die_with_parent`` (default) makes the
+    target end when this process does (``--die-with-parent`` with this process's id: the target
+    is signalled when the thread that started it ends, so start it from a thread that lives as
+    long as the session, e.g. the main thread).
     """
 
     def __init__(self, exe: str | Path, config: str | Path, bind: str = "127.0.0.1", port: int = 0,
-                 start_timeout: float = 10.0) -> None:
+                 start_timeout: float = 10.0, peer: str | None = None, key_file: str | Path | None = None,
+                 die_with_parent: bool = True) -> None:
         self.cmd = [str(exe), "--config", str(config), "--bind", bind, "--port", str(port)]
+        if peer is not None:
+            self.cmd += ["--peer", str(peer)]
+        if key_file is not None:
+            self.cmd += ["--key-file", str(key_file)]
+        if die_with_parent:
+            self.cmd += ["--die-with-parent", str(os.getpid())]
         self.start_timeout = start_timeout
         self.proc: subprocess.Popen | None = None
         self.address: tuple[str, int] | None = None
@@ -201,6 +234,10 @@ class TargetProcess:
         if not ready:
             return ""
         return self.proc.stdout.readline()
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.proc is None else self.proc.pid
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None

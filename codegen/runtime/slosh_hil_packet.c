@@ -95,8 +95,48 @@ static int get_vec(const unsigned char *b, double *x, int n)
     return ok;
 }
 
-static int check_header(const unsigned char *buf, size_t n, uint16_t type, size_t length)
+static int all_finite(const double *x, int n)
 {
+    int i;
+    for (i = 0; i < n; i++)
+        if (!isfinite(x[i]))
+            return 0;
+    return 1;
+}
+
+static int within(const double *x, int n, int stride, double bound)
+{
+    int i;
+    for (i = 0; i < n; i += stride)
+        if (!(fabs(x[i]) <= bound))
+            return 0;
+    return 1;
+}
+
+size_t slosh_hil_state_bytes(int keyed) { return SLOSH_HIL_STATE_BYTES + (keyed ? SLOSH_HIL_TAG_BYTES : 0); }
+
+size_t slosh_hil_command_bytes(int keyed) { return SLOSH_HIL_COMMAND_BYTES + (keyed ? SLOSH_HIL_TAG_BYTES : 0); }
+
+/* base bytes written (the CRC's last one at base - 1): seal with the CRC, and the tag if keyed */
+static size_t seal(unsigned char *buf, size_t base, const slosh_hmac_key *key)
+{
+    put_u32(buf + base - 4, slosh_hil_crc32(buf, base - 4));
+    if (!key)
+        return base;
+    slosh_hmac_tag(key, buf, base, buf + base);
+    return base + SLOSH_HIL_TAG_BYTES;
+}
+
+/* header flags: the type's flags, and KEYED exactly when there is a key */
+static uint16_t header_flags(uint16_t flags, const slosh_hmac_key *key)
+{
+    return (uint16_t)((flags & ~(uint16_t)SLOSH_HIL_KEYED) | (key ? SLOSH_HIL_KEYED : 0u));
+}
+
+static int check_header(const unsigned char *buf, size_t n, uint16_t type, size_t base, const slosh_hmac_key *key)
+{
+    size_t length;
+    int keyed;
     if (n < SLOSH_HIL_HEADER_BYTES + 4)
         return SLOSH_HIL_E_LENGTH;
     if (memcmp(buf, "SLSH", 4) != 0)
@@ -105,30 +145,62 @@ static int check_header(const unsigned char *buf, size_t n, uint16_t type, size_
         return SLOSH_HIL_E_VERSION;
     if (get_u16(buf + 6) != type)
         return SLOSH_HIL_E_TYPE;
+    keyed = (get_u16(buf + 10) & SLOSH_HIL_KEYED) != 0;
+    if (keyed != (key != NULL))
+        return SLOSH_HIL_E_KEYING;
+    length = base + (keyed ? SLOSH_HIL_TAG_BYTES : 0);
     if (n != length || get_u16(buf + 8) != length)
         return SLOSH_HIL_E_LENGTH;
-    if (slosh_hil_crc32(buf, n - 4) != get_u32(buf + n - 4))
+    if (slosh_hil_crc32(buf, base - 4) != get_u32(buf + base - 4))
         return SLOSH_HIL_E_CHECKSUM;
+    if (keyed) {
+        unsigned char tag[SLOSH_HIL_TAG_BYTES];
+        slosh_hmac_tag(key, buf, base, tag);
+        if (!slosh_hmac_equal(tag, buf + base, SLOSH_HIL_TAG_BYTES))
+            return SLOSH_HIL_E_AUTH;
+    }
     return SLOSH_HIL_OK;
 }
 
-size_t slosh_hil_encode_state(const slosh_hil_state *s, unsigned char *buf)
+int slosh_hil_command_finite(const slosh_hil_command *c)
+{
+    return all_finite(c->q_ref, 6) && all_finite(c->qd_ref, 6) && all_finite(c->u, 6);
+}
+
+int slosh_hil_state_in_range(const slosh_hil_state *s)
+{
+    return s->t_ns <= SLOSH_HIL_T_NS_MAX && within(s->q, 6, 1, SLOSH_HIL_Q_MAX) &&
+           within(s->qd, 6, 1, SLOSH_HIL_QD_MAX) && within(s->liquid, 4, 2, SLOSH_HIL_ANGLE_MAX) &&
+           within(s->liquid + 1, 3, 2, SLOSH_HIL_RATE_MAX);
+}
+
+const char *slosh_hil_reason(int code)
+{
+    static const char *const names[SLOSH_HIL_NREASONS] = {"ok",    "length", "magic", "version", "type",
+                                                          "checksum", "value", "range", "keying",  "auth"};
+    return code >= 0 && code < SLOSH_HIL_NREASONS ? names[code] : "?";
+}
+
+size_t slosh_hil_encode_state_keyed(const slosh_hil_state *s, const slosh_hmac_key *key, unsigned char *buf)
 {
     size_t o = SLOSH_HIL_HEADER_BYTES;
-    put_header(buf, SLOSH_HIL_STATE, SLOSH_HIL_STATE_BYTES, s->flags, s->seq);
+    put_header(buf, SLOSH_HIL_STATE, (uint16_t)slosh_hil_state_bytes(key != NULL), header_flags(s->flags, key),
+               s->seq);
     put_u64(buf + o, s->t_ns);
     o += 8;
     o += put_vec(buf + o, s->q, 6);
     o += put_vec(buf + o, s->qd, 6);
     o += put_vec(buf + o, s->liquid, 4);
-    put_u32(buf + o, slosh_hil_crc32(buf, o));
-    return o + 4;
+    return seal(buf, o + 4, key);
 }
 
-size_t slosh_hil_encode_command(const slosh_hil_command *c, unsigned char *buf)
+size_t slosh_hil_encode_command_keyed(const slosh_hil_command *c, const slosh_hmac_key *key, unsigned char *buf)
 {
     size_t o = SLOSH_HIL_HEADER_BYTES;
-    put_header(buf, SLOSH_HIL_COMMAND, SLOSH_HIL_COMMAND_BYTES, c->flags, c->seq);
+    if (!slosh_hil_command_finite(c))
+        return 0;
+    put_header(buf, SLOSH_HIL_COMMAND, (uint16_t)slosh_hil_command_bytes(key != NULL), header_flags(c->flags, key),
+               c->seq);
     put_u64(buf + o, c->t_ns);
     o += 8;
     o += put_vec(buf + o, c->q_ref, 6);
@@ -138,17 +210,26 @@ size_t slosh_hil_encode_command(const slosh_hil_command *c, unsigned char *buf)
     put_u32(buf + o + 4, c->info);
     put_u64(buf + o + 8, c->compute_ns);
     o += 16;
-    put_u32(buf + o, slosh_hil_crc32(buf, o));
-    return o + 4;
+    return seal(buf, o + 4, key);
 }
 
-int slosh_hil_decode_state(const unsigned char *buf, size_t n, slosh_hil_state *out)
+size_t slosh_hil_encode_state(const slosh_hil_state *s, unsigned char *buf)
+{
+    return slosh_hil_encode_state_keyed(s, NULL, buf);
+}
+
+size_t slosh_hil_encode_command(const slosh_hil_command *c, unsigned char *buf)
+{
+    return slosh_hil_encode_command_keyed(c, NULL, buf);
+}
+
+int slosh_hil_decode_state_keyed(const unsigned char *buf, size_t n, const slosh_hmac_key *key, slosh_hil_state *out)
 {
     size_t o = SLOSH_HIL_HEADER_BYTES;
-    int ok, e = check_header(buf, n, SLOSH_HIL_STATE, SLOSH_HIL_STATE_BYTES);
+    int ok, e = check_header(buf, n, SLOSH_HIL_STATE, SLOSH_HIL_STATE_BYTES, key);
     if (e != SLOSH_HIL_OK)
         return e;
-    out->flags = get_u16(buf + 10);
+    out->flags = (uint16_t)(get_u16(buf + 10) & ~(uint16_t)SLOSH_HIL_KEYED);
     out->seq = get_u32(buf + 12);
     out->t_ns = get_u64(buf + o);
     o += 8;
@@ -157,16 +238,19 @@ int slosh_hil_decode_state(const unsigned char *buf, size_t n, slosh_hil_state *
     ok = get_vec(buf + o + 96, out->liquid, 4) && ok;
     if (!ok || (out->flags != SLOSH_HIL_LIQUID_STATE && out->flags != SLOSH_HIL_LIQUID_ANGLE))
         return SLOSH_HIL_E_VALUE;
+    if (!slosh_hil_state_in_range(out))
+        return SLOSH_HIL_E_RANGE;
     return SLOSH_HIL_OK;
 }
 
-int slosh_hil_decode_command(const unsigned char *buf, size_t n, slosh_hil_command *out)
+int slosh_hil_decode_command_keyed(const unsigned char *buf, size_t n, const slosh_hmac_key *key,
+                                   slosh_hil_command *out)
 {
     size_t o = SLOSH_HIL_HEADER_BYTES;
-    int ok, e = check_header(buf, n, SLOSH_HIL_COMMAND, SLOSH_HIL_COMMAND_BYTES);
+    int ok, e = check_header(buf, n, SLOSH_HIL_COMMAND, SLOSH_HIL_COMMAND_BYTES, key);
     if (e != SLOSH_HIL_OK)
         return e;
-    out->flags = get_u16(buf + 10);
+    out->flags = (uint16_t)(get_u16(buf + 10) & ~(uint16_t)SLOSH_HIL_KEYED);
     out->seq = get_u32(buf + 12);
     out->t_ns = get_u64(buf + o);
     o += 8;
@@ -180,4 +264,14 @@ int slosh_hil_decode_command(const unsigned char *buf, size_t n, slosh_hil_comma
     if (!ok || (out->flags & ~(uint16_t)(SLOSH_HIL_EXTRAPOLATED | SLOSH_HIL_STOPPING)) != 0)
         return SLOSH_HIL_E_VALUE;
     return SLOSH_HIL_OK;
+}
+
+int slosh_hil_decode_state(const unsigned char *buf, size_t n, slosh_hil_state *out)
+{
+    return slosh_hil_decode_state_keyed(buf, n, NULL, out);
+}
+
+int slosh_hil_decode_command(const unsigned char *buf, size_t n, slosh_hil_command *out)
+{
+    return slosh_hil_decode_command_keyed(buf, n, NULL, out);
 }

@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
     p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
                    help="default reference of the generated code (slosh_ctrl_config.h) and of slosh-hil-target: "
                         "the thesis's reactive one, or the shaped one for tight limits (docs/controller.md)")
+    p.add_argument("--scenario", default="thesis-sim",
+                   help="scenario of DIR/target.conf, the configuration slosh-hil-target serves standalone "
+                        "('DIR/slosh-hil-target --config DIR/target.conf', docs/hil.md)")
     p.add_argument("--no-build", action="store_true", help="only write the sources")
     add_json_flag(p)
     declare_io(p, inputs=("params",), dirs=("out",))
@@ -50,12 +53,16 @@ def run(args) -> CommandResult:
 
         params, _ = load_params(args.params)
     cfg = QCQPConfig(Ts=args.Ts, alpha_lim=args.alpha_lim)
+    from codegen.hil.target import scenario_config, write_config
+
+    target_conf = scenario_config(args.scenario, cfg, params, args.controller)  # what slosh hil would start
     from toolkit.outputs import track_tree
 
     out = track_tree(args.out)  # a failing generation or build removes what it added to the folder
     gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build,
                               controller=args.controller)
     hil_sources, target = add_target(out, IRB140(), list(gen.sources), compile_=not args.no_build)
+    write_config(Path(out) / "target.conf", target_conf)
     data = {"out": str(out), "controller": args.controller, "sources": [s.name for s in gen.sources],
             "header": gen.header.name,
             "hil_sources": [s.name for s in hil_sources[:-len(gen.sources)]]}

@@ -44,6 +44,12 @@ def add_parser(sub) -> None:
                    help="longest run [s] (real time), at most 600")
     p.add_argument("--target", metavar="EXE", help="a slosh-hil-target built by 'slosh codegen' "
                                                    "(default: build once into the cache)")
+    p.add_argument("--peer", metavar="ADDR:PORT",
+                   help="the plant's UDP address: the plant binds it, the target accepts packets from it only "
+                        "(default: an ephemeral loopback port; the target binds to the first sender)")
+    p.add_argument("--key-file", metavar="FILE",
+                   help="shared key (every byte of FILE, 16 to 1024): all packets carry an HMAC-SHA256 tag "
+                        "(docs/hil.md)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write the latency figure and the run's figures")
     add_json_flag(p)
@@ -71,8 +77,8 @@ def run(args) -> CommandResult:
     cfg = HILConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, container=args.container,
                     t_max=args.t_max, drop_rate=args.drop_rate, delay_ms=args.delay_ms, lag=args.lag,
                     feedback=args.feedback, controller=args.controller, stop_after=args.stop_after,
-                    grace_us=args.grace_us, seed=args.seed)
-    res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty())
+                    grace_us=args.grace_us, seed=args.seed, peer=args.peer)
+    res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
     data = res.summary()
     data["out"] = args.out
