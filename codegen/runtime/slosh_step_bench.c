@@ -62,10 +62,17 @@ static long long now_ns(void)
     return (long long)ts.tv_sec * 1000000000LL + (long long)ts.tv_nsec;
 }
 
+/* As the HIL target: tiny magnitudes flushed (SLOSH_CTRL_FLUSH_BELOW) before the kinematics. */
 static int task_state(task_work *t, const double q[NQ], const double qd[NQ], double x[6], double v[6])
 {
-    t->arg[0] = q;
-    t->arg[1] = qd;
+    double qf[NQ], qdf[NQ];
+    int i;
+    for (i = 0; i < NQ; i++) {
+        qf[i] = fabs(q[i]) < SLOSH_CTRL_FLUSH_BELOW ? copysign(0.0, q[i]) : q[i];
+        qdf[i] = fabs(qd[i]) < SLOSH_CTRL_FLUSH_BELOW ? copysign(0.0, qd[i]) : qd[i];
+    }
+    t->arg[0] = qf;
+    t->arg[1] = qdf;
     t->res[0] = x;
     t->res[1] = v;
     return slosh_hil_cg_task(t->arg, t->res, t->iw, t->w, 0);
