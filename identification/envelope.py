@@ -69,22 +69,32 @@ class EnvelopeResult:
     extra: dict = field(default_factory=dict)
 
 
-def rough_frequency(t: np.ndarray, y: np.ndarray, w_min: float = W_MIN, w_max: float = W_MAX) -> float:
-    """Dominant angular frequency [rad/s] by a Lomb-Scargle periodogram (irregular samples)."""
+#: Lomb-Scargle is evaluated in blocks of at most this many (sample, frequency) pairs: scipy's
+#: holds several arrays of that size, 16 MB each here (the whole grid at once is quadratic in the
+#: log's length, since the grid's step is a fraction of 1 / span).
+LS_BLOCK = 1 << 21
+#: Above this many (sample, frequency) pairs on the coarse grid (a dense log of more than about
+#: 15 s), the coarse periodogram is an FFT on a uniform grid (see :func:`rough_frequency`).
+LS_DIRECT_MAX = 1 << 24
+#: ... and the fine search too when Lomb-Scargle at its 201 + 7 frequencies would take more than
+#: this many pairs (more than about 20,000 samples).
+LS_REFINE_MAX = 1 << 22
+NEAR = 3  # coarse frequencies either side of the FFT's peak where Lomb-Scargle picks its own
+
+
+def _lombscargle(t: np.ndarray, yc: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """scipy's Lomb-Scargle power at ``w``, in blocks of frequencies of bounded memory."""
     from scipy.signal import lombscargle
 
-    yc = y - np.mean(y)
-    span = t[-1] - t[0]
-    if span <= 0:
-        raise DataError("the recording spans no time")
-    w_max = min(w_max, 0.95 * math.pi / float(np.median(np.diff(t))))  # below the Nyquist frequency
-    # a coarse grid finer than the periodogram's resolution (2 pi / span), then a fine one
-    step = min(0.25 * 2 * math.pi / span, (w_max - w_min) / 200)
-    w = np.arange(w_min, w_max, step)
-    pw = lombscargle(t, yc, w)
-    k = int(np.argmax(pw))
-    w = np.linspace(max(w_min, w[k] - 2 * step), min(w_max, w[k] + 2 * step), 201)
-    pw = lombscargle(t, yc, w)
+    per = max(1, LS_BLOCK // max(t.size, 1))
+    if w.size <= per:
+        return lombscargle(t, yc, w)
+    # (scipy squeezes its result: a block of one frequency comes back 0-d)
+    return np.concatenate([np.ravel(lombscargle(t, yc, w[i:i + per])) for i in range(0, w.size, per)])
+
+
+def _vertex(w: np.ndarray, pw: np.ndarray) -> float:
+    """Frequency of the largest power, refined by the parabola through it and its neighbours."""
     k = int(np.argmax(pw))
     if 0 < k < w.size - 1:
         a, b, c = pw[k - 1], pw[k], pw[k + 1]
@@ -94,16 +104,96 @@ def rough_frequency(t: np.ndarray, y: np.ndarray, w_min: float = W_MIN, w_max: f
     return float(w[k])
 
 
+def _zoom_power(x: np.ndarray, g: float, w: np.ndarray) -> np.ndarray:
+    """``|sum_n x_n exp(-i w_k n g)|^2`` at the evenly spaced ``w`` (the chirp z-transform by
+    Bluestein's convolution: a few FFTs of length ``N + len(w)``, not ``N x len(w)``)."""
+    from scipy.fft import fft, ifft, next_fast_len
+
+    n, m = x.size, w.size
+    a, b = w[0] * g, (w[1] - w[0]) * g
+    nn = np.arange(n, dtype=float)
+    u = x * np.exp(-1j * (a * nn + 0.5 * b * nn * nn))
+    j = np.arange(-(n - 1), m, dtype=float)
+    v = np.exp(0.5j * b * j * j)
+    size = next_fast_len(n + m - 1)
+    conv = ifft(fft(u, size) * fft(v, size))[n - 1:n - 1 + m]
+    return np.abs(conv) ** 2  # the chirp e^{-i b k^2 / 2} in front has modulus 1
+
+
+def _uniform(t: np.ndarray, yc: np.ndarray) -> tuple[np.ndarray, float]:
+    """The signal interpolated linearly on a uniform grid of the median interval (coarser if
+    long gaps would make it more than 4 N points), mean removed: (values, grid step)."""
+    span = float(t[-1] - t[0])
+    n = max(min(int(span / float(np.median(np.diff(t)))) + 1, 4 * t.size), 2)
+    g = span / (n - 1)
+    yu = np.interp(t[0] + g * np.arange(n), t, yc)
+    return yu - np.mean(yu), g
+
+
+def _fft_peak(yu: np.ndarray, g: float, w_min: float, w_max: float, step: float) -> float:
+    """Frequency of the largest power of the zero-padded FFT (frequency step at most ``step``)
+    in ``[w_min, w_max]``: the coarse periodogram of a long log in O(N log N)."""
+    from scipy.fft import next_fast_len, rfft
+
+    nfft = next_fast_len(max(yu.size, int(math.ceil(2 * math.pi / (step * g)))), real=True)
+    pw = np.abs(rfft(yu, nfft)) ** 2
+    w = 2 * math.pi / (nfft * g) * np.arange(pw.size)
+    band = np.flatnonzero((w >= w_min) & (w <= w_max))
+    if band.size == 0:
+        raise DataError("the recording is too coarse for the searched frequency range")
+    return float(w[band[int(np.argmax(pw[band]))]])
+
+
+def rough_frequency(t: np.ndarray, y: np.ndarray, w_min: float = W_MIN, w_max: float = W_MAX) -> float:
+    """Dominant angular frequency [rad/s] by a Lomb-Scargle periodogram (irregular samples).
+
+    A coarse grid finer than the periodogram's resolution (a quarter of ``2 pi / span``), then a
+    fine one of 201 frequencies over +-2 coarse steps around its peak, then the parabola through
+    the fine peak. The coarse grid grows with the span, so Lomb-Scargle's cost (samples x
+    frequencies) is quadratic in the length of a log. Beyond :data:`LS_DIRECT_MAX` pairs (a dense
+    log longer than about 15 s) the coarse peak comes from an FFT of the signal interpolated on a
+    uniform grid, where Lomb-Scargle then picks the best of the 7 coarse frequencies around it
+    and does the fine search as before (the same answer as the full search unless two peaks
+    nearly tie); beyond :data:`LS_REFINE_MAX` too (more than about 20,000 samples) the fine
+    search is a zoom FFT (chirp z) on the uniform grid. Time O(N log N), memory O(N); shorter
+    logs, and every camera log, keep the full Lomb-Scargle search, in blocks of bounded memory.
+    """
+    yc = y - np.mean(y)
+    span = t[-1] - t[0]
+    if span <= 0:
+        raise DataError("the recording spans no time")
+    w_max = min(w_max, 0.95 * math.pi / float(np.median(np.diff(t))))  # below the Nyquist frequency
+    # a coarse grid finer than the periodogram's resolution (2 pi / span), then a fine one
+    step = min(0.25 * 2 * math.pi / span, (w_max - w_min) / 200)
+    w = np.arange(w_min, w_max, step)
+    if t.size * w.size <= LS_DIRECT_MAX:
+        k = int(np.argmax(_lombscargle(t, yc, w)))
+    else:
+        yu, g = _uniform(t, yc)
+        wk = _fft_peak(yu, g, w_min, min(w_max, 0.95 * math.pi / g), step)
+        if t.size * (2 * NEAR + 1 + 201) > LS_REFINE_MAX:
+            lo, hi = max(w_min, wk - 2 * step), min(w_max, wk + 2 * step)
+            wf = np.linspace(lo, hi, 201)
+            return _vertex(wf, _zoom_power(yu, g, wf))
+        j = min(max(int(round((wk - w_min) / step)), 0), w.size - 1)
+        a = max(j - NEAR, 0)
+        k = a + int(np.argmax(_lombscargle(t, yc, w[a:j + NEAR + 1])))
+    w = np.linspace(max(w_min, w[k] - 2 * step), min(w_max, w[k] + 2 * step), 201)
+    return _vertex(w, _lombscargle(t, yc, w))
+
+
 def _window_envelope(t: np.ndarray, y: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
     """Robust amplitude per window of one period: (window start times, amplitude)."""
     edges = np.arange(t[0], t[-1], period)
     centre = np.median(y)
+    # t is increasing: the window [a, a + period) is a slice (linear, not windows x samples)
+    lo = np.searchsorted(t, edges, side="left")
+    hi = np.searchsorted(t, edges + period, side="left")
     starts, amps = [], []
-    for a in edges:
-        sel = (t >= a) & (t < a + period)
-        if sel.sum() >= 3:
+    for a, i, j in zip(edges, lo, hi):
+        if j - i >= 3:
             starts.append(a)
-            amps.append(np.median(np.abs(y[sel] - centre)) / math.sqrt(0.5))  # A of a sinusoid
+            amps.append(np.median(np.abs(y[i:j] - centre)) / math.sqrt(0.5))  # A of a sinusoid
     return np.asarray(starts), np.asarray(amps)
 
 
@@ -128,25 +218,56 @@ def free_decay_start(t: np.ndarray, y: np.ndarray, wd: float) -> float:
     return float(min(start + 0.5 * period, t[-1]))
 
 
+def _neighbour_residuals(t: np.ndarray, y: np.ndarray, wd: float) -> np.ndarray:
+    """Residual of each sample from the least-squares sinusoid ``a cos(wd t) + b sin(wd t) + c``
+    of its neighbours within +-1 period (itself excluded); NaN with fewer than 5 neighbours.
+
+    All the fits at once, in linear time and memory: in the basis ``cos(wd t), sin(wd t), 1``
+    (the same span as the shifted sinusoid about each sample, so the same fit) the normal
+    equations of a window are sums of products of the samples, windowed differences of
+    cumulative sums. A window whose equations are (nearly) singular is fitted alone by SVD."""
+    period = 2 * math.pi / wd
+    n = t.size
+    res = np.full(n, np.nan)
+    lo = np.searchsorted(t, t - period)
+    hi = np.searchsorted(t, t + period)
+    ok = hi - lo - 1 >= 5
+    if not ok.any():
+        return res
+    ph = wd * (t - t[0])
+    c, s = np.cos(ph), np.sin(ph)
+    yc = y - np.median(y)  # the fit has an offset: centring only keeps the sums small
+
+    def win(v):  # sum over each sample's neighbours, itself excluded
+        cs = np.concatenate([[0.0], np.cumsum(v)])
+        return (cs[hi] - cs[lo] - v)[ok]
+
+    scc, scs, sss, sc, ss, s1 = win(c * c), win(c * s), win(s * s), win(c), win(s), (hi - lo - 1)[ok].astype(float)
+    G = np.stack([np.stack([scc, scs, sc], -1), np.stack([scs, sss, ss], -1), np.stack([sc, ss, s1], -1)], -2)
+    rhs = np.stack([win(yc * c), win(yc * s), win(yc)], -1)
+    # det <= product of the diagonal (Hadamard): a small ratio is an ill-conditioned window
+    regular = np.abs(np.linalg.det(G)) > 1e-9 * scc * sss * s1
+    coef = np.zeros((G.shape[0], 3))
+    if regular.any():
+        coef[regular] = np.linalg.solve(G[regular], rhs[regular][..., None])[..., 0]
+    idx_ok = np.flatnonzero(ok)
+    for j in np.flatnonzero(~regular):
+        i = idx_ok[j]
+        idx = np.r_[lo[i]:i, i + 1:hi[i]]
+        A = np.column_stack([c[idx], s[idx], np.ones(idx.size)])
+        coef[j], *_ = np.linalg.lstsq(A, yc[idx], rcond=None)
+    res[ok] = yc[ok] - (coef[:, 0] * c[ok] + coef[:, 1] * s[ok] + coef[:, 2])
+    return res
+
+
 def screen_outliers(t: np.ndarray, y: np.ndarray, wd: float, k: float = 5.0) -> tuple[np.ndarray, float]:
     """Mask of inliers (True) and the robust noise standard deviation.
 
     Each sample is compared with the least-squares sinusoid ``a cos(wd t) + b sin(wd t) + c``
     of its neighbours within +-1 period (itself excluded).
     """
-    period = 2 * math.pi / wd
     n = t.size
-    res = np.full(n, np.nan)
-    lo = np.searchsorted(t, t - period)
-    hi = np.searchsorted(t, t + period)
-    for i in range(n):
-        idx = np.r_[lo[i]:i, i + 1:hi[i]]
-        if idx.size < 5:
-            continue
-        tt = t[idx] - t[i]
-        A = np.column_stack([np.cos(wd * tt), np.sin(wd * tt), np.ones_like(tt)])
-        coef, *_ = np.linalg.lstsq(A, y[idx], rcond=None)
-        res[i] = y[i] - (coef[0] + coef[2])
+    res = _neighbour_residuals(t, y, wd)
     ok = np.isfinite(res)
     if ok.sum() < 5:
         return np.ones(n, dtype=bool), float(np.std(y))
@@ -184,7 +305,11 @@ def _local_peak(t: np.ndarray, y: np.ndarray, i: int, wd: float) -> tuple[float,
     sample (or a parabola through it) would do, by about 0.85 noise standard deviations at
     camera rates; with fewer than 4 samples the parabola through three is used."""
     reach = (2 * math.pi / wd) / 3
-    sel = np.flatnonzero(np.abs(t - t[i]) <= reach)
+    # t is increasing: look in a slice a little wider than the reach (linear in the peaks, not
+    # peaks x samples), then select exactly as |t - t[i]| <= reach
+    lo = int(np.searchsorted(t, t[i] - 1.01 * reach, side="left"))
+    hi = int(np.searchsorted(t, t[i] + 1.01 * reach, side="right"))
+    sel = lo + np.flatnonzero(np.abs(t[lo:hi] - t[i]) <= reach)
     if sel.size < 4:
         return _parabola_peak(t[i - 1:i + 2], np.sign(y[i]) * y[i - 1:i + 2])
     tt = t[sel] - t[i]
@@ -197,7 +322,8 @@ def find_peaks_abs(t: np.ndarray, y: np.ndarray, wd: float, floor: float) -> tup
     """Peaks of |y|: the largest |y| in each half period between zero crossings, refined."""
     half = math.pi / wd
     a = np.abs(y)
-    cand = [i for i in range(1, y.size - 1) if a[i] >= a[i - 1] and a[i] >= a[i + 1] and a[i] > floor]
+    mid = a[1:-1]
+    cand = (np.flatnonzero((mid >= a[:-2]) & (mid >= a[2:]) & (mid > floor)) + 1).tolist()
     # keep the largest candidate of each run of same-sign samples (one per half period)
     peaks = []
     for i in cand:

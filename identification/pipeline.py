@@ -5,6 +5,13 @@ Per run: rough frequency (Lomb-Scargle) -> start of the free decay -> outlier sc
 envelope method (the thesis's) -> Kalman method (maximum likelihood with gating, from the
 envelope's values) -> smoothed signal. Pooled over runs: the mean of the per-run values (as the
 thesis), their spread (standard deviation across runs) and the standard error of the mean.
+
+Long logs: every stage is linear in memory and near-linear in time. A dense recording is binned
+to 16 frames per period (:func:`bin_dense`); the rough frequency of a long one is found by FFT
+(:func:`identification.envelope.rough_frequency`); on a window of more than
+:data:`KALMAN_MAX_FRAMES` frames the Kalman method stops where the decay has vanished in the
+noise (:func:`kalman_frames`). A 10-minute 500 Hz force log (300,000 samples) takes a few
+seconds and about 200 MB.
 """
 
 from __future__ import annotations
@@ -44,9 +51,21 @@ class RunResult:
         return r.wn, r.xi, r.wn_se, r.xi_se
 
     def window(self) -> tuple[np.ndarray, np.ndarray]:
-        """The frames the methods used (binned when the recording is dense)."""
-        sel = (self.log.t >= self.start) & (self.log.t <= self.end)
-        return bin_dense(self.log.t[sel], self.log.y[sel], self.wd_rough)
+        """The frames the methods used (binned when the recording is dense); the Kalman method
+        used the first ``kalman.t.size`` of them (all but on long windows, see
+        :func:`kalman_frames`)."""
+        lo = np.searchsorted(self.log.t, self.start, side="left")
+        hi = np.searchsorted(self.log.t, self.end, side="right")
+        return bin_dense(self.log.t[lo:hi], self.log.y[lo:hi], self.wd_rough)
+
+    def outliers(self) -> np.ndarray:
+        """Mask of the window's frames taken as outliers: the Kalman gate's where the Kalman
+        method ran, the screen's elsewhere."""
+        out = ~self.inliers
+        if self.kalman is not None:
+            out = out.copy()
+            out[:self.kalman.outliers.size] = self.kalman.outliers
+        return out
 
     def to_dict(self) -> dict:
         d = {"file": self.log.file, "start": self.start, "end": self.end, "frames": int(self.window()[0].size),
@@ -56,7 +75,7 @@ class RunResult:
         if self.kalman is not None:
             d["kalman"] = {"wn": self.kalman.wn, "xi": self.kalman.xi, "wn_se": self.kalman.wn_se,
                            "xi_se": self.kalman.xi_se, "noise": self.kalman.noise,
-                           "outliers": int(self.kalman.outliers.sum())}
+                           "outliers": int(self.kalman.outliers.sum()), "frames": int(self.kalman.t.size)}
         wn, xi, wn_se, xi_se = self.best()
         d.update({"wn": wn, "xi": xi, "wn_se": wn_se, "xi_se": xi_se})
         return d
@@ -119,10 +138,40 @@ def bin_dense(t: np.ndarray, y: np.ndarray, wd: float) -> tuple[np.ndarray, np.n
         return t, y
     width = period / SAMPLES_PER_PERIOD
     b = np.floor((t - t[0]) / width).astype(np.int64)
-    edges = np.flatnonzero(np.diff(b)) + 1
-    tb = np.array([seg.mean() for seg in np.split(t, edges)])
-    yb = np.array([np.median(seg) for seg in np.split(y, edges)])
+    first = np.concatenate([[0], np.flatnonzero(np.diff(b)) + 1])  # first sample of each bin
+    count = np.diff(np.append(first, t.size))
+    tb = np.add.reduceat(t, first) / count
+    # medians of all bins at once: sort by (bin, value), take the middle one (two) of each bin
+    ys = y[np.lexsort((y, b))]
+    yb = 0.5 * (ys[first + (count - 1) // 2] + ys[first + count // 2])
     return tb, yb
+
+
+#: Above this many frames in the window (minutes of a dense recording; a camera log holds a few
+#: hundred, a 20 s force log about 1,000) the Kalman method stops where the decay has vanished
+#: in the noise, see :func:`kalman_frames`.
+KALMAN_MAX_FRAMES = 4000
+#: ... where the envelope method's fitted envelope falls to this fraction of the noise.
+KALMAN_CUT_NOISE = 0.1
+
+
+def kalman_frames(t: np.ndarray, env: EnvelopeResult) -> int:
+    """How many of the window's frames ``t`` the Kalman method uses.
+
+    All of them, unless the window holds more than :data:`KALMAN_MAX_FRAMES`: then the frames
+    up to where the envelope fitted by the envelope method, ``amp0 exp(-sigma (t - t_peak0))``,
+    falls to :data:`KALMAN_CUT_NOISE` times the noise standard deviation (and at least a period
+    past the last peak it used). Each frame's information on (wn, xi) scales with the squared
+    amplitude times the squared time, ``t^2 exp(-2 sigma t)``: the frames after the cut hold less
+    than 1 % of it for a decay that starts 10 times above the noise, less for a cleaner one. The
+    maximum likelihood, about 150-400 passes of the filter over the frames, then costs what the
+    decay holds, not what the recording lasts (a 10-minute 500 Hz log of a decay of 40 s).
+    """
+    if t.size <= KALMAN_MAX_FRAMES or not env.noise > 0 or not env.sigma > 0:
+        return t.size
+    t_cut = env.peak_t[0] + math.log(env.amp0 / (KALMAN_CUT_NOISE * env.noise)) / env.sigma
+    t_cut = max(t_cut, env.peak_t[-1] + 2 * math.pi / env.wd)
+    return max(int(np.searchsorted(t, t_cut, side="right")), min(t.size, 10))
 
 
 def identify_run(log: FreeDecayLog, method: str = "both", auto_start: bool = True) -> RunResult:
@@ -166,7 +215,8 @@ def identify_run(log: FreeDecayLog, method: str = "both", auto_start: bool = Tru
         raise DataError(f"{name}: {e}") from None
     kal = None
     if method in ("kalman", "both"):
-        kal = kalman_identify(tw, yw, env.wn, env.xi, env.noise, env.amp0)
+        nk = kalman_frames(tw, env)
+        kal = kalman_identify(tw[:nk], yw[:nk], env.wn, env.xi, env.noise, env.amp0)
     return RunResult(log=log, start=float(start), end=float(t[-1]), wd_rough=wd0, envelope=env, kalman=kal,
                      inliers=inl)
 
@@ -192,7 +242,7 @@ def validate_on(run: RunResult, params: SloshParams) -> dict:
     frequency and damping are the identified ones.
     """
     t, y = run.window()
-    inl = ~run.kalman.outliers if run.kalman is not None else run.inliers
+    inl = ~run.outliers()
     tt = t - t[0]
     e = np.exp(-params.sigma * tt)
     A = np.column_stack([e * np.cos(params.wd * tt), e * np.sin(params.wd * tt), np.ones_like(tt)])

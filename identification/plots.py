@@ -13,18 +13,28 @@ from toolkit.plotting import plt, save_figure
 __all__ = ["plot_runs", "plot_validation"]
 
 
+MAX_DRAWN = 20_000  # samples of a recording drawn as dots (a 500 Hz log of minutes is thinned)
+
+
+def _thin(t: np.ndarray, y: np.ndarray, n: int = MAX_DRAWN) -> tuple[np.ndarray, np.ndarray]:
+    """At most about ``n`` of the samples, evenly strided (the figure cannot show more)."""
+    k = max(1, -(-t.size // n))
+    return t[::k], y[::k]
+
+
 def plot_runs(ident, path: str | Path, max_runs: int = 6) -> Path:
     """Per run: frames (outliers marked), Kalman-smoothed signal, peaks and fitted envelopes."""
     runs = ident.runs[:max_runs]
     fig, axes = plt.subplots(len(runs), 1, figsize=(9, 2.6 * len(runs)), squeeze=False, layout="constrained")
     for ax, r in zip(axes[:, 0], runs):
-        t, y = r.log.t, r.log.y
+        t, y = _thin(r.log.t, r.log.y)
         env = r.envelope
         ax.plot(t, y - env.offset, ".", ms=2.5, color="0.6", label="frames")
         tw, yw = r.window()
         if r.kalman is not None:
             k = r.kalman
-            ax.plot(tw[k.outliers], yw[k.outliers] - env.offset, "x", ms=5, color="C3", label="gated outliers")
+            tk, yk = tw[:k.outliers.size], yw[:k.outliers.size]  # the frames the Kalman method used
+            ax.plot(tk[k.outliers], yk[k.outliers] - env.offset, "x", ms=5, color="C3", label="gated outliers")
             ax.plot(k.t, k.smoothed - env.offset, lw=1.0, color="C0", label="RTS smoothed")
             tt = np.linspace(tw[0], tw[-1], 400)
             sig = k.xi * k.wn
@@ -53,7 +63,7 @@ def plot_validation(ident, path: str | Path) -> Path:
     v = ident.validation
     fig, ax = plt.subplots(figsize=(9, 3.2), layout="constrained")
     inl = v["_inliers"]
-    ax.plot(v["_t"][inl], v["_y"][inl], ".", ms=3, color="0.4", label="held-out frames")
+    ax.plot(*_thin(v["_t"][inl], v["_y"][inl]), ".", ms=3, color="0.4", label="held-out frames")
     ax.plot(v["_t"], v["_model"], color="C3", lw=1.2,
             label=f"model identified on {v['identified_on']} other runs")
     ax.set_title(f"{Path(v['file']).name}: RMS error {v['rms_error']:.3g} "
