@@ -120,7 +120,7 @@ def compare(cfg: CompareConfig, progress: bool = False) -> dict:
     rng = np.random.default_rng(cfg.seed)
     dp, pulse = sample_cases(cfg, cfg.samples, rng)
     bounds = analytic_bounds(dp, pulse, params, cfg.Ts)
-    lin = linear_pulse_response(dp, pulse, params, cfg.Ts)
+    lin = linear_pulse_response(dp, pulse, params, cfg.Ts, traces=False)
     tiny = 1e-12
     ok_t = lin.peak_theta > tiny
     ok_p = lin.peak_phi > tiny
@@ -149,8 +149,8 @@ def compare(cfg: CompareConfig, progress: bool = False) -> dict:
     for lvl in it:
         s = math.radians(lvl) / unit
         d_l, p_l = dpn * s[:, None], pn * s[:, None]
-        nl = nonlinear_pulse_response(d_l, p_l, params, cfg.Ts)
-        li = linear_pulse_response(d_l, p_l, params, cfg.Ts)
+        nl = nonlinear_pulse_response(d_l, p_l, params, cfg.Ts, traces=False)
+        li = linear_pulse_response(d_l, p_l, params, cfg.Ts, traces=False)
         ratio = math.radians(lvl) / nl.peak_alpha
         nl_arrays[lvl] = ratio
         levels.append({"level_deg": lvl, "median_ratio": float(np.median(ratio)), "min_ratio": float(np.min(ratio)),
@@ -194,8 +194,8 @@ def _ratio_map(params: SloshParams, Ts: float, nl_scale: float = 3.0) -> dict:
     d0 = np.column_stack([A0 * np.cos(P.ravel()), -A0 * params.wn * np.sin(P.ravel()), z, z])
     pu = np.column_stack([z, U.ravel()])
     b = analytic_bounds(d0, pu, params, Ts)["theta"]
-    lin = linear_pulse_response(d0, pu, params, Ts)
-    nl = nonlinear_pulse_response(d0 * nl_scale, pu * nl_scale, params, Ts)
+    lin = linear_pulse_response(d0, pu, params, Ts, traces=False)
+    nl = nonlinear_pulse_response(d0 * nl_scale, pu * nl_scale, params, Ts, traces=False)
     return {"phase": phase, "Y": Y, "linear": (b / lin.peak_theta).reshape(P.shape),
             "nonlinear": (nl_scale * b / nl.peak_theta).reshape(P.shape), "nl_scale": nl_scale,
             "nl_peak": nl.peak_theta, "nl_bound": nl_scale * b}

@@ -38,7 +38,7 @@ class PulseResponse:
         eq. 4.19; nonlinear: eq. 4.7).
     t : (M,) ndarray
         Time grid after the pulse [s] (starts at Ts).
-    theta, phi : (N, M) ndarray
+    theta, phi : (N, M) ndarray or None
         ``dtheta`` and ``dphi`` on the grid [rad].
     """
 
@@ -46,8 +46,8 @@ class PulseResponse:
     peak_phi: np.ndarray
     peak_alpha: np.ndarray
     t: np.ndarray
-    theta: np.ndarray
-    phi: np.ndarray
+    theta: np.ndarray | None
+    phi: np.ndarray | None
 
 
 def _check(dp0: np.ndarray, pulse: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +83,7 @@ def _grid(params: SloshParams, Ts: float, periods: float) -> np.ndarray:
     return Ts + np.linspace(0.0, periods * T, n)
 
 
-def linear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0) -> PulseResponse:
+def _linear_chunk(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0) -> PulseResponse:
     """Numeric response of the linear model (eq. 4.10) to pulses held over ``[0, Ts]``.
 
     Parameters
@@ -119,7 +119,7 @@ def linear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: f
     return PulseResponse(_refined_peak(th), _refined_peak(ph), _refined_peak(np.hypot(th, ph)), grid, th, ph)
 
 
-def nonlinear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0) -> PulseResponse:
+def _nonlinear_chunk(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0) -> PulseResponse:
     """Numeric response of the nonlinear pendulum (:func:`toolkit.slosh.pendulum_rhs`).
 
     Same arguments as :func:`linear_pulse_response`; the pulse is a horizontal fulcrum
@@ -149,3 +149,57 @@ def nonlinear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods
     return PulseResponse(_refined_peak(th - math.pi / 2), _refined_peak(ph), _refined_peak(alpha), grid,
                          th - math.pi / 2, ph)
 
+
+
+#: Cases integrated together. The cases of one chunk share the integrator's steps; memory is about
+#: 120 kB a case, so chunks bound it (about 250 MB) whatever the number of cases.
+CHUNK = 1000
+
+
+def _chunked(one, dp0, pulse, params: SloshParams, Ts: float, periods: float, traces: bool) -> PulseResponse:
+    dp0, pulse = _check(dp0, pulse, Ts)
+    n = dp0.shape[0]
+    if n <= CHUNK:
+        r = one(dp0, pulse, params, Ts, periods)
+        return r if traces else PulseResponse(r.peak_theta, r.peak_phi, r.peak_alpha, r.t, None, None)
+    parts = []
+    for i in range(0, n, CHUNK):
+        r = one(dp0[i:i + CHUNK], pulse[i:i + CHUNK], params, Ts, periods)
+        parts.append(r if traces else PulseResponse(r.peak_theta, r.peak_phi, r.peak_alpha, r.t, None, None))
+    cat = np.concatenate
+    return PulseResponse(cat([r.peak_theta for r in parts]), cat([r.peak_phi for r in parts]),
+                         cat([r.peak_alpha for r in parts]), parts[0].t,
+                         cat([r.theta for r in parts]) if traces else None,
+                         cat([r.phi for r in parts]) if traces else None)
+
+
+def linear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0,
+                          traces: bool = True) -> PulseResponse:
+    """Numeric response of the linear model (eq. 4.10) to pulses held over ``[0, Ts]``.
+
+    Parameters
+    ----------
+    dp0 : (N, 4) array_like
+        Initial deviations ``[dtheta, dtheta_dot, dphi, dphi_dot]`` [rad, rad/s].
+    pulse : (N, 2) array_like
+        ``(X, Y)`` [m/s^2].
+    params : SloshParams
+    Ts : float
+        Pulse length [s].
+    periods : float
+        Free motion integrated after the pulse, in damped periods.
+    traces : bool
+        Keep ``theta`` and ``phi`` on the grid (about 32 kB a case); ``False`` keeps the peaks only.
+        Cases are integrated in chunks of :data:`CHUNK`, so memory stays bounded.
+    """
+    return _chunked(_linear_chunk, dp0, pulse, params, Ts, periods, traces)
+
+
+def nonlinear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0,
+                             traces: bool = True) -> PulseResponse:
+    """Numeric response of the nonlinear pendulum (:func:`toolkit.slosh.pendulum_rhs`).
+
+    Same arguments as :func:`linear_pulse_response`; the pulse is a horizontal fulcrum
+    acceleration ``(X, Y, 0)``. ``peak_alpha`` is the true sloshing angle of eq. 4.7.
+    """
+    return _chunked(_nonlinear_chunk, dp0, pulse, params, Ts, periods, traces)
