@@ -18,9 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from toolkit.errors import DataError
-from toolkit.logs import h5_dataset, is_hdf5, open_h5, read_table
+from toolkit.logs import _existing, _read_table, h5_attr, h5_dataset, is_hdf5, open_h5
 
 __all__ = ["FreeDecayLog", "read_free_decay", "principal_component"]
+
+#: Largest |t| of a free-oscillation log [s] and most samples of one log.
+MAX_TIME = 1e6
+MAX_SAMPLES = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -76,39 +80,43 @@ def read_free_decay(path: str | Path, column: str = "angle", time_column: str | 
     Raises
     ------
     DataError
-        Missing, empty or garbled file; no such column; no valid samples; non-finite time.
+        Missing, empty, garbled or hostile file (see :func:`toolkit.logs.read_table` and
+        :func:`toolkit.logs.h5_checked`); no such column; no valid samples; non-finite time.
     """
-    p = Path(path)
-    description = ""
-    if p.exists() and p.is_file() and p.stat().st_size > 0 and is_hdf5(p):
-        with open_h5(p, "free-oscillation log") as f:
-            t = h5_dataset(f, time_column or "t", "free-oscillation log", 1)
-            y = h5_dataset(f, column, "free-oscillation log", (1, 2))
-            description = str(f.attrs.get("description", ""))
+    what = "free-oscillation log"
+    p = _existing(path, what)
+    name = p.name if p.name.isprintable() else repr(p.name)  # one-line messages
+    if is_hdf5(p):
+        with open_h5(p, what) as f:
+            t = h5_dataset(f, time_column or "t", what, 1)
+            y = h5_dataset(f, column, what, (1, 2))
+            description = _text(h5_attr(f, "description", what, ""))
         if y.shape[0] != t.size:
-            raise DataError(f"{p.name}: {column!r} has {y.shape[0]} samples but 't' has {t.size}")
+            raise DataError(f"{name}: {column!r} has {y.shape[0]} samples but 't' has {t.size}")
         if y.ndim == 2:
             if y.shape[1] != 2:
-                raise DataError(f"{p.name}: {column!r} must be (N,) or (N, 2), got {y.shape}")
+                raise DataError(f"{name}: {column!r} must be (N,) or (N, 2), got {y.shape}")
             y = principal_component(y)
     else:
-        header, data = read_table(p, "free-oscillation log")
+        header, data, description = _read_table(p, what)
         if header is None:
-            raise DataError(f"{p.name}: a CSV free-oscillation log needs a header naming its columns")
+            raise DataError(f"{name}: a CSV free-oscillation log needs a header naming its columns")
         if column not in header:
-            raise DataError(f"{p.name} has no column {column!r} (columns: {', '.join(header)})")
+            raise DataError(f"{name} has no column {column!r} (columns: {', '.join(header)})")
         tc = time_column if time_column is not None else header[0]
         if tc not in header:
-            raise DataError(f"{p.name} has no time column {tc!r} (columns: {', '.join(header)})")
+            raise DataError(f"{name} has no time column {tc!r} (columns: {', '.join(header)})")
         t, y = data[:, header.index(tc)], data[:, header.index(column)]
-        for line in p.read_text(encoding="utf-8-sig").splitlines():
-            if line.startswith("#"):
-                description = line.lstrip("# ").strip()
-                break
     if t.size == 0:
-        raise DataError(f"{p.name} holds no samples")
+        raise DataError(f"{name} holds no samples")
     if not np.all(np.isfinite(t)):
-        raise DataError(f"{p.name}: the time column holds NaN or infinite values")
+        raise DataError(f"{name}: the time column holds NaN or infinite values")
+    if t.size > MAX_SAMPLES:
+        raise DataError(f"{name} has {t.size} samples, more than {MAX_SAMPLES}")
+    big = np.abs(t) > MAX_TIME
+    if np.any(big):
+        k = int(np.argmax(big))
+        raise DataError(f"{name}: sample {k + 1} has t = {t[k]:.6g} s, beyond +-{MAX_TIME:g} s")
     order = np.argsort(t, kind="stable")
     t, y = t[order], y[order]
     keep = np.isfinite(y)
@@ -119,10 +127,20 @@ def read_free_decay(path: str | Path, column: str = "angle", time_column: str | 
     dropped = int(np.sum(~np.isfinite(y)))
     t, y = t[keep], y[keep]
     if t.size == 0:
-        what = "in the window" if (start is not None or end is not None) else "(all NaN)"
-        raise DataError(f"{p.name}: no valid samples {what}")
+        where = "in the window" if (start is not None or end is not None) else "(all NaN)"
+        raise DataError(f"{name}: no valid samples {where}")
     dup = np.diff(t) <= 0
     if np.any(dup):  # repeated time stamps: keep the first
         k = np.concatenate([[True], ~dup])
         t, y = t[k], y[k]
     return FreeDecayLog(file=str(p), t=t, y=y, column=column, description=description, dropped=dropped)
+
+
+def _text(v) -> str:
+    """An attribute as one line of text (at most 200 characters)."""
+    if isinstance(v, np.ndarray) and v.size == 1:
+        v = v.reshape(()).item()
+    if isinstance(v, bytes):
+        v = v.decode("utf-8", "replace")
+    s = " ".join(str(v).split())
+    return s[:200]

@@ -9,14 +9,17 @@ reason on a missing, empty, garbled or inconsistent file.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
 from toolkit.errors import DataError
+from toolkit.limits import LIMITS
 from toolkit.outputs import atomic_output
 from toolkit.slosh import SloshParams
 
@@ -26,6 +29,7 @@ __all__ = [
     "read_table",
     "read_container_path",
     "load_params",
+    "read_json",
     "save_params",
     "write_prediction",
     "open_h5",
@@ -49,107 +53,336 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+# --------------------------------------------------------------------------- limits of the readers (docs/formats.md)
+MAX_TABLE_BYTES, MAX_JSON_BYTES = 1 << 30, 1 << 20  # CSV tables; params files (a few hundred bytes)
+#: An HDF5 dataset is read only if it declares at most max(H5_SIZE_FACTOR x the file's size, H5_MIN_CAP, or
+#: H5_FILTERED_CAP for chunked data with filters such as gzip), and at most H5_MAX_READ in one read.
+H5_SIZE_FACTOR, H5_MIN_CAP, H5_FILTERED_CAP, H5_MAX_READ = 64, 64 << 20, 1 << 30, 2 << 30
+H5_MAX_ATTR_BYTES, H5_MAX_MEMBERS = 16 << 20, 10_000  # one attribute; members or attributes of a group
+# samples, |t| [s], |x|, |y|, |z| [m]: the table of toolkit.limits
+MAX_PATH_SAMPLES = int(LIMITS["path_samples"].hi)
+MAX_PATH_TIME, MAX_PATH_POSITION = LIMITS["path_time"].hi, LIMITS["path_position"].hi
+_PREDICT_MAX_STEP = 0.005  # slosh predict resamples a path at its median step, at most this [s]
+#: What h5py raises on a garbled, truncated or hostile file (caught only around h5py calls).
+H5_ERRORS = (OSError, LookupError, RuntimeError, TypeError, ValueError, ArithmeticError, MemoryError)
+_KINDS = {"b": "boolean", "c": "complex", "S": "string", "U": "string", "O": "variable-length, string or reference",
+          "V": "compound, array or opaque", "M": "date", "m": "time-delta"}
+
+
+def _reason(e: BaseException) -> str:  # "Class: message", one line of at most ~200 characters
+    msg = " ".join(str(e).split())
+    msg = msg if len(msg) <= 200 else msg[:197] + "..."
+    return f"{e.__class__.__name__}: {msg}" if msg else e.__class__.__name__
+
+
+def _short(s, n: int = 80) -> str:  # repr(s) cut to about n characters
+    r = repr(s)
+    return r if len(r) <= n else r[: n - 3] + "..."
+
+
+def _size(n: int) -> str:
+    k = next((k for k in (30, 20, 10) if n >= 1 << k), 0)
+    return f"{n / (1 << k):.3g} {({30: 'GiB', 20: 'MiB', 10: 'KiB'})[k]}" if k else f"{n} bytes"
+
+
+def _h5(message: str, fn):
+    """``fn()``, with h5py's errors raised as ``DataError(f"{message} ({reason})")``."""
+    try:
+        return fn()
+    except DataError:
+        raise
+    except H5_ERRORS as e:
+        err = _reason(e)
+    raise DataError(f"{message} ({err})")
+
+
 def _existing(path: str | os.PathLike, what: str) -> Path:
     p = Path(path)
-    if not p.exists():
-        raise DataError(f"{what} {str(p)!r} does not exist")
-    if p.is_dir():
-        raise DataError(f"{what} {str(p)!r} is a directory, not a file")
-    if p.stat().st_size == 0:
-        raise DataError(f"{what} {str(p)!r} is empty")
+    try:
+        problem = ("does not exist" if not p.exists() else "is a directory, not a file" if p.is_dir() else
+                   "is not a regular file" if not p.is_file() else "is empty" if p.stat().st_size == 0 else None)
+    except (OSError, ValueError) as e:
+        problem = f"cannot be accessed ({_reason(e)})"
+    if problem:
+        raise DataError(f"{what} {str(p)!r} {problem}")
     return p
+
+
+def _read_bytes(p: Path, what: str, max_bytes: int) -> bytes:
+    """The bytes of a file; one larger than ``max_bytes`` is refused before it is read."""
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as fh:
+            raw = fh.read(max_bytes + 1) if size <= max_bytes else b""
+    except (OSError, MemoryError) as e:
+        raise DataError(f"{what} {str(p)!r} cannot be read ({_reason(e)})") from None
+    if max(size, len(raw)) > max_bytes:
+        raise DataError(f"{what} {str(p)!r} is too large: {_size(max(size, len(raw)))}, at most {_size(max_bytes)}")
+    return raw
 
 
 def is_hdf5(path: str | os.PathLike) -> bool:
     """True when the file starts with the HDF5 signature."""
-    with open(path, "rb") as f:
-        return f.read(8) == b"\x89HDF\r\n\x1a\n"
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == b"\x89HDF\r\n\x1a\n"
+    except OSError as e:
+        raise DataError(f"file {str(path)!r} cannot be read ({_reason(e)})") from None
 
 
 @contextlib.contextmanager
 def open_h5(path: str | os.PathLike, what: str = "file"):
-    """Open an HDF5 file for reading, turning h5py's errors into :class:`DataError`."""
+    """Open an HDF5 file for reading, turning h5py's errors into :class:`DataError`. Read it with
+    :func:`h5_dataset`, :func:`h5_read` and :func:`h5_attr`, which check before they read."""
     import h5py
 
     p = _existing(path, what)
-    try:
-        f = h5py.File(p, "r")
-    except OSError as e:
-        raise DataError(f"{what} {str(p)!r} is not a readable HDF5 file ({e.__class__.__name__})") from None
+    f = _h5(f"{what} {str(p)!r} is not a readable HDF5 file", lambda: h5py.File(p, "r"))
     try:
         yield f
     finally:
-        f.close()
+        with contextlib.suppress(Exception):
+            f.close()
+
+
+def _h5_label(obj, what: str) -> str:
+    try:
+        return f"{what} {obj.file.filename!r}"
+    except (AttributeError, *H5_ERRORS):
+        return what
+
+
+def h5_names(obj, what: str, attrs: bool = False) -> list[str]:
+    """The sorted names of the members (or attributes) of an HDF5 group, at most H5_MAX_MEMBERS."""
+    label = _h5_label(obj, what)
+    n = _h5(f"{label}: its members cannot be listed", lambda: len(obj.attrs if attrs else obj))
+    if n > H5_MAX_MEMBERS:
+        raise DataError(f"{label} has {n} {'attributes' if attrs else 'members'}, more than {H5_MAX_MEMBERS}")
+    return _h5(f"{label}: its members cannot be listed", lambda: sorted((obj.attrs if attrs else obj).keys()))
+
+
+def h5_get(f, name: str, what: str):
+    """The member ``name`` (a top-level name; None if there is none) reached by a hard link: soft
+    and external links are refused (an external link would open another file)."""
+    import h5py
+
+    label, here = _h5_label(f, what), _short(name)
+    if not isinstance(name, str) or name in ("", ".", "..") or "/" in name:
+        raise DataError(f"{label}: {here} is not a top-level dataset name")
+    link = _h5(f"{label}: {here} cannot be looked up", lambda: f.get(name, getlink=True))
+    if link is None:
+        return None
+    if not isinstance(link, h5py.HardLink):
+        kind = {h5py.SoftLink: "a soft link", h5py.ExternalLink: "an external link"}.get(type(link), "a link")
+        raise DataError(f"{label}: {here} is {kind}; only plain datasets inside the file are read")
+    return _h5(f"{label}: {here} cannot be opened", lambda: f[name])
+
+
+def h5_checked(f, name: str, what: str, kinds: str = "iuf", lazy: bool = False):
+    """The h5py dataset ``name``, checked before anything is read: no links (:func:`h5_get`),
+    external storage or virtual dataset, a dtype kind in ``kinds`` (``b`` bool, ``i``/``u``
+    integers, ``f`` floats), a dataspace, and a declared size within the caps above (without
+    H5_MAX_READ when ``lazy``: a dataset read piece by piece, e.g. the frames of a depth log)."""
+    import h5py
+
+    label = _h5_label(f, what)
+    obj = h5_get(f, name, what)
+    if obj is None:
+        names = h5_names(f, what)
+        listed = ", ".join(_short(k, 40)[1:-1] for k in names[:20]) + (", ..." if len(names) > 20 else "")
+        raise DataError(f"{label} has no dataset {_short(name)} (it has: {listed or 'nothing'})")
+    if not isinstance(obj, h5py.Dataset):
+        kind = "group" if isinstance(obj, h5py.Group) else type(obj).__name__
+        raise DataError(f"{label}: {_short(name)} is a {kind}, not a dataset")
+    ds = f"{label}: dataset {_short(name)}"
+    dtype, shape, external, virtual, filtered, size = _h5(f"{ds} cannot be inspected", lambda: (
+        obj.dtype, obj.shape, obj.external, obj.is_virtual, obj.id.get_create_plist().get_nfilters() > 0,
+        int(f.id.get_filesize())))
+    if external or virtual:
+        where = "keeps its data in external files" if external else "is a virtual dataset (it maps other files)"
+        raise DataError(f"{ds} {where}; only data inside the file are read")
+    if dtype.kind not in kinds:
+        raise DataError(f"dataset {_short(name)} of {label} is not numeric (it holds {_KINDS.get(dtype.kind, 'other')} "
+                        f"values, dtype {_short(str(dtype), 60)})")
+    if shape is None:
+        raise DataError(f"{ds} holds no data (null dataspace)")
+    declared = math.prod(int(s) for s in shape) * int(dtype.itemsize)
+    cap = max(H5_SIZE_FACTOR * size, H5_FILTERED_CAP if filtered else H5_MIN_CAP)
+    cap = cap if lazy else min(cap, H5_MAX_READ)
+    if declared > cap:
+        raise DataError(f"{ds} declares shape {shape} of {dtype} ({_size(declared)}) in a file of {_size(size)}; "
+                        f"at most {_size(cap)} are read")
+    return obj
+
+
+def h5_read(f, name: str, what: str, kinds: str = "iuf") -> np.ndarray:
+    """Dataset ``name`` checked (:func:`h5_checked`) and read whole."""
+    dset = h5_checked(f, name, what, kinds)
+    return _h5(f"{_h5_label(f, what)}: dataset {_short(name)} cannot be read", lambda: np.asarray(dset[()]))
 
 
 def h5_dataset(f, name: str, what: str, ndim: int | tuple[int, ...] | None = None) -> np.ndarray:
-    """Read dataset ``name`` as float array, with a clear error when it is missing or mis-shaped."""
-    if name not in f:
-        raise DataError(f"{what} has no dataset {name!r} (it has: {', '.join(sorted(f.keys())) or 'nothing'})")
-    try:
-        a = np.asarray(f[name][()], dtype=float)
-    except (TypeError, ValueError) as e:
-        raise DataError(f"dataset {name!r} of {what} is not numeric ({e})") from None
-    if ndim is not None:
-        allowed = (ndim,) if isinstance(ndim, int) else ndim
-        if a.ndim not in allowed:
-            raise DataError(f"dataset {name!r} of {what} must have {' or '.join(map(str, allowed))} dimensions, got shape {a.shape}")
+    """Read dataset ``name`` as float array (:func:`h5_read`) of ``ndim`` dimensions."""
+    a = h5_read(f, name, what).astype(float)
+    allowed = (ndim,) if isinstance(ndim, int) else ndim
+    if allowed is not None and a.ndim not in allowed:
+        raise DataError(f"dataset {_short(name)} of {_h5_label(f, what)} must have {' or '.join(map(str, allowed))} "
+                        f"dimensions, got shape {a.shape}")
     return a
 
 
+_MISSING = object()
+
+
+def h5_attr(obj, name: str, what: str, default=_MISSING):
+    """Attribute ``name`` (``default`` when absent), checked before it is read: at most
+    H5_MAX_ATTR_BYTES, numbers or strings (``str``), the global heap sound for a string."""
+    import h5py
+
+    label = f"{_h5_label(obj, what)}: attribute {_short(name)}"
+
+    def inspect():
+        if name not in obj.attrs:
+            return None
+        a = obj.attrs.get_id(name)
+        n = math.prod(int(s) for s in a.shape) if a.shape is not None else 0
+        return a.dtype, max(n * int(a.dtype.itemsize), int(a.get_storage_size()))
+
+    info = _h5(f"{label} cannot be read", inspect)
+    if info is None:
+        if default is _MISSING:
+            raise DataError(f"{_h5_label(obj, what)} has no attribute {_short(name)}")
+        return default
+    dtype, declared = info
+    if declared > H5_MAX_ATTR_BYTES:
+        raise DataError(f"{label} declares {_size(declared)}, more than {_size(H5_MAX_ATTR_BYTES)}")
+    if dtype.kind not in "biufSUO" or (dtype.kind == "O" and h5py.check_string_dtype(dtype) is None):
+        raise DataError(f"{label} holds {_KINDS.get(dtype.kind, 'other')} values (dtype {_short(str(dtype), 60)})")
+    if dtype.kind == "O":  # variable-length strings live in the file's global heap
+        bad = _h5(f"{label}: the file cannot be checked", lambda: _bad_global_heap(obj.file.filename))
+        if bad is not None:
+            raise DataError(f"{label}: the global heap collection at byte {bad} of the file is corrupted")
+    v = _h5(f"{label} cannot be read", lambda: obj.attrs[name])
+    return v.decode("utf-8", "replace") if isinstance(v, bytes) else v
+
+
+def h5_attr_number(obj, name: str, what: str, default=_MISSING) -> float:
+    """A real scalar attribute as float (booleans, strings and arrays refused)."""
+    v = h5_attr(obj, name, what, default)
+    a = np.asarray(v)
+    if v is not default and (a.dtype.kind not in "iuf" or a.size != 1):
+        shown = a.item() if a.ndim == 0 and a.dtype.kind != "O" else v
+        raise DataError(f"{_h5_label(obj, what)}: attribute {_short(name)} must be a number, got {_short(shown, 60)}")
+    return v if v is default else float(a.reshape(()))
+
+
+def _bad_global_heap(path: str) -> int | None:
+    """Offset of the first inconsistent global heap collection ("GCOL") of an HDF5 file, or None. The
+    library walks a collection's objects by their sizes; an object of size 0 makes it loop forever,
+    one past the end makes it read outside its buffer. The walk must end at the collection's end."""
+    import mmap
+
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as m:
+        n = len(m)  # the size of lengths is in the superblock (at 0, 512, 1024, ...)
+        base = next((b for b in [0] + [512 << i for i in range(48)] if m[b:b + 8] == b"\x89HDF\r\n\x1a\n"), None)
+        length = 8 if base is None or base + 16 > n else m[base + 14] if m[base + 8] < 2 else m[base + 10]
+        length = length if length in (2, 4, 8, 16) else 8
+        hdr = 8 + length  # of the collection and of each object
+        pos = m.find(b"GCOL")
+        while pos >= 0:
+            size = int.from_bytes(m[pos + 8:pos + hdr], "little") if pos + hdr <= n and m[pos + 4] == 1 else 0
+            p = hdr if hdr <= size and pos + size <= n else size  # (beyond the file's end the library fails)
+            while p + hdr <= size:
+                idx = int.from_bytes(m[pos + p:pos + p + 2], "little")
+                osize = int.from_bytes(m[pos + p + 8:pos + p + hdr], "little")
+                need = (hdr + (osize + 7) // 8 * 8) % (1 << 64) if idx > 0 else osize
+                if need == 0 or p + need > size:
+                    return pos
+                p += need
+            pos = m.find(b"GCOL", pos + 1)
+    return None
+
+
 # --------------------------------------------------------------------------- text tables
+_NUMBER = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)", re.IGNORECASE | re.ASCII)
+
+
 def read_table(path: str | os.PathLike, what: str = "table") -> tuple[list[str] | None, np.ndarray]:
-    """Read a numeric CSV table with ',' or ';' separators and an optional header line.
+    """Read a numeric CSV table with ',' or ';' separators and an optional header line: UTF-8 of at
+    most MAX_TABLE_BYTES, ``#`` lines skipped, fields ASCII numbers (``_NUMBER``; not ``1.2e``).
 
     Returns
     -------
     header : list of str or None
     data : (N, K) ndarray of float; empty fields are NaN.
     """
+    return _read_table(path, what)[:2]
+
+
+def _read_table(path, what: str) -> tuple[list[str] | None, np.ndarray, str]:
+    """:func:`read_table` and the text of the first comment line."""
     p = _existing(path, what)
     try:
-        text = p.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise DataError(f"{what} {str(p)!r} is not a text file") from None
+        text = _read_bytes(p, what, MAX_TABLE_BYTES).decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise DataError(f"{what} {str(p)!r} is not a text file (byte {e.start} is not UTF-8)") from None
     if "\x00" in text:
         raise DataError(f"{what} {str(p)!r} is not a text file (it holds NUL bytes)")
+    try:
+        return _parse_table(text, p, what)
+    except MemoryError:
+        raise DataError(f"{what} {str(p)!r} does not fit in memory") from None
+
+
+def _parse_table(text: str, p: Path, what: str) -> tuple[list[str] | None, np.ndarray, str]:
     lines = [ln.strip() for ln in text.splitlines()]
+    comment = next((ln for ln in lines if ln.startswith("#")), "").lstrip("# ").strip()
     lines = [ln for ln in lines if ln and not ln.startswith("#")]
     if not lines:
         raise DataError(f"{what} {str(p)!r} holds no data")
-    delim = ";" if lines[0].count(";") > lines[0].count(",") else ","
+    d = ";" if lines[0].count(";") > lines[0].count(",") else ","
     header = None
-    first = [c.strip() for c in lines[0].split(delim)]
-    if not all(_is_number(c) for c in first):
-        header = [c.strip().strip('"') for c in first]
-        lines = lines[1:]
+    first = [c.strip() for c in lines[0].split(d)]
+    if not (all(_NUMBER.fullmatch(c) for c in first if c) and any(first)):
+        header, lines = [c.strip('"') for c in first], lines[1:]
     if not lines:
         raise DataError(f"{what} {str(p)!r} has a header but no data rows")
-    ncol = len(lines[0].split(delim))
-    rows = []
-    for k, ln in enumerate(lines):
-        cells = ln.split(delim)
-        if len(cells) != ncol:
-            raise DataError(f"{what} {str(p)!r}: data row {k + 1} has {len(cells)} fields, expected {ncol}")
-        try:
-            rows.append([float(c) if c.strip() else math.nan for c in cells])
-        except ValueError:
-            raise DataError(f"{what} {str(p)!r}: data row {k + 1} is not numeric: {ln[:60]!r}") from None
+    ncol = lines[0].count(d) + 1
+    # fast path: np.loadtxt (its numbers are _NUMBER) with 'nan' in the empty fields; else the checked loop
+    body = "\n".join(lines)
+    if d + d in body or d + "\n" in body or "\n" + d in body or body.startswith(d) or body.endswith(d):
+        body = body.replace(d + d, d + "nan" + d).replace(d + d, d + "nan" + d)
+        body = body.replace(d + "\n", d + "nan\n").replace("\n" + d, "\nnan" + d)
+        body = ("nan" if body.startswith(d) else "") + body + ("nan" if body.endswith(d) else "")
+    try:
+        data = np.loadtxt(io.StringIO(body), dtype=float, delimiter=d, comments=None, quotechar=None, ndmin=2)
+    except ValueError:
+        data = None
+    del body
+    if data is None or data.shape != (len(lines), ncol):
+        data = _parse_rows(lines, d, ncol, p, what)
     if header is not None and len(header) != ncol:
         raise DataError(f"{what} {str(p)!r}: header has {len(header)} names for {ncol} columns")
-    return header, np.asarray(rows, dtype=float)
+    return header, data, comment
 
 
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
+def _parse_rows(lines: list[str], d: str, ncol: int, p: Path, what: str) -> np.ndarray:
+    """The checked parse: every field a number or empty (NaN), every row ``ncol`` fields."""
+    out = np.empty((len(lines), ncol))
+    for k, ln in enumerate(lines):
+        cells = [c.strip() for c in ln.split(d)]
+        if len(cells) != ncol:
+            raise DataError(f"{what} {str(p)!r}: data row {k + 1} has {len(cells)} fields, expected {ncol}")
+        if not all(_NUMBER.fullmatch(c) for c in cells if c):
+            raise DataError(f"{what} {str(p)!r}: data row {k + 1} is not numeric: {ln[:60]!r}")
+        out[k] = [float(c) if c else math.nan for c in cells]
+    return out
 
 
 def read_container_path(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a container trajectory: CSV ``t, x, y, z, ...`` or HDF5 ``t`` + ``position`` (N, 3).
+    """Read a container trajectory: CSV ``t, x, y, z, ...`` or HDF5 ``t`` + ``position`` (N, 3): at most
+    MAX_PATH_SAMPLES samples (also at the prediction's step), finite, within MAX_PATH_TIME and
+    MAX_PATH_POSITION (:func:`toolkit.predict.predict` checks that time increases strictly).
 
     Returns
     -------
@@ -167,14 +400,74 @@ def read_container_path(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
         if data.shape[1] < 4:
             raise DataError(f"trajectory {str(p)!r} needs at least 4 columns (t, x, y, z), got {data.shape[1]}")
         t, pos = data[:, 0], data[:, 1:4]
-    if t.size == 0:
-        raise DataError(f"trajectory {str(p)!r} holds no samples")
+    label = f"trajectory {str(p)!r}"
+    if not 0 < t.size <= MAX_PATH_SAMPLES:
+        raise DataError(f"{label} holds no samples" if t.size == 0 else
+                        f"{label} has {t.size} samples, more than {MAX_PATH_SAMPLES}")
+    for bad, why in ((~(np.isfinite(t) & np.all(np.isfinite(pos), axis=1)), "holds NaN or infinite values"),
+                     (np.abs(t) > MAX_PATH_TIME, f"has |t| beyond {MAX_PATH_TIME:g} s"),
+                     (np.any(np.abs(pos) > MAX_PATH_POSITION, axis=1),
+                      f"has |x|, |y| or |z| beyond {MAX_PATH_POSITION:g} m")):
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            raise DataError(f"{label}: sample {k + 1} {why} (t = {t[k]:.6g} s, x, y, z = {pos[k, 0]:.6g}, "
+                            f"{pos[k, 1]:.6g}, {pos[k, 2]:.6g} m)")
+    steps = np.diff(t)
+    if steps.size and np.all(steps > 0):  # otherwise predict() names the first step back in time
+        grid = (float(t[-1]) - float(t[0])) / min(float(np.median(steps)), _PREDICT_MAX_STEP) + 1
+        if grid > MAX_PATH_SAMPLES:
+            raise DataError(f"{label} spans {t[-1] - t[0]:.6g} s with a median step of {np.median(steps):.3g} s: "
+                            f"{grid:.3g} samples on the uniform grid of the prediction, more than {MAX_PATH_SAMPLES}")
     return t, pos
 
 
-# --------------------------------------------------------------------------- params files
+# --------------------------------------------------------------------------- JSON and params files
+def read_json(path: str | os.PathLike, what: str = "JSON file", max_bytes: int = MAX_JSON_BYTES):
+    """Read a JSON file given by the user. Refused: larger than ``max_bytes``, not UTF-8 (a BOM is
+    allowed), invalid JSON, nesting too deep, integers of more than 4300 digits. ``NaN`` and
+    ``Infinity`` (which Python writes) are accepted: the caller checks the values."""
+    p = _existing(path, what)
+    try:
+        text = _read_bytes(p, what, max_bytes).decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise DataError(f"{what} {str(p)!r} is not valid JSON (byte {e.start} is not UTF-8)") from None
+    return parse_json_text(text, f"{what} {str(p)!r}")
+
+
+def parse_json_text(text: str, label: str):
+    """``json.loads`` with every failure as ``DataError("<label> is not valid JSON (<reason>)")``."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        reason = f"JSONDecodeError: {e.msg} at line {e.lineno} column {e.colno}"
+    except RecursionError:
+        reason = "RecursionError: nested too deeply"
+    except (ValueError, TypeError, MemoryError) as e:  # e.g. an integer of more than 4300 digits
+        reason = _reason(e)
+    raise DataError(f"{label} is not valid JSON ({reason})")
+
+
+def _json_number(d: dict, key: str, label: str, required: bool = True) -> float | None:
+    """``d[key]``, a JSON number (not a boolean, string, array, object or null), as float; None
+    when the key is optional and absent or null."""
+    v = d.get(key)
+    if v is None and not required:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        shown = (json.dumps(v) if v is None or isinstance(v, bool) else _short(v, 60) if isinstance(v, str) else
+                 f"a JSON {'array' if isinstance(v, list) else 'object'}")
+        raise DataError(f"{label}: {key!r} must be a number, got {shown}")
+    try:
+        return float(v)
+    except OverflowError:
+        raise DataError(f"{label}: {key!r} is too large, an integer of {len(str(v))} digits") from None
+
+
 def load_params(path: str | os.PathLike) -> tuple[SloshParams, dict]:
     """Read a params file ``{"wn": rad/s, "xi": -, "radius": m?, "fill": m?, "source": ...}``.
+
+    ``wn``, ``xi``, ``M`` (or ``mass``), ``radius``, ``fill`` must be JSON numbers; ``radius`` and
+    ``fill`` within :data:`toolkit.limits.LIMITS` (the other ranges: :class:`SloshParams`).
 
     Returns
     -------
@@ -182,19 +475,23 @@ def load_params(path: str | os.PathLike) -> tuple[SloshParams, dict]:
     extra : dict with the optional geometry keys that were present (``radius``, ``fill``)
     """
     p = _existing(path, "params file")
-    try:
-        d = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"params file {str(p)!r} is not valid JSON ({e.__class__.__name__})") from None
+    d, label = read_json(p, "params file"), f"params file {str(p)!r}"
     if not isinstance(d, dict):
-        raise DataError(f"params file {str(p)!r} must hold a JSON object")
+        raise DataError(f"{label} must hold a JSON object")
     missing = [k for k in ("wn", "xi") if k not in d]
     if missing:
-        raise DataError(f"params file {str(p)!r} lacks {', '.join(missing)}")
-    mass = d.get("M", d.get("mass"))
-    params = SloshParams(wn=d["wn"], xi=d["xi"], mass=mass, source=str(d.get("source", p.name)))
-    extra = {k: float(d[k]) for k in ("radius", "fill") if d.get(k) is not None}
-    return params, extra
+        raise DataError(f"{label} lacks {', '.join(missing)}")
+    wn, xi = _json_number(d, "wn", label), _json_number(d, "xi", label)
+    mass = _json_number(d, "M" if d.get("M") is not None else "mass", label, required=False)
+    source = d.get("source") if d.get("source") is not None else p.name
+    if not isinstance(source, str):
+        raise DataError(f"{label}: 'source' must be a string, got {_short(source, 60)}")
+    params = SloshParams(wn=wn, xi=xi, mass=mass, source=source[:200])
+    extra = {k: _json_number(d, k, label, required=False) for k in ("radius", "fill")}
+    for key in ("radius", "fill"):
+        if extra[key] is not None and not LIMITS[key].contains(extra[key]):
+            raise DataError(f"{label}: {key!r} must lie in {LIMITS[key].interval()} m, got {extra[key]:.6g} m")
+    return params, {k: v for k, v in extra.items() if v is not None}
 
 
 def save_params(path: str | os.PathLike, params: SloshParams, **extra) -> dict:
@@ -272,12 +569,17 @@ def write_trajectory_log(path: str | os.PathLike, data: dict, attrs: dict, extra
 
 
 def read_trajectory_log(path: str | os.PathLike) -> tuple[dict, dict]:
-    """Read a trajectory log: (datasets, attributes with ``config`` parsed)."""
-    with open_h5(path, "trajectory log") as f:
-        data = {k: np.asarray(f[k][()]) for k in f.keys()}
-        attrs = {k: (json.loads(v) if k == "config" else (v.item() if hasattr(v, "item") and np.ndim(v) == 0 else v))
-                 for k, v in f.attrs.items()}
-    missing = [k for k in TRAJECTORY_DATASETS if k not in data]
-    if missing:
-        raise DataError(f"{path} is not a trajectory log: it lacks {', '.join(missing)}")
+    """Read a trajectory log: (datasets, attributes with ``config`` parsed). Every member must be a
+    plain bool, integer or float dataset (:func:`h5_checked`); attributes: :func:`h5_attr`."""
+    what = "trajectory log"
+    with open_h5(path, what) as f:
+        names, label = h5_names(f, what), _h5_label(f, what)
+        missing = [k for k in TRAJECTORY_DATASETS if k not in names]
+        if missing:
+            raise DataError(f"{str(path)!r} is not a trajectory log: it lacks {', '.join(missing)}")
+        data = {k: h5_read(f, k, what, kinds="biuf") for k in names}
+        attrs = {k: h5_attr(f, k, what) for k in h5_names(f, what, attrs=True)}
+    for k, v in attrs.items():
+        attrs[k] = (parse_json_text(str(v), f"{label}: attribute 'config'") if k == "config" else
+                    v.item() if hasattr(v, "item") and np.ndim(v) == 0 else v)
     return data, attrs

@@ -234,6 +234,18 @@ def _visible(n_found: int, c, radius: float, normal, z0: float, T_world_camera, 
 
 
 # --------------------------------------------------------------------------- logs
+#: Ranges of the depth log's attributes: focal lengths in [MIN_FOCAL, MAX_FOCAL] px, |cx|, |cy| <=
+#: MAX_FOCAL px, container_radius in (0, 10] m, container_height in (0, 100] m.
+MIN_FOCAL = 1.0
+MAX_FOCAL = 1e6
+#: Largest magnitude of a pose matrix's entries (translations in m) in a depth log.
+MAX_POSE_ENTRY = 1e3
+MAX_CONTAINER_RADIUS = 10.0
+MAX_CONTAINER_HEIGHT = 100.0
+#: Largest depth frame [bytes] (a 4K frame of uint16 is 16.6 MB).
+MAX_FRAME_BYTES = 64 << 20
+
+
 @dataclass
 class DepthLog:
     """An open depth log: the h5py file and its validated metadata (frames are read lazily)."""
@@ -247,60 +259,96 @@ class DepthLog:
     T_world_container: np.ndarray | None
     container_radius: float
     container_height: float | None
+    depth: object = field(default=None, repr=False)
 
     def frame(self, i: int) -> np.ndarray:
-        return self.file["depth"][i]
+        """Depth frame ``i`` (H, W) uint16; a frame that cannot be read (e.g. a corrupted chunk)
+        raises :class:`DataError`."""
+        from toolkit.logs import _h5
+
+        d = self.depth if self.depth is not None else self.file["depth"]
+        return _h5(f"depth log {self.path!r}: frame {i} of dataset 'depth' cannot be read", lambda: np.asarray(d[i]))
 
 
 def read_depth_log(f, path: str = "depth log") -> DepthLog:
     """Validate an open h5py file as a depth log.
 
+    The datasets must be plain datasets inside the file (no links, external storage or virtual
+    datasets) whose declared size the file can hold (:func:`toolkit.logs.h5_checked`); the depth
+    frames are read one at a time by :meth:`DepthLog.frame`.
+
     Raises
     ------
     DataError
-        Missing datasets or attributes, wrong dtype or shape, non-finite values.
+        Missing datasets or attributes, wrong dtype or shape, non-finite or out-of-range values,
+        a garbled file.
     """
+    from toolkit.logs import _short, h5_attr_number, h5_checked, h5_dataset, h5_get, h5_names
+
     what = f"depth log {path!r}"
+    kind = "depth log"  # the h5 helpers add the file's name
+    names = h5_names(f, kind)
     for name in ("depth", "t", "T_world_camera"):
-        if name not in f:
-            raise DataError(f"{what} has no dataset {name!r} (it has: {', '.join(sorted(f.keys())) or 'nothing'})")
-    d = f["depth"]
-    if not hasattr(d, "dtype") or d.dtype != np.uint16:
-        raise DataError(f"dataset 'depth' of {what} must be uint16 millimetres, got {getattr(d, 'dtype', type(d))}")
+        if name not in names:
+            listed = ", ".join(_short(k, 40)[1:-1] for k in names[:20]) + (", ..." if len(names) > 20 else "")
+            raise DataError(f"{what} has no dataset {name!r} (it has: {listed or 'nothing'})")
+    d = h5_checked(f, "depth", kind, kinds="biufcSUOVmM", lazy=True)
+    if d.dtype != np.uint16:
+        raise DataError(f"dataset 'depth' of {what} must be uint16 millimetres, got {d.dtype}")
     if d.ndim != 3 or d.shape[0] == 0 or min(d.shape[1:]) < 2:
         raise DataError(f"dataset 'depth' of {what} must have shape (N, H, W) with N >= 1, got {d.shape}")
+    if 2 * d.shape[1] * d.shape[2] > MAX_FRAME_BYTES:
+        raise DataError(f"dataset 'depth' of {what} has frames of {d.shape[2]} x {d.shape[1]} pixels, more than "
+                        f"{MAX_FRAME_BYTES >> 20} MiB each")
     n = d.shape[0]
-    try:
-        t = np.asarray(f["t"][()], dtype=float)
-        Tc = np.asarray(f["T_world_camera"][()], dtype=float)
-    except (TypeError, ValueError):
-        raise DataError(f"{what}: 't' and 'T_world_camera' must be numeric") from None
+    t = h5_dataset(f, "t", kind)
+    Tc = h5_dataset(f, "T_world_camera", kind)
     if t.shape != (n,):
         raise DataError(f"dataset 't' of {what} must have shape ({n},) like the depth frames, got {t.shape}")
     if Tc.shape != (4, 4) or not np.all(np.isfinite(Tc)):
         raise DataError(f"dataset 'T_world_camera' of {what} must be a finite (4, 4) matrix, got shape {Tc.shape}")
+    if np.max(np.abs(Tc)) > MAX_POSE_ENTRY:
+        raise DataError(f"dataset 'T_world_camera' of {what} holds values beyond +-{MAX_POSE_ENTRY:g} (translations "
+                        f"in m), got {np.max(np.abs(Tc)):.6g}")
     To = None
-    if "T_world_container" in f:
-        To = np.asarray(f["T_world_container"][()], dtype=float)
+    if h5_get(f, "T_world_container", kind) is not None:
+        To = h5_dataset(f, "T_world_container", kind)
         if To.shape != (n, 4, 4):
             raise DataError(f"dataset 'T_world_container' of {what} must have shape ({n}, 4, 4), got {To.shape}")
-    missing = [k for k in ("fx", "fy", "cx", "cy") if k not in f.attrs]
+        bad = ~np.all(np.isfinite(To), axis=(1, 2))
+        if np.any(bad):
+            raise DataError(f"dataset 'T_world_container' of {what} holds NaN or infinite values (frame "
+                            f"{int(np.argmax(bad))})")
+        big = np.max(np.abs(To), axis=(1, 2)) > MAX_POSE_ENTRY
+        if np.any(big):
+            i = int(np.argmax(big))
+            raise DataError(f"dataset 'T_world_container' of {what} holds values beyond +-{MAX_POSE_ENTRY:g} "
+                            f"(translations in m) in frame {i}: {np.max(np.abs(To[i])):.6g}")
+    k = {a: h5_attr_number(f, a, kind, None) for a in ("fx", "fy", "cx", "cy", "container_radius")}
+    missing = [a for a in ("fx", "fy", "cx", "cy") if k[a] is None]
     if missing:
         raise DataError(f"{what} has no camera intrinsics (missing attribute{'s' if len(missing) > 1 else ''} "
                         f"{', '.join(missing)})")
-    if "container_radius" not in f.attrs:
+    if k["container_radius"] is None:
         raise DataError(f"{what} has no attribute 'container_radius' [m]")
-    try:
-        k = {a: float(f.attrs[a]) for a in ("fx", "fy", "cx", "cy", "container_radius")}
-        height = float(f.attrs["container_height"]) if "container_height" in f.attrs else None
-    except (TypeError, ValueError):
-        raise DataError(f"{what}: intrinsics and container size must be numbers") from None
-    if not (math.isfinite(k["container_radius"]) and k["container_radius"] > 0):
-        raise DataError(f"{what}: container_radius must be a positive number of metres, got {k['container_radius']}")
-    if height is not None and not (math.isfinite(height) and height > 0):
-        raise DataError(f"{what}: container_height must be a positive number of metres, got {height}")
+    height = h5_attr_number(f, "container_height", kind, None)
+    for a in ("fx", "fy"):
+        if not (MIN_FOCAL <= k[a] <= MAX_FOCAL):
+            raise DataError(f"{what}: attribute {a!r} must be a focal length in [{MIN_FOCAL:g}, {MAX_FOCAL:g}] px, "
+                            f"got {k[a]:.6g}")
+    for a in ("cx", "cy"):
+        if not (abs(k[a]) <= MAX_FOCAL):
+            raise DataError(f"{what}: attribute {a!r} must be a principal point within +-{MAX_FOCAL:g} px, "
+                            f"got {k[a]:.6g}")
+    r = k["container_radius"]
+    if not (0 < r <= MAX_CONTAINER_RADIUS):
+        raise DataError(f"{what}: container_radius must be a positive number of metres (at most "
+                        f"{MAX_CONTAINER_RADIUS:g}), got {r:.6g}")
+    if height is not None and not (0 < height <= MAX_CONTAINER_HEIGHT):
+        raise DataError(f"{what}: container_height must be a positive number of metres (at most "
+                        f"{MAX_CONTAINER_HEIGHT:g}), got {height:.6g}")
     intr = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], int(d.shape[2]), int(d.shape[1]))
-    return DepthLog(f, path, n, t, intr, Tc, To, k["container_radius"], height)
+    return DepthLog(f, path, n, t, intr, Tc, To, r, height, depth=d)
 
 
 @dataclass
