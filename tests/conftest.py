@@ -22,6 +22,24 @@ def rng():
 
 
 @pytest.fixture(scope="session")
+def target_exe():
+    """The HIL target, built once into the per-run cache."""
+    from codegen.hil.target import cached_target
+
+    return cached_target()
+
+
+@pytest.fixture(scope="session")
+def scenario(robot):
+    """The thesis-sim scenario, its container's identified parameters, the target task position."""
+    from toolkit.scenarios import get_container, get_scenario
+
+    sc = get_scenario("thesis-sim")
+    params = get_container(sc.container).params()
+    return sc, params, robot.fk_np(sc.qT_array())[:4]
+
+
+@pytest.fixture(scope="session")
 def real_data_dir() -> Path:
     """The real Bologna recordings, from ``$SLOSH_REAL_DATA``; tests skip when absent."""
     d = os.environ.get("SLOSH_REAL_DATA")

@@ -26,8 +26,8 @@ import pytest
 from codegen.binding import load_library
 from codegen.controller import cached_controller
 from codegen.ctrl_binding import InfoStruct, QPStruct
+from statehelp import reference_ahead, upright_state
 from toolkit.qcqp import QCQPConfig, QCQPData, data_function
-from toolkit.scenarios import SCENARIOS
 from toolkit.slosh import SloshParams
 
 FLUSH_BELOW = 1e-100  # SLOSH_CTRL_FLUSH_BELOW, SLOSH_OTG_FLUSH_BELOW
@@ -143,20 +143,10 @@ class Step:
 def realistic_states(robot, rng, n) -> np.ndarray:
     """(n, 24) seeded random states near the thesis motion (upright, as the controller's),
     with the reference one period ahead (as in tests/test_codegen_ctrl.py)."""
-    q0, qT = SCENARIOS["thesis-sim"].q0_array(), SCENARIOS["thesis-sim"].qT_array()
     out = np.empty((n, N_IN))
     for k in range(n):
-        q = q0 + rng.uniform() * (qT - q0)
-        q[3] = q[5] = 0.0
-        q[4] = -(q[1] + q[2])
-        qd = rng.normal(0, 0.3, 6)
-        qd[3] = qd[5] = 0.0
-        qd[4] = -(qd[1] + qd[2])
-        dp = rng.normal(0, [0.05, 1.0, 0.05, 1.0])
-        x, v = robot.fk_np(q), robot.jac_np(q) @ qd
-        xref = x[:4] + 0.004 * v[:4] + rng.normal(0, 2e-5, 4)
-        xdref = v[:4] + rng.normal(0, 0.006, 4)
-        out[k] = np.r_[q, qd, dp, xref, xdref]
+        q, qd, dp = upright_state(rng)
+        out[k] = np.r_[q, qd, dp, *reference_ahead(robot, q, qd, rng)]
     return out
 
 

@@ -16,8 +16,8 @@ from codegen.bench_io import run_bench
 from codegen.controller import build_bench, generate_controller
 from codegen.ctrl_binding import CController
 from codegen.render import check_no_placeholders
+from statehelp import reference_ahead, upright_state
 from toolkit.qcqp import QCQPConfig, QCQPData, data_function
-from toolkit.scenarios import SCENARIOS
 from toolkit.slosh import SloshParams
 from toolkit.solvers import IpoptSolver, Status
 
@@ -39,19 +39,10 @@ def _instances(robot, rng, n, tight=False):
     """Seeded random QCQPs near the thesis motion; with ``tight`` the joint rows are squeezed
     around a feasible point so that they bind (the interior-point path)."""
     f = data_function(robot)
-    q0, qT = SCENARIOS["thesis-sim"].q0_array(), SCENARIOS["thesis-sim"].qT_array()
     out = []
     while len(out) < n:
-        q = q0 + rng.uniform() * (qT - q0)
-        q[3] = q[5] = 0.0
-        q[4] = -(q[1] + q[2])  # upright, like every state of the controller
-        qd = rng.normal(0, 0.3, 6)
-        qd[3] = qd[5] = 0.0
-        qd[4] = -(qd[1] + qd[2])
-        dp = rng.normal(0, [0.05, 1.0, 0.05, 1.0])
-        x, v = robot.fk_np(q), robot.jac_np(q) @ qd
-        xref = x[:4] + 0.004 * v[:4] + rng.normal(0, 2e-5, 4)
-        xdref = v[:4] + rng.normal(0, 0.006, 4)
+        q, qd, dp = upright_state(rng)
+        xref, xdref = reference_ahead(robot, q, qd, rng)
         d = QCQPData.from_outputs(f(q, qd, dp, xref, xdref, PRM.vector(), CFG.vector()))
         if tight:
             if not d.ell[4] > 0:

@@ -41,22 +41,6 @@ KEY = b"fuzzing key: thirty-two bytes!!\n"
 WRONG_KEY = b"another key of the same length!\n"
 
 
-@pytest.fixture(scope="module")
-def target_exe():
-    from codegen.hil.target import cached_target
-
-    return cached_target()
-
-
-@pytest.fixture(scope="module")
-def scenario(robot):
-    from toolkit.scenarios import get_container, get_scenario
-
-    sc = get_scenario("thesis-sim")
-    params = get_container(sc.container).params()
-    return sc, params, robot.fk_np(sc.qT_array())[:4]
-
-
 def _config(tmp_path, scenario, name):
     from codegen.hil.target import TargetConfig, write_config
     from toolkit.qcqp import QCQPConfig

@@ -19,22 +19,6 @@ from codegen.hil import packets as pk
 TS = 0.004
 
 
-@pytest.fixture(scope="module")
-def target_exe():
-    from codegen.hil.target import cached_target
-
-    return cached_target()
-
-
-@pytest.fixture(scope="module")
-def scenario(robot):
-    from toolkit.scenarios import get_container, get_scenario
-
-    sc = get_scenario("thesis-sim")
-    params = get_container(sc.container).params()
-    return sc, params, robot.fk_np(sc.qT_array())[:4]
-
-
 def make_config(tmp_path, scenario, alpha_deg=10.0, **kw):
     from codegen.hil.target import TargetConfig, write_config
     from toolkit.qcqp import QCQPConfig
@@ -188,7 +172,9 @@ def test_order_stale_lost_and_extrapolation(target_exe, tmp_path, scenario):
         np.testing.assert_allclose(c6.q_ref, c5.q_ref + TS * c5.qd_ref + 0.5 * TS * TS * c6.u, rtol=0, atol=1e-15)
         h.send_state(6, q, qd, dp)  # cycle 6 was answered: stale
         h.send_state(8, c6.q_ref, c6.qd_ref, dp)  # cycle 7 never sent: lost
-        c8 = h.recv()
+        # cycle 7 is answered from the prediction 4 ms after cycle 6 was; on a loaded machine that
+        # may come before state 8 arrives, so skip it
+        c8 = h.recv_seq(8)
         assert c8.seq == 8 and not c8.extrapolated
         h.close()
     c = proc.counters

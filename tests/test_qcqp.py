@@ -9,9 +9,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from statehelp import upright_state
 from toolkit.constraint import constraint_u_function
 from toolkit.qcqp import QCQPConfig, QCQPData, data_function, joint_bounds
-from toolkit.scenarios import SCENARIOS
 from toolkit.slosh import SloshParams
 from toolkit.solvers import IpoptSolver, PolygonSolver, Status, polygon_halfspaces, solve_step
 
@@ -21,20 +21,7 @@ CFG = QCQPConfig(alpha_lim=math.radians(10))
 
 def _states(rng, n):
     """Random states near the thesis motion, with moderate speeds and sloshing."""
-    q0 = SCENARIOS["thesis-sim"].q0_array()
-    qT = SCENARIOS["thesis-sim"].qT_array()
-    out = []
-    for _ in range(n):
-        s = rng.uniform()
-        q = q0 + s * (qT - q0)
-        q[3] = q[5] = 0.0
-        q[4] = -(q[1] + q[2])
-        qd = rng.normal(0, 0.3, 6)
-        qd[3] = qd[5] = 0.0
-        qd[4] = -(qd[1] + qd[2])
-        dp = rng.normal(0, [0.05, 1.0, 0.05, 1.0])
-        out.append((q, qd, dp))
-    return out
+    return [upright_state(rng) for _ in range(n)]
 
 
 def _data(robot, q, qd, dp, rng, cfg=CFG):

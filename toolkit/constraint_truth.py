@@ -84,20 +84,7 @@ def _grid(params: SloshParams, Ts: float, periods: float) -> np.ndarray:
 
 
 def _linear_chunk(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0) -> PulseResponse:
-    """Numeric response of the linear model (eq. 4.10) to pulses held over ``[0, Ts]``.
-
-    Parameters
-    ----------
-    dp0 : (N, 4) array_like
-        Initial deviations ``[dtheta, dtheta_dot, dphi, dphi_dot]`` [rad, rad/s].
-    pulse : (N, 2) array_like
-        ``(X, Y)`` [m/s^2].
-    params : SloshParams
-    Ts : float
-        Pulse length [s].
-    periods : float
-        Free motion integrated after the pulse, in damped periods.
-    """
+    """One chunk of :func:`linear_pulse_response`: the cases integrated as one system."""
     dp0, pulse = _check(dp0, pulse, Ts)
     A, B, _, _ = linear_matrices(params)
     n = dp0.shape[0]
@@ -120,11 +107,7 @@ def _linear_chunk(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1
 
 
 def _nonlinear_chunk(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0) -> PulseResponse:
-    """Numeric response of the nonlinear pendulum (:func:`toolkit.slosh.pendulum_rhs`).
-
-    Same arguments as :func:`linear_pulse_response`; the pulse is a horizontal fulcrum
-    acceleration ``(X, Y, 0)``. ``peak_alpha`` is the true sloshing angle of eq. 4.7.
-    """
+    """One chunk of :func:`nonlinear_pulse_response`: the cases integrated as one system."""
     dp0, pulse = _check(dp0, pulse, Ts)
     n = dp0.shape[0]
     f = pendulum_rhs().map(n)
