@@ -17,7 +17,10 @@ def add_parser(sub) -> None:
                     "least squares on log(peaks)) and a Kalman filter + RTS smoother of the damped oscillator "
                     "(maximum likelihood, outliers rejected by innovation gating, gaps bridged). The start of "
                     "the free decay is found in each file unless --start is given. With 3 or more files the "
-                    "last one is held out to validate the model identified on the others.",
+                    "last one is held out to validate the model identified on the others. With --motion PATH the "
+                    "logs are signals recorded while the container followed PATH (a force or angle, or with "
+                    "--radius the wall height [m]); wn, xi, the signal's gain and the clock offset are fitted "
+                    "with the path as the known input (output error on the nonlinear model of slosh predict).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="free-oscillation logs (CSV with a header, or HDF5)")
@@ -34,10 +37,16 @@ def add_parser(sub) -> None:
     p.add_argument("--radius", type=arg_float("radius"), metavar="R", help="tank radius [m] in [1e-4, 10]: compare with tank theory "
                                                                       "and store in the params file")
     p.add_argument("--fill", type=arg_float("fill"), metavar="D", help="liquid depth [m] in [1e-4, 100] (with --radius)")
+    p.add_argument("--motion", metavar="PATH", help="container path followed during the logs (as for slosh predict): "
+                                                    "fit the forced response instead of free decays")
+    p.add_argument("--offset", default="auto", metavar="auto|SECONDS",
+                   help="with --motion: clock offset of the logs, log time = path time + offset [s]")
+    p.add_argument("--free-gain", action="store_true",
+                   help="with --motion and --radius: fit a factor on the wall height R tan(alpha) (default: 1)")
     p.add_argument("--out", metavar="PARAMS.json", help="write the params file read by --params elsewhere")
     p.add_argument("--plot", metavar="DIR", help="write the figures (peaks and envelope; held-out validation)")
     add_json_flag(p)
-    declare_io(p, inputs=("logs",), files=("out",), dirs=("plot",))
+    declare_io(p, inputs=("logs", "motion"), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 
@@ -51,6 +60,11 @@ def run(args) -> CommandResult:
 
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise InputError(f"--end ({args.end:g} s) must be after --start ({args.start:g} s)")
+    if args.motion is not None:
+        return run_motion(args)
+    for opt, bad in (("--offset", args.offset != "auto"), ("--free-gain", args.free_gain)):
+        if bad:
+            raise InputError(f"{opt} needs --motion")
     if (args.fill is None) != (args.radius is None):
         raise InputError("--radius and --fill go together")
     logs = [read_free_decay(f, args.column, args.time_column, args.start, args.end) for f in args.logs]
@@ -94,4 +108,89 @@ def run(args) -> CommandResult:
             figs.append(plot_validation(ident, folder / "identify_validation.png"))
         data["figures"] = [str(f) for f in figs]
         lines.append("figures: " + ", ".join(str(f) for f in figs))
+    return CommandResult(data, "\n".join(lines))
+
+
+def _offset(text: str) -> float | None:
+    from toolkit.errors import InputError
+
+    if text == "auto":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v) or abs(v) > 1e6:
+        raise InputError(f"--offset must be 'auto' or a number of seconds within +-1e6, got {text!r}")
+    return v
+
+
+def run_motion(args) -> CommandResult:
+    """``slosh identify --motion PATH LOG...``: fit the forced response of each log."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from identification.forced import ForcedSettings, fit_forced
+    from identification.readers import read_free_decay
+    from toolkit.errors import InputError
+    from toolkit.logs import read_container_path, save_params
+
+    if args.holdout:
+        raise InputError("--holdout does not apply with --motion")
+    if args.fill is not None and args.radius is None:
+        raise InputError("--radius and --fill go together")
+    if args.free_gain and args.radius is None:
+        raise InputError("--free-gain needs --radius (a wall-height log)")
+    kind = "height" if args.radius is not None else "signal"
+    settings = ForcedSettings(kind=kind, radius=args.radius, offset=_offset(args.offset),
+                              gain=None if (kind == "signal" or args.free_gain) else 1.0)
+    t_path, pos = read_container_path(args.motion)
+    logs = [read_free_decay(f, args.column, args.time_column, args.start, args.end) for f in args.logs]
+    fits = []
+    lines = []
+    for log in logs:
+        f = fit_forced(t_path, pos, log.t, log.y, settings=settings)
+        fits.append(f)
+        gains = ", ".join(f"{k} = {v:.4g}" for k, v in f.gains.items())
+        lines.append(f"{Path(log.file).name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
+                     f"(+-{f.se.get('xi', 0):.2g}), clock offset {f.offset:.4f} s, {gains}; correlation "
+                     f"{f.correlation:.3f}, peak error {100 * f.peak_error:+.0f} %")
+    wn = np.array([f.wn for f in fits])
+    xi = np.array([f.xi for f in fits])
+    if len(fits) >= 2:
+        wn_std, xi_std, what = float(np.std(wn, ddof=1)), float(np.std(xi, ddof=1)), "spread across runs"
+    else:
+        wn_std, xi_std, what = fits[0].se.get("wn", 0.0), fits[0].se.get("xi", 0.0), "standard error"
+    data = {"method": "forced", "kind": kind, "motion": args.motion, "wn": float(np.mean(wn)),
+            "xi": float(np.mean(xi)), "wn_std": wn_std, "xi_std": xi_std,
+            "runs": [{"file": log.file, **f.to_dict()} for log, f in zip(logs, fits)]}
+    lines.append(f"pooled (forced response, {len(fits)} run{'s' if len(fits) > 1 else ''}): wn = {data['wn']:.4f} "
+                 f"rad/s ({what} {wn_std:.2g}), xi = {data['xi']:.5f} ({what} {xi_std:.2g})")
+    lines.append("note: rotation of the container (yaw) is not modelled")
+    if args.out:
+        from toolkit.slosh import SloshParams
+
+        params = SloshParams(data["wn"], data["xi"], source="identified (forced response)")
+        save_params(args.out, params, radius=args.radius, fill=args.fill, wn_std=wn_std, xi_std=xi_std,
+                    runs=len(fits))
+        data["out"] = args.out
+        lines.append(f"params written to {args.out}")
+    if args.plot:
+        from toolkit.plotting import plt, save_figure
+
+        path = Path(args.plot) / "identify_forced.png"
+        fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits)), squeeze=False, layout="constrained")
+        for ax, log, f in zip(axes[:, 0], logs, fits):
+            c = f.curves
+            ax.plot(c["t"], c["log"], ".", ms=2.5, color="k", alpha=0.6, label="log")
+            ax.plot(c["t"], c["model"], color="C3", lw=1.2, label="model")
+            ax.set_title(f"{Path(log.file).name}: wn {f.wn:.3f} rad/s, xi {f.xi:.4f}, offset {f.offset:.3f} s, "
+                         f"correlation {f.correlation:.3f}", fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, loc="upper right")
+        axes[-1, 0].set_xlabel("path time [s]")
+        save_figure(fig, path)
+        data["figures"] = [str(path)]
+        lines.append(f"figures: {path}")
     return CommandResult(data, "\n".join(lines))
