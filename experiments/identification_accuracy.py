@@ -7,7 +7,15 @@ the pooled wn and xi, the worst single run's wn error, and the time per run.
 
 Targets (the issue's): pooled wn within 0.5 %, pooled xi within 10 %, every run's wn within 1.5 %.
 
-Usage: ``python -m experiments.identification_accuracy [--runs 10] [--out DIR]``.
+Then the robustness and calibration study (:func:`study`, issue 13): ``study_runs`` seeded
+recordings, each with its own defects drawn at random (amplitude 5-15 deg, noise 0.5-1 deg, 2-5 %
+gross outliers of 15-40 deg, 3-10 % dropped frames, jitter; half of them begin mid-decay at an
+arbitrary phase, the others at rest before the forced motion, at an arbitrary phase too). Reported
+per method: the share of runs identified (target 100 %), the worst wn error (target 1.5 %), and the
+coverage of the 95 % intervals ``wn +- 1.96 wn_se`` (target 90-98 %), with the truth the run's
+effective frequency (see :func:`effective_truth`).
+
+Usage: ``python -m experiments.identification_accuracy [--runs 10] [--study-runs 200] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -23,10 +31,12 @@ import numpy as np
 
 from identification.pipeline import identify
 from identification.readers import FreeDecayLog
-from identification.synthetic import CameraNoise, synthetic_runs
+from identification.pipeline import identify_run
+from identification.synthetic import CameraNoise, SyntheticRun, synthetic_run, synthetic_runs
+from toolkit.errors import DataError
 from toolkit.slosh import SloshParams
 
-__all__ = ["AccuracyConfig", "run", "section", "main"]
+__all__ = ["AccuracyConfig", "run", "study", "effective_truth", "section", "main"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +49,120 @@ class AccuracyConfig:
     seed: int = 100
     noise: CameraNoise = CameraNoise()
     duration: float = 14.0
+    study_runs: int | None = None  # the robustness study's runs; None: 4 x runs
+
+
+def effective_truth(run: SyntheticRun, start: float, end: float) -> tuple[float, float]:
+    """(wn, xi) the noise-free nonlinear liquid actually oscillates at in the window [start, end]
+    of the log's clock: the least-squares damped sinusoid ``e^{-sigma t} (a cos wd t + b sin wd t)
+    + c`` through the simulated angle on its 1 ms grid (no noise, no outliers), ``wn = hypot(wd,
+    sigma)``.
+
+    The synthetic liquid is the nonlinear pendulum, whose frequency falls with the swing (about
+    -A^2 / 16: -0.2 % at 10 deg, -0.4 % at 15 deg); a linear model fitted to it finds the
+    frequency of the swings it sees. That is part of the model, not an error of the methods: the
+    errors and the intervals' coverage below are against this effective truth (the nominal
+    small-amplitude wn is reported beside it)."""
+    from scipy.optimize import least_squares
+
+    sel = (run.t_dense >= start) & (run.t_dense <= end)
+    tt = run.t_dense[sel] - start
+    yy = run.clean_dense[sel]
+    p = run.params
+
+    def basis(th):
+        wd, sg = th
+        e = np.exp(-sg * tt)
+        return np.column_stack([e * np.cos(wd * tt), e * np.sin(wd * tt), np.ones_like(tt)])
+
+    def res(th):
+        A = basis(th)
+        coef, *_ = np.linalg.lstsq(A, yy, rcond=None)
+        return A @ coef - yy
+
+    sol = least_squares(res, [p.wd, p.sigma], x_scale=[0.01 * p.wd, 0.1 * p.sigma], xtol=1e-12, ftol=1e-12)
+    wd, sg = sol.x
+    wn = float(np.hypot(wd, sg))
+    return wn, float(sg / wn)
+
+
+def _first_swing(r: SyntheticRun) -> float:
+    """Largest |angle| of the noise-free liquid in the first period of the log's free part."""
+    t0 = max(r.free_from, 0.0)
+    sel = (r.t_dense >= t0) & (r.t_dense <= t0 + 2 * np.pi / r.params.wd)
+    return float(np.max(np.abs(r.clean_dense[sel]))) if sel.any() else 0.0
+
+
+def _study_case(cfg: AccuracyConfig, i: int) -> tuple[SloshParams, CameraNoise, dict]:
+    """The i-th run's liquid, defects and recording options (seeded by (seed, i))."""
+    rng = np.random.default_rng([cfg.seed, 13, i])
+    wn, xi = cfg.pairs[i % len(cfg.pairs)]
+    amp = np.radians(rng.uniform(5.0, 15.0))
+    noise = CameraNoise(noise_deg=float(rng.uniform(0.5, 1.0)), outlier_fraction=float(rng.uniform(0.02, 0.05)),
+                        outlier_deg=40.0, outlier_min_deg=15.0, drop_fraction=float(rng.uniform(0.03, 0.10)),
+                        offset_deg=float(rng.uniform(-1.0, 1.0)))
+    mid = float(rng.uniform(0.0, 1.0)) if i % 2 == 0 else None
+    # the move leaves about 4 push / g rad (the push is scaled by a random 0.7-1.3 in the run, and
+    # a run that begins mid-decay starts lower): aim at the drawn amplitude
+    kw = {"push": float(amp * 9.81 / 4), "mid_decay": mid, "seed": cfg.seed * 7919 + i, "amp": float(amp)}
+    return SloshParams(wn, xi), noise, kw
+
+
+def study(cfg: AccuracyConfig, runs: int, progress: bool = False) -> dict:
+    """The robustness and calibration study (module notes): per method, the share identified,
+    the worst wn error, the coverage of the 95 % intervals; the per-run records."""
+    from tqdm import tqdm
+
+    recs = []
+    for i in tqdm(range(runs), desc="identification study", disable=not progress):
+        params, noise, kw = _study_case(cfg, i)
+        r = synthetic_run(params, noise, kw["seed"], duration=cfg.duration, push=kw["push"], mid_decay=kw["mid_decay"])
+        # the swing at the log's first free period on target: the move scaled once (nearly linear)
+        a0 = _first_swing(r)
+        if a0 > 0:
+            r = synthetic_run(params, noise, kw["seed"], duration=cfg.duration, push=kw["push"] * kw["amp"] / a0,
+                              mid_decay=kw["mid_decay"])
+        ok = np.isfinite(r.angle)
+        log = FreeDecayLog(file=f"study-{i}", t=r.t[ok], y=r.angle[ok], column="angle", dropped=int((~ok).sum()))
+        rec = {"i": i, "wn": params.wn, "xi": params.xi, "noise_deg": noise.noise_deg,
+               "outliers": noise.outlier_fraction, "drops": noise.drop_fraction, "mid_decay": kw["mid_decay"] is not None,
+               "amplitude_deg": float(np.degrees(np.max(np.abs(r.clean[ok])))) if ok.any() else 0.0}
+        try:
+            res = identify_run(log, "both")
+        except DataError as e:
+            rec["refused"] = str(e)
+            recs.append(rec)
+            continue
+        wn_eff, xi_eff = effective_truth(r, res.start, res.end)
+        rec.update({"start": res.start, "wn_eff": wn_eff, "xi_eff": xi_eff})
+        for m in ("envelope", "kalman"):
+            x = getattr(res, m)
+            rec[m] = {"wn": x.wn, "wn_se": x.wn_se, "xi": x.xi, "xi_se": x.xi_se,
+                      "wn_error": x.wn / wn_eff - 1, "wn_error_nominal": x.wn / params.wn - 1,
+                      "z": (x.wn - wn_eff) / x.wn_se if x.wn_se > 0 else 1e9,
+                      "z_xi": (x.xi - xi_eff) / x.xi_se if x.xi_se > 0 else 1e9}
+        recs.append(rec)
+    done = [r for r in recs if "refused" not in r]
+    summary = {"runs": runs, "identified": len(done) / max(runs, 1),
+               "refused": [{"i": r["i"], "reason": r["refused"]} for r in recs if "refused" in r]}
+    for m in ("envelope", "kalman"):
+        if not done:
+            summary[m] = None
+            continue
+        err = np.array([r[m]["wn_error"] for r in done])
+        z = np.array([r[m]["z"] for r in done])
+        zx = np.array([r[m]["z_xi"] for r in done])
+        summary[m] = {"worst_wn_error": float(np.max(np.abs(err))),
+                      "worst_wn_error_nominal": float(np.max(np.abs([r[m]["wn_error_nominal"] for r in done]))),
+                      "rms_wn_error": float(np.sqrt(np.mean(err ** 2))),
+                      "coverage_wn": float(np.mean(np.abs(z) <= 1.96)),
+                      "coverage_xi": float(np.mean(np.abs(zx) <= 1.96)),
+                      "rms_z": float(np.sqrt(np.mean(np.minimum(z, 1e3) ** 2)))}
+    summary["targets"] = {"identified": 1.0, "worst_wn_error": 0.015, "coverage": (0.90, 0.98)}
+    summary["met"] = {m: summary[m] is not None and summary["identified"] >= 1.0
+                      and summary[m]["worst_wn_error"] <= 0.015 and 0.90 <= summary[m]["coverage_wn"] <= 0.98
+                      for m in ("envelope", "kalman")}
+    return {"summary": summary, "records": recs}
 
 
 def _logs(cfg: AccuracyConfig, wn: float, xi: float, k: int) -> list[FreeDecayLog]:
@@ -72,7 +196,11 @@ def run(cfg: AccuracyConfig, progress: bool = False) -> dict:
     targets = {"pooled_wn": 0.005, "pooled_xi": 0.10, "run_wn": 0.015}
     met = {m: all(abs(r[m]["wn_error"]) <= targets["pooled_wn"] and abs(r[m]["xi_error"]) <= targets["pooled_xi"]
                   and r[m]["worst_run_wn_error"] <= targets["run_wn"] for r in rows) for m in ("envelope", "kalman")}
-    return {"config": asdict(cfg), "rows": rows, "targets": targets, "targets_met": met}
+    out = {"config": asdict(cfg), "rows": rows, "targets": targets, "targets_met": met}
+    n_study = 4 * cfg.runs if cfg.study_runs is None else cfg.study_runs
+    if n_study > 0:
+        out["study"] = study(cfg, n_study, progress)
+    return out
 
 
 def plot(res: dict, path: str | Path) -> Path:
@@ -124,15 +252,40 @@ def section(res: dict, fig: str):
            "xi because noise lifts the smaller peaks; the Kalman smoother, which uses every frame and gates the "
            "outliers, removes most of that bias.")
     s.figure(fig, "Per-run errors of both methods (orange: envelope, blue: Kalman)")
+    if "study" in res:
+        st = res["study"]["summary"]
+        s.text(f"Robustness and calibration: {st['runs']} seeded recordings, each with its own defects (amplitude "
+               "5-15 deg, noise 0.5-1 deg, 2-5 % gross outliers of 15-40 deg, 3-10 % dropped frames, jitter; half of "
+               "them begin mid-decay at an arbitrary phase, the others before the move). The truth of each run is "
+               "the frequency the noise-free nonlinear liquid oscillates at in the identified window (the "
+               "least-squares damped sinusoid through the simulated angle): the pendulum's frequency falls with the "
+               "swing (about -A^2/16, -0.2 % at 10 deg), which is part of the model, not an error of the methods. "
+               f"Identified: {100 * st['identified']:.1f} % of the runs (target 100 %).")
+        rows = []
+        for m in ("envelope", "kalman"):
+            e = st[m]
+            if e is None:
+                continue
+            rows.append([m, f"{100 * e['worst_wn_error']:.2f} %", f"{100 * e['worst_wn_error_nominal']:.2f} %",
+                         f"{100 * e['rms_wn_error']:.3f} %", f"{100 * e['coverage_wn']:.1f} %",
+                         f"{100 * e['coverage_xi']:.1f} %"])
+        s.table(["method", "worst wn error", "worst vs nominal wn", "rms wn error", "95 % coverage wn",
+                 "95 % coverage xi"], rows,
+                "Targets: every run identified, worst wn error 1.5 %, 95 % intervals (+-1.96 se) holding the truth "
+                f"in 90-98 % of the runs. Met: envelope {st['met']['envelope']}, Kalman {st['met']['kalman']}.")
     return s
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.identification_accuracy", description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=AccuracyConfig.runs)
+    ap.add_argument("--runs", type=int, default=AccuracyConfig.runs, help="recordings per (wn, xi) pair")
+    ap.add_argument("--study-runs", type=int, default=200,
+                    help="recordings of the robustness and calibration study (0: none)")
     ap.add_argument("--out", default="out")
     args = ap.parse_args(argv)
-    cfg = AccuracyConfig(runs=args.runs)
+    if args.runs < 1 or args.study_runs < 0:
+        ap.error("--runs must be at least 1 and --study-runs at least 0")
+    cfg = AccuracyConfig(runs=args.runs, study_runs=args.study_runs)
     res = run(cfg, progress=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -146,7 +299,14 @@ def main(argv=None) -> int:
         print(f"wn {r['wn']:6.2f} xi {r['xi']:.3f} | " + " | ".join(
             f"{m}: wn {100 * r[m]['wn_error']:+.3f} % xi {100 * r[m]['xi_error']:+.1f} % worst run wn "
             f"{100 * r[m]['worst_run_wn_error']:.2f} %" for m in ("envelope", "kalman")))
-    print(json.dumps({"targets_met": res["targets_met"]}))
+    if "study" in res:
+        st = res["study"]["summary"]
+        print(f"study: {st['runs']} runs, identified {100 * st['identified']:.1f} % | " + " | ".join(
+            f"{m}: worst wn {100 * st[m]['worst_wn_error']:.2f} %, 95 % coverage wn {100 * st[m]['coverage_wn']:.1f} % "
+            f"xi {100 * st[m]['coverage_xi']:.1f} %" for m in ("envelope", "kalman") if st[m] is not None))
+        print(json.dumps({"targets_met": res["targets_met"], "study_met": st["met"]}))
+    else:
+        print(json.dumps({"targets_met": res["targets_met"]}))
     return 0
 
 

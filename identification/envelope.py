@@ -11,8 +11,9 @@ Details beyond the thesis, each needed on camera data:
   5 robust standard deviations are dropped;
 - each peak's time and height come from a least-squares sinusoid through the samples within a
   third of a period (the largest sample alone is lifted by the noise);
-- only peaks above 4 noise standard deviations enter the log fit, weighted by peak^2 (the
-  noise biases small peaks upward, which would flatten the envelope and under-estimate xi);
+- only peaks above 4 noise standard deviations enter the log fit (2.5 when fewer than 4 are
+  above 4: a small decay), weighted by peak^2 (the noise biases small peaks upward, which would
+  flatten the envelope and under-estimate xi);
 - ``wd`` is the slope of a least-squares line through the peak times against their half-period
   index (the thesis's ``(t_n - t_1) / (n - 1)`` uses the end points only), and
   ``wn = sqrt(wd^2 + sigma^2)`` (the thesis takes ``wn ~ wd``).
@@ -27,10 +28,13 @@ import numpy as np
 
 from toolkit.errors import DataError
 
-__all__ = ["EnvelopeResult", "rough_frequency", "free_decay_start", "screen_outliers", "envelope_fit",
+__all__ = ["EnvelopeResult", "rough_frequency", "despike", "free_decay_start", "screen_outliers", "envelope_fit",
            "W_MIN", "W_MAX"]
 
 W_MIN, W_MAX = 2.0, 200.0  # rad/s: the range searched for the sloshing frequency
+FLOOR = 4.0  # peaks of |y| above this many noise standard deviations enter the log fit ...
+FLOOR_LOW = 2.5  # ... or above this many when fewer than 4 are above FLOOR
+SE_INFLATION = 1.6  # the regressions' standard errors times this (see envelope_fit)
 
 
 @dataclass(frozen=True)
@@ -182,8 +186,43 @@ def rough_frequency(t: np.ndarray, y: np.ndarray, w_min: float = W_MIN, w_max: f
     return _vertex(w, _lombscargle(t, yc, w))
 
 
-def _window_envelope(t: np.ndarray, y: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Robust amplitude per window of one period: (window start times, amplitude)."""
+def despike(t: np.ndarray, y: np.ndarray, k: float = 6.0) -> np.ndarray:
+    """Mask (True: kept) of the samples that are not isolated gross spikes, found without
+    knowing the frequency: each sample's residual from the line through its two neighbours (a
+    high-pass filter: a sinusoid of 9 frames per period keeps a quarter of its amplitude, an
+    isolated outlier all of its height) is compared with ``k`` times the residuals' robust
+    standard deviation (median absolute deviation), and a spike is flagged only where its
+    residual is the largest of its neighbours' (the neighbours of a spike carry half of it).
+
+    Only the rough frequency and the start of the free decay use it: a few gross outliers in
+    the first periods carry more power than a small decay and would otherwise pull the
+    periodogram and the per-period amplitudes."""
+    n = t.size
+    keep = np.ones(n, dtype=bool)
+    if n < 7:
+        return keep
+    w = (t[1:-1] - t[:-2]) / np.maximum(t[2:] - t[:-2], 1e-300)
+    d = np.zeros(n)
+    d[1:-1] = y[1:-1] - (y[:-2] + w * (y[2:] - y[:-2]))
+    a = np.abs(d)
+    s = 1.4826 * float(np.median(np.abs(d[1:-1] - np.median(d[1:-1]))))
+    if not s > 0:
+        return keep
+    big = np.zeros(n, dtype=bool)
+    big[1:-1] = (a[1:-1] > k * s) & (a[1:-1] >= a[:-2]) & (a[1:-1] >= a[2:])
+    # an end sample (no neighbour on one side): a spike where it stands out of the next 10
+    # samples (1.5 times their 70th percentile of |y - median|, a sinusoid's 0.9 A, which other
+    # spikes among them do not lift) by more than k robust standard deviations
+    med = float(np.median(y))
+    for i, nb in ((0, slice(1, 11)), (n - 1, slice(n - 11, n - 1))):
+        big[i] = abs(y[i] - med) > 1.5 * float(np.quantile(np.abs(y[nb] - med), 0.7)) + k * s
+    keep[big] = False
+    return keep
+
+
+def _window_envelope(t: np.ndarray, y: np.ndarray, period: float, min_count: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Robust amplitude per window of one period with at least ``min_count`` samples: (window
+    start times, amplitude)."""
     edges = np.arange(t[0], t[-1], period)
     centre = np.median(y)
     # t is increasing: the window [a, a + period) is a slice (linear, not windows x samples)
@@ -191,7 +230,7 @@ def _window_envelope(t: np.ndarray, y: np.ndarray, period: float) -> tuple[np.nd
     hi = np.searchsorted(t, edges + period, side="left")
     starts, amps = [], []
     for a, i, j in zip(edges, lo, hi):
-        if j - i >= 3:
+        if j - i >= max(3, min_count):
             starts.append(a)
             amps.append(np.median(np.abs(y[i:j] - centre)) / math.sqrt(0.5))  # A of a sinusoid
     return np.asarray(starts), np.asarray(amps)
@@ -201,26 +240,43 @@ def free_decay_start(t: np.ndarray, y: np.ndarray, wd: float) -> float:
     """Time at which the free decay starts: after the largest swing and, while the amplitude is
     still above half that swing, after any lasting drop of the per-period amplitude below 30 %
     (the end of a forced motion, whose swing is larger than the free one: a free decay loses at
-    most half its amplitude per period for xi < 0.1), plus half a period.
+    most half its amplitude per period for xi < 0.1), plus half a period. A log that begins in
+    the decay (no window before the largest swing below 75 % of it: no rise) starts at its first
+    sample, whatever the phase, unless such a lasting drop follows.
 
-    The amplitude of each one-period window is estimated robustly from the median of |y|."""
+    The amplitude of each one-period window is estimated robustly from the median of |y|; pass
+    the samples :func:`despike` keeps (gross outliers in the first periods would otherwise lift
+    a window's amplitude)."""
     period = 2 * math.pi / wd
-    starts, amps = _window_envelope(t, y, period)
+    # windows with fewer than half the usual samples (dropped frames, despiked outliers) give no
+    # amplitude: the median of 3 samples of a sinusoid may be far below it
+    per = (t.size - 1) / max(float(t[-1] - t[0]), 1e-300) * period
+    starts, amps = _window_envelope(t, y, period, int(0.5 * per))
     if amps.size < 3:
         return float(t[0])
     k = int(np.argmax(amps))
-    start = starts[k]
+    # the log begins in the decay when nothing rises to the largest swing (the windows before it
+    # differ by their scatter only): then the free decay starts at the first sample, whatever
+    # its phase, unless a lasting drop below follows (a forced motion recorded from its middle)
+    in_decay = bool(np.all(amps[:k + 1] >= 0.75 * amps[k]))
+    if in_decay:
+        k = 0
+    start, moved = starts[k], not in_decay
     for j in range(k, amps.size - 1):
-        if amps[j] < 0.5 * amps[k]:
+        if amps[j] < 0.5 * amps[int(np.argmax(amps))]:
             break
         if np.median(amps[j + 1:j + 4]) < 0.3 * amps[j]:  # a lasting drop, not a noisy window
-            start = starts[j + 1]
+            start, moved = starts[j + 1], True
+    if not moved:
+        return float(t[0])
     return float(min(start + 0.5 * period, t[-1]))
 
 
-def _neighbour_residuals(t: np.ndarray, y: np.ndarray, wd: float) -> np.ndarray:
+def _neighbour_residuals(t: np.ndarray, y: np.ndarray, wd: float, use: np.ndarray | None = None) -> np.ndarray:
     """Residual of each sample from the least-squares sinusoid ``a cos(wd t) + b sin(wd t) + c``
-    of its neighbours within +-1 period (itself excluded); NaN with fewer than 5 neighbours.
+    of its neighbours within +-1 period (itself excluded; with ``use``, only the neighbours
+    where it is True: a gross outlier in a fit of 30 neighbours shifts it by a tenth of its
+    height, which lifts every residual around it); NaN with fewer than 5 neighbours.
 
     All the fits at once, in linear time and memory: in the basis ``cos(wd t), sin(wd t), 1``
     (the same span as the shifted sinusoid about each sample, so the same fit) the normal
@@ -229,20 +285,23 @@ def _neighbour_residuals(t: np.ndarray, y: np.ndarray, wd: float) -> np.ndarray:
     period = 2 * math.pi / wd
     n = t.size
     res = np.full(n, np.nan)
+    u = np.ones(n) if use is None else np.asarray(use, dtype=float)
     lo = np.searchsorted(t, t - period)
     hi = np.searchsorted(t, t + period)
-    ok = hi - lo - 1 >= 5
+    cu = np.concatenate([[0.0], np.cumsum(u)])
+    ok = cu[hi] - cu[lo] - u >= 5
     if not ok.any():
         return res
     ph = wd * (t - t[0])
     c, s = np.cos(ph), np.sin(ph)
     yc = y - np.median(y)  # the fit has an offset: centring only keeps the sums small
 
-    def win(v):  # sum over each sample's neighbours, itself excluded
+    def win(v):  # sum over each sample's (used) neighbours, itself excluded
+        v = v * u
         cs = np.concatenate([[0.0], np.cumsum(v)])
         return (cs[hi] - cs[lo] - v)[ok]
 
-    scc, scs, sss, sc, ss, s1 = win(c * c), win(c * s), win(s * s), win(c), win(s), (hi - lo - 1)[ok].astype(float)
+    scc, scs, sss, sc, ss, s1 = win(c * c), win(c * s), win(s * s), win(c), win(s), win(np.ones(n))
     G = np.stack([np.stack([scc, scs, sc], -1), np.stack([scs, sss, ss], -1), np.stack([sc, ss, s1], -1)], -2)
     rhs = np.stack([win(yc * c), win(yc * s), win(yc)], -1)
     # det <= product of the diagonal (Hadamard): a small ratio is an ill-conditioned window
@@ -254,6 +313,7 @@ def _neighbour_residuals(t: np.ndarray, y: np.ndarray, wd: float) -> np.ndarray:
     for j in np.flatnonzero(~regular):
         i = idx_ok[j]
         idx = np.r_[lo[i]:i, i + 1:hi[i]]
+        idx = idx[u[idx] > 0]
         A = np.column_stack([c[idx], s[idx], np.ones(idx.size)])
         coef[j], *_ = np.linalg.lstsq(A, yc[idx], rcond=None)
     res[ok] = yc[ok] - (coef[:, 0] * c[ok] + coef[:, 1] * s[ok] + coef[:, 2])
@@ -264,21 +324,39 @@ def screen_outliers(t: np.ndarray, y: np.ndarray, wd: float, k: float = 5.0) -> 
     """Mask of inliers (True) and the robust noise standard deviation.
 
     Each sample is compared with the least-squares sinusoid ``a cos(wd t) + b sin(wd t) + c``
-    of its neighbours within +-1 period (itself excluded).
+    of its neighbours within +-1 period (itself excluded); the noise is 1.4826 times the median
+    absolute deviation of these residuals (a high-passed signal: the oscillation is gone from
+    it), a sample beyond ``k`` noise standard deviations is an outlier. The fits first leave out
+    the spikes :func:`despike` finds, then, twice, the outliers of the previous pass: an outlier
+    kept in its neighbours' fits would lift their residuals and the noise (by 80 % with 4 % of
+    outliers of 15-40 deg), and with it the noise floor of the peaks. A sample with fewer than 5
+    neighbours to fit (at an end of the log) is an outlier where :func:`despike` says so (a gross
+    outlier in the first frame would otherwise set the Kalman filter's initial state).
     """
     n = t.size
-    res = _neighbour_residuals(t, y, wd)
-    ok = np.isfinite(res)
-    if ok.sum() < 5:
-        return np.ones(n, dtype=bool), float(np.std(y))
-    mad = np.median(np.abs(res[ok] - np.median(res[ok])))
-    noise = 1.4826 * mad
-    inl = ~ok | (np.abs(res - np.median(res[ok])) <= k * max(noise, 1e-12))
-    # the first pass is polluted by the outliers themselves: once more on the inliers
-    if inl.sum() < n:
+    spikes = ~despike(t, y)
+    use = ~spikes
+    inl = np.ones(n, dtype=bool)
+    noise = float(np.std(y))
+    for _ in range(3):
+        res = _neighbour_residuals(t, y, wd, use)
+        ok = np.isfinite(res)
+        if ok.sum() < 5:
+            return np.ones(n, dtype=bool), float(np.std(y))
+        r1 = res[ok & use] if (ok & use).sum() >= 5 else res[ok]
+        med = np.median(r1)
+        noise = 1.4826 * float(np.median(np.abs(r1 - med)))
+        inl = ~ok | (np.abs(res - med) <= k * max(noise, 1e-12))
+        # the median absolute deviation of a sample holding outliers is a little high: once
+        # more on the inliers
         r2 = res[inl & ok]
-        noise = 1.4826 * np.median(np.abs(r2 - np.median(r2)))
-        inl = ~ok | (np.abs(res - np.median(r2)) <= k * max(noise, 1e-12))
+        med = np.median(r2)
+        noise = 1.4826 * float(np.median(np.abs(r2 - med)))
+        inl = ~ok | (np.abs(res - med) <= k * max(noise, 1e-12))
+        inl &= ok | ~spikes  # a sample without enough neighbours (an end of the log): despike's verdict
+        if np.array_equal(inl, use):
+            break
+        use = inl
     return inl, float(noise)
 
 
@@ -348,7 +426,18 @@ def _wls_line(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, 
     r = y - A @ coef
     dof = max(x.size - 2, 1)
     cov = np.linalg.inv((A * sw[:, None]).T @ (A * sw[:, None])) * float(np.sum((r * sw) ** 2)) / dof
+    # the weights are the model's (noise / peak): where they are off, the sandwich is larger
+    cov = np.maximum(cov, _sandwich(A * sw[:, None], r * sw)) if x.size > 2 else cov
     return coef, cov, r
+
+
+def _sandwich(A: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Heteroscedasticity-consistent (HC1) covariance of the least-squares coefficients of the
+    design ``A`` with residuals ``r``: ``n / (n - p) (A^T A)^-1 A^T diag(r^2) A (A^T A)^-1``."""
+    n, p = A.shape
+    Ai = np.linalg.inv(A.T @ A)
+    meat = (A * (r * r)[:, None]).T @ A
+    return Ai @ meat @ Ai * n / max(n - p, 1)
 
 
 def envelope_fit(t: np.ndarray, y: np.ndarray, wd_guess: float, noise: float | None = None,
@@ -366,11 +455,17 @@ def envelope_fit(t: np.ndarray, y: np.ndarray, wd_guess: float, noise: float | N
     t, y = t[inliers], y[inliers]
     offset = float(np.median(y))
     yc = y - offset
-    floor = 4.0 * (noise or 0.0)
+    floor = FLOOR * (noise or 0.0)
     pt, py = find_peaks_abs(t, yc, wd_guess, floor)
     if pt.size < 4:
-        raise DataError(f"only {pt.size} peaks above the noise floor in the free decay: too short or too noisy "
-                        "(a free decay needs at least two periods above the noise)")
+        # a small or short decay: the peaks down to the lower floor (the peak's sinusoid through
+        # a third of a period averages the noise down: its lift is about 1 % of a peak there)
+        floor = FLOOR_LOW * (noise or 0.0)
+        pt, py = find_peaks_abs(t, yc, wd_guess, floor)
+    if pt.size < 4:
+        raise DataError(f"only {pt.size} peaks of |y| above {FLOOR_LOW:g} noise standard deviations "
+                        f"({floor:.3g}) in the free decay: fewer than two periods above the noise, too short or "
+                        "too noisy (a free decay needs at least two periods above the noise)")
     # log-linear LS weighted by peak^2 (the variance of log(peak) is noise^2 / peak^2), with
     # rejection of peaks that do not fit the line (outliers the screen let through)
     keep = np.ones(pt.size, dtype=bool)
@@ -395,12 +490,21 @@ def envelope_fit(t: np.ndarray, y: np.ndarray, wd_guess: float, noise: float | N
     B = np.column_stack([idx, np.ones(idx.size)])
     c2, *_ = np.linalg.lstsq(B, pt_k, rcond=None)
     r2 = pt_k - B @ c2
-    cov2 = np.linalg.inv(B.T @ B) * (r2 @ r2) / max(idx.size - 2, 1)
+    # the peak times' errors grow as the peaks sink towards the noise: the sandwich
+    # (heteroscedasticity-consistent, HC1) covariance of the line, not the one of equal errors,
+    # which is too small by about a third on a decay that ends in the noise
+    cov2 = _sandwich(B, r2)
     half_period, hp_se = c2[0], math.sqrt(cov2[0, 0])
     wd = math.pi / half_period
     wd_se = wd * hp_se / half_period
     wn = math.hypot(wd, sigma)
     xi = sigma / wn
+    # the peaks' errors are correlated (the sinusoids of neighbouring half-periods share samples,
+    # the screen's misses and the noise lift neighbouring peaks alike): the regressions' errors,
+    # which take them as independent, are too small by this factor (measured on the 200 seeded
+    # camera logs of experiments/identification_accuracy.py: their 95 % intervals held the truth
+    # in 78 % of the runs, 95 % with it)
+    wd_se, sigma_se = SE_INFLATION * wd_se, SE_INFLATION * sigma_se
     wn_se = math.hypot(wd * wd_se, sigma * sigma_se) / wn
     xi_se = xi * math.hypot(sigma_se / sigma, wn_se / wn)
     return EnvelopeResult(wn=wn, xi=xi, wn_se=wn_se, xi_se=xi_se, sigma=sigma, wd=wd, peak_t=pt_k, peak_y=py_k,

@@ -1,9 +1,10 @@
 """Identification of (wn, xi) from several free-oscillation recordings: per run, pooled, and
 validated on a held-out run (thesis Sec. 5.2.1, Figs. 5.10-5.11, Table 5.2).
 
-Per run: rough frequency (Lomb-Scargle) -> start of the free decay -> outlier screen ->
-envelope method (the thesis's) -> Kalman method (maximum likelihood with gating, from the
-envelope's values) -> smoothed signal. Pooled over runs: the mean of the per-run values (as the
+Per run: despike (gross outliers, without a frequency) -> rough frequency (Lomb-Scargle) ->
+start of the free decay (the first sample when the log begins mid-decay) -> outlier screen ->
+envelope method (the thesis's) -> Kalman method on the same window without the gross outliers
+(maximum likelihood with gating, from the envelope's values) -> smoothed signal. Pooled over runs: the mean of the per-run values (as the
 thesis), their spread (standard deviation across runs) and the standard error of the mean.
 
 Long logs: every stage is linear in memory and near-linear in time. A dense recording is binned
@@ -17,12 +18,13 @@ seconds and about 200 MB.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from identification.envelope import EnvelopeResult, envelope_fit, free_decay_start, rough_frequency, screen_outliers
+from identification.envelope import (EnvelopeResult, despike, envelope_fit, free_decay_start, rough_frequency,
+                                     screen_outliers)
 from identification.kalman import KalmanResult, kalman_identify
 from identification.readers import FreeDecayLog
 from toolkit.errors import DataError, InputError
@@ -188,7 +190,11 @@ def identify_run(log: FreeDecayLog, method: str = "both", auto_start: bool = Tru
     name = Path(log.file).name
     if t.size < 10:
         raise DataError(f"{name}: only {t.size} valid samples")
-    wd0 = rough_frequency(t, y)
+    # gross outliers pull the periodogram and the per-period amplitudes: both look at the
+    # despiked samples (the outlier screen below then works at the right frequency)
+    spk = despike(t, y)
+    ts, ys = (t[spk], y[spk]) if spk.sum() >= 10 else (t, y)
+    wd0 = rough_frequency(ts, ys)
     period = 2 * math.pi / wd0
     if t[-1] - t[0] < 2 * period:
         raise DataError(f"{name}: the window lasts {t[-1] - t[0]:.3g} s, less than two periods of the "
@@ -197,10 +203,10 @@ def identify_run(log: FreeDecayLog, method: str = "both", auto_start: bool = Tru
     if auto_start:
         # the forced motion may dominate the spectrum: locate the free part, then look again
         for _ in range(2):
-            start = free_decay_start(t, y, wd0)
-            sel = t >= start
+            start = free_decay_start(ts, ys, wd0)
+            sel = ts >= start
             if sel.sum() >= 10:
-                wd0 = rough_frequency(t[sel], y[sel])
+                wd0 = rough_frequency(ts[sel], ys[sel])
         period = 2 * math.pi / wd0
     sel = t >= start
     tw, yw = t[sel], y[sel]
@@ -216,9 +222,32 @@ def identify_run(log: FreeDecayLog, method: str = "both", auto_start: bool = Tru
     kal = None
     if method in ("kalman", "both"):
         nk = kalman_frames(tw, env)
-        kal = kalman_identify(tw[:nk], yw[:nk], env.wn, env.xi, env.noise, env.amp0)
+        gross_free, _ = screen_outliers(tw, yw, wd0, GROSS)
+        kal = _kalman_on_inliers(tw[:nk], yw[:nk], gross_free[:nk], env)
     return RunResult(log=log, start=float(start), end=float(t[-1]), wd_rough=wd0, envelope=env, kalman=kal,
                      inliers=inl)
+
+
+#: The Kalman method does not see the frames the outlier screen puts beyond this many robust
+#: noise standard deviations (the envelope method's screen: 5).
+GROSS = 10.0
+
+
+def _kalman_on_inliers(t: np.ndarray, y: np.ndarray, inl: np.ndarray, env: EnvelopeResult) -> KalmanResult:
+    """The Kalman method on the window's frames without the gross outliers (the outlier
+    screen's, as the envelope method's, at :data:`GROSS` noise standard deviations: the same
+    window, the same screen). The gate handles the smaller ones, but a gross outlier left to it
+    makes the trimmed likelihood jump where the gate flips, and the maximum likelihood may stop
+    at a narrow false optimum (a noise 4 times the true one absorbing a 23 deg outlier: wn 0.5 %
+    off with a standard error of 0.002 %). The result's ``outliers`` covers all the frames
+    given: the screen's and the gate's."""
+    idx = np.flatnonzero(inl)
+    if idx.size < 10:
+        idx = np.arange(t.size)
+    kal = kalman_identify(t[idx], y[idx], env.wn, env.xi, env.noise, env.amp0)
+    out = np.ones(t.size, dtype=bool)
+    out[idx] = kal.outliers
+    return replace(kal, outliers=out)
 
 
 def _pool(method: str, runs: list[RunResult]) -> Pooled:

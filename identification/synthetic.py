@@ -37,6 +37,9 @@ class CameraNoise:
         Fraction of frames replaced by gross outliers [-].
     outlier_deg : float
         Outliers are uniform in +- this [deg].
+    outlier_min_deg : float
+        ... and at least this far from zero [deg] (0: uniform in +-``outlier_deg``; 15 with
+        ``outlier_deg`` 40 gives the issue's "gross outliers of 15-40 deg").
     drop_fraction : float
         Fraction of frames lost (NaN) [-].
     offset_deg : float
@@ -48,6 +51,7 @@ class CameraNoise:
     noise_deg: float = 0.7
     outlier_fraction: float = 0.02
     outlier_deg: float = 25.0
+    outlier_min_deg: float = 0.0
     drop_fraction: float = 0.03
     offset_deg: float = 0.4
 
@@ -58,6 +62,8 @@ class CameraNoise:
             v = getattr(self, name)
             if not 0 <= v < 0.5:
                 raise ParameterError(f"{name} must lie in [0, 0.5), got {v}")
+        if not 0 <= self.outlier_min_deg <= self.outlier_deg:
+            raise ParameterError(f"outlier_min_deg must lie in [0, outlier_deg], got {self.outlier_min_deg}")
         if not 0 <= self.jitter < 0.5 / self.rate:
             raise ParameterError(f"jitter must lie in [0, half a frame), got {self.jitter} s")
 
@@ -65,7 +71,8 @@ class CameraNoise:
 @dataclass(frozen=True)
 class SyntheticRun:
     """A synthetic recording: times [s], measured angle [rad] (NaN where dropped), the clean
-    angle [rad], the time the free decay starts [s], and what made it."""
+    angle [rad], the time the free decay starts [s], and what made it; ``t_dense`` and
+    ``clean_dense`` are the simulated angle on the integration grid (1 ms), on the log's clock."""
 
     t: np.ndarray
     angle: np.ndarray
@@ -74,10 +81,12 @@ class SyntheticRun:
     params: SloshParams
     noise: CameraNoise
     seed: int
+    t_dense: np.ndarray | None = None
+    clean_dense: np.ndarray | None = None
 
 
 def synthetic_run(params: SloshParams, noise: CameraNoise = CameraNoise(), seed: int = 0,
-                  duration: float = 14.0, push: float = 0.6) -> SyntheticRun:
+                  duration: float = 14.0, push: float = 0.6, mid_decay: float | None = None) -> SyntheticRun:
     """One recording of a short move and the free decay after it.
 
     The container accelerates at about ``push`` m/s^2 (random +-30 %, random sign) for half a
@@ -95,11 +104,19 @@ def synthetic_run(params: SloshParams, noise: CameraNoise = CameraNoise(), seed:
         Length of the recording [s].
     push : float
         Acceleration of the move [m/s^2].
+    mid_decay : float, optional
+        The recording begins this many seconds into the free decay plus a random fraction of a
+        period (an arbitrary phase; drawn from a second generator seeded by ``seed``, so the
+        other draws are those of the same seed without it): no forced motion in the log.
     """
     rng = np.random.default_rng(seed)
     h = 1e-3
     lead = rng.uniform(0.0, 2 * math.pi / params.wd)  # arbitrary start of the recording
-    t_sim = np.arange(0.0, duration + lead + 1.0, h)
+    extra = 0.0
+    if mid_decay is not None:
+        rng2 = np.random.default_rng([seed, 7])
+        extra = 0.3 + 2 * math.pi / params.wd * 1.1 + mid_decay + rng2.uniform(0.0, 2 * math.pi / params.wd)
+    t_sim = np.arange(0.0, duration + lead + extra + 1.0, h)
     acc = np.zeros((t_sim.size, 3))
     a = push * rng.uniform(0.7, 1.3) * rng.choice([-1.0, 1.0])
     push_time = math.pi / params.wd * rng.uniform(0.9, 1.1)
@@ -109,17 +126,21 @@ def synthetic_run(params: SloshParams, noise: CameraNoise = CameraNoise(), seed:
     P = simulate_nonlinear(t_sim, acc, params, rest_state())
     dtheta = P[:, 0] - math.pi / 2
     n = int(duration * noise.rate)
-    t = lead + np.arange(n) / noise.rate + rng.uniform(-noise.jitter, noise.jitter, n)
+    t = lead + extra + np.arange(n) / noise.rate + rng.uniform(-noise.jitter, noise.jitter, n)
     t = np.sort(t)
     clean = np.interp(t, t_sim, dtheta)
     y = clean + math.radians(noise.offset_deg) + rng.normal(0.0, math.radians(noise.noise_deg), n)
     out = rng.random(n) < noise.outlier_fraction
-    y[out] = rng.uniform(-1, 1, out.sum()) * math.radians(noise.outlier_deg)
+    if noise.outlier_min_deg > 0:
+        u = rng.uniform(-1, 1, out.sum())
+        y[out] = np.sign(u) * np.radians(noise.outlier_min_deg + np.abs(u) * (noise.outlier_deg - noise.outlier_min_deg))
+    else:
+        y[out] = rng.uniform(-1, 1, out.sum()) * math.radians(noise.outlier_deg)
     drop = rng.random(n) < noise.drop_fraction
     y[drop] = np.nan
     t_rel = t - t[0]
     return SyntheticRun(t=t_rel, angle=y, clean=clean, free_from=t0 + 2 * push_time - t[0],
-                        params=params, noise=noise, seed=seed)
+                        params=params, noise=noise, seed=seed, t_dense=t_sim - t[0], clean_dense=dtheta)
 
 
 def synthetic_runs(params: SloshParams, n: int, noise: CameraNoise = CameraNoise(), seed: int = 0,
