@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass, field
 
 from toolkit.errors import InputError
@@ -17,10 +16,6 @@ __all__ = [
     "arg_float",
     "arg_int",
     "arg_angle_deg",
-    "positive_float",
-    "finite_float",
-    "nonneg_float",
-    "angle_deg",
     "add_json_flag",
     "add_params_options",
     "params_from_args",
@@ -83,45 +78,6 @@ def declare_io(p: argparse.ArgumentParser, inputs: tuple[str, ...] = (), files: 
                dirs: tuple[str, ...] = ()) -> None:
     """Declare the command's input and output options (see :class:`IOSpec`)."""
     p.set_defaults(_io=IOSpec(tuple(inputs), tuple(files), tuple(dirs)))
-
-
-def _number(s: str) -> float:
-    try:
-        return float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
-
-
-def positive_float(s: str) -> float:
-    """argparse type: a finite number > 0."""
-    v = _number(s)
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {s!r}")
-    return v
-
-
-def finite_float(s: str) -> float:
-    """argparse type: any finite number."""
-    v = _number(s)
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {s!r}")
-    return v
-
-
-def nonneg_float(s: str) -> float:
-    """argparse type: a finite number >= 0."""
-    v = _number(s)
-    if not math.isfinite(v) or v < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {s!r}")
-    return v
-
-
-def angle_deg(s: str) -> float:
-    """argparse type: an angle in degrees, > 0 or ``inf``; returned in radians."""
-    v = _number(s)
-    if math.isnan(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive angle in degrees or 'inf', got {s!r}")
-    return math.inf if math.isinf(v) else math.radians(v)
 
 
 def add_json_flag(p: argparse.ArgumentParser) -> None:
