@@ -22,7 +22,7 @@ import numpy as np
 
 from experiments.report import Section, save_config
 
-__all__ = ["HostileDemoConfig", "CASES", "run", "section", "main"]
+__all__ = ["HostileDemoConfig", "CASES", "snapshot", "run", "section", "main"]
 
 _P = ["predict", "path.csv", "--params", "params.json"]
 
@@ -69,13 +69,22 @@ def _scratch(folder: Path) -> None:
     os.symlink("path.csv", folder / "link.h5")
 
 
-def _snapshot(root: Path) -> dict[str, str]:
+def snapshot(root: Path) -> dict[str, str]:
+    """Every entry under ``root``: its kind (a link with its target) and, for regular files, the
+    hash of its bytes; equal snapshots mean nothing was touched, added or left."""
     out = {}
     for dirpath, dirnames, filenames in os.walk(root):
         for n in (*dirnames, *filenames):
             p = Path(dirpath) / n
-            kind = "link" if p.is_symlink() else "dir" if p.is_dir() else "fifo" if p.is_fifo() else "file"
-            out[str(p.relative_to(root))] = (hashlib.sha256(p.read_bytes()).hexdigest() if kind == "file" else kind)
+            rel = str(p.relative_to(root))
+            if p.is_symlink():
+                out[rel] = "link:" + os.readlink(p)
+            elif p.is_dir():
+                out[rel] = "dir"
+            elif p.is_fifo():
+                out[rel] = "fifo"
+            else:
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
 
 
@@ -94,7 +103,7 @@ def run(cfg: HostileDemoConfig) -> list[dict]:
             for name, argv in CASES:
                 if name not in wanted:
                     continue
-                before = _snapshot(root)
+                before = snapshot(root)
                 err = io.StringIO()
                 with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
                     try:
@@ -105,7 +114,7 @@ def run(cfg: HostileDemoConfig) -> list[dict]:
                 shown = " ".join(a if len(a) < 40 else a[:12] + "..." for a in argv)
                 rows.append({"case": name, "command": f"slosh {shown}", "code": code,
                              "answer": lines[-1] if lines else "", "lines": len(lines),
-                             "intact": _snapshot(root) == before})
+                             "intact": snapshot(root) == before})
         finally:
             os.chdir(here)
     return rows

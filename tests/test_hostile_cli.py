@@ -4,7 +4,6 @@ through"). Every case fails before any work, so the whole suite runs in seconds.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -18,6 +17,7 @@ import numpy as np
 import pytest
 
 from clihelp import assert_bad_input, slosh
+from experiments.hostile_demo import snapshot
 from toolkit.limits import LIMITS
 from toolkit.outputs import TMP_PREFIX
 
@@ -40,24 +40,6 @@ def ws(tmp_path, monkeypatch):
     os.symlink("nowhere.h5", "dangling.h5")
     Path("folder").mkdir()
     return tmp_path
-
-
-def snapshot(root: Path) -> dict[str, str]:
-    """Every entry under ``root``: its kind and, for regular files, the hash of its bytes."""
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for n in (*dirnames, *filenames):
-            p = Path(dirpath) / n
-            rel = str(p.relative_to(root))
-            if p.is_symlink():
-                out[rel] = "link:" + os.readlink(p)
-            elif p.is_dir():
-                out[rel] = "dir"
-            elif p.is_fifo():
-                out[rel] = "fifo"
-            else:
-                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
 
 
 def refused(capsys, root: Path, argv: list[str], *fragments: str) -> None:
