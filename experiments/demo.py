@@ -17,8 +17,9 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
    nominal and with dropped and delayed packets;
 10. hostile input: how the command line answers outputs over inputs, special files, absurd
    numbers and broken files (``docs/inputs.md``);
-11. validation on the real Bologna recordings with their identified parameters, when their
-   folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
+11. validation on the real Bologna recordings with their identified parameters, and the
+   identification of wn and xi from each of their motions (``experiments/identify_forced_real.py``),
+   when their folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
 
 from __future__ import annotations
@@ -39,12 +40,14 @@ STEPS = 11
 class DemoConfig:
     """Attributes: ``out`` the output folder; ``real_data`` the folder of the real recordings
     (``None``: skip what needs them); ``accuracy_runs`` recordings per pair in the
-    identification benchmark (0 skips it); ``bench_instances`` QCQPs in the solver benchmark."""
+    identification benchmark (0 skips it); ``bench_instances`` QCQPs in the solver benchmark;
+    ``real_forced`` the identification from the real motions (about 5 min; with ``real_data``)."""
 
     out: str = "out"
     real_data: str | None = None
     accuracy_runs: int = 10
     bench_instances: int = 10000
+    real_forced: bool = True
 
 
 def _log(step: int, msg: str) -> None:
@@ -185,7 +188,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     summary["hostile"] = xres
 
     if real:
-        _log(11, f"validation on the real recordings in {real}")
+        _log(11, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -194,6 +197,15 @@ def run_demo(cfg: DemoConfig) -> dict:
         results, vsum = validate_real.run(real, vcfg, out)
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
+        if cfg.real_forced:
+            from experiments import identify_forced_real as ifr
+
+            fcfg = ifr.ForcedRealConfig()
+            save_config(out, "identify_forced_real", fcfg)
+            fres = ifr.run(real, fcfg, out / "identify_forced_real")
+            fig = ifr.plot(fres, fcfg, out / "identify_forced_real.png")
+            report.add(ifr.section(fres, fcfg, fig.name))
+            summary["identify_forced_real"] = fres["pooled"]
     else:
         _log(11, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(

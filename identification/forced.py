@@ -82,6 +82,9 @@ class ForcedSettings:
         Compare only the free sloshing after the path ends (the path still sets its initial
         state); the clock offset is still found on the whole motion. Useful when the forced
         part is violent (breaking waves) and the model's amplitude errs there.
+    max_nfev : int or None
+        Largest number of least-squares steps (None: scipy's default, 100 per parameter); a start
+        value far from any fit then costs little.
     """
 
     kind: str = "signal"
@@ -97,6 +100,7 @@ class ForcedSettings:
     smooth: float = 0.02
     max_step: float = 0.005
     free_only: bool = False
+    max_nfev: int | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -122,6 +126,8 @@ class ForcedSettings:
                 raise ParameterError(f"{name} must be >= 0 s, got {v:.6g} s")
         check_positive("smoothing window", self.smooth, "s")
         check_positive("max step", self.max_step, "s")
+        if self.max_nfev is not None and not (isinstance(self.max_nfev, int) and self.max_nfev >= 1):
+            raise ParameterError(f"max_nfev must be a positive integer or None, got {self.max_nfev!r}")
         if self.offset is not None and not math.isfinite(self.offset):
             raise ParameterError(f"offset must be finite, got {self.offset}")
         if self.offset_range is not None and not (self.offset_range[0] < self.offset_range[1]):
@@ -467,7 +473,7 @@ def fit_forced(t_path, pos_path, t_log, y_log, kind: str | None = None,
     xsc = np.array(([wn0 * 0.01, 0.005] if fit_wx else []) + ([period / 50] if fit_off else []) + gsc)
     if x0.size:
         res = least_squares(lambda x: (predict_y(x) - yl) / ysc, x0, bounds=(lb, ub), x_scale=xsc,
-                            diff_step=1e-6, method="trf")
+                            diff_step=1e-6, method="trf", max_nfev=s.max_nfev)
         x = res.x
         rss = float(np.sum((res.fun * ysc) ** 2))
         J = res.jac * ysc

@@ -9,7 +9,7 @@ from experiments.demo import DemoConfig, run_demo
 
 
 def test_demo_writes_report_with_figures(tmp_path):
-    summary = run_demo(DemoConfig(out=str(tmp_path), accuracy_runs=2, bench_instances=200))
+    summary = run_demo(DemoConfig(out=str(tmp_path), accuracy_runs=2, bench_instances=200, real_forced=False))
     report = (tmp_path / "report.md").read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
     assert figures

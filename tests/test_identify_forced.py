@@ -116,10 +116,10 @@ def test_cli_motion_bad_input(capsys, tmp_path):
 
 
 def test_real_le_cases(real_data_dir):
-    """On the real lemniscates the fit finds the video clock offset and fits at least as well as the
-    free-decay parameters. The brief's check "wn within 3 % of 19.02" does NOT hold: the filmed heights
-    (breaking waves at 30-40 deg, 900 deg of yaw the model ignores) pin the offset but not wn
-    (see experiments/identify_forced_real.py), so it is not asserted."""
+    """On the real lemniscates the one-stage fit of the whole window finds the video clock offset and
+    fits at least as well as the free-decay parameters, but the motion part of the filmed heights
+    pins the offset, not wn: wn comes from the free sloshing after the motion
+    (identification.wall_heights, tests/test_wall_heights.py), so it is not asserted here."""
     from experiments.validate_real import load_heights
     from toolkit.logs import read_container_path
 

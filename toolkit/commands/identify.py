@@ -18,9 +18,12 @@ def add_parser(sub) -> None:
                     "(maximum likelihood, outliers rejected by innovation gating, gaps bridged). The start of "
                     "the free decay is found in each file unless --start is given. With 3 or more files the "
                     "last one is held out to validate the model identified on the others. With --motion PATH the "
-                    "logs are signals recorded while the container followed PATH (a force or angle, or with "
-                    "--radius the wall height [m]); wn, xi, the signal's gain and the clock offset are fitted "
-                    "with the path as the known input (output error on the nonlinear model of slosh predict).",
+                    "logs are signals recorded while the container followed PATH (a force or angle); wn, xi, the "
+                    "signal's gain and the clock offset are fitted with the path as the known input (output "
+                    "error on the nonlinear model of slosh predict). With --motion and --radius the logs are "
+                    "filmed wall heights [m]: the motion gives the clock offset and the factor k on R tan(alpha), "
+                    "the free sloshing after it (--free seconds) gives wn and xi, each part with the better of two "
+                    "camera output maps (the highest wall point, or one wall point, signed).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="free-oscillation logs (CSV with a header, or HDF5)")
@@ -43,6 +46,9 @@ def add_parser(sub) -> None:
                    help="with --motion: clock offset of the logs, log time = path time + offset [s]")
     p.add_argument("--free-gain", action="store_true",
                    help="with --motion and --radius: fit a factor on the wall height R tan(alpha) (default: 1)")
+    p.add_argument("--free", type=arg_float("free_sloshing"), metavar="S",
+                   help="with --motion and --radius: seconds of free sloshing after the motion that give wn "
+                        "and xi (default 8; the motion gives the clock offset)")
     p.add_argument("--out", metavar="PARAMS.json", help="write the params file read by --params elsewhere")
     p.add_argument("--plot", metavar="DIR", help="write the figures (peaks and envelope; held-out validation)")
     add_json_flag(p)
@@ -132,6 +138,7 @@ def run_motion(args) -> CommandResult:
     import numpy as np
 
     from identification.forced import ForcedSettings, fit_forced
+    from identification.wall_heights import fit_wall_heights
     from identification.readers import read_free_decay
     from toolkit.errors import InputError
     from toolkit.logs import read_container_path, save_params
@@ -145,17 +152,32 @@ def run_motion(args) -> CommandResult:
     kind = "height" if args.radius is not None else "signal"
     settings = ForcedSettings(kind=kind, radius=args.radius, offset=_offset(args.offset),
                               gain=None if (kind == "signal" or args.free_gain) else 1.0)
+    if args.free is not None and kind != "height":
+        raise InputError("--free applies to wall heights (with --radius)")
+    args.free = 8.0 if args.free is None else args.free
     t_path, pos = read_container_path(args.motion)
     logs = [read_free_decay(f, args.column, args.time_column, args.start, args.end) for f in args.logs]
     fits = []
     lines = []
     for log in logs:
-        f = fit_forced(t_path, pos, log.t, log.y, settings=settings)
+        name = Path(log.file).name
+        if kind == "height":
+            f = fit_wall_heights(t_path, pos, log.t, log.y, radius=args.radius, fill=args.fill,
+                                 gain=None if args.free_gain else 1.0, free=args.free,
+                                 offset=_offset(args.offset))
+            k = "fixed at 1" if not args.free_gain else f"{f.k:.4g} (+-{f.se.get('k', 0):.2g})"
+            lines.append(f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
+                         f"(+-{f.se.get('xi', 0):.2g}) from the free sloshing after the motion "
+                         f"({f.free_map} wall height, correlation {f.free.correlation:.3f}); clock offset "
+                         f"{f.offset:.4f} s from the motion ({f.forced_map} wall height, k {k}, correlation "
+                         f"{f.forced.correlation:.3f}, peak error {100 * f.forced.peak_error:+.0f} %)")
+        else:
+            f = fit_forced(t_path, pos, log.t, log.y, settings=settings)
+            gains = ", ".join(f"{k} = {v:.4g}" for k, v in f.gains.items())
+            lines.append(f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
+                         f"(+-{f.se.get('xi', 0):.2g}), clock offset {f.offset:.4f} s, {gains}; correlation "
+                         f"{f.correlation:.3f}, peak error {100 * f.peak_error:+.0f} %")
         fits.append(f)
-        gains = ", ".join(f"{k} = {v:.4g}" for k, v in f.gains.items())
-        lines.append(f"{Path(log.file).name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
-                     f"(+-{f.se.get('xi', 0):.2g}), clock offset {f.offset:.4f} s, {gains}; correlation "
-                     f"{f.correlation:.3f}, peak error {100 * f.peak_error:+.0f} %")
     wn = np.array([f.wn for f in fits])
     xi = np.array([f.xi for f in fits])
     if len(fits) >= 2:
@@ -182,11 +204,18 @@ def run_motion(args) -> CommandResult:
         path = Path(args.plot) / "identify_forced.png"
         fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits)), squeeze=False, layout="constrained")
         for ax, log, f in zip(axes[:, 0], logs, fits):
-            c = f.curves
-            ax.plot(c["t"], c["log"], ".", ms=2.5, color="k", alpha=0.6, label="log")
-            ax.plot(c["t"], c["model"], color="C3", lw=1.2, label="model")
-            ax.set_title(f"{Path(log.file).name}: wn {f.wn:.3f} rad/s, xi {f.xi:.4f}, offset {f.offset:.3f} s, "
-                         f"correlation {f.correlation:.3f}", fontsize=9)
+            parts = [(f.forced, "motion"), (f.free, "free")] if kind == "height" else [(f, None)]
+            for i, (part, what) in enumerate(parts):
+                c = part.curves
+                scale = 1e3 if kind == "height" else 1.0
+                ax.plot(c["t"], scale * c["log"], ".", ms=2.5, color="k", alpha=0.6, label="log" if i == 0 else None)
+                label = "model" if what is None else \
+                    f"model ({what}: {f.forced_map if what == 'motion' else f.free_map} wall height)"
+                ax.plot(c["t"], scale * c["model"], color=f"C{3 + i}", lw=1.2, label=label)
+            ax.set_title(f"{Path(log.file).name}: wn {f.wn:.3f} rad/s, xi {f.xi:.4f}, offset {f.offset:.3f} s",
+                         fontsize=9)
+            if kind == "height":
+                ax.set_ylabel("wall height [mm]")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8, loc="upper right")
         axes[-1, 0].set_xlabel("path time [s]")
