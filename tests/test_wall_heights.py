@@ -142,6 +142,11 @@ def test_cli_wall_heights(capsys, tmp_path):
     r = slosh(capsys, "identify", "--motion", motion, log, "--column", "h", "--radius", R, "--free", "5")
     assert r.code == 0 and "from the free sloshing after the motion" in r.out, r.err
     assert_bad_input(slosh(capsys, "identify", "--motion", motion, log, "--column", "h", "--free", "5"), "--free")
+    short = tmp_path / "short.csv"
+    keep = tv <= OFFSET + tp[-1] + 0.5
+    short.write_text("t,h\n" + "\n".join(f"{a:.6f},{b:.8g}" for a, b in zip(tv[keep], h[keep])))
+    assert_bad_input(slosh(capsys, "identify", "--motion", motion, short, "--column", "h", "--radius", R),
+                     "after the motion")
     assert_bad_input(slosh(capsys, "identify", "--motion", motion, log, "--column", "h", "--radius", R,
                            "--free", "0"), "--free")
 
