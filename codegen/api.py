@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.emit import EmittedFunction
-from codegen.render import render
+from slosh_toolkit.codegen.emit import EmittedFunction
+from slosh_toolkit.codegen.render import render
 
 __all__ = ["ApiFunction", "write_api"]
 
@@ -67,7 +67,7 @@ def write_api(out_dir: str | Path, basename: str, prefix: str, functions: list[A
               cg_header: str, title: str, source: str,
               macros: list[tuple[str, object, str]]) -> tuple[Path, Path]:
     """Render ``<basename>.h`` and ``<basename>.c`` (the API) into ``out_dir``."""
-    from toolkit import __version__
+    from slosh_toolkit import __version__
 
     out = Path(out_dir)
     ctx = {"title": title, "version": __version__, "source": source, "PREFIX": prefix.upper(),

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.errors import SloshError
+from slosh_toolkit.errors import SloshError
 
 __all__ = ["load_library", "PreparedCall", "CallError"]
 

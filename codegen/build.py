@@ -13,7 +13,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from toolkit.errors import SloshError
+from slosh_toolkit.errors import SloshError
 
 __all__ = ["BuildError", "Libraries", "STRICT_FLAGS", "compile_libraries", "compile_executable", "compiler",
            "cache_root", "cached_build"]
@@ -105,7 +105,7 @@ def cached_build(kind: str, generate, build, library: str) -> Path:
     import hashlib
     import tempfile
 
-    from toolkit import __version__
+    from slosh_toolkit import __version__
 
     probe = Path(tempfile.mkdtemp(prefix=f"slosh-{kind}-"))
     files = generate(probe)

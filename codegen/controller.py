@@ -2,7 +2,7 @@
 
 Pipeline (one stage per function, like cvxpygen's generator / writer / compiler):
 
-1. :func:`emit_data` - the per-step problem data, :func:`toolkit.qcqp.data_function` (the same
+1. :func:`emit_data` - the per-step problem data, :func:`slosh_toolkit.qcqp.data_function` (the same
    CasADi Function the Python controller evaluates), through CasADi's CodeGenerator;
 2. :func:`write_solver` - the QCQP solver and the API from the templates
    ``slosh_ctrl.h.j2`` / ``slosh_ctrl.c.j2`` (sizes from step 1);
@@ -21,9 +21,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.build import Libraries, compile_libraries
-from codegen.emit import EmittedFunction, emit_casadi
-from codegen.render import render
+from slosh_toolkit.codegen.build import Libraries, compile_libraries
+from slosh_toolkit.codegen.emit import EmittedFunction, emit_casadi
+from slosh_toolkit.codegen.render import render
 
 __all__ = ["GeneratedController", "SolverOptions", "emit_data", "write_solver", "write_project", "build",
            "generate_controller", "cached_controller", "build_bench", "copy_runtime"]
@@ -70,7 +70,7 @@ class GeneratedController:
 
 def emit_data(out: Path, robot) -> tuple[Path, Path, EmittedFunction]:
     """Stage 1: the problem-data Function as C."""
-    from toolkit.qcqp import data_function
+    from slosh_toolkit.qcqp import data_function
 
     c, h, emitted = emit_casadi({"slosh_ctrl_cg_data": data_function(robot)}, out, CG_BASENAME, "slosh_ctrl_cg_")
     return c, h, emitted[0]
@@ -78,8 +78,8 @@ def emit_data(out: Path, robot) -> tuple[Path, Path, EmittedFunction]:
 
 def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverOptions) -> tuple[Path, Path]:
     """Stage 2: the solver and API from the templates."""
-    from toolkit import __version__
-    from toolkit.qcqp import N_CFG
+    from slosh_toolkit import __version__
+    from slosh_toolkit.qcqp import N_CFG
 
     ctx = {"version": __version__, "header": f"{BASENAME}.h", "cg_header": cg_header, "data_fn": data.name,
            "n_cfg": N_CFG, "n_con": 21, "max_iter": opts.max_iter, "tol": opts.tol, "feas_tol": opts.feas_tol,
@@ -95,7 +95,7 @@ def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverO
 def write_project(out: Path, sources: list[Path], cfg_vector, prm, executables: list[dict] | None = None,
                   controller: str = "reactive", shaping=None) -> None:
     """Stage 3: CMakeLists.txt and the configuration header."""
-    from toolkit.shaping import ShapingConfig
+    from slosh_toolkit.shaping import ShapingConfig
 
     shaping = ShapingConfig() if shaping is None else shaping
     (out / "CMakeLists.txt").write_text(render("CMakeLists.txt.j2", project="slosh_ctrl", library="slosh_ctrl",
@@ -114,9 +114,9 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 
 
 RUNTIME = Path(__file__).with_name("runtime")
-# the HIL target's own sources (codegen.hil.target writes them beside the controller)
+# the HIL target's own sources (slosh_toolkit.codegen.hil.target writes them beside the controller)
 HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c", "slosh_hil_cg.c")
-# the trajectory generator and the reactive/shaped reference (runtime C, twins of toolkit.otg and toolkit.shaping)
+# the trajectory generator and the reactive/shaped reference (runtime C, twins of slosh_toolkit.otg and slosh_toolkit.shaping)
 REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 
 
@@ -132,7 +132,7 @@ def copy_runtime(out: Path, names: tuple[str, ...]) -> list[Path]:
 
 def build_bench(gen: GeneratedController, sanitize: bool = False) -> Path:
     """The C-loop benchmark ``slosh_ctrl_bench`` (optionally with ASan and UBSan)."""
-    from codegen.build import compile_executable
+    from slosh_toolkit.codegen.build import compile_executable
 
     (src,) = copy_runtime(gen.folder, ("slosh_ctrl_bench.c",))
     flags = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-g") if sanitize else ()
@@ -147,9 +147,9 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     """Run the pipeline into ``out_dir``; returns the generated (and built) controller.
     ``controller`` (``reactive`` or ``shaped``) is recorded in ``slosh_ctrl_config.h`` as the
     default of the reference generator ``slosh_ref`` (the step itself is the same)."""
-    from toolkit.qcqp import QCQPConfig
-    from toolkit.robot import IRB140
-    from toolkit.slosh import SloshParams
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.slosh import SloshParams
 
     robot = robot or IRB140()
     qcqp_cfg = qcqp_cfg or QCQPConfig()
@@ -172,9 +172,9 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
 
 def cached_controller(robot=None) -> Path:
     """``libslosh_ctrl.so`` generated and built once per toolkit version and source, in the
-    cache folder (:func:`codegen.build.cache_root`). The configuration and parameters are
+    cache folder (:func:`slosh_toolkit.codegen.build.cache_root`). The configuration and parameters are
     run-time inputs, so one library serves every run."""
-    from codegen.build import cached_build
+    from slosh_toolkit.codegen.build import cached_build
 
     gens = {}
 

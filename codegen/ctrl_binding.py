@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.binding import load_library
-from toolkit.errors import ParameterError
+from slosh_toolkit.codegen.binding import load_library
+from slosh_toolkit.errors import ParameterError
 
 __all__ = ["QPStruct", "InfoStruct", "CController", "QP_FIELDS"]
 
@@ -32,7 +32,7 @@ class InfoStruct(ctypes.Structure):
 
 
 def qp_vector(d) -> np.ndarray:
-    """A :class:`toolkit.qcqp.QCQPData` as the flat layout of ``slosh_ctrl_qp`` (63 doubles)."""
+    """A :class:`slosh_toolkit.qcqp.QCQPData` as the flat layout of ``slosh_ctrl_qp`` (63 doubles)."""
     return d.flat()
 
 
@@ -44,9 +44,9 @@ class CController:
     shared : path
         ``libslosh_ctrl.so``.
     cfg : (44,) array
-        :meth:`toolkit.qcqp.QCQPConfig.vector`.
+        :meth:`slosh_toolkit.qcqp.QCQPConfig.vector`.
     prm : (3,) array
-        :meth:`toolkit.slosh.SloshParams.vector`.
+        :meth:`slosh_toolkit.slosh.SloshParams.vector`.
     """
 
     name = "c"
@@ -99,10 +99,10 @@ class CController:
         return self._a.copy(), self._u.copy(), int(st)
 
     def solve(self, d, qd=None):
-        """A :class:`toolkit.qcqp.QCQPData` -> :class:`toolkit.solvers.Solution` (as a primary solver)."""
+        """A :class:`slosh_toolkit.qcqp.QCQPData` -> :class:`slosh_toolkit.solvers.Solution` (as a primary solver)."""
         import time
 
-        from toolkit.solvers import Solution
+        from slosh_toolkit.solvers import Solution
 
         self._qpv[:] = qp_vector(d)
         self._qd[:] = 0.0 if qd is None else qd
@@ -134,7 +134,7 @@ class CController:
         return self._qpv.copy()
 
     def last(self):
-        """The data of the last :meth:`step` as a :class:`toolkit.qcqp.QCQPData`."""
+        """The data of the last :meth:`step` as a :class:`slosh_toolkit.qcqp.QCQPData`."""
         x, v, k = np.zeros(6), np.zeros(6), np.zeros(6)
         qp = QPStruct()
         self._last(self._mem, ctypes.byref(qp), x.ctypes.data_as(_DP), v.ctypes.data_as(_DP), k.ctypes.data_as(_DP))
@@ -143,10 +143,10 @@ class CController:
     full_step = True
 
     def full(self, q, qd, dp, xref, xdref):
-        """The C step as (Solution, QCQPData), for :class:`toolkit.controller.ReactiveController`."""
+        """The C step as (Solution, QCQPData), for :class:`slosh_toolkit.controller.ReactiveController`."""
         import time
 
-        from toolkit.solvers import Solution
+        from slosh_toolkit.solvers import Solution
 
         t0 = time.perf_counter()
         u, a, st = self.step(q, qd, dp, xref, xdref)
@@ -160,20 +160,20 @@ class CController:
 
     @staticmethod
     def to_qcqp_data(v: np.ndarray, x=None, vel=None, coeffs=None):
-        from toolkit.qcqp import QCQPData
+        from slosh_toolkit.qcqp import QCQPData
 
         return QCQPData.from_flat(v, x, vel, coeffs)
 
 
 def _factory(robot, qcqp_cfg, params):
-    from codegen.controller import cached_controller
+    from slosh_toolkit.codegen.controller import cached_controller
 
     return CController(cached_controller(robot), qcqp_cfg.vector(), params.vector())
 
 
 def register() -> None:
-    """Make ``--solver c`` available to :mod:`toolkit.controller`."""
-    from toolkit.solvers import register_solver
+    """Make ``--solver c`` available to :mod:`slosh_toolkit.controller`."""
+    from slosh_toolkit.solvers import register_solver
 
     register_solver("c", _factory)
 

@@ -1,8 +1,8 @@
 """Compare the analytic spill constraint with the numeric truth (``slosh constraint compare``).
 
 Over seeded random pendulum states and pulses, the closed-form bound of
-:mod:`toolkit.constraint` is compared with the peak of the post-pulse response integrated
-numerically (:mod:`toolkit.constraint_truth`):
+:mod:`slosh_toolkit.constraint` is compared with the peak of the post-pulse response integrated
+numerically (:mod:`slosh_toolkit.constraint_truth`):
 
 - linear model: per axis, analytic/numeric must lie in ``[1, exp(pi xi / sqrt(1 - xi^2))]``
   (an upper bound, never looser than the decay over half a period);
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.constraint import coefficients_function
-from toolkit.constraint_truth import linear_pulse_response, nonlinear_pulse_response
-from toolkit.errors import ParameterError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.constraint import coefficients_function
+from slosh_toolkit.constraint_truth import linear_pulse_response, nonlinear_pulse_response
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = ["CompareConfig", "sample_cases", "analytic_bounds", "compare", "plot_compare", "section", "main"]
 
@@ -203,7 +203,7 @@ def _ratio_map(params: SloshParams, Ts: float, nl_scale: float = 3.0) -> dict:
 
 def plot_compare(res: dict, out_dir: str | Path) -> list[Path]:
     """Figures: example responses with their envelopes, ratio histograms, ratio maps."""
-    from toolkit.plotting import plt, save_figure
+    from slosh_toolkit.plotting import plt, save_figure
 
     out = Path(out_dir)
     a = res["_arrays"]
@@ -280,7 +280,7 @@ def plot_compare(res: dict, out_dir: str | Path) -> list[Path]:
 
 def c_agreement(n: int = 1000, seed: int = 7) -> dict:
     """Build the generated C library and compare it with CasADi on ``n`` seeded random inputs."""
-    from codegen.spill import cached_spill_library
+    from slosh_toolkit.codegen.spill import cached_spill_library
 
     lib = cached_spill_library()
     f = coefficients_function()

@@ -55,9 +55,9 @@ def _log(step: int, msg: str) -> None:
 
 
 def run_demo(cfg: DemoConfig) -> dict:
-    from toolkit.logs import save_params
-    from toolkit.scenarios import CONTAINERS
-    from toolkit.slosh import SloshParams
+    from slosh_toolkit.logs import save_params
+    from slosh_toolkit.scenarios import CONTAINERS
+    from slosh_toolkit.slosh import SloshParams
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

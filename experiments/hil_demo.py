@@ -38,9 +38,9 @@ def _slug(name: str) -> str:
 
 def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
     """Run every case; writes ``hil_<case>.h5`` and ``hil_latency_<case>.png`` into ``out``."""
-    from codegen.hil.figures import plot_latency
-    from codegen.hil.plant import HILConfig
-    from codegen.hil.session import run_hil
+    from slosh_toolkit.codegen.hil.figures import plot_latency
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

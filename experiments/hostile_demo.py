@@ -90,7 +90,7 @@ def snapshot(root: Path) -> dict[str, str]:
 
 def run(cfg: HostileDemoConfig) -> list[dict]:
     """Run the cases; one row each: ``case, command, code, answer, intact``."""
-    from toolkit.cli import main
+    from slosh_toolkit.cli import main
 
     rows = []
     wanted = set(cfg.cases)
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r['code']}  {'intact' if r['intact'] else 'TOUCHED'}  {r['case']}: {r['answer']}")
     if args.out:
-        from toolkit.logs import write_json
+        from slosh_toolkit.logs import write_json
 
         save_config(args.out, "hostile_demo", cfg)
         write_json(Path(args.out) / "hostile_inputs.json", {"config": asdict(cfg), "rows": rows})

@@ -29,12 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from identification.pipeline import identify
-from identification.readers import FreeDecayLog
-from identification.pipeline import identify_run
-from identification.synthetic import CameraNoise, SyntheticRun, synthetic_run, synthetic_runs
-from toolkit.errors import DataError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification.pipeline import identify
+from slosh_toolkit.identification.readers import FreeDecayLog
+from slosh_toolkit.identification.pipeline import identify_run
+from slosh_toolkit.identification.synthetic import CameraNoise, SyntheticRun, synthetic_run, synthetic_runs
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = ["AccuracyConfig", "run", "study", "effective_truth", "section", "main"]
 
@@ -204,7 +204,7 @@ def run(cfg: AccuracyConfig, progress: bool = False) -> dict:
 
 
 def plot(res: dict, path: str | Path) -> Path:
-    from toolkit.plotting import plt, save_figure
+    from slosh_toolkit.plotting import plt, save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
     for j, (key, label) in enumerate((("run_wn_errors", "wn error per run [%]"), ("run_xi_errors", "xi error per run [%]"))):
@@ -291,7 +291,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     plot(res, out / "identification_accuracy.png")
     from experiments.report import save_config
-    from toolkit.logs import write_json
+    from slosh_toolkit.logs import write_json
 
     save_config(out, "identification_accuracy", cfg)
     write_json(out / "identification_accuracy.json", res)

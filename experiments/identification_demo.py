@@ -12,12 +12,12 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from identification.pipeline import identify
-from identification.plots import plot_runs, plot_validation
-from identification.readers import read_free_decay
-from identification.synthetic import EXAMPLE_PARAMS, example_paths
-from toolkit.logs import save_params
-from toolkit.slosh import WATER, tank_theory
+from slosh_toolkit.identification.pipeline import identify
+from slosh_toolkit.identification.plots import plot_runs, plot_validation
+from slosh_toolkit.identification.readers import read_free_decay
+from slosh_toolkit.identification.synthetic import EXAMPLE_PARAMS, example_paths
+from slosh_toolkit.logs import save_params
+from slosh_toolkit.slosh import WATER, tank_theory
 
 __all__ = ["IdentDemoConfig", "run_example", "run_real", "section", "main"]
 

@@ -1,7 +1,7 @@
 """Identify (wn, xi) from the real Bologna forced responses and cross-validate (issue 13, section 3).
 
 For each case ``<case>_trajectory.csv`` + ``<case>_heights.mat`` in DIR, the wall-height
-identification of :mod:`identification.wall_heights` (output error on the toolkit's nonlinear
+identification of :mod:`slosh_toolkit.identification.wall_heights` (output error on the toolkit's nonlinear
 pendulum, the commanded path as the known input) estimates the video clock offset from the motion
 and wn, xi from the free sloshing after it, and the wall-height factor k on ``R tan(alpha)``
 (R = 49 mm). Each case's parameters then predict every other case (offset re-estimated; wn, xi and
@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from experiments.validate_real import find_cases, load_heights
-from identification.forced import ForcedSettings, fit_forced
-from identification.wall_heights import fit_wall_heights
-from toolkit.errors import InputError
-from toolkit.logs import read_container_path, write_json
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification.forced import ForcedSettings, fit_forced
+from slosh_toolkit.identification.wall_heights import fit_wall_heights
+from slosh_toolkit.errors import InputError
+from slosh_toolkit.logs import read_container_path, write_json
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = ["ForcedRealConfig", "run", "main"]
 
@@ -160,7 +160,7 @@ def markdown(results: dict, cfg: ForcedRealConfig) -> str:
 
 def plot(results: dict, cfg: ForcedRealConfig, path: str | Path) -> Path:
     """wn and xi identified on each case against the free-decay identification."""
-    from toolkit.plotting import plt, save_figure
+    from slosh_toolkit.plotting import plt, save_figure
 
     cases = results["cases"]
     fits = [results["fits"][c] for c in cases]

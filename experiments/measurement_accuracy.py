@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.perception.measure import MeasureConfig, measure_frame
-from toolkit.perception.render import KINECT_V2, Scene, camera_pose, container_pose, render_depth
+from slosh_toolkit.perception.measure import MeasureConfig, measure_frame
+from slosh_toolkit.perception.render import KINECT_V2, Scene, camera_pose, container_pose, render_depth
 
 __all__ = ["MeasurementConfig", "run", "section", "main"]
 
@@ -116,8 +116,8 @@ def example(out_dir: str | Path, frames: int = 24, seed: int = 11) -> list[str]:
 
     import numpy as np
 
-    from toolkit.cli import main as slosh_main
-    from toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
+    from slosh_toolkit.cli import main as slosh_main
+    from slosh_toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
 
     out = Path(out_dir)
     t = np.arange(frames) / 30.0
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
     print(json.dumps({"speed": res["speed"], "views": res["views"], "targets_met": res["targets_met"]}, indent=1))
     if args.out:
         from experiments.report import save_config
-        from toolkit.logs import write_json
+        from slosh_toolkit.logs import write_json
 
         out = Path(args.out)
         save_config(out, "measurement_accuracy", cfg)

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.logs import atomic_output, write_prediction
-from toolkit.paths import straight_line_path
-from toolkit.predict import predict
-from toolkit.robot import IRB140
-from toolkit.scenarios import get_container, get_scenario
+from slosh_toolkit.logs import atomic_output, write_prediction
+from slosh_toolkit.paths import straight_line_path
+from slosh_toolkit.predict import predict
+from slosh_toolkit.robot import IRB140
+from slosh_toolkit.scenarios import get_container, get_scenario
 
 __all__ = ["PredictDemoConfig", "run", "section", "main"]
 
@@ -57,7 +57,7 @@ def run(cfg: PredictDemoConfig, out_dir: str | Path, identified=None) -> dict:
         pred = predict(t, pos, params, radius=cont.radius)
         results[which] = pred.summary()
         if which == "identified":
-            from toolkit.plotting import plot_prediction
+            from slosh_toolkit.plotting import plot_prediction
 
             write_prediction(out / "predict_thesis_sim.h5", pred)
             plot_prediction(pred, out / "predict_thesis_sim.png",

@@ -1,16 +1,16 @@
 """Throughput and peak memory of every ``slosh`` command on long inputs.
 
-Each command runs as its own process (``python -m toolkit.cli ...``, as a user would run it,
+Each command runs as its own process (``python -m slosh_toolkit.cli ...``, as a user would run it,
 start-up included: the ``params`` row is that cost alone); its wall time, CPU time and peak
 resident memory (``ru_maxrss``, read by a small launcher process that forks it, see
 :data:`_LAUNCHER`) are recorded. The inputs are made first, in ``DIR/inputs``:
 
 - identify: a 10-minute free decay at 500 Hz (300,000 samples; the synthetic liquid of
-  :mod:`identification.synthetic`, a wrist force ``fy`` proportional to the angle, 0.05 deg of
+  :mod:`slosh_toolkit.identification.synthetic`, a wrist force ``fy`` proportional to the angle, 0.05 deg of
   noise, 0.1 % of spikes), as CSV and as HDF5;
 - predict: a 10-minute container path at 500 Hz (300,000 samples), ``--settle`` bounded;
 - measure: a depth log of 300 Kinect v2 frames (512 x 424) rendered by
-  :mod:`toolkit.perception.render` (a few distinct frames repeated: rendering is the slow part);
+  :mod:`slosh_toolkit.perception.render` (a few distinct frames repeated: rendering is the slow part);
 - simulate: a thesis scenario at a tight limit with the shaped controller (a run ends 2 s after
   the target is reached: a few seconds), and a run that never settles (1 deg with the reactive
   controller) for 120 s of ``--t-max`` (the longest, 600 s, takes about 8 minutes);
@@ -64,16 +64,16 @@ class ScaleConfig:
 
 
 def _slosh() -> list[str]:
-    return [sys.executable, "-m", "toolkit.cli"]
+    return [sys.executable, "-m", "slosh_toolkit.cli"]
 
 
 def make_inputs(cfg: ScaleConfig, folder: Path) -> dict:
     """Write the long inputs into ``folder``; returns their paths and sizes."""
     import h5py
 
-    from identification.synthetic import CameraNoise, synthetic_run
-    from toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
-    from toolkit.slosh import SloshParams
+    from slosh_toolkit.identification.synthetic import CameraNoise, synthetic_run
+    from slosh_toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
+    from slosh_toolkit.slosh import SloshParams
 
     folder.mkdir(parents=True, exist_ok=True)
     out = {}
@@ -246,7 +246,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/scale", help="folder of the inputs, logs and results")
     a = ap.parse_args(argv)
     from experiments.report import save_config
-    from toolkit.logs import write_json
+    from slosh_toolkit.logs import write_json
 
     cfg = ScaleConfig()
     out = Path(a.out)

@@ -3,7 +3,7 @@ same recorded instances, in one run.
 
 Instances are the QCQPs the controller solved in closed-loop runs of the thesis scenarios
 (``thesis-sim`` and ``thesis-exp`` at alpha_lim = 15, 10, 7 deg, spill constraint active and
-inactive). The reference is the exact solve of :class:`toolkit.solvers.IpoptSolver` (ipopt at
+inactive). The reference is the exact solve of :class:`slosh_toolkit.solvers.IpoptSolver` (ipopt at
 1e-10, then the active set solved exactly). Timed on the same instances:
 
 - ``generated_c``: ``slosh_ctrl_solve`` in a C loop (``slosh_ctrl_bench``: the mean of 20 solves
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.qcqp import QCQPData
+from slosh_toolkit.qcqp import QCQPData
 
 __all__ = ["BenchConfig", "record_instances", "run", "section", "main"]
 
@@ -57,10 +57,10 @@ class BenchConfig:
 
 def record_instances(cfg: BenchConfig, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Run the closed loops (with the C step) and keep every solved step's QCQP and qd."""
-    import codegen.ctrl_binding  # noqa: F401  (registers --solver c)
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers --solver c)
     from tqdm import tqdm
 
-    from toolkit.simulate import SimConfig, simulate
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     specs = [(sc, d, t_max) for t_max in (12.0, 30.0) for sc in cfg.scenarios for d in cfg.limits_deg]
     qps, qds, total = [], [], 0
@@ -131,12 +131,12 @@ def _clarabel(d: QCQPData) -> tuple[np.ndarray | None, float]:
 def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = None) -> dict:
     from tqdm import tqdm
 
-    from codegen.bench_io import run_bench
-    from codegen.controller import build_bench, generate_controller
-    from codegen.ctrl_binding import CController
-    from toolkit.qcqp import QCQPConfig
-    from toolkit.scenarios import get_container
-    from toolkit.solvers import IpoptSolver, PolygonSolver, Status
+    from slosh_toolkit.codegen.bench_io import run_bench
+    from slosh_toolkit.codegen.controller import build_bench, generate_controller
+    from slosh_toolkit.codegen.ctrl_binding import CController
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.scenarios import get_container
+    from slosh_toolkit.solvers import IpoptSolver, PolygonSolver, Status
 
     if workdir is None:  # a private folder that goes with the run, also on success
         with tempfile.TemporaryDirectory(prefix="slosh-bench-") as tmp:
@@ -228,7 +228,7 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
 
 
 def plot(res: dict, path: str | Path) -> Path:
-    from toolkit.plotting import plt, save_figure
+    from slosh_toolkit.plotting import plt, save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), layout="constrained")
     c_us = res["_c_us"]

@@ -31,7 +31,7 @@ class StepBenchConfig:
 
 
 def _stats_us(ns: np.ndarray) -> dict:
-    from toolkit.simulate import stats
+    from slosh_toolkit.simulate import stats
 
     return {**stats(np.asarray(ns, float) * 1e-3), "steps": int(np.size(ns))}
 
@@ -40,9 +40,9 @@ def run(cfg: StepBenchConfig, workdir: str | Path | None = None, progress: bool 
     """Record each run with the controller (generated C step in the loop), replay it in C."""
     from tqdm import tqdm
 
-    import codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
-    from codegen.step_bench import build_step_bench, run_step_bench, write_step_input
-    from toolkit.simulate import SimConfig, simulate
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
+    from slosh_toolkit.codegen.step_bench import build_step_bench, run_step_bench, write_step_input
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     with tempfile.TemporaryDirectory(prefix="slosh-stepbench-") as tmp:
         folder = Path(workdir) if workdir is not None else Path(tmp)

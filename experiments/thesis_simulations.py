@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.simulate import SimConfig, SimResult, simulate
+from slosh_toolkit.simulate import SimConfig, SimResult, simulate
 
 __all__ = ["ThesisSimConfig", "run", "section", "main"]
 
@@ -86,7 +86,7 @@ def run(cfg: ThesisSimConfig, out_dir: str | Path, progress: bool = False) -> di
 
 
 def plot(runs: dict, cfg: ThesisSimConfig, out: Path) -> list[Path]:
-    from toolkit.plotting import plot_simulation, plt, save_figure
+    from slosh_toolkit.plotting import plot_simulation, plt, save_figure
 
     files = []
     ref = runs[f"{cfg.solver}_inf"]

@@ -13,8 +13,8 @@ import sys
 
 import numpy as np
 
-from toolkit.robot import IRB140
-from toolkit.scenarios import CONTAINERS, SCENARIOS
+from slosh_toolkit.robot import IRB140
+from slosh_toolkit.scenarios import CONTAINERS, SCENARIOS
 
 __all__ = ["table_5_2", "tables_5_3_5_4", "section", "main"]
 

@@ -1,5 +1,5 @@
 """Stopping under tight spill limits: the reactive (thesis) controller against the shaped one
-(:mod:`toolkit.shaping`) at alpha_lim = inf, 15, 10, 7, 5 deg, with the diagnosis of why the
+(:mod:`slosh_toolkit.shaping`) at alpha_lim = inf, 15, 10, 7, 5 deg, with the diagnosis of why the
 reactive controller cannot stop.
 
     python -m experiments.tight_limits --out out/tight
@@ -41,8 +41,8 @@ def capped_controller(k: float):
     """Candidate (a) of issue 9, for comparison only: the reactive controller whose trajectory
     generator caps the x and y accelerations at ``g tan(alpha_lim) / (k sqrt 2)`` in every
     phase (a braking-aware limit derived from the constraint's static bound)."""
-    from toolkit.controller import ReactiveController
-    from toolkit.otg import OTG
+    from slosh_toolkit.controller import ReactiveController
+    from slosh_toolkit.otg import OTG
 
     def make(robot, params, ccfg, x_target):
         ctrl = ReactiveController(robot, params, ccfg, x_target)
@@ -61,8 +61,8 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
     from tqdm import tqdm
 
     if cfg.solver == "c":
-        import codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
-    from toolkit.simulate import SimConfig, residual_slosh_time, simulate
+        import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
+    from slosh_toolkit.simulate import SimConfig, residual_slosh_time, simulate
 
     rows, results = [], {}
     combos = [(s, c, lim) for s in cfg.scenarios for c in cfg.controllers for lim in cfg.limits_deg]
@@ -96,7 +96,7 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
     goals = _goals(rows)
     from dataclasses import replace
 
-    from toolkit.scenarios import get_container, get_scenario
+    from slosh_toolkit.scenarios import get_container, get_scenario
 
     model = get_container(get_scenario("thesis-sim").container).params()
     robust = []
@@ -135,7 +135,7 @@ def plot(res: dict, out: Path) -> list[Path]:
     commanded horizontal acceleration; (3) motion time and residual sloshing against the limit."""
     import matplotlib.pyplot as plt
 
-    from toolkit.plotting import save_figure
+    from slosh_toolkit.plotting import save_figure
 
     out = Path(out)
     figs = []

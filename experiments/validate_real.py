@@ -1,7 +1,7 @@
 """Validate the sloshing model on real recordings (University of Bologna, lemniscate paths).
 
 For each case ``<case>_trajectory.csv`` + ``<case>_heights.mat`` in DIR: the commanded container
-path drives :func:`toolkit.predict.predict`; the predicted wall height ``R tan(alpha)`` is
+path drives :func:`slosh_toolkit.predict.predict`; the predicted wall height ``R tan(alpha)`` is
 compared with the filmed highest point of the liquid on the wall. The video clock is not the
 trajectory clock, so the offset between them is estimated first, by maximising the correlation
 of the two signals over the motion and the first seconds of free sloshing (grid of 1/120 s,
@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.errors import DataError, InputError
-from toolkit.logs import read_container_path, write_json
-from toolkit.predict import predict
-from toolkit.slosh import SloshParams
+from slosh_toolkit.errors import DataError, InputError
+from slosh_toolkit.logs import read_container_path, write_json
+from slosh_toolkit.predict import predict
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = ["ValidateConfig", "CaseResult", "find_cases", "validate_case", "run", "main"]
 
@@ -149,7 +149,7 @@ def validate_case(data_dir: str | Path, case: str, cfg: ValidateConfig) -> tuple
 
 
 def plot_cases(results: list[CaseResult], curves: list[dict], path: Path) -> None:
-    from toolkit.plotting import plt, save_figure
+    from slosh_toolkit.plotting import plt, save_figure
 
     n = len(results)
     fig, axes = plt.subplots(n, 1, figsize=(9, 2.4 * n), squeeze=False, layout="constrained")
@@ -221,7 +221,7 @@ def main(argv=None) -> int:
     try:
         wn, xi = args.wn, args.xi
         if args.params:
-            from toolkit.logs import load_params
+            from slosh_toolkit.logs import load_params
 
             p, _ = load_params(args.params)
             wn, xi = p.wn, p.xi

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolkit.errors import DataError
+from slosh_toolkit.errors import DataError
 
 __all__ = ["EnvelopeResult", "rough_frequency", "despike", "free_decay_start", "screen_outliers", "envelope_fit",
            "W_MIN", "W_MAX"]

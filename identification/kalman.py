@@ -38,7 +38,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import minimize
 
-from toolkit.errors import DataError
+from slosh_toolkit.errors import DataError
 
 __all__ = ["KalmanResult", "kalman_identify", "run_filter", "frame_nll", "smooth"]
 

@@ -9,7 +9,7 @@ thesis), their spread (standard deviation across runs) and the standard error of
 
 Long logs: every stage is linear in memory and near-linear in time. A dense recording is binned
 to 16 frames per period (:func:`bin_dense`); the rough frequency of a long one is found by FFT
-(:func:`identification.envelope.rough_frequency`); on a window of more than
+(:func:`slosh_toolkit.identification.envelope.rough_frequency`); on a window of more than
 :data:`KALMAN_MAX_FRAMES` frames the Kalman method stops where the decay has vanished in the
 noise (:func:`kalman_frames`). A 10-minute 500 Hz force log (300,000 samples) takes a few
 seconds and about 200 MB.
@@ -23,12 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from identification.envelope import (EnvelopeResult, despike, envelope_fit, free_decay_start, rough_frequency,
+from slosh_toolkit.identification.envelope import (EnvelopeResult, despike, envelope_fit, free_decay_start, rough_frequency,
                                      screen_outliers)
-from identification.kalman import KalmanResult, kalman_identify
-from identification.readers import FreeDecayLog
-from toolkit.errors import DataError, InputError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification.kalman import KalmanResult, kalman_identify
+from slosh_toolkit.identification.readers import FreeDecayLog
+from slosh_toolkit.errors import DataError, InputError
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = ["METHODS", "RunResult", "Pooled", "Identification", "identify_run", "identify", "validate_on"]
 

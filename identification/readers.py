@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.errors import DataError
-from toolkit.logs import _existing, _read_table, h5_attr, h5_dataset, is_hdf5, open_h5
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.logs import _existing, _read_table, h5_attr, h5_dataset, is_hdf5, open_h5
 
 __all__ = ["FreeDecayLog", "read_free_decay", "principal_component"]
 
@@ -80,8 +80,8 @@ def read_free_decay(path: str | Path, column: str = "angle", time_column: str | 
     Raises
     ------
     DataError
-        Missing, empty, garbled or hostile file (see :func:`toolkit.logs.read_table` and
-        :func:`toolkit.logs.h5_checked`); no such column; no valid samples; non-finite time.
+        Missing, empty, garbled or hostile file (see :func:`slosh_toolkit.logs.read_table` and
+        :func:`slosh_toolkit.logs.h5_checked`); no such column; no valid samples; non-finite time.
     """
     what = "free-oscillation log"
     p = _existing(path, what)

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.errors import ParameterError
-from toolkit.slosh import SloshParams, rest_state, simulate_nonlinear
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.slosh import SloshParams, rest_state, simulate_nonlinear
 
 __all__ = ["CameraNoise", "SyntheticRun", "synthetic_run", "synthetic_runs"]
 
@@ -169,7 +169,7 @@ def write_example_recordings(folder) -> list:
     with a comment line that labels them synthetic and says how they were made."""
     from pathlib import Path
 
-    from toolkit.logs import atomic_output
+    from slosh_toolkit.logs import atomic_output
 
     out = []
     noise = CameraNoise()
@@ -181,7 +181,7 @@ def write_example_recordings(folder) -> list:
                 f"+-{noise.jitter * 1e3:g} ms jitter, {noise.noise_deg} deg noise, "
                 f"{100 * noise.outlier_fraction:g} % outliers, {100 * noise.drop_fraction:g} % dropped frames, "
                 f"{noise.offset_deg} deg offset; seed {run.seed}; regenerate with "
-                f"identification.synthetic.write_example_recordings\n")
+                f"slosh_toolkit.identification.synthetic.write_example_recordings\n")
         lines = [head, "t,angle\n"]
         for tk, yk in zip(run.t, run.angle):
             lines.append(f"{tk:.6f},{'' if not np.isfinite(yk) else f'{yk:.6f}'}\n")

@@ -10,7 +10,7 @@ often, and they carry the two halves of the information in different places:
   but, being periodic, not the clock offset.
 
 So :func:`fit_wall_heights` works in three output-error stages on the same model
-(:func:`identification.forced.fit_forced`, the nonlinear pendulum of :mod:`toolkit.slosh` driven by
+(:func:`slosh_toolkit.identification.forced.fit_forced`, the nonlinear pendulum of :mod:`slosh_toolkit.slosh` driven by
 the path):
 
 1. **offset**: the forced part with a prior wn (tank theory of the radius and, when given, the fill;
@@ -37,9 +37,9 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from identification.forced import ForcedFit, ForcedSettings, fit_forced
-from toolkit.errors import DataError, ParameterError, check_positive
-from toolkit.slosh import G, SloshParams, tank_theory
+from slosh_toolkit.identification.forced import ForcedFit, ForcedSettings, fit_forced
+from slosh_toolkit.errors import DataError, ParameterError, check_positive
+from slosh_toolkit.slosh import G, SloshParams, tank_theory
 
 __all__ = ["WallHeightFit", "fit_wall_heights", "prior_wn", "FREE_MAPS"]
 

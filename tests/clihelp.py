@@ -7,7 +7,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
-from toolkit.cli import main
+from slosh_toolkit.cli import main
 
 
 @dataclass
@@ -32,7 +32,7 @@ def slosh(capsys, *args: str) -> Run:
 
 def slosh_subprocess(*args: str, cwd=None) -> Run:
     """Run the installed ``slosh`` entry point as a real process."""
-    p = subprocess.run([sys.executable, "-m", "toolkit.cli", *map(str, args)], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "slosh_toolkit.cli", *map(str, args)], capture_output=True,
                        text=True, cwd=cwd, timeout=300)
     return Run(p.returncode, p.stdout, p.stderr)
 

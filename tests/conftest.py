@@ -11,7 +11,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def robot():
-    from toolkit.robot import IRB140
+    from slosh_toolkit.robot import IRB140
 
     return IRB140()
 
@@ -24,7 +24,7 @@ def rng():
 @pytest.fixture(scope="session")
 def target_exe():
     """The HIL target, built once into the per-run cache."""
-    from codegen.hil.target import cached_target
+    from slosh_toolkit.codegen.hil.target import cached_target
 
     return cached_target()
 
@@ -32,7 +32,7 @@ def target_exe():
 @pytest.fixture(scope="session")
 def scenario(robot):
     """The thesis-sim scenario, its container's identified parameters, the target task position."""
-    from toolkit.scenarios import get_container, get_scenario
+    from slosh_toolkit.scenarios import get_container, get_scenario
 
     sc = get_scenario("thesis-sim")
     params = get_container(sc.container).params()

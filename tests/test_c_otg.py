@@ -1,8 +1,8 @@
-"""The C trajectory generator (codegen/runtime/slosh_otg.c) against toolkit.otg.OTG (ruckig).
+"""The C trajectory generator (codegen/runtime/slosh_otg.c) against slosh_toolkit.otg.OTG (ruckig).
 
 The C code follows ruckig's second-order solver expression by expression, and on every state
 drawn here it returns ruckig's numbers bit for bit; the tolerances below are the contract.
-Two things of toolkit.otg.OTG it does not copy, on purpose:
+Two things of slosh_toolkit.otg.OTG it does not copy, on purpose:
 
 * ruckig continues its previous trajectory, without replanning, when its input equals the
   state it predicted for this cycle bit for bit. With measured feedback (the controller) that
@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.build import compile_libraries
-from toolkit.otg import OTG
+from slosh_toolkit.codegen.build import compile_libraries
+from slosh_toolkit.otg import OTG
 
 from otghelp import ruckig_second_order_fails
 

@@ -1,11 +1,11 @@
-"""The C reference generator (codegen/runtime/slosh_ref.c) against toolkit.shaping.ShapedReference,
+"""The C reference generator (codegen/runtime/slosh_ref.c) against slosh_toolkit.shaping.ShapedReference,
 and the C-loop benchmark of the whole step (codegen/runtime/slosh_step_bench.c, codegen/step_bench.py).
 
 The C code evaluates every formula of toolkit/shaping.py in the same order, on slosh_otg (the
-bit-for-bit twin of toolkit.otg.OTG), with CPython's own hypot and Python's round-half-even; on
+bit-for-bit twin of slosh_toolkit.otg.OTG), with CPython's own hypot and Python's round-half-even; on
 the closed-loop runs below its references equal the Python ones bit for bit at every step. The
 contract asserted is TOL = 1e-9 (and most steps bit-identical), except on steps where
-toolkit.otg.OTG takes ruckig's jerk-limited fallback (test_c_otg.py), where slosh_otg instead
+slosh_toolkit.otg.OTG takes ruckig's jerk-limited fallback (test_c_otg.py), where slosh_otg instead
 solves the second-order problem with round-off tolerances: there we check that ruckig's
 second-order solver did fail on the Python generator's input, and that the two references,
 both from the same state with accelerations within +-a_max, differ by at most what one period
@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.build import compile_libraries
-from toolkit.errors import ParameterError
-from toolkit.otg import OTG
-from toolkit.shaping import ShapedReference, ShapingConfig, zv_shaper
+from slosh_toolkit.codegen.build import compile_libraries
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.otg import OTG
+from slosh_toolkit.shaping import ShapedReference, ShapingConfig, zv_shaper
 
 from otghelp import ruckig_second_order_fails
 
@@ -119,7 +119,7 @@ class CRef:
 
 
 def _record_otg_calls(monkeypatch, replan: bool) -> list:
-    """Record every toolkit.otg.OTG.update call as (otg, x, v, target), to check the fallback's
+    """Record every slosh_toolkit.otg.OTG.update call as (otg, x, v, target), to check the fallback's
     cause; with ``replan``, make every call plan afresh (a new ruckig instance) instead of
     letting ruckig continue its previous plan when the input equals its prediction."""
     from ruckig import Ruckig
@@ -139,13 +139,13 @@ def _record_otg_calls(monkeypatch, replan: bool) -> list:
 
 @pytest.fixture
 def otg_calls(monkeypatch):
-    """toolkit.otg.OTG unchanged, its calls recorded."""
+    """slosh_toolkit.otg.OTG unchanged, its calls recorded."""
     return _record_otg_calls(monkeypatch, replan=False)
 
 
 @pytest.fixture
 def otg_calls_replan(monkeypatch):
-    """toolkit.otg.OTG replanning every cycle (as slosh_otg), its calls recorded."""
+    """slosh_toolkit.otg.OTG replanning every cycle (as slosh_otg), its calls recorded."""
     return _record_otg_calls(monkeypatch, replan=True)
 
 
@@ -176,10 +176,10 @@ EXPECTED_MODE = {("thesis-sim", 10.0, "shaped"): "shaped", ("thesis-sim", 5.0, "
 @pytest.fixture(scope="module")
 def runs():
     """Closed loops with the generated C step (the Python reference), and their task states
-    (x4 with oz0 unwrapped, v4) as toolkit.controller.ReactiveController.step computes them."""
-    import codegen.ctrl_binding  # noqa: F401  (registers solver "c")
-    from toolkit.robot import IRB140
-    from toolkit.simulate import SimConfig, simulate
+    (x4 with oz0 unwrapped, v4) as slosh_toolkit.controller.ReactiveController.step computes them."""
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers solver "c")
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     robot = IRB140()
     out = {}
@@ -266,7 +266,7 @@ def test_closed_loop_matches_python(lib, runs, otg_calls, key):
 @pytest.mark.parametrize("key", RUNS[:4], ids=lambda k: f"{k[0]}-{k[1]:g}deg")
 def test_reactive_controller_matches_otg(lib, runs, otg_calls, key):
     """controller = SLOSH_REF_REACTIVE on the same states: the reactive controller's reference
-    (one toolkit.otg.OTG from the actual state, as ReactiveController.reference), never shaped."""
+    (one slosh_toolkit.otg.OTG from the actual state, as ReactiveController.reference), never shaped."""
     res, X4, V4 = runs[key]
     cc = res.config.controller_config()
     qc = cc.qcqp
@@ -485,7 +485,7 @@ def test_bad_input(lib):
 
 @pytest.fixture(scope="module")
 def step_bench(tmp_path_factory):
-    from codegen.step_bench import build_step_bench
+    from slosh_toolkit.codegen.step_bench import build_step_bench
 
     folder = tmp_path_factory.mktemp("step_bench")
     return build_step_bench(folder), folder
@@ -495,7 +495,7 @@ def step_bench(tmp_path_factory):
 def test_step_bench_reproduces_the_run(runs, step_bench, key):
     """The bench's C step (C task state, C reference, C QCQP step) on the run's joint states gives
     the run's commands (Python reference + the same C QCQP step) to within round-off."""
-    from codegen.step_bench import run_step_bench, write_step_input
+    from slosh_toolkit.codegen.step_bench import run_step_bench, write_step_input
 
     exe, folder = step_bench
     res, _, _ = runs[key]
@@ -523,7 +523,7 @@ def test_step_bench_reproduces_the_run(runs, step_bench, key):
 
 
 def test_step_bench_refuses_bad_files(step_bench, tmp_path):
-    from codegen.step_bench import StepBenchError, run_step_bench
+    from slosh_toolkit.codegen.step_bench import StepBenchError, run_step_bench
 
     exe, _ = step_bench
     bad = tmp_path / "bad.bin"

@@ -23,12 +23,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from codegen.binding import load_library
-from codegen.controller import cached_controller
-from codegen.ctrl_binding import InfoStruct, QPStruct
+from slosh_toolkit.codegen.binding import load_library
+from slosh_toolkit.codegen.controller import cached_controller
+from slosh_toolkit.codegen.ctrl_binding import InfoStruct, QPStruct
 from statehelp import reference_ahead, upright_state
-from toolkit.qcqp import QCQPConfig, QCQPData, data_function
-from toolkit.slosh import SloshParams
+from slosh_toolkit.qcqp import QCQPConfig, QCQPData, data_function
+from slosh_toolkit.slosh import SloshParams
 
 FLUSH_BELOW = 1e-100  # SLOSH_CTRL_FLUSH_BELOW, SLOSH_OTG_FLUSH_BELOW
 SOLVED, SPILL_INFEASIBLE, INFEASIBLE, BAD_DATA, NULL_ARGUMENT = 0, 2, 3, 4, 5

@@ -7,8 +7,8 @@ import math
 import pytest
 
 from clihelp import assert_bad_input, slosh
-from toolkit.constraint import spill_coefficients
-from toolkit.slosh import SloshParams
+from slosh_toolkit.constraint import spill_coefficients
+from slosh_toolkit.slosh import SloshParams
 
 STATE = ["--theta0", "3", "--dtheta0", "-20", "--phi0", "-1.5", "--dphi0", "40"]
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from clihelp import assert_bad_input, slosh, slosh_subprocess
-from toolkit.cli import build_parser
-from toolkit.commands import COMMANDS
-from toolkit.paths import straight_line_path
+from slosh_toolkit.cli import build_parser
+from slosh_toolkit.commands import COMMANDS
+from slosh_toolkit.paths import straight_line_path
 
 
 @pytest.fixture
@@ -190,4 +190,4 @@ def test_parser_builds_without_heavy_imports():
     import sys
 
     build_parser()
-    assert "toolkit.commands" in sys.modules
+    assert "slosh_toolkit.commands" in sys.modules

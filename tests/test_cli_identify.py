@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from clihelp import assert_bad_input, slosh
-from identification.synthetic import example_paths
+from slosh_toolkit.identification.synthetic import example_paths
 
 
 def test_identify_examples_json_out_and_plots(capsys, tmp_path):

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 
 from clihelp import assert_bad_input, slosh
-from toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
+from slosh_toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
 
 
 def _log(path, n=3):

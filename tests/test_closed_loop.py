@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from toolkit.controller import ControllerConfig, ReactiveController
-from toolkit.errors import ParameterError
-from toolkit.logs import read_trajectory_log
-from toolkit.qcqp import QCQPConfig
-from toolkit.scenarios import get_container, get_scenario
-from toolkit.simulate import SimConfig, simulate
+from slosh_toolkit.controller import ControllerConfig, ReactiveController
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.logs import read_trajectory_log
+from slosh_toolkit.qcqp import QCQPConfig
+from slosh_toolkit.scenarios import get_container, get_scenario
+from slosh_toolkit.simulate import SimConfig, simulate
 
 
 def _check_log_integrates_exactly(res):
@@ -43,7 +43,7 @@ def test_unconstrained_run_reaches_and_logs(tmp_path):
 
 def test_multirate_holds_the_command():
     sc = get_scenario("thesis-sim")
-    from toolkit.robot import IRB140
+    from slosh_toolkit.robot import IRB140
 
     robot = IRB140()
     cfg = ControllerConfig(Ts=0.004, qcqp_period=0.012, qcqp=QCQPConfig(alpha_lim=math.radians(15)), solver="piqp")
@@ -60,7 +60,7 @@ def test_config_errors():
         ControllerConfig(Ts=0.004, qcqp_period=0.01)
     with pytest.raises(ParameterError, match="solver"):
         ControllerConfig(solver="cplex")
-    from toolkit.errors import InputError
+    from slosh_toolkit.errors import InputError
 
     with pytest.raises(InputError, match="unknown scenario"):
         SimConfig(scenario="moon")

@@ -12,14 +12,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from codegen.bench_io import run_bench
-from codegen.controller import build_bench, generate_controller
-from codegen.ctrl_binding import CController
-from codegen.render import check_no_placeholders
+from slosh_toolkit.codegen.bench_io import run_bench
+from slosh_toolkit.codegen.controller import build_bench, generate_controller
+from slosh_toolkit.codegen.ctrl_binding import CController
+from slosh_toolkit.codegen.render import check_no_placeholders
 from statehelp import reference_ahead, upright_state
-from toolkit.qcqp import QCQPConfig, QCQPData, data_function
-from toolkit.slosh import SloshParams
-from toolkit.solvers import IpoptSolver, Status
+from slosh_toolkit.qcqp import QCQPConfig, QCQPData, data_function
+from slosh_toolkit.slosh import SloshParams
+from slosh_toolkit.solvers import IpoptSolver, Status
 
 PRM = SloshParams(22.65, 0.012)
 CFG = QCQPConfig(alpha_lim=math.radians(10))
@@ -183,8 +183,8 @@ def test_c_loop_under_sanitizers(gen, robot, rng, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("deg", [math.inf, 15.0, 10.0, 7.0])
 def test_thesis_runs_c_matches_python_reference(deg):
-    import codegen.ctrl_binding  # noqa: F401
-    from toolkit.simulate import SimConfig, simulate
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     lim = math.radians(deg) if math.isfinite(deg) else math.inf
     rc = simulate(SimConfig(alpha_lim=lim, solver="c", t_max=8.0))

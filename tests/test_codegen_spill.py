@@ -8,12 +8,12 @@ import subprocess
 import numpy as np
 import pytest
 
-from codegen.build import STRICT_FLAGS, compile_libraries
-from codegen.emit import mark_unused_parameters
-from codegen.render import TemplateError, c_number, check_no_placeholders, render
-from codegen.spill import SpillLibrary, build_spill_library, generate_spill_sources
-from toolkit.constraint import coefficients_function, constraint_function, constraint_u_function
-from toolkit.slosh import SloshParams
+from slosh_toolkit.codegen.build import STRICT_FLAGS, compile_libraries
+from slosh_toolkit.codegen.emit import mark_unused_parameters
+from slosh_toolkit.codegen.render import TemplateError, c_number, check_no_placeholders, render
+from slosh_toolkit.codegen.spill import SpillLibrary, build_spill_library, generate_spill_sources
+from slosh_toolkit.constraint import coefficients_function, constraint_function, constraint_u_function
+from slosh_toolkit.slosh import SloshParams
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_unused_parameter_marking():
 
 
 def test_failing_compile_raises_build_error(tmp_path):
-    from codegen.build import BuildError
+    from slosh_toolkit.codegen.build import BuildError
 
     bad = tmp_path / "bad.c"
     bad.write_text("int f(int x) { return; }\n")

@@ -25,9 +25,9 @@ import time
 import numpy as np
 import pytest
 
-from codegen.build import BuildError, compile_executable
-from codegen.controller import cached_controller
-from codegen.ctrl_binding import InfoStruct
+from slosh_toolkit.codegen.build import BuildError, compile_executable
+from slosh_toolkit.codegen.controller import cached_controller
+from slosh_toolkit.codegen.ctrl_binding import InfoStruct
 from test_c_step_hostile import (BAD_DATA, N_IN, PATH_SAFE, SLICES, STEP_STATUSES, Step, braking, flushed,
                                  realistic_states)
 
@@ -61,9 +61,9 @@ class _Recorder:
 @pytest.fixture(scope="module")
 def recorded(robot):
     """Per run: its configuration vector, the (n, 24) step inputs and the (n, 6) commands."""
-    import codegen.ctrl_binding  # noqa: F401  (registers solver "c")
-    from toolkit.controller import make_controller
-    from toolkit.simulate import SimConfig, simulate
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers solver "c")
+    from slosh_toolkit.controller import make_controller
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     out = []
     for sc, deg, ctl, t_max in RUNS:

@@ -27,7 +27,7 @@ import zlib
 import numpy as np
 import pytest
 
-from codegen.hil import packets as pk
+from slosh_toolkit.codegen.hil import packets as pk
 
 pytestmark = pytest.mark.slow
 
@@ -42,8 +42,8 @@ WRONG_KEY = b"another key of the same length!\n"
 
 
 def _config(tmp_path, scenario, name):
-    from codegen.hil.target import TargetConfig, write_config
-    from toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.codegen.hil.target import TargetConfig, write_config
+    from slosh_toolkit.qcqp import QCQPConfig
 
     _, params, x_target = scenario
     qc = QCQPConfig(Ts=TS, alpha_lim=math.radians(10.0))
@@ -234,7 +234,7 @@ class Fuzzer:
 
 
 def _phase(target_exe, tmp_path, scenario, seed, keyed):
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     rng = np.random.default_rng(seed)

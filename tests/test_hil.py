@@ -14,14 +14,14 @@ import time
 import numpy as np
 import pytest
 
-from codegen.hil import packets as pk
+from slosh_toolkit.codegen.hil import packets as pk
 
 TS = 0.004
 
 
 def make_config(tmp_path, scenario, alpha_deg=10.0, **kw):
-    from codegen.hil.target import TargetConfig, write_config
-    from toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.codegen.hil.target import TargetConfig, write_config
+    from slosh_toolkit.qcqp import QCQPConfig
 
     _, params, x_target = scenario
     qc = QCQPConfig(Ts=TS, alpha_lim=math.radians(alpha_deg))
@@ -73,10 +73,10 @@ class Harness:
 def test_target_answers_like_the_python_controller(target_exe, tmp_path, scenario, robot):
     """One state -> one command: the generated step with the C OTG equals the Python controller
     (ruckig OTG + the same generated step) to the OTG's tolerance."""
-    import codegen.ctrl_binding  # noqa: F401  (registers the "c" solver)
-    from codegen.hil.target import TargetProcess
-    from toolkit.controller import ControllerConfig, ReactiveController
-    from toolkit.qcqp import QCQPConfig
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the "c" solver)
+    from slosh_toolkit.codegen.hil.target import TargetProcess
+    from slosh_toolkit.controller import ControllerConfig, ReactiveController
+    from slosh_toolkit.qcqp import QCQPConfig
 
     sc, params, x_target = scenario
     rng = np.random.default_rng(11)
@@ -103,7 +103,7 @@ def test_target_answers_like_the_python_controller(target_exe, tmp_path, scenari
 
 
 def test_garbage_is_counted_and_ignored(target_exe, tmp_path, scenario):
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     rng = np.random.default_rng(12)
@@ -136,7 +136,7 @@ def test_garbage_is_counted_and_ignored(target_exe, tmp_path, scenario):
 def test_absurd_state_is_rejected_and_no_command_is_ever_non_finite(target_exe, tmp_path, scenario):
     """The issue's packet (finite, absurd: q = qd = 1.797e308) is rejected as range and gets no
     answer; every number of every later command, the predicted ones included, is finite."""
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=0, stop_after=5)) as proc:
@@ -155,7 +155,7 @@ def test_absurd_state_is_rejected_and_no_command_is_ever_non_finite(target_exe, 
 def test_order_stale_lost_and_extrapolation(target_exe, tmp_path, scenario):
     """Out-of-order and duplicate packets are ignored; a missing state is answered from the
     prediction; its late packet is then stale; gaps count as lost."""
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
@@ -186,7 +186,7 @@ def test_sequence_jump_resynchronises(target_exe, tmp_path, scenario):
     """seq = 0xFFFFFFFF (valid, accepted) does not lock the plant out: its next packets are out
     of order, and the third with consecutive numbers resynchronises; so do a restarted plant
     (back to 0) and the wrap-around."""
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
@@ -219,7 +219,7 @@ def test_sequence_jump_resynchronises(target_exe, tmp_path, scenario):
 def test_a_plant_behind_the_prediction_resynchronises(target_exe, tmp_path, scenario):
     """States that keep arriving after their cycle was answered from the prediction (stale) do not
     leave the target answering blind: three consecutive ones resynchronise."""
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
@@ -239,7 +239,7 @@ def test_a_plant_behind_the_prediction_resynchronises(target_exe, tmp_path, scen
 def test_the_session_belongs_to_its_first_sender(target_exe, tmp_path, scenario):
     """A valid packet from another port is counted as foreign and ignored: the commands keep
     going to the first sender."""
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
@@ -259,7 +259,7 @@ def test_the_session_belongs_to_its_first_sender(target_exe, tmp_path, scenario)
 
 
 def test_peer_option_binds_the_session(target_exe, tmp_path, scenario):
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     q, qd, dp = sc.q0_array(), np.zeros(6), np.zeros(4)
@@ -280,7 +280,7 @@ def test_peer_option_binds_the_session(target_exe, tmp_path, scenario):
 def test_keyed_session(target_exe, tmp_path, scenario):
     """--key-file: keyed states get keyed commands; unkeyed packets (keying) and packets keyed
     with another key (auth) are rejected."""
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     key = bytes(range(100, 132))
@@ -304,8 +304,8 @@ def test_keyed_session(target_exe, tmp_path, scenario):
 
 
 def test_keyed_end_to_end(target_exe, tmp_path):
-    from codegen.hil.plant import HILConfig
-    from codegen.hil.session import run_hil
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
 
     (tmp_path / "key").write_bytes(b"a shared secret of the session\n")
     res = run_hil(HILConfig(t_max=0.3), exe=target_exe, key_file=tmp_path / "key")
@@ -317,11 +317,11 @@ def test_keyed_end_to_end(target_exe, tmp_path):
 def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path, scenario, robot):
     """A moving robot whose states stop coming: the target extrapolates, then stops it; along the
     commanded motion the liquid stays within the limit and the robot comes to rest."""
-    import codegen.ctrl_binding  # noqa: F401
-    from codegen.hil.target import TargetProcess
-    from toolkit.plant import plant_function
-    from toolkit.simulate import SimConfig, simulate
-    from toolkit.slosh import sloshing_angle
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.codegen.hil.target import TargetProcess
+    from slosh_toolkit.plant import plant_function
+    from slosh_toolkit.simulate import SimConfig, simulate
+    from slosh_toolkit.slosh import sloshing_angle
 
     _, params, _ = scenario
     lim = math.radians(10)
@@ -355,7 +355,7 @@ def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path
 
 
 def test_angle_feedback_is_differentiated(target_exe, tmp_path, scenario):
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     sc, _, _ = scenario
     with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e5)) as proc:
@@ -457,7 +457,7 @@ def test_killing_slosh_hil_ends_the_target(target_exe, tmp_path):
 
     if not Path("/proc/self/stat").exists():
         pytest.skip("needs /proc")
-    hil = subprocess.Popen([sys.executable, "-m", "toolkit.cli", "hil", "--scenario", "thesis-sim", "--alpha-lim", "15",
+    hil = subprocess.Popen([sys.executable, "-m", "slosh_toolkit.cli", "hil", "--scenario", "thesis-sim", "--alpha-lim", "15",
                             "--t-max", "60", "--target", str(target_exe), "--out", str(tmp_path / "h.h5")],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -490,9 +490,9 @@ def test_codegen_target_serves_target_conf_standalone(capsys, tmp_path):
 
     from clihelp import slosh
 
-    from codegen.hil.target import scenario_config, write_config
-    from toolkit.qcqp import QCQPConfig
-    from toolkit.scenarios import get_container, get_scenario
+    from slosh_toolkit.codegen.hil.target import scenario_config, write_config
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.scenarios import get_container, get_scenario
 
     out = tmp_path / "gen"
     r = slosh(capsys, "codegen", "--out", out, "--json")
@@ -525,7 +525,7 @@ def test_codegen_target_serves_target_conf_standalone(capsys, tmp_path):
 def test_sigint_ends_the_target_cleanly(target_exe, tmp_path, scenario):
     import signal
 
-    from codegen.hil.target import TargetProcess
+    from slosh_toolkit.codegen.hil.target import TargetProcess
 
     proc = TargetProcess(target_exe, make_config(tmp_path, scenario))
     with proc:
@@ -540,7 +540,7 @@ def _run_on_time(cfg, exe, tries: int = 3, faults: bool = False):
     injected ``faults`` (drops miss deadlines by design) a run is rerun when it breaks the limit:
     a Python plant that the machine delays by several periods on top of the drops can (rarely)
     drive the loop out of the limit; three such runs in a row fail the test."""
-    from codegen.hil.session import run_hil
+    from slosh_toolkit.codegen.hil.session import run_hil
 
     for _ in range(tries):
         res = run_hil(cfg, exe=exe)
@@ -552,8 +552,8 @@ def _run_on_time(cfg, exe, tries: int = 3, faults: bool = False):
 
 
 def test_end_to_end_reaches_the_target_within_the_limit(target_exe, tmp_path):
-    from codegen.hil.plant import HILConfig
-    from toolkit.logs import read_trajectory_log
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+    from slosh_toolkit.logs import read_trajectory_log
 
     lim = math.radians(15)
     res = _run_on_time(HILConfig(alpha_lim=lim, t_max=8.0), target_exe)
@@ -569,7 +569,7 @@ def test_end_to_end_reaches_the_target_within_the_limit(target_exe, tmp_path):
 
 
 def test_end_to_end_with_dropped_packets(target_exe):
-    from codegen.hil.plant import HILConfig
+    from slosh_toolkit.codegen.hil.plant import HILConfig
 
     lim = math.radians(15)
     res = _run_on_time(HILConfig(alpha_lim=lim, t_max=8.0, drop_rate=0.05, seed=3), target_exe, faults=True)
@@ -637,7 +637,7 @@ def test_target_calls_no_allocator(target_exe):
 
 
 def test_end_to_end_shaped_controller_stops_at_5_deg(target_exe):
-    from codegen.hil.plant import HILConfig
+    from slosh_toolkit.codegen.hil.plant import HILConfig
 
     lim = math.radians(5)
     res = _run_on_time(HILConfig(alpha_lim=lim, t_max=8.0, controller="shaped"), target_exe)

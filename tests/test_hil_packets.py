@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.hil import packets as pk
+from slosh_toolkit.codegen.hil import packets as pk
 
 RUNTIME = Path(__file__).resolve().parents[1] / "codegen" / "runtime"
 
@@ -46,7 +46,7 @@ OTHER_KEY = bytes(range(1, 33))
 
 @pytest.fixture(scope="module")
 def clib(tmp_path_factory):
-    from codegen.build import compile_libraries
+    from slosh_toolkit.codegen.build import compile_libraries
 
     folder = tmp_path_factory.mktemp("hilpk")
     libs = compile_libraries([RUNTIME / "slosh_hil_packet.c", RUNTIME / "slosh_hmac.c"], folder, "slosh_hil_packet")
@@ -394,7 +394,7 @@ def test_reason_names_are_the_c_names(clib):
 
 
 def test_load_key(tmp_path):
-    from toolkit.errors import InputError
+    from slosh_toolkit.errors import InputError
 
     f = tmp_path / "key"
     f.write_bytes(b"0123456789abcdef\n")

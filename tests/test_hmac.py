@@ -48,7 +48,7 @@ class CKey(ctypes.Structure):
 
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
-    from codegen.build import compile_libraries
+    from slosh_toolkit.codegen.build import compile_libraries
 
     folder = tmp_path_factory.mktemp("hmac")
     libs = compile_libraries([RUNTIME / "slosh_hmac.c"], folder, "slosh_hmac")

@@ -8,13 +8,13 @@ import h5py
 import numpy as np
 import pytest
 
-from identification.envelope import envelope_fit, rough_frequency
-from identification.pipeline import identify, identify_run
-from identification.readers import FreeDecayLog, principal_component, read_free_decay
-from identification.synthetic import (EXAMPLE_PARAMS, CameraNoise, example_paths, synthetic_run, synthetic_runs,
+from slosh_toolkit.identification.envelope import envelope_fit, rough_frequency
+from slosh_toolkit.identification.pipeline import identify, identify_run
+from slosh_toolkit.identification.readers import FreeDecayLog, principal_component, read_free_decay
+from slosh_toolkit.identification.synthetic import (EXAMPLE_PARAMS, CameraNoise, example_paths, synthetic_run, synthetic_runs,
                                       write_example_recordings)
-from toolkit.errors import DataError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.slosh import SloshParams
 
 MUG = SloshParams(22.65, 0.012)
 

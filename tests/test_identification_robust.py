@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from clihelp import assert_bad_input, slosh
-from identification.envelope import despike, screen_outliers
-from identification.pipeline import identify_run
-from identification.readers import FreeDecayLog
-from identification.synthetic import CameraNoise, synthetic_run
-from toolkit.errors import DataError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification.envelope import despike, screen_outliers
+from slosh_toolkit.identification.pipeline import identify_run
+from slosh_toolkit.identification.readers import FreeDecayLog
+from slosh_toolkit.identification.synthetic import CameraNoise, synthetic_run
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.slosh import SloshParams
 
 MUG = SloshParams(22.65, 0.012)
 #: the issue's logs: 30 Hz, 0.7 deg noise, 2 % gross outliers of 15-40 deg, 3 % dropped frames,

@@ -1,4 +1,4 @@
-"""Forced-response identification (``slosh identify --motion``, :mod:`identification.forced`)."""
+"""Forced-response identification (``slosh identify --motion``, :mod:`slosh_toolkit.identification.forced`)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from clihelp import assert_bad_input, slosh
-from identification.forced import ForcedSettings, fit_forced, forced_model
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification.forced import ForcedSettings, fit_forced, forced_model
+from slosh_toolkit.slosh import SloshParams
 
 TRUE = SloshParams(19.0, 0.008)
 OFFSET = 1.2345  # s, log time = path time + offset
@@ -61,7 +61,7 @@ def test_fit_wall_height_fixed_and_free_gain():
 
 
 def test_settings_validated():
-    from toolkit.errors import ParameterError
+    from slosh_toolkit.errors import ParameterError
 
     for bad in ({"kind": "force"}, {"kind": "height"}, {"kind": "signal", "gain": 1.0}, {"settle": -1.0},
                 {"wn_range": (5.0, 1.0)}, {"xi_guess": 1.5}):
@@ -119,9 +119,9 @@ def test_real_le_cases(real_data_dir):
     """On the real lemniscates the one-stage fit of the whole window finds the video clock offset and
     fits at least as well as the free-decay parameters, but the motion part of the filmed heights
     pins the offset, not wn: wn comes from the free sloshing after the motion
-    (identification.wall_heights, tests/test_wall_heights.py), so it is not asserted here."""
+    (slosh_toolkit.identification.wall_heights, tests/test_wall_heights.py), so it is not asserted here."""
     from experiments.validate_real import load_heights
-    from toolkit.logs import read_container_path
+    from slosh_toolkit.logs import read_container_path
 
     s = ForcedSettings(kind="height", radius=0.049, gain=1.0, wn_range=(10.0, 30.0))
     free_decay = SloshParams(19.02, 0.0066)
@@ -136,8 +136,8 @@ def test_real_le_cases(real_data_dir):
 
 
 def test_path_acceleration_is_the_one_of_predict():
-    from identification.forced import path_acceleration
-    from toolkit.predict import fulcrum_acceleration, resample_uniform
+    from slosh_toolkit.identification.forced import path_acceleration
+    from slosh_toolkit.predict import fulcrum_acceleration, resample_uniform
 
     t, pos = _path()
     t = t + 1e-4 * np.sin(np.arange(t.size))  # not uniform: resampled

@@ -20,13 +20,13 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from identification import envelope
-from identification.envelope import rough_frequency, screen_outliers
-from identification.kalman import run_filter
-from identification.pipeline import KALMAN_MAX_FRAMES, bin_dense, identify_run
-from identification.readers import FreeDecayLog
-from identification.synthetic import CameraNoise, synthetic_run
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification import envelope
+from slosh_toolkit.identification.envelope import rough_frequency, screen_outliers
+from slosh_toolkit.identification.kalman import run_filter
+from slosh_toolkit.identification.pipeline import KALMAN_MAX_FRAMES, bin_dense, identify_run
+from slosh_toolkit.identification.readers import FreeDecayLog
+from slosh_toolkit.identification.synthetic import CameraNoise, synthetic_run
+from slosh_toolkit.slosh import SloshParams
 
 TANK = SloshParams(19.03, 0.0068)  # the Bologna tank's identified values
 FORCE_SENSOR = CameraNoise(rate=500.0, jitter=0.0, noise_deg=0.05, outlier_fraction=0.001, outlier_deg=2.0,
@@ -57,7 +57,7 @@ def _identify_in_child(path) -> tuple[dict, int]:
     """``slosh identify PATH --column fy --json`` as a child process: its JSON and peak RSS [bytes]."""
     out_path, err_path, usage = path.with_suffix(".out"), path.with_suffix(".err"), path.with_suffix(".usage")
     with open(out_path, "wb") as out, open(err_path, "wb") as err:
-        subprocess.run([sys.executable, "-I", "-c", _LAUNCHER, str(usage), sys.executable, "-m", "toolkit.cli",
+        subprocess.run([sys.executable, "-I", "-c", _LAUNCHER, str(usage), sys.executable, "-m", "slosh_toolkit.cli",
                         "identify", str(path), "--column", "fy", "--json"], stdout=out, stderr=err,
                        env=dict(os.environ, MPLBACKEND="Agg"), check=True)
     code, maxrss = map(int, usage.read_text().split())
@@ -191,7 +191,7 @@ def test_vectorised_binning_equals_the_loop(rng):
 
 def _filter_reference(t, m, wn, xi, r, qa, qc, x0, p0, gate):
     """A plain numpy Kalman filter with the same model, discretisation and gate."""
-    from identification.kalman import _discrete
+    from slosh_toolkit.identification.kalman import _discrete
 
     x, P = np.array(x0, float), np.diag(p0).astype(float)
     H = np.array([1.0, 0.0, 1.0])

@@ -15,6 +15,23 @@ def _modules(pkg: str):
     return sorted((ROOT / pkg).rglob("*.py"))
 
 
+NS = "slosh_toolkit"
+#: the installed name of each folder (pyproject.toml's package-dir)
+LAYER = {"toolkit": NS, "identification": f"{NS}.identification", "codegen": f"{NS}.codegen"}
+
+
+def _layer(name: str) -> str:
+    """The folder an imported module lives in: toolkit, identification, codegen, experiments or ''."""
+    if name == "experiments" or name.startswith("experiments."):
+        return "experiments"
+    for folder in ("identification", "codegen"):
+        if name == LAYER[folder] or name.startswith(LAYER[folder] + "."):
+            return folder
+    if name == NS or name.startswith(NS + "."):
+        return "toolkit"
+    return ""
+
+
 def _imports(path: Path) -> set[str]:
     tree = ast.parse(path.read_text())
     names = set()
@@ -31,21 +48,30 @@ def test_toolkit_imports_neither_identification_nor_codegen():
         rel = path.relative_to(ROOT).as_posix()
         if rel == "toolkit/cli.py" or rel.startswith("toolkit/commands/"):
             continue  # the command line uses everything (lazily)
-        bad = {n for n in _imports(path) if n.split(".")[0] in ("identification", "codegen", "experiments")}
+        bad = {n for n in _imports(path) if _layer(n) in ("identification", "codegen", "experiments")}
         assert not bad, f"{rel} imports {bad}"
 
 
 def test_identification_uses_only_the_liquid_model():
-    allowed = {"toolkit", "toolkit.slosh", "toolkit.errors", "toolkit.logs", "toolkit.plotting"}
+    allowed = {f"{NS}.slosh", f"{NS}.errors", f"{NS}.logs", f"{NS}.plotting"}
     for path in _modules("identification"):
-        used = {n for n in _imports(path) if n.split(".")[0] == "toolkit"}
+        used = {n for n in _imports(path) if _layer(n) == "toolkit"}
         assert used <= allowed, f"{path.name} imports {used - allowed}"
-        assert not {n for n in _imports(path) if n.split(".")[0] in ("codegen", "experiments")}
+        assert not {n for n in _imports(path) if _layer(n) in ("codegen", "experiments")}
 
 
 def test_codegen_does_not_import_experiments():
     for path in _modules("codegen"):
-        assert not {n for n in _imports(path) if n.split(".")[0] == "experiments"}, path.name
+        assert not {n for n in _imports(path) if _layer(n) == "experiments"}, path.name
+
+
+def test_every_import_uses_the_installed_namespace():
+    """The folders are installed as slosh_toolkit (toolkit/), slosh_toolkit.identification and
+    slosh_toolkit.codegen: an import of the bare folder names would load a second copy, or
+    someone else's package called codegen."""
+    for path in [p for pkg in (*PACKAGES, "tests") for p in _modules(pkg)]:
+        bare = {n for n in _imports(path) if n.split(".")[0] in ("toolkit", "identification", "codegen")}
+        assert not bare, f"{path.relative_to(ROOT)} imports {bare}"
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)

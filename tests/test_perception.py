@@ -11,11 +11,11 @@ import h5py
 import numpy as np
 import pytest
 
-from toolkit.errors import DataError
-from toolkit.perception.cloud import back_project, cylinder_box, project_points
-from toolkit.perception.measure import MeasureConfig, measure_frame, measure_log
-from toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
-from toolkit.perception.render import (KINECT_V2, Cup, Scene, camera_pose, container_pose, render_depth,
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.perception.cloud import back_project, cylinder_box, project_points
+from slosh_toolkit.perception.measure import MeasureConfig, measure_frame, measure_log
+from slosh_toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
+from slosh_toolkit.perception.render import (KINECT_V2, Cup, Scene, camera_pose, container_pose, render_depth,
                                        render_sequence, write_depth_log)
 
 K = KINECT_V2
@@ -197,7 +197,7 @@ def test_bad_files_raise_data_error(tmp_path, kind, fragment):
 
 
 def test_cli_run_in_process(tmp_path):
-    from toolkit.commands import measure as cmd
+    from slosh_toolkit.commands import measure as cmd
 
     alphas = _log(tmp_path / "d.h5", n=3)
     args = argparse.Namespace(depth=str(tmp_path / "d.h5"), out=str(tmp_path / "a.h5"), plot=str(tmp_path / "plots"),
@@ -217,7 +217,7 @@ def test_cli_run_in_process(tmp_path):
 
 
 def test_cli_reports_null_for_unreliable_frames(tmp_path):
-    from toolkit.commands import measure as cmd
+    from slosh_toolkit.commands import measure as cmd
 
     _log(tmp_path / "d.h5", n=2, cup=Cup(radius=0.04), fill=0.015)
     with h5py.File(tmp_path / "d.h5", "a") as f:
@@ -229,7 +229,7 @@ def test_cli_reports_null_for_unreliable_frames(tmp_path):
 
 
 def test_add_parser_registers_measure():
-    from toolkit.commands import measure as cmd
+    from slosh_toolkit.commands import measure as cmd
 
     ap = argparse.ArgumentParser()
     cmd.add_parser(ap.add_subparsers())

@@ -1,4 +1,4 @@
-"""``toolkit.predict``: differentiation, integration through and after the path, bad input."""
+"""``slosh_toolkit.predict``: differentiation, integration through and after the path, bad input."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from toolkit.errors import DataError, ParameterError
-from toolkit.paths import straight_line_path, trapezoid_profile
-from toolkit.predict import fulcrum_acceleration, predict, resample_uniform
-from toolkit.slosh import SloshParams, simulate_nonlinear, sloshing_angle
+from slosh_toolkit.errors import DataError, ParameterError
+from slosh_toolkit.paths import straight_line_path, trapezoid_profile
+from slosh_toolkit.predict import fulcrum_acceleration, predict, resample_uniform
+from slosh_toolkit.slosh import SloshParams, simulate_nonlinear, sloshing_angle
 
 PRM = SloshParams(22.65, 0.012)
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from statehelp import upright_state
-from toolkit.constraint import constraint_u_function
-from toolkit.qcqp import QCQPConfig, QCQPData, data_function, joint_bounds
-from toolkit.slosh import SloshParams
-from toolkit.solvers import IpoptSolver, PolygonSolver, Status, polygon_halfspaces, solve_step
+from slosh_toolkit.constraint import constraint_u_function
+from slosh_toolkit.qcqp import QCQPConfig, QCQPData, data_function, joint_bounds
+from slosh_toolkit.slosh import SloshParams
+from slosh_toolkit.solvers import IpoptSolver, PolygonSolver, Status, polygon_halfspaces, solve_step
 
 PRM = SloshParams(22.65, 0.012)
 CFG = QCQPConfig(alpha_lim=math.radians(10))
@@ -200,7 +200,7 @@ def test_infeasible_spill_gives_the_calmest_command(robot, rng):
 
 
 def test_config_validation():
-    from toolkit.errors import ParameterError
+    from slosh_toolkit.errors import ParameterError
 
     with pytest.raises(ParameterError, match="xd_max"):
         QCQPConfig(xd_max=(1, 1, 1))

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from clihelp import assert_bad_input, slosh, slosh_subprocess
-from identification.readers import read_free_decay
-from toolkit import logs
-from toolkit.errors import DataError
-from toolkit.logs import load_params, read_container_path, read_json, read_table, read_trajectory_log
-from toolkit.perception.measure import measure_log
+from slosh_toolkit.identification.readers import read_free_decay
+from slosh_toolkit import logs
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.logs import load_params, read_container_path, read_json, read_table, read_trajectory_log
+from slosh_toolkit.perception.measure import measure_log
 
 SIG = b"\x89HDF\r\n\x1a\n"
 

@@ -8,9 +8,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolkit.errors import ParameterError
-from toolkit.robot import DHParams, JointLimits, rotation_from_zyz, wrap_angle, zyz_from_rotation
-from toolkit.scenarios import SCENARIOS
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.robot import DHParams, JointLimits, rotation_from_zyz, wrap_angle, zyz_from_rotation
+from slosh_toolkit.scenarios import SCENARIOS
 
 MM = 1e-3
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from toolkit.errors import ParameterError
-from toolkit.shaping import ShapedReference, ShapingConfig, nominal_limits, predicted_peak, zv_shaper
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.shaping import ShapedReference, ShapingConfig, nominal_limits, predicted_peak, zv_shaper
 
 
 def test_zv_shaper_cancels_the_damped_mode():
@@ -82,8 +82,8 @@ def test_shaped_reference_reaches_the_target_with_capped_acceleration():
 
 @pytest.fixture(scope="module")
 def runs():
-    import codegen.ctrl_binding  # noqa: F401
-    from toolkit.simulate import SimConfig, residual_slosh_time, simulate
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.simulate import SimConfig, residual_slosh_time, simulate
 
     out = {}
     for ctrl, lim in (("shaped", 7.0), ("shaped", 15.0), ("reactive", 15.0)):
@@ -126,9 +126,9 @@ def test_shaped_stops_with_a_model_error():
     """The plant's wn 5 % above the model's: still stops within the limit (+0.25 deg)."""
     from dataclasses import replace
 
-    import codegen.ctrl_binding  # noqa: F401
-    from toolkit.scenarios import get_container
-    from toolkit.simulate import SimConfig, simulate
+    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.scenarios import get_container
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     model = get_container("mug").params()
     res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(5), solver="c", controller="shaped",

@@ -1,14 +1,14 @@
-"""Wall-height identification in three stages (:mod:`identification.wall_heights`)."""
+"""Wall-height identification in three stages (:mod:`slosh_toolkit.identification.wall_heights`)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from identification.forced import ForcedSettings, forced_model
-from identification.wall_heights import fit_wall_heights, prior_wn
-from toolkit.errors import DataError, ParameterError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.identification.forced import ForcedSettings, forced_model
+from slosh_toolkit.identification.wall_heights import fit_wall_heights, prior_wn
+from slosh_toolkit.errors import DataError, ParameterError
+from slosh_toolkit.slosh import SloshParams
 
 TRUE = SloshParams(19.0, 0.008)
 OFFSET = 3.21  # s, video time = path time + offset
@@ -92,7 +92,7 @@ def test_prior_is_tank_theory():
 
 def _real(real_data_dir, case):
     from experiments.validate_real import load_heights
-    from toolkit.logs import read_container_path
+    from slosh_toolkit.logs import read_container_path
 
     t, pos = read_container_path(real_data_dir / f"{case}_trajectory.csv")
     return (t, pos, *load_heights(real_data_dir / f"{case}_heights.mat"))

@@ -1,8 +1,8 @@
-"""The ``slosh`` command: a thin dispatcher over :mod:`toolkit.commands`.
+"""The ``slosh`` command: a thin dispatcher over :mod:`slosh_toolkit.commands`.
 
 Contract (all commands): ``--help`` states units; ``--json`` prints one JSON object on stdout;
-every number is checked against its plausible range (:mod:`toolkit.limits`) and every output
-path against the inputs and the file system before any work (:mod:`toolkit.outputs`); outputs
+every number is checked against its plausible range (:mod:`slosh_toolkit.limits`) and every output
+path against the inputs and the file system before any work (:mod:`slosh_toolkit.outputs`); outputs
 are written to a temporary file and renamed, and a failing run removes what it wrote; bad input
 exits 2 with a one-line reason on stderr and no traceback (warnings are held back and printed
 after a successful run only); internal errors exit 1 (set ``SLOSH_DEBUG=1`` for the traceback).
@@ -19,10 +19,10 @@ import traceback
 import warnings
 from collections.abc import Sequence
 
-from toolkit.commands import COMMANDS
-from toolkit.commands.common import CommandResult
-from toolkit.errors import InputError
-from toolkit.outputs import check_outputs, transaction
+from slosh_toolkit.commands import COMMANDS
+from slosh_toolkit.commands.common import CommandResult
+from slosh_toolkit.errors import InputError
+from slosh_toolkit.outputs import check_outputs, transaction
 
 __all__ = ["main", "build_parser"]
 
@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="slosh-toolkit: carry open liquid containers fast without spilling. "
                     "SI units everywhere except angles given on the command line, which are degrees.",
     )
-    from toolkit import __version__
+    from slosh_toolkit import __version__
 
     parser.add_argument("--version", action="version", version=f"slosh-toolkit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

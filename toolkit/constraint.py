@@ -36,7 +36,7 @@ itself. The phi axis is driven by ``-X`` (eq. 4.10): its ``n`` has the opposite 
 
 All Functions take the pendulum state as the linear deviation ``dp = [dtheta, dtheta_dot, dphi,
 dphi_dot]`` (rad, rad/s; ``dtheta = theta - pi/2``) and the parameters as ``prm = [wn, xi, g]``
-(:meth:`toolkit.slosh.SloshParams.vector`).
+(:meth:`slosh_toolkit.slosh.SloshParams.vector`).
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from toolkit.errors import ParameterError
-from toolkit.slosh import SloshParams
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = [
     "coefficients_function",
@@ -147,7 +147,7 @@ def constraint_u_function(robot) -> ca.Function:
 
     Parameters
     ----------
-    robot : toolkit.robot.IRB140
+    robot : slosh_toolkit.robot.IRB140
 
     Returns
     -------

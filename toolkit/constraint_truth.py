@@ -1,8 +1,8 @@
 """The numeric truth the spill constraint is checked against.
 
-The closed form of :mod:`toolkit.constraint` bounds the peak of the response after a one-sample
+The closed form of :mod:`slosh_toolkit.constraint` bounds the peak of the response after a one-sample
 pulse. Here the same response is integrated numerically, independently of the closed form:
-the linear model of eq. 4.10 and the nonlinear pendulum of :mod:`toolkit.slosh`, both by an
+the linear model of eq. 4.10 and the nonlinear pendulum of :mod:`slosh_toolkit.slosh`, both by an
 adaptive Runge-Kutta (scipy's DOP853, relative tolerance 1e-10) over the pulse ``[0, Ts]`` and
 then one damped period of free motion, for many cases at once (one stacked ODE). The peak is
 taken on a grid of 2000 points per period and refined by a parabola through the best three.
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from toolkit.errors import ParameterError
-from toolkit.slosh import SloshParams, linear_matrices, pendulum_rhs, sloshing_angle
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.slosh import SloshParams, linear_matrices, pendulum_rhs, sloshing_angle
 
 __all__ = ["PulseResponse", "linear_pulse_response", "nonlinear_pulse_response"]
 
@@ -180,7 +180,7 @@ def linear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: f
 
 def nonlinear_pulse_response(dp0, pulse, params: SloshParams, Ts: float, periods: float = 1.0,
                              traces: bool = True) -> PulseResponse:
-    """Numeric response of the nonlinear pendulum (:func:`toolkit.slosh.pendulum_rhs`).
+    """Numeric response of the nonlinear pendulum (:func:`slosh_toolkit.slosh.pendulum_rhs`).
 
     Same arguments as :func:`linear_pulse_response`; the pulse is a horizontal fulcrum
     acceleration ``(X, Y, 0)``. ``peak_alpha`` is the true sloshing angle of eq. 4.7.

@@ -14,13 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolkit.errors import ParameterError, check_positive
-from toolkit.otg import OTG
-from toolkit.qcqp import QCQPConfig, QCQPData, data_function
-from toolkit.robot import IRB140
-from toolkit.shaping import ShapedReference, ShapingConfig
-from toolkit.slosh import SloshParams
-from toolkit.solvers import SOLVERS, IpoptSolver, PolygonSolver, Solution, Status, solve_step
+from slosh_toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.otg import OTG
+from slosh_toolkit.qcqp import QCQPConfig, QCQPData, data_function
+from slosh_toolkit.robot import IRB140
+from slosh_toolkit.shaping import ShapedReference, ShapingConfig
+from slosh_toolkit.slosh import SloshParams
+from slosh_toolkit.solvers import SOLVERS, IpoptSolver, PolygonSolver, Solution, Status, solve_step
 
 __all__ = ["ControllerConfig", "StepOutput", "ReactiveController", "ShapedController", "make_controller",
            "CONTROLLERS"]
@@ -48,7 +48,7 @@ class ControllerConfig:
         Straight-line trajectory generation when the state allows it.
     controller : str
         ``"reactive"`` (the thesis's) or ``"shaped"`` (input-shaped reference for tight limits,
-        :mod:`toolkit.shaping`).
+        :mod:`slosh_toolkit.shaping`).
     shaping : ShapingConfig
         Parameters of the shaped reference.
     """
@@ -85,7 +85,7 @@ class ControllerConfig:
 @dataclass
 class StepOutput:
     """A step's result: joint acceleration ``u`` (6,) held over the next command period, status
-    (:class:`toolkit.solvers.Status`), solve time [us] (NaN on steps without a solve), the
+    (:class:`slosh_toolkit.solvers.Status`), solve time [us] (NaN on steps without a solve), the
     reference, and the problem data of the last solve."""
 
     u: np.ndarray
@@ -130,7 +130,7 @@ class ReactiveController:
         elif cfg.solver == "piqp":
             self.primary = self.fallback
         else:
-            from toolkit.solvers import load_c_solver
+            from slosh_toolkit.solvers import load_c_solver
 
             self.primary = load_c_solver(robot, qc, params)
         self._k = 0
@@ -187,7 +187,7 @@ class ReactiveController:
 
 
 class ShapedController(ReactiveController):
-    """The reactive controller with the input-shaped reference of :mod:`toolkit.shaping`: it
+    """The reactive controller with the input-shaped reference of :mod:`slosh_toolkit.shaping`: it
     stops at the target under tight limits (7 and 5 deg) and leaves the liquid calm; under
     loose ones it is the reactive controller. Same parameters."""
 

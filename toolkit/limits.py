@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from toolkit.errors import ParameterError, _fmt
+from slosh_toolkit.errors import ParameterError, _fmt
 
 __all__ = ["Limit", "LIMITS", "check", "check_int", "arg_float", "arg_int", "arg_angle_deg", "markdown_table"]
 

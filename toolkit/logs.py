@@ -1,8 +1,8 @@
 """File formats of slosh-toolkit (see ``docs/formats.md``) and atomic output.
 
-Every writer goes through :func:`toolkit.outputs.atomic_output`: the data are written to a
+Every writer goes through :func:`slosh_toolkit.outputs.atomic_output`: the data are written to a
 temporary file in the destination folder and renamed over the destination only when complete,
-so a failure leaves nothing behind. Every reader raises :class:`toolkit.errors.DataError` with a one-line
+so a failure leaves nothing behind. Every reader raises :class:`slosh_toolkit.errors.DataError` with a one-line
 reason on a missing, empty, garbled or inconsistent file.
 """
 
@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.errors import DataError
-from toolkit.limits import LIMITS
-from toolkit.outputs import atomic_output
-from toolkit.slosh import SloshParams
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.limits import LIMITS
+from slosh_toolkit.outputs import atomic_output
+from slosh_toolkit.slosh import SloshParams
 
 __all__ = [
     "atomic_output",
@@ -59,7 +59,7 @@ MAX_TABLE_BYTES, MAX_JSON_BYTES = 1 << 30, 1 << 20  # CSV tables; params files (
 #: H5_FILTERED_CAP for chunked data with filters such as gzip), and at most H5_MAX_READ in one read.
 H5_SIZE_FACTOR, H5_MIN_CAP, H5_FILTERED_CAP, H5_MAX_READ = 64, 64 << 20, 1 << 30, 2 << 30
 H5_MAX_ATTR_BYTES, H5_MAX_MEMBERS = 16 << 20, 10_000  # one attribute; members or attributes of a group
-# samples, |t| [s], |x|, |y|, |z| [m]: the table of toolkit.limits
+# samples, |t| [s], |x|, |y|, |z| [m]: the table of slosh_toolkit.limits
 MAX_PATH_SAMPLES = int(LIMITS["path_samples"].hi)
 MAX_PATH_TIME, MAX_PATH_POSITION = LIMITS["path_time"].hi, LIMITS["path_position"].hi
 _PREDICT_MAX_STEP = 0.005  # slosh predict resamples a path at its median step, at most this [s]
@@ -382,7 +382,7 @@ def _parse_rows(lines: list[str], d: str, ncol: int, p: Path, what: str) -> np.n
 def read_container_path(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a container trajectory: CSV ``t, x, y, z, ...`` or HDF5 ``t`` + ``position`` (N, 3): at most
     MAX_PATH_SAMPLES samples (also at the prediction's step), finite, within MAX_PATH_TIME and
-    MAX_PATH_POSITION (:func:`toolkit.predict.predict` checks that time increases strictly).
+    MAX_PATH_POSITION (:func:`slosh_toolkit.predict.predict` checks that time increases strictly).
 
     Returns
     -------
@@ -467,7 +467,7 @@ def load_params(path: str | os.PathLike) -> tuple[SloshParams, dict]:
     """Read a params file ``{"wn": rad/s, "xi": -, "radius": m?, "fill": m?, "source": ...}``.
 
     ``wn``, ``xi``, ``M`` (or ``mass``), ``radius``, ``fill`` must be JSON numbers; ``radius`` and
-    ``fill`` within :data:`toolkit.limits.LIMITS` (the other ranges: :class:`SloshParams`).
+    ``fill`` within :data:`slosh_toolkit.limits.LIMITS` (the other ranges: :class:`SloshParams`).
 
     Returns
     -------
@@ -507,7 +507,7 @@ def save_params(path: str | os.PathLike, params: SloshParams, **extra) -> dict:
 
 # --------------------------------------------------------------------------- predictions
 def write_prediction(path: str | os.PathLike, pred) -> None:
-    """Write a :class:`toolkit.predict.Prediction` as HDF5: ``t, alpha, theta, phi, acc``
+    """Write a :class:`slosh_toolkit.predict.Prediction` as HDF5: ``t, alpha, theta, phi, acc``
     and, when the radius is known, ``wall_height`` [m]; attributes ``wn, xi, t_end`` and the
     settings as JSON."""
     import h5py

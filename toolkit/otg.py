@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.errors import ParameterError, check_positive
 
 __all__ = ["OTG", "OTGOutput"]
 

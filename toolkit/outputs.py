@@ -29,7 +29,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from toolkit.errors import InputError
+from slosh_toolkit.errors import InputError
 
 __all__ = [
     "OutputError",

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.errors import ParameterError, check_positive
 
 __all__ = ["trapezoid_profile", "straight_line_path"]
 

@@ -17,8 +17,8 @@ import functools
 import casadi as ca
 import numpy as np
 
-from toolkit.robot import IRB140
-from toolkit.slosh import pendulum_rhs
+from slosh_toolkit.robot import IRB140
+from slosh_toolkit.slosh import pendulum_rhs
 
 __all__ = ["plant_function", "integrate_joints"]
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from toolkit.logs import atomic_output  # noqa: E402
+from slosh_toolkit.logs import atomic_output  # noqa: E402
 
 __all__ = ["save_figure", "plot_prediction", "plot_simulation"]
 

@@ -2,7 +2,7 @@
 
 A user checks an existing robot program for spills before running it: the container path
 (time and position) is differentiated twice to the fulcrum acceleration, the nonlinear
-pendulum of :mod:`toolkit.slosh` is integrated through it, and on after the path ends with the
+pendulum of :mod:`slosh_toolkit.slosh` is integrated through it, and on after the path ends with the
 container at rest, because the liquid can still spill after the robot stops.
 
 Differentiation
@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import savgol_filter
 
-from toolkit.errors import DataError, ParameterError, check_positive
-from toolkit.slosh import SloshParams, rest_state, simulate_nonlinear, sloshing_angle
+from slosh_toolkit.errors import DataError, ParameterError, check_positive
+from slosh_toolkit.slosh import SloshParams, rest_state, simulate_nonlinear, sloshing_angle
 
 __all__ = ["Prediction", "fulcrum_acceleration", "predict", "resample_uniform"]
 

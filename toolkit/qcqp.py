@@ -33,7 +33,7 @@ Constraints:
   which is an interval of ``u`` in closed form; in ``a``: ``ulo <= M a <= uhi`` with
   ``M = J^-1[:, :4]``, ``u = M a + u0``;
 - the spill constraint (4.20) on ``(X, Y) = (a_0, a_1)``, written as the ellipse
-  ``p2 (X - xc)^2 + t2 (Y - yc)^2 <= r2`` (:class:`toolkit.constraint.SpillEllipse`).
+  ``p2 (X - xc)^2 + t2 (Y - yc)^2 <= r2`` (:class:`slosh_toolkit.constraint.SpillEllipse`).
 
 Layout of the configuration vector ``cfg`` (:class:`QCQPConfig`): ``Ts, alpha_lim, xd_max[4],
 xdd_max[4], qdd_max[6], q_min[6], q_max[6], qd_max[6], wp[4], wv[4], kp_o, kd_o``.
@@ -48,9 +48,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from toolkit.constraint import coefficients_function
-from toolkit.errors import ParameterError, check_positive
-from toolkit.robot import IRB140, JointLimits
+from slosh_toolkit.constraint import coefficients_function
+from slosh_toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.robot import IRB140, JointLimits
 
 __all__ = ["QCQPConfig", "QCQPData", "data_function", "OUTPUTS", "N_CFG", "joint_bounds"]
 
@@ -98,7 +98,7 @@ class QCQPConfig:
     orientation: str = "deadbeat"
 
     def __post_init__(self) -> None:
-        from toolkit.limits import check
+        from slosh_toolkit.limits import check
 
         check("Ts", self.Ts, name="QCQP period Ts")
         check_positive("alpha_lim", self.alpha_lim, "rad", allow_inf=True)

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.errors import ParameterError, check_positive
 
 __all__ = [
     "DHParams",

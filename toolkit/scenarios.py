@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.errors import InputError
-from toolkit.slosh import MILK, Liquid, SloshParams, radius_for_frequency, tank_theory
+from slosh_toolkit.errors import InputError
+from slosh_toolkit.slosh import MILK, Liquid, SloshParams, radius_for_frequency, tank_theory
 
 __all__ = ["Container", "CONTAINERS", "Scenario", "SCENARIOS", "get_container", "get_scenario"]
 

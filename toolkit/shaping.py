@@ -46,8 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.errors import ParameterError, check_positive
-from toolkit.otg import OTG
+from slosh_toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.otg import OTG
 
 __all__ = ["ShapingConfig", "zv_shaper", "predicted_peak", "nominal_limits", "ShapedReference", "MODES"]
 

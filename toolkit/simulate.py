@@ -19,13 +19,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
-from toolkit.errors import ParameterError
-from toolkit.plant import integrate_joints, plant_function
-from toolkit.qcqp import QCQPConfig
-from toolkit.robot import IRB140
-from toolkit.scenarios import get_container, get_scenario
-from toolkit.slosh import SloshParams, rest_state, sloshing_angle
+from slosh_toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.plant import integrate_joints, plant_function
+from slosh_toolkit.qcqp import QCQPConfig
+from slosh_toolkit.robot import IRB140
+from slosh_toolkit.scenarios import get_container, get_scenario
+from slosh_toolkit.slosh import SloshParams, rest_state, sloshing_angle
 
 __all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time", "StopRule", "stats"]
 
@@ -90,7 +90,7 @@ class SimConfig:
     orientation : str
         ``deadbeat`` or ``thesis`` orientation law.
     controller : str
-        ``reactive`` (the thesis's) or ``shaped`` (:mod:`toolkit.shaping`).
+        ``reactive`` (the thesis's) or ``shaped`` (:mod:`slosh_toolkit.shaping`).
     """
 
     scenario: str = "thesis-sim"
@@ -111,7 +111,7 @@ class SimConfig:
             raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         if self.container is not None:
             get_container(self.container)
-        from toolkit.limits import check
+        from slosh_toolkit.limits import check
 
         check("t_max", self.t_max, name="t_max")
 
@@ -185,7 +185,7 @@ class SimResult:
 
     def write(self, path) -> None:
         """Write the trajectory log of DESIGN.md."""
-        from toolkit.logs import write_trajectory_log
+        from slosh_toolkit.logs import write_trajectory_log
 
         data = {"t": self.t, "q": self.q, "qd": self.qd, "qdd": self.qdd, "x": self.x, "alpha": self.alpha,
                 "theta": self.theta, "phi": self.phi, "solve_us": self.solve_us, "status": self.status}
@@ -224,14 +224,14 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     progress : bool
         Show a progress bar (stderr).
     record_qp : bool
-        Keep each solved step's QCQP (:meth:`toolkit.qcqp.QCQPData.flat`) and joint velocity
+        Keep each solved step's QCQP (:meth:`slosh_toolkit.qcqp.QCQPData.flat`) and joint velocity
         in ``attrs["qp"]`` (N, 63) and ``attrs["qp_qd"]`` (N, 6), for benchmarks.
     plant_params : SloshParams, optional
         The liquid of the plant when it differs from the controller's model ``params`` (model
         error); the log's angles are the plant's.
     controller_factory : callable, optional
         ``(robot, params, ControllerConfig, x_target) -> controller`` for experimental
-        controllers (default: :func:`toolkit.controller.make_controller`).
+        controllers (default: :func:`slosh_toolkit.controller.make_controller`).
     """
     from tqdm import tqdm
 

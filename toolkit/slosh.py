@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from toolkit.errors import ParameterError, check_positive, check_range
+from slosh_toolkit.errors import ParameterError, check_positive, check_range
 
 __all__ = [
     "G",
@@ -72,7 +72,7 @@ class SloshParams:
     Attributes
     ----------
     wn : float
-        Natural frequency omega_n of the first mode [rad/s], in (0, 1000] (:mod:`toolkit.limits`).
+        Natural frequency omega_n of the first mode [rad/s], in (0, 1000] (:mod:`slosh_toolkit.limits`).
     xi : float
         Damping ratio [-], 0 <= xi < 1 (the constraint of Sec. 4.3 assumes an underdamped mode).
     mass : float or None
@@ -90,7 +90,7 @@ class SloshParams:
     source: str = ""
 
     def __post_init__(self) -> None:
-        from toolkit.limits import check
+        from slosh_toolkit.limits import check
 
         for key, value in (("wn", self.wn), ("xi", self.xi), ("g", self.g)):
             object.__setattr__(self, key, check(key, value))
@@ -158,7 +158,7 @@ class Liquid:
     density: float
 
     def __post_init__(self) -> None:
-        from toolkit.limits import check
+        from slosh_toolkit.limits import check
 
         object.__setattr__(self, "viscosity", check("viscosity", self.viscosity))
         object.__setattr__(self, "density", check("density", self.density))
@@ -240,7 +240,7 @@ def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
     Parameters
     ----------
     radius : float
-        Inner radius R [m], in [1e-4, 10] (:mod:`toolkit.limits`).
+        Inner radius R [m], in [1e-4, 10] (:mod:`slosh_toolkit.limits`).
     fill : float
         Liquid depth d [m], in [1e-4, 100].
     liquid : Liquid
@@ -256,7 +256,7 @@ def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
     -------
     TankTheory
     """
-    from toolkit.limits import check
+    from slosh_toolkit.limits import check
 
     R = check("radius", radius)
     d = check("fill", fill)
@@ -273,7 +273,7 @@ def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
 
 def rim_angle(freeboard: float, radius: float) -> float:
     """Sloshing angle [rad] at which a plane liquid surface reaches the rim: ``atan(F / R)``."""
-    from toolkit.limits import check
+    from slosh_toolkit.limits import check
 
     F = check("freeboard", freeboard)
     R = check("radius", radius)

@@ -1,4 +1,4 @@
-"""Solvers of the per-step QCQP (:mod:`toolkit.qcqp`) and the commands used when it fails.
+"""Solvers of the per-step QCQP (:mod:`slosh_toolkit.qcqp`) and the commands used when it fails.
 
 - :class:`IpoptSolver`: the reference. The exact QCQP (the quadratic spill constraint itself)
   by CasADi's ipopt with tight tolerances (1e-10).
@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolkit.errors import ParameterError
-from toolkit.qcqp import QCQPData
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.qcqp import QCQPData
 
 __all__ = ["Status", "Solution", "IpoptSolver", "PolygonSolver", "polygon_halfspaces", "solve_step", "polish",
            "braking_command", "load_c_solver", "register_solver", "SOLVERS"]
@@ -340,10 +340,10 @@ def register_solver(name: str, factory) -> None:
 
 
 def load_c_solver(robot, qcqp_cfg, params):
-    """The solver registered as ``"c"`` (``import codegen.ctrl_binding`` registers it)."""
+    """The solver registered as ``"c"`` (``import slosh_toolkit.codegen.ctrl_binding`` registers it)."""
     try:
         factory = _FACTORIES["c"]
     except KeyError:
-        raise ParameterError("the generated C solver is not registered: import codegen.ctrl_binding "
+        raise ParameterError("the generated C solver is not registered: import slosh_toolkit.codegen.ctrl_binding "
                              "(the slosh command does) or use --solver casadi or piqp") from None
     return factory(robot, qcqp_cfg, params)

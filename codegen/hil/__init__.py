@@ -1,8 +1,8 @@
 """Hardware-in-the-loop: the generated controller as a real-time C process (``slosh-hil-target``)
 fed over UDP by a real-time simulated plant (``slosh hil``).
 
-Modules: :mod:`codegen.hil.packets` (the packet codec, the Python twin of
-``runtime/slosh_hil_packet.c``), :mod:`codegen.hil.target` (building, configuring, starting and
-stopping the target), :mod:`codegen.hil.plant` (the plant's real-time loop and its faults),
-:mod:`codegen.hil.report` (summary and latency figure). The protocol is in ``docs/hil.md``.
+Modules: :mod:`slosh_toolkit.codegen.hil.packets` (the packet codec, the Python twin of
+``runtime/slosh_hil_packet.c``), :mod:`slosh_toolkit.codegen.hil.target` (building, configuring, starting and
+stopping the target), :mod:`slosh_toolkit.codegen.hil.plant` (the plant's real-time loop and its faults),
+:mod:`slosh_toolkit.codegen.hil.report` (summary and latency figure). The protocol is in ``docs/hil.md``.
 """

@@ -18,13 +18,13 @@ def plot_latency(res, path: str | os.PathLike, title: str = "") -> Path:
 
     Parameters
     ----------
-    res : codegen.hil.session.HILResult
+    res : slosh_toolkit.codegen.hil.session.HILResult
     path : path of the PNG
     """
     import matplotlib.pyplot as plt
 
-    from codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED
-    from toolkit.plotting import save_figure
+    from slosh_toolkit.codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED
+    from slosh_toolkit.plotting import save_figure
 
     r, c = res.run, res.config
     sr = res.sim_result()

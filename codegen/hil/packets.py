@@ -109,9 +109,9 @@ class Command:
 
 def load_key(path: str | Path) -> bytes:
     """The shared key of ``--key-file``: every byte of the file (a trailing newline included),
-    16 to 1024 bytes; :class:`toolkit.errors.InputError` otherwise (slosh-hil-target applies the
+    16 to 1024 bytes; :class:`slosh_toolkit.errors.InputError` otherwise (slosh-hil-target applies the
     same rule)."""
-    from toolkit.errors import InputError
+    from slosh_toolkit.errors import InputError
 
     try:
         key = Path(path).read_bytes()

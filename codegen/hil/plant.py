@@ -12,13 +12,13 @@ schedule does not drift):
    ``q_ref, qd_ref`` are this motion's end), optionally through a first-order axis lag
    ``u_act <- b u_act + (1 - b) u_cmd``, ``b = exp(-Ts / lag)``; without a command it reuses the
    last one it got; the liquid is integrated along the same joint motion
-   (:func:`toolkit.plant.plant_function`).
+   (:func:`slosh_toolkit.plant.plant_function`).
 
 Faults: ``drop_rate`` drops each packet, in both directions, with that probability
 (seeded); ``delay_ms`` holds each packet that long in both directions. With a shared ``key``
 every packet is keyed (HMAC-SHA256, docs/hil.md); ``peer`` is the plant's own UDP address (the
 one the target is bound to). The run ends like
-:func:`toolkit.simulate.simulate`: 2 s after the container is within 1 mm of the target at
+:func:`slosh_toolkit.simulate.simulate`: 2 s after the container is within 1 mm of the target at
 rest, or at ``t_max``.
 """
 
@@ -34,8 +34,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from codegen.hil import packets as pk
-from toolkit.errors import ParameterError
+from slosh_toolkit.codegen.hil import packets as pk
+from slosh_toolkit.errors import ParameterError
 
 __all__ = ["HILConfig", "HILRun", "run_plant", "parse_peer", "SOURCE_FRESH", "SOURCE_EXTRAPOLATED", "SOURCE_REUSED",
            "STATUS_NO_COMMAND"]
@@ -78,7 +78,7 @@ class HILConfig:
     orientation : str
         ``deadbeat`` or ``thesis`` orientation law.
     controller : str
-        ``reactive`` or ``shaped`` (the target's reference, :mod:`toolkit.shaping`).
+        ``reactive`` or ``shaped`` (the target's reference, :mod:`slosh_toolkit.shaping`).
     peer : str or None
         The plant's UDP address ``ADDR:PORT``: the plant binds it and the target accepts
         packets from it only (None: an ephemeral loopback port, the target binds to the first
@@ -103,7 +103,7 @@ class HILConfig:
     peer: str | None = None
 
     def __post_init__(self) -> None:
-        from toolkit.scenarios import get_container, get_scenario
+        from slosh_toolkit.scenarios import get_container, get_scenario
 
         get_scenario(self.scenario)
         if self.container is not None:
@@ -130,8 +130,8 @@ class HILConfig:
         return d
 
     def sim_config(self):
-        """The :class:`toolkit.simulate.SimConfig` of the same run (for the log and the summary)."""
-        from toolkit.simulate import SimConfig
+        """The :class:`slosh_toolkit.simulate.SimConfig` of the same run (for the log and the summary)."""
+        from slosh_toolkit.simulate import SimConfig
 
         return SimConfig(scenario=self.scenario, alpha_lim=self.alpha_lim, solver="c", qcqp_period=self.Ts,
                          Ts=self.Ts, container=self.container, param_set=self.param_set, t_max=self.t_max,
@@ -186,9 +186,9 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     """The real-time loop against a running target at ``address`` (keyed packets with ``key``)."""
     from tqdm import tqdm
 
-    from toolkit.plant import integrate_joints, plant_function
-    from toolkit.simulate import StopRule
-    from toolkit.slosh import rest_state
+    from slosh_toolkit.plant import integrate_joints, plant_function
+    from slosh_toolkit.simulate import StopRule
+    from slosh_toolkit.slosh import rest_state
 
     Ts = cfg.Ts
     D = cfg.delay_ms * 1e-3
@@ -221,7 +221,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
         sock.bind(parse_peer(cfg.peer) if cfg.peer is not None else (address[0], 0))
     except OSError as e:
         sock.close()
-        from toolkit.errors import InputError
+        from slosh_toolkit.errors import InputError
 
         raise InputError(f"peer {cfg.peer!r}: the plant cannot bind it ({e.strerror or e})") from None
     sock.connect(address)

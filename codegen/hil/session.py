@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
-from codegen.hil.target import TargetError, TargetProcess, cached_target, scenario_config, write_config
-from toolkit.simulate import stats
+from slosh_toolkit.codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
+from slosh_toolkit.codegen.hil.target import TargetError, TargetProcess, cached_target, scenario_config, write_config
+from slosh_toolkit.simulate import stats
 
 __all__ = ["HILResult", "run_hil"]
 
@@ -34,9 +34,9 @@ class HILResult:
     attrs: dict = field(default_factory=dict)
 
     def sim_result(self):
-        """The run as a :class:`toolkit.simulate.SimResult` (angles, motion time, summary)."""
-        from toolkit.simulate import SimResult
-        from toolkit.slosh import sloshing_angle
+        """The run as a :class:`slosh_toolkit.simulate.SimResult` (angles, motion time, summary)."""
+        from slosh_toolkit.simulate import SimResult
+        from slosh_toolkit.slosh import sloshing_angle
 
         r = self.run
         return SimResult(t=r.t, q=r.q, qd=r.qd, qdd=r.qdd, x=r.x, alpha=sloshing_angle(r.p[:, 0], r.p[:, 2]),
@@ -76,7 +76,7 @@ class HILResult:
 
     def write(self, path) -> None:
         """The trajectory log of DESIGN.md plus the HIL datasets and the configuration."""
-        from toolkit.logs import write_trajectory_log
+        from slosh_toolkit.logs import write_trajectory_log
 
         sr = self.sim_result()
         r, c = self.run, self.config
@@ -106,15 +106,15 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     progress : bool
         A progress bar on stderr.
     key_file : path, optional
-        The shared key (:func:`codegen.hil.packets.load_key`): every packet keyed with HMAC-SHA256.
+        The shared key (:func:`slosh_toolkit.codegen.hil.packets.load_key`): every packet keyed with HMAC-SHA256.
 
     The target is bound to the plant (``cfg.peer``, or the plant's first packet) and dies with
     this process (``--die-with-parent``).
     """
-    from codegen.hil.packets import load_key
-    from toolkit.qcqp import QCQPConfig
-    from toolkit.robot import IRB140
-    from toolkit.scenarios import get_container, get_scenario
+    from slosh_toolkit.codegen.hil.packets import load_key
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.scenarios import get_container, get_scenario
 
     robot = robot or IRB140()
     sc = get_scenario(cfg.scenario)

@@ -1,6 +1,6 @@
 """The HIL target ``slosh-hil-target``: generation, build, configuration, process control.
 
-Pipeline (like :mod:`codegen.controller`): :func:`emit_helpers` (the CasADi Functions
+Pipeline (like :mod:`slosh_toolkit.codegen.controller`): :func:`emit_helpers` (the CasADi Functions
 ``task_state`` and ``plant_step`` through CasADi's CodeGenerator), :func:`write_target` (the
 main program from ``templates/slosh_hil_target.c.j2``, the runtime sources copied beside it),
 :func:`build_target` (one strict-C99 executable with the generated controller). The
@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.build import compile_executable
-from codegen.emit import EmittedFunction, emit_casadi
-from codegen.render import c_number, render
-from toolkit.errors import SloshError
+from slosh_toolkit.codegen.build import compile_executable
+from slosh_toolkit.codegen.emit import EmittedFunction, emit_casadi
+from slosh_toolkit.codegen.render import c_number, render
+from slosh_toolkit.errors import SloshError
 
 __all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_target", "add_target", "generate_target",
            "cached_target", "TargetConfig", "scenario_config", "write_config", "TargetProcess", "TargetError"]
@@ -42,7 +42,7 @@ class TargetError(SloshError):
 
 def emit_helpers(out: Path, robot) -> tuple[Path, Path, list[EmittedFunction]]:
     """Stage 1: ``task_state(q, qd) -> x, v`` and ``plant_step`` (the prediction) as C."""
-    from toolkit.plant import plant_function
+    from slosh_toolkit.plant import plant_function
 
     return emit_casadi({"slosh_hil_cg_task": robot.task_state, "slosh_hil_cg_plant": plant_function(robot)},
                        out, CG_BASENAME, "slosh_hil_cg_")
@@ -50,8 +50,8 @@ def emit_helpers(out: Path, robot) -> tuple[Path, Path, list[EmittedFunction]]:
 
 def write_target(out: Path, emitted: list[EmittedFunction], cg_header: str) -> list[Path]:
     """Stage 2: the main program and the runtime sources; returns the C files to compile."""
-    from codegen.controller import copy_runtime
-    from toolkit import __version__
+    from slosh_toolkit.codegen.controller import copy_runtime
+    from slosh_toolkit import __version__
 
     task, plant = emitted
     sz = {k: max(getattr(task, k), getattr(plant, k), 1) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
@@ -79,8 +79,8 @@ def add_target(out: str | Path, robot, controller_sources: list[Path], compile_:
 
 def generate_target(out: str | Path, robot=None, compile_: bool = True) -> tuple[list[Path], Path | None]:
     """Generate the controller and the target into ``out``; returns the sources and the executable."""
-    from codegen.controller import generate_controller
-    from toolkit.robot import IRB140
+    from slosh_toolkit.codegen.controller import generate_controller
+    from slosh_toolkit.robot import IRB140
 
     robot = robot or IRB140()
     gen = generate_controller(out, robot, compile_=False)
@@ -89,8 +89,8 @@ def generate_target(out: str | Path, robot=None, compile_: bool = True) -> tuple
 
 def cached_target(robot=None) -> Path:
     """``slosh-hil-target`` generated and built once per toolkit version and source
-    (:func:`codegen.build.cached_build`)."""
-    from codegen.build import cached_build
+    (:func:`slosh_toolkit.codegen.build.cached_build`)."""
+    from slosh_toolkit.codegen.build import cached_build
 
     made = {}
 
@@ -108,7 +108,7 @@ class TargetConfig:
     Attributes
     ----------
     cfg : (44,) array
-        :meth:`toolkit.qcqp.QCQPConfig.vector` (its ``Ts`` is the cycle time [s]).
+        :meth:`slosh_toolkit.qcqp.QCQPConfig.vector` (its ``Ts`` is the cycle time [s]).
     prm : (3,) array
         Liquid parameters ``[wn rad/s, xi, g m/s^2]``.
     target : (4,) array
@@ -120,9 +120,9 @@ class TargetConfig:
     max_cycles : int
         Commands before the target exits by itself (0: until SIGTERM).
     controller : str
-        ``reactive`` or ``shaped`` (the reference, :mod:`toolkit.shaping`).
+        ``reactive`` or ``shaped`` (the reference, :mod:`slosh_toolkit.shaping`).
     shaping : (4,) array
-        :meth:`toolkit.shaping.ShapingConfig.vector`.
+        :meth:`slosh_toolkit.shaping.ShapingConfig.vector`.
     """
 
     cfg: np.ndarray
@@ -135,8 +135,8 @@ class TargetConfig:
     shaping: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        from toolkit.errors import ParameterError
-        from toolkit.qcqp import N_CFG
+        from slosh_toolkit.errors import ParameterError
+        from slosh_toolkit.qcqp import N_CFG
 
         for name, v, n in (("cfg", self.cfg, N_CFG), ("prm", self.prm, 3), ("target", self.target, 4)):
             if np.shape(v) != (n,):
@@ -153,13 +153,13 @@ class TargetConfig:
 
 def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "reactive", robot=None, stop_after: int = 25,
                     grace_us: float = 1000.0) -> TargetConfig:
-    """The target's configuration for a scenario: ``qcqp_cfg`` (:class:`toolkit.qcqp.QCQPConfig`),
-    the liquid ``params`` (:class:`toolkit.slosh.SloshParams`), the scenario's target pose, the
+    """The target's configuration for a scenario: ``qcqp_cfg`` (:class:`slosh_toolkit.qcqp.QCQPConfig`),
+    the liquid ``params`` (:class:`slosh_toolkit.slosh.SloshParams`), the scenario's target pose, the
     default shaping. ``slosh hil`` starts the target with it, ``slosh codegen`` writes it as
     ``target.conf`` (for the scenario's default run)."""
-    from toolkit.robot import IRB140
-    from toolkit.scenarios import get_scenario
-    from toolkit.shaping import ShapingConfig
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.scenarios import get_scenario
+    from slosh_toolkit.shaping import ShapingConfig
 
     sc = get_scenario(scenario)
     robot = robot or IRB140()

@@ -96,7 +96,7 @@ double slosh_ref_hypot(double a, double b)
     return vector_norm2(v, max);
 }
 
-/* ---- toolkit.shaping helpers ----------------------------------------------------------- */
+/* ---- slosh_toolkit.shaping helpers ----------------------------------------------------------- */
 
 /* Python's round() of x >= 0 (finite): half to even, independently of the rounding mode. */
 static double round_half_even(double x)

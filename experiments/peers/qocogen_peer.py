@@ -1,6 +1,6 @@
 """QOCOGEN peer: the controller's 4-variable QCQP solved by a QOCOGEN custom solver.
 
-Each instance is a flat vector of 63 numbers (layout of ``toolkit.qcqp``): h, g, lb, ub (4
+Each instance is a flat vector of 63 numbers (layout of ``slosh_toolkit.qcqp``): h, g, lb, ub (4
 each), M (24, 6x4 column-major), u0, ulo, uhi (6 each), ell = (p2, t2, xc, yc, r2)::
 
     minimize   0.5 sum_i h_i a_i^2 + g . a

@@ -1,9 +1,9 @@
 """One module per ``slosh`` sub-command; each has ``add_parser(subparsers)`` and a ``run(args)``
-that returns a :class:`toolkit.commands.common.CommandResult`. Heavy imports stay inside
+that returns a :class:`slosh_toolkit.commands.common.CommandResult`. Heavy imports stay inside
 ``run`` so that ``slosh --help`` is fast. These modules are the only part of :mod:`toolkit`
 that may import :mod:`identification`, :mod:`codegen` or :mod:`experiments` (lazily)."""
 
-from toolkit.commands import bench, codegen, constraint, demo, hil, identify, measure, params, predict, simulate
+from slosh_toolkit.commands import bench, codegen, constraint, demo, hil, identify, measure, params, predict, simulate
 
 COMMANDS = {
     "params": params,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
 
 
 def add_parser(sub) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, arg_angle_deg, arg_float, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_angle_deg, arg_float, declare_io
 
 
 def add_parser(sub) -> None:
@@ -41,22 +41,22 @@ def add_parser(sub) -> None:
 def run(args) -> CommandResult:
     from pathlib import Path
 
-    from codegen.controller import build_bench, generate_controller
-    from codegen.hil.target import add_target
-    from toolkit.robot import IRB140
-    from toolkit.qcqp import QCQPConfig
-    from toolkit.scenarios import get_container
+    from slosh_toolkit.codegen.controller import build_bench, generate_controller
+    from slosh_toolkit.codegen.hil.target import add_target
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.scenarios import get_container
 
     params = get_container("mug").params()
     if args.params:
-        from toolkit.logs import load_params
+        from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
     cfg = QCQPConfig(Ts=args.Ts, alpha_lim=args.alpha_lim)
-    from codegen.hil.target import scenario_config, write_config
+    from slosh_toolkit.codegen.hil.target import scenario_config, write_config
 
     target_conf = scenario_config(args.scenario, cfg, params, args.controller)  # what slosh hil would start
-    from toolkit.outputs import track_tree
+    from slosh_toolkit.outputs import track_tree
 
     out = track_tree(args.out)  # a failing generation or build removes what it added to the folder
     gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build,

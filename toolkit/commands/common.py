@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 
-from toolkit.errors import InputError
-from toolkit.limits import arg_angle_deg, arg_float, arg_int
+from slosh_toolkit.errors import InputError
+from slosh_toolkit.limits import arg_angle_deg, arg_float, arg_int
 
 
 __all__ = [
@@ -37,8 +37,8 @@ class IOSpec:
     """Which options of a command name files it reads and files or folders it writes.
 
     The CLI checks the outputs against the inputs before any work
-    (:func:`toolkit.outputs.check_outputs`) and runs the command in a
-    :func:`toolkit.outputs.transaction` that protects the inputs and removes the outputs of a
+    (:func:`slosh_toolkit.outputs.check_outputs`) and runs the command in a
+    :func:`slosh_toolkit.outputs.transaction` that protects the inputs and removes the outputs of a
     failing run.
 
     Attributes
@@ -63,7 +63,7 @@ class IOSpec:
         return [str(x) for x in out]
 
     def outputs(self, args: argparse.Namespace) -> list:
-        from toolkit.outputs import Output
+        from slosh_toolkit.outputs import Output
 
         res = []
         for kind, names in (("file", self.files), ("dir", self.dirs)):
@@ -102,8 +102,8 @@ def params_from_args(args: argparse.Namespace, default=None):
     InputError
         When both or neither of ``--params`` and ``--wn/--xi`` are given.
     """
-    from toolkit.logs import load_params
-    from toolkit.slosh import SloshParams
+    from slosh_toolkit.logs import load_params
+    from slosh_toolkit.slosh import SloshParams
 
     have_pair = args.wn is not None or args.xi is not None
     if args.params and have_pair:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, arg_float, arg_int, declare_io,
+from slosh_toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, arg_float, arg_int, declare_io,
                                      params_from_args)
 
 
@@ -59,11 +59,11 @@ def run_coeffs(args) -> CommandResult:
     dp = np.array([math.radians(args.theta0), math.radians(args.dtheta0),
                    math.radians(args.phi0), math.radians(args.dphi0)])
     if args.backend == "casadi":
-        from toolkit.constraint import spill_coefficients
+        from slosh_toolkit.constraint import spill_coefficients
 
         k = spill_coefficients(dp, params, args.Ts)
     else:
-        from codegen.spill import cached_spill_library
+        from slosh_toolkit.codegen.spill import cached_spill_library
 
         k = cached_spill_library().coeffs(dp, params.vector(), args.Ts)
     names = ("t0", "t1", "t2", "p0", "p1", "p2")
@@ -79,8 +79,8 @@ def run_compare(args) -> CommandResult:
     from pathlib import Path
 
     from experiments.constraint_compare import CompareConfig, compare, plot_compare, public
-    from toolkit.errors import InputError
-    from toolkit.slosh import SloshParams
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.slosh import SloshParams
 
     if args.samples < 10:
         raise InputError(f"--samples must be at least 10, got {args.samples}")
@@ -89,7 +89,7 @@ def run_compare(args) -> CommandResult:
     res = compare(cfg, progress=sys.stderr.isatty())
     data = public(res)
     if args.plot:
-        from toolkit.outputs import ensure_dir
+        from slosh_toolkit.outputs import ensure_dir
 
         ensure_dir(args.plot)
         data["figures"] = [str(p) for p in plot_compare(res, args.plot)]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from toolkit.commands.common import CommandResult, add_json_flag, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, declare_io
 
 
 def add_parser(sub) -> None:
@@ -25,7 +25,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> CommandResult:
     from experiments.demo import DemoConfig, run_demo
-    from toolkit.errors import InputError
+    from slosh_toolkit.errors import InputError
 
     if args.real_data is not None:
         from pathlib import Path

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
+from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
                                      arg_int, declare_io)
 
 
@@ -61,9 +61,9 @@ def run(args) -> CommandResult:
     import sys
     from pathlib import Path
 
-    from codegen.hil.plant import HILConfig
-    from codegen.hil.session import run_hil
-    from toolkit.errors import InputError
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
+    from slosh_toolkit.errors import InputError
 
     if args.target and not Path(args.target).is_file():
         raise InputError(f"--target {args.target!r} is not a file (build it with 'slosh codegen')")
@@ -71,7 +71,7 @@ def run(args) -> CommandResult:
         raise InputError(f"--stop-after must be 1..1000000 cycles, got {args.stop_after}")
     params = None
     if args.params:
-        from toolkit.logs import load_params
+        from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
     cfg = HILConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, container=args.container,
@@ -83,8 +83,8 @@ def run(args) -> CommandResult:
     data = res.summary()
     data["out"] = args.out
     if args.plot:
-        from codegen.hil.figures import plot_latency
-        from toolkit.plotting import plot_simulation
+        from slosh_toolkit.codegen.hil.figures import plot_latency
+        from slosh_toolkit.plotting import plot_simulation
 
         figs = [plot_latency(res, Path(args.plot) / "hil_latency.png")]
         figs += plot_simulation(res.sim_result(), args.plot)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, arg_float, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_float, declare_io
 
 
 def add_parser(sub) -> None:
@@ -59,10 +59,10 @@ def add_parser(sub) -> None:
 def run(args) -> CommandResult:
     from pathlib import Path
 
-    from identification.pipeline import identify
-    from identification.readers import read_free_decay
-    from toolkit.errors import InputError
-    from toolkit.logs import save_params
+    from slosh_toolkit.identification.pipeline import identify
+    from slosh_toolkit.identification.readers import read_free_decay
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.logs import save_params
 
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise InputError(f"--end ({args.end:g} s) must be after --start ({args.start:g} s)")
@@ -87,7 +87,7 @@ def run(args) -> CommandResult:
                  f"wn = {data['wn']:.4f} rad/s ({what} {data['wn_std']:.2g}), xi = {data['xi']:.5f} "
                  f"({what} {data['xi_std']:.2g})")
     if args.radius is not None:
-        from toolkit.slosh import WATER, tank_theory
+        from slosh_toolkit.slosh import WATER, tank_theory
 
         th = tank_theory(args.radius, args.fill, WATER)
         data["theory"] = {"wn": th.wn, "xi": th.xi, "radius": th.radius, "fill": th.fill,
@@ -106,7 +106,7 @@ def run(args) -> CommandResult:
         data["out"] = args.out
         lines.append(f"params written to {args.out}")
     if args.plot:
-        from identification.plots import plot_runs, plot_validation
+        from slosh_toolkit.identification.plots import plot_runs, plot_validation
 
         folder = Path(args.plot)
         figs = [plot_runs(ident, folder / "identify_runs.png")]
@@ -118,7 +118,7 @@ def run(args) -> CommandResult:
 
 
 def _offset(text: str) -> float | None:
-    from toolkit.errors import InputError
+    from slosh_toolkit.errors import InputError
 
     if text == "auto":
         return None
@@ -137,11 +137,11 @@ def run_motion(args) -> CommandResult:
 
     import numpy as np
 
-    from identification.forced import ForcedSettings, fit_forced
-    from identification.wall_heights import fit_wall_heights
-    from identification.readers import read_free_decay
-    from toolkit.errors import InputError
-    from toolkit.logs import read_container_path, save_params
+    from slosh_toolkit.identification.forced import ForcedSettings, fit_forced
+    from slosh_toolkit.identification.wall_heights import fit_wall_heights
+    from slosh_toolkit.identification.readers import read_free_decay
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.logs import read_container_path, save_params
 
     if args.holdout:
         raise InputError("--holdout does not apply with --motion")
@@ -191,7 +191,7 @@ def run_motion(args) -> CommandResult:
                  f"rad/s ({what} {wn_std:.2g}), xi = {data['xi']:.5f} ({what} {xi_std:.2g})")
     lines.append("note: rotation of the container (yaw) is not modelled")
     if args.out:
-        from toolkit.slosh import SloshParams
+        from slosh_toolkit.slosh import SloshParams
 
         params = SloshParams(data["wn"], data["xi"], source="identified (forced response)")
         save_params(args.out, params, radius=args.radius, fill=args.fill, wn_std=wn_std, xi_std=xi_std,
@@ -199,7 +199,7 @@ def run_motion(args) -> CommandResult:
         data["out"] = args.out
         lines.append(f"params written to {args.out}")
     if args.plot:
-        from toolkit.plotting import plt, save_figure
+        from slosh_toolkit.plotting import plt, save_figure
 
         path = Path(args.plot) / "identify_forced.png"
         fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits)), squeeze=False, layout="constrained")

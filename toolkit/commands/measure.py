@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
 
 
 def add_parser(sub) -> None:
@@ -38,7 +38,7 @@ def _finite_or_none(x: float):
 def run(args) -> CommandResult:
     import numpy as np
 
-    from toolkit.perception.measure import MeasureConfig, measure_log
+    from slosh_toolkit.perception.measure import MeasureConfig, measure_log
 
     cfg = MeasureConfig(seed=getattr(args, "seed", 0) or 0)
     res = measure_log(args.depth, cfg, keep_frame=0 if getattr(args, "plot", None) else None)
@@ -83,7 +83,7 @@ def _write(path, res) -> None:
     import h5py
     import numpy as np
 
-    from toolkit.logs import atomic_output
+    from slosh_toolkit.logs import atomic_output
 
     with atomic_output(path) as tmp:
         with h5py.File(tmp, "w") as f:
@@ -102,7 +102,7 @@ def _plot(res, folder) -> list[str]:
 
     import numpy as np
 
-    from toolkit.plotting import plt, save_figure
+    from slosh_toolkit.plotting import plt, save_figure
 
     out = Path(folder)
     files = []

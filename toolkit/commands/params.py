@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import CommandResult, add_json_flag, arg_angle_deg, arg_float, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_angle_deg, arg_float, declare_io
 
 
 def add_parser(sub) -> None:
@@ -37,9 +37,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> CommandResult:
-    from toolkit.errors import InputError
-    from toolkit.logs import save_params
-    from toolkit.slosh import Liquid, tank_theory
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.logs import save_params
+    from slosh_toolkit.slosh import Liquid, tank_theory
 
     if math.isinf(args.alpha_lim) or args.alpha_lim >= math.pi / 2:
         raise InputError(f"--alpha-lim must be below 90 deg for the sloshing mass, got {math.degrees(args.alpha_lim):.6g} deg")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, arg_float, declare_io,
+from slosh_toolkit.commands.common import (CommandResult, add_json_flag, add_params_options, arg_float, declare_io,
                                      params_from_args)
 
 
@@ -38,8 +38,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> CommandResult:
-    from toolkit.logs import read_container_path, write_prediction
-    from toolkit.predict import predict
+    from slosh_toolkit.logs import read_container_path, write_prediction
+    from slosh_toolkit.predict import predict
 
     params, extra = params_from_args(args)
     radius = args.radius if args.radius is not None else extra.get("radius")
@@ -49,7 +49,7 @@ def run(args) -> CommandResult:
     data = pred.summary()
     data["out"] = args.out
     if args.plot:
-        from toolkit.plotting import plot_prediction
+        from slosh_toolkit.plotting import plot_prediction
 
         plot_prediction(pred, args.plot, title=str(args.trajectory))
         data["plot"] = args.plot

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
+from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
                                      arg_int, declare_io)
 
 
@@ -39,9 +39,9 @@ def add_parser(sub) -> None:
 def run(args) -> CommandResult:
     import sys
 
-    from toolkit.errors import InputError
-    from toolkit.scenarios import get_container, get_scenario
-    from toolkit.simulate import SimConfig, simulate
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.scenarios import get_container, get_scenario
+    from slosh_toolkit.simulate import SimConfig, simulate
 
     get_scenario(args.scenario)
     if args.container:
@@ -49,10 +49,10 @@ def run(args) -> CommandResult:
     if args.polygon_sides < 3:
         raise InputError(f"--polygon-sides must be at least 3, got {args.polygon_sides}")
     if args.solver == "c":
-        import codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
+        import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
     params = None
     if args.params:
-        from toolkit.logs import load_params
+        from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
     cfg = SimConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, solver=args.solver,
@@ -65,7 +65,7 @@ def run(args) -> CommandResult:
     data["out"] = args.out
     data["mode"] = res.attrs["mode"]
     if args.plot:
-        from toolkit.plotting import plot_simulation
+        from slosh_toolkit.plotting import plot_simulation
 
         data["figures"] = [str(f) for f in plot_simulation(res, args.plot)]
     lim = "no limit" if not math.isfinite(args.alpha_lim) else f"alpha_lim {math.degrees(args.alpha_lim):g} deg"

@@ -6,16 +6,16 @@ A depth log (HDF5) holds ``depth`` (N, H, W) uint16 millimetres (0 = no return),
 ``fx, fy, cx, cy`` [px], ``container_radius`` [m] and optionally ``container_height`` [m].
 World z is up.
 
-Modules: :mod:`~toolkit.perception.cloud` (back-projection inside a region of interest),
-:mod:`~toolkit.perception.msac` (MSAC fits of the vertical cylinder and the liquid plane),
-:mod:`~toolkit.perception.measure` (per-frame angle with a quality record; unreliable frames
-give NaN and a reason), :mod:`~toolkit.perception.render` (synthetic depth frames).
+Modules: :mod:`~slosh_toolkit.perception.cloud` (back-projection inside a region of interest),
+:mod:`~slosh_toolkit.perception.msac` (MSAC fits of the vertical cylinder and the liquid plane),
+:mod:`~slosh_toolkit.perception.measure` (per-frame angle with a quality record; unreliable frames
+give NaN and a reason), :mod:`~slosh_toolkit.perception.render` (synthetic depth frames).
 """
 
-from toolkit.perception.cloud import Cloud, Intrinsics, back_project, cylinder_box, project_points
-from toolkit.perception.measure import (FrameResult, LogResult, MeasureConfig, measure_frame, measure_log,
+from slosh_toolkit.perception.cloud import Cloud, Intrinsics, back_project, cylinder_box, project_points
+from slosh_toolkit.perception.measure import (FrameResult, LogResult, MeasureConfig, measure_frame, measure_log,
                                         read_depth_log)
-from toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
+from slosh_toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
 
 __all__ = [
     "Cloud",

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.errors import DataError
+from slosh_toolkit.errors import DataError
 
 __all__ = ["Intrinsics", "Cloud", "project_points", "cylinder_box", "back_project", "full_box"]
 

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolkit.errors import DataError
-from toolkit.perception.cloud import Cloud, Intrinsics, back_project, cylinder_box, expected_disc_pixels
-from toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
+from slosh_toolkit.errors import DataError
+from slosh_toolkit.perception.cloud import Cloud, Intrinsics, back_project, cylinder_box, expected_disc_pixels
+from slosh_toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
 
 __all__ = ["MeasureConfig", "FrameResult", "LogResult", "measure_frame", "measure_log", "read_depth_log",
            "DepthLog"]
@@ -264,7 +264,7 @@ class DepthLog:
     def frame(self, i: int) -> np.ndarray:
         """Depth frame ``i`` (H, W) uint16; a frame that cannot be read (e.g. a corrupted chunk)
         raises :class:`DataError`."""
-        from toolkit.logs import _h5
+        from slosh_toolkit.logs import _h5
 
         d = self.depth if self.depth is not None else self.file["depth"]
         return _h5(f"depth log {self.path!r}: frame {i} of dataset 'depth' cannot be read", lambda: np.asarray(d[i]))
@@ -274,7 +274,7 @@ def read_depth_log(f, path: str = "depth log") -> DepthLog:
     """Validate an open h5py file as a depth log.
 
     The datasets must be plain datasets inside the file (no links, external storage or virtual
-    datasets) whose declared size the file can hold (:func:`toolkit.logs.h5_checked`); the depth
+    datasets) whose declared size the file can hold (:func:`slosh_toolkit.logs.h5_checked`); the depth
     frames are read one at a time by :meth:`DepthLog.frame`.
 
     Raises
@@ -283,7 +283,7 @@ def read_depth_log(f, path: str = "depth log") -> DepthLog:
         Missing datasets or attributes, wrong dtype or shape, non-finite or out-of-range values,
         a garbled file.
     """
-    from toolkit.logs import _short, h5_attr_number, h5_checked, h5_dataset, h5_get, h5_names
+    from slosh_toolkit.logs import _short, h5_attr_number, h5_checked, h5_dataset, h5_get, h5_names
 
     what = f"depth log {path!r}"
     kind = "depth log"  # the h5 helpers add the file's name
@@ -376,7 +376,7 @@ def measure_log(path: str | os.PathLike, config: MeasureConfig = MeasureConfig()
     Parameters
     ----------
     path : path-like
-        HDF5 depth log (see :mod:`toolkit.perception`).
+        HDF5 depth log (see :mod:`slosh_toolkit.perception`).
     config : MeasureConfig
     keep_frame : int, optional
         Keep the cloud, fits and masks of this frame in ``LogResult.extra`` (for plots).
@@ -391,7 +391,7 @@ def measure_log(path: str | os.PathLike, config: MeasureConfig = MeasureConfig()
     DataError
         A missing or malformed file.
     """
-    from toolkit.logs import open_h5
+    from slosh_toolkit.logs import open_h5
 
     results = []
     spent = 0.0

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from toolkit.perception.cloud import Intrinsics
+from slosh_toolkit.perception.cloud import Intrinsics
 
 __all__ = ["KINECT_V2", "Cup", "Scene", "camera_pose", "container_pose", "render_depth", "write_depth_log",
            "render_sequence"]
@@ -239,7 +239,7 @@ def render_sequence(scene: Scene, alphas: np.ndarray, azimuths: np.ndarray, rng:
 def write_depth_log(path: str | os.PathLike, depth: np.ndarray, t: np.ndarray, T_world_camera: np.ndarray,
                     intr: Intrinsics, container_radius: float, container_height: float | None = None,
                     T_world_container: np.ndarray | None = None) -> None:
-    """Write a depth log (HDF5, see :mod:`toolkit.perception`) atomically.
+    """Write a depth log (HDF5, see :mod:`slosh_toolkit.perception`) atomically.
 
     Parameters
     ----------
@@ -259,7 +259,7 @@ def write_depth_log(path: str | os.PathLike, depth: np.ndarray, t: np.ndarray, T
     """
     import h5py
 
-    from toolkit.logs import atomic_output
+    from slosh_toolkit.logs import atomic_output
 
     with atomic_output(path) as tmp:
         with h5py.File(tmp, "w") as f:
