@@ -345,6 +345,16 @@ def fit_forced(t_path, pos_path, t_log, y_log, kind: str | None = None,
     s = settings or ForcedSettings()
     if kind is not None and kind != s.kind:
         s = ForcedSettings(**{**asdict(s), "kind": kind})
+    t_log, y_log = _clean_log(t_log, y_log)
+    job = _Fit(_Model(t_path, pos_path, s), t_log, y_log, s, params)
+    wn0, off0 = job.start()
+    tl, yl = job.window(wn0, off0)
+    x, sev, names = job.refine(wn0, off0, tl, yl, gains)
+    return job.result(x, sev, names, tl, yl)
+
+
+def _clean_log(t_log, y_log) -> tuple[np.ndarray, np.ndarray]:
+    """Finite samples, sorted by time, repeated times dropped (the first kept)."""
     t_log = np.asarray(t_log, dtype=float).ravel()
     y_log = np.asarray(y_log, dtype=float).ravel()
     ok = np.isfinite(t_log) & np.isfinite(y_log)
@@ -354,26 +364,33 @@ def fit_forced(t_path, pos_path, t_log, y_log, kind: str | None = None,
     order = np.argsort(t_log, kind="stable")
     t_log, y_log = t_log[order], y_log[order]
     keep = np.concatenate([[True], np.diff(t_log) > 0])
-    t_log, y_log = t_log[keep], y_log[keep]
-    model = _Model(t_path, pos_path, s)
-    full = (model.t_end if s.free_only else model.t_start - s.pre, model.t_end + s.settle)
-    span = float(t_log[-1] - t_log[0])
-    # the clock offset is found on the motion and the first free seconds; the fit then uses the
-    # whole window as far as the log reaches
-    start = model.t_start - s.pre
-    short = (start, min(model.t_end + min(s.settle, 2.0), start + span))
+    return t_log[keep], y_log[keep]
 
-    wn_low = params.wn if params is not None else (s.wn_guess / 1.05 if s.wn_guess else s.wn_range[0])
-    if span < 4 * math.pi / wn_low:
-        raise DataError(f"the log lasts {span:.3g} s, less than two periods of the slowest first mode searched "
-                        f"({4 * math.pi / wn_low:.3g} s at wn = {wn_low:.3g} rad/s)")
 
-    def score(out, off, window):
+class _Fit:
+    """One forced-response fit: grid searches for the start values, then joint least squares."""
+
+    def __init__(self, model: _Model, t_log, y_log, s: ForcedSettings, params: SloshParams | None) -> None:
+        self.model, self.t_log, self.y_log, self.s, self.params = model, t_log, y_log, s, params
+        self.full = (model.t_end if s.free_only else model.t_start - s.pre, model.t_end + s.settle)
+        self.span = float(t_log[-1] - t_log[0])
+        # the clock offset is found on the motion and the first free seconds; the fit then uses the
+        # whole window as far as the log reaches
+        start = model.t_start - s.pre
+        self.short = (start, min(model.t_end + min(s.settle, 2.0), start + self.span))
+        wn_low = params.wn if params is not None else (s.wn_guess / 1.05 if s.wn_guess else s.wn_range[0])
+        if self.span < 4 * math.pi / wn_low:
+            raise DataError(f"the log lasts {self.span:.3g} s, less than two periods of the slowest first mode "
+                            f"searched ({4 * math.pi / wn_low:.3g} s at wn = {wn_low:.3g} rad/s)")
+        self.cache: dict = {}
+
+    def score(self, out, off, window) -> float:
         """1 - RSS / TSS of the output map (fixed gain as is, free gains by least squares)."""
+        t_log, y_log, s = self.t_log, self.y_log, self.s
         sel = (t_log - off >= window[0]) & (t_log - off <= window[1])
         if sel.sum() < 10:
             return -math.inf
-        X = _regressors(s, model.at(out, t_log[sel] - off))
+        X = _regressors(s, self.model.at(out, t_log[sel] - off))
         y = y_log[sel]
         if s.kind == "height" and s.gain is not None:
             r = y - s.gain * X[:, 0]
@@ -381,117 +398,131 @@ def fit_forced(t_path, pos_path, t_log, y_log, kind: str | None = None,
             r = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
         return 1.0 - float(np.sum(r * r) / max(np.sum((y - y.mean()) ** 2), 1e-300))
 
-    def grid(wns, t_stop=None):
+    def grid(self, wns, t_stop=None) -> list[tuple[float, float, float]]:
         """Score, wn and offset of each candidate wn (offset by correlation on the motion)."""
         rows = []
+        xi = self.s.xi_guess if self.params is None else self.params.xi
         for wn in wns:
             try:
-                out = model.outputs(wn, s.xi_guess if params is None else params.xi, t_stop)
+                out = self.model.outputs(wn, xi, t_stop)
             except DataError:  # a long pendulum can swing over the top: not a candidate
                 continue
-            off, _ = _best_offset(model, out, t_log, y_log, s, short)
-            rows.append((score(out, off, full), float(wn), off))
+            off, _ = _best_offset(self.model, out, self.t_log, self.y_log, self.s, self.short)
+            rows.append((self.score(out, off, self.full), float(wn), off))
         if not rows:
             raise DataError("the simulated sloshing diverged for every wn searched")
         return rows
 
-    if params is not None:
-        _, wn0, off0 = grid([params.wn])[0]
-    else:
+    def start(self) -> tuple[float, float]:
+        """Start values of wn [rad/s] and the offset [s]: coarse then fine logarithmic grids."""
+        s = self.s
+        if self.params is not None:
+            _, wn0, off0 = self.grid([self.params.wn])[0]
+            return wn0, off0
         if s.wn_guess is None:
             lo, hi = s.wn_range
-            coarse = grid(np.exp(np.arange(math.log(lo), math.log(hi), 0.03)))
+            coarse = self.grid(np.exp(np.arange(math.log(lo), math.log(hi), 0.03)))
             sc = np.array([r[0] for r in coarse])
             peaks = [k for k in range(len(sc)) if sc[k] >= sc[max(k - 1, 0)] and sc[k] >= sc[min(k + 1, len(sc) - 1)]]
             starts = [coarse[k][1] for k in sorted(peaks, key=lambda k: -sc[k])[:3]]
         else:
             starts = [s.wn_guess]
-        fine = [r for w in starts for r in grid(w * np.exp(np.arange(-0.04, 0.0401, 0.0025)))]
+        fine = [r for w in starts for r in self.grid(w * np.exp(np.arange(-0.04, 0.0401, 0.0025)))]
         _, wn0, off0 = max(fine, key=lambda r: r[0])
-    period = 2 * math.pi / wn0
-    if span < 2 * period:
-        raise DataError(f"the log lasts {span:.3g} s, less than two periods of the first mode "
-                        f"({2 * period:.3g} s at wn = {wn0:.3g} rad/s)")
-    sel = (t_log - off0 >= full[0]) & (t_log - off0 <= full[1])
-    if s.offset is None:  # room for the offset to move in the fit
-        sel &= (t_log >= t_log[0] + period) & (t_log <= t_log[-1] - period)
-    tl, yl = t_log[sel], y_log[sel]
-    if tl.size < 10:
-        raise DataError("the log does not overlap the motion (check the clock offset)")
+        return wn0, off0
 
-    model.substeps = max(1, int(math.ceil(model.h * 1.2 * wn0 / 0.1)))  # fixed: smooth in wn
-    names = _gain_names(s)
-    fixed_g = dict(gains or {})
-    if s.kind == "height" and s.gain is not None:
-        fixed_g = {"k": s.gain}
-    free_g = [k for k in names if k not in fixed_g]
-    fit_wx = params is None
-    fit_off = s.offset is None
+    def window(self, wn0, off0) -> tuple[np.ndarray, np.ndarray]:
+        """The log samples compared (inside the window, with room for the offset to move)."""
+        t_log, y_log, full = self.t_log, self.y_log, self.full
+        period = 2 * math.pi / wn0
+        if self.span < 2 * period:
+            raise DataError(f"the log lasts {self.span:.3g} s, less than two periods of the first mode "
+                            f"({2 * period:.3g} s at wn = {wn0:.3g} rad/s)")
+        sel = (t_log - off0 >= full[0]) & (t_log - off0 <= full[1])
+        if self.s.offset is None:  # room for the offset to move in the fit
+            sel &= (t_log >= t_log[0] + period) & (t_log <= t_log[-1] - period)
+        if sel.sum() < 10:
+            raise DataError("the log does not overlap the motion (check the clock offset)")
+        self.model.substeps = max(1, int(math.ceil(self.model.h * 1.2 * wn0 / 0.1)))  # fixed: smooth in wn
+        return t_log[sel], y_log[sel]
 
-    def unpack(x):
-        i = 0
-        wn, xi = (x[0], x[1]) if fit_wx else (params.wn, params.xi)
+    def sim(self, wn, xi) -> np.ndarray:
+        key = (float(wn), float(xi))
+        if key not in self.cache:
+            self.cache.clear()
+            self.cache[key] = self.model.outputs(wn, xi)
+        return self.cache[key]
+
+    def unpack(self, x, off0):
+        """(wn, xi, offset, gains) from the vector of the fitted quantities."""
+        fit_wx, fit_off = self.params is None, self.s.offset is None
+        wn, xi = (x[0], x[1]) if fit_wx else (self.params.wn, self.params.xi)
         i = 2 if fit_wx else 0
         off = x[i] if fit_off else off0
         i += int(fit_off)
-        g = dict(fixed_g)
-        g.update({k: x[i + j] for j, k in enumerate(free_g)})
+        g = dict(self.fixed_g)
+        g.update({k: x[i + j] for j, k in enumerate(self.free_g)})
         return wn, xi, off, g
 
-    cache = {}
-
-    def sim(wn, xi):
-        key = (float(wn), float(xi))
-        if key not in cache:
-            cache.clear()
-            cache[key] = model.outputs(wn, xi)
-        return cache[key]
-
-    def predict_y(x):
-        wn, xi, off, g = unpack(x)
-        X = _regressors(s, model.at(sim(wn, xi), tl - off))
-        names_all = names if names else ["k"]
-        gv = np.array([g.get(k, 1.0) for k in names_all])
+    def predict(self, x, tl) -> np.ndarray:
+        wn, xi, off, g = self.unpack(x, self.off0)
+        X = _regressors(self.s, self.model.at(self.sim(wn, xi), tl - off))
+        gv = np.array([g.get(k, 1.0) for k in (self.names or ["k"])])
         return X @ gv
 
-    # start values of the free gains: linear least squares at (wn0, xi0, off0)
-    xi0 = s.xi_guess if params is None else params.xi
-    X0 = _regressors(s, model.at(sim(wn0, xi0), tl - off0))
-    g0 = {}
-    if free_g:
-        cols = [names.index(k) for k in free_g]
-        rhs = yl - sum(X0[:, names.index(k)] * v for k, v in fixed_g.items())
-        sol = np.linalg.lstsq(X0[:, cols], rhs, rcond=None)[0]
-        g0 = dict(zip(free_g, sol))
-    x0 = ([wn0, xi0] if fit_wx else []) + ([off0] if fit_off else []) + [g0[k] for k in free_g]
-    wlo, whi = (wn0 * 0.8, wn0 * 1.2) if s.wn_guess else (max(wn0 * 0.8, s.wn_range[0]), min(wn0 * 1.2, s.wn_range[1]))
-    lb = ([wlo, 1e-5] if fit_wx else []) + ([off0 - 5 * period] if fit_off else []) + [-np.inf] * len(free_g)
-    ub = ([whi, 0.5] if fit_wx else []) + ([off0 + 5 * period] if fit_off else []) + [np.inf] * len(free_g)
-    x0 = np.clip(np.array(x0, dtype=float), np.array(lb) + 1e-12, np.array(ub) - 1e-12)
-    ysc = float(np.std(yl)) or 1.0
-    gsc = [max(abs(g0[k]), 1e-12) for k in free_g]
-    xsc = np.array(([wn0 * 0.01, 0.005] if fit_wx else []) + ([period / 50] if fit_off else []) + gsc)
-    if x0.size:
-        res = least_squares(lambda x: (predict_y(x) - yl) / ysc, x0, bounds=(lb, ub), x_scale=xsc,
-                            diff_step=1e-6, method="trf", max_nfev=s.max_nfev)
-        x = res.x
-        rss = float(np.sum((res.fun * ysc) ** 2))
-        J = res.jac * ysc
-        dof = max(tl.size - x.size, 1)
-        cov = np.linalg.pinv(J.T @ J) * rss / dof
-        sev = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    else:
-        x, sev = x0, np.zeros(0)
-    wn, xi, off, g = unpack(x)
-    keys = (["wn", "xi"] if fit_wx else []) + (["offset"] if fit_off else []) + free_g
-    se = {k: float(v) for k, v in zip(keys, sev)}
-    ym = predict_y(x)
-    corr = float(np.corrcoef(ym, yl)[0, 1]) if np.std(ym) > 0 and np.std(yl) > 0 else math.nan
-    return ForcedFit(wn=float(wn), xi=float(xi), offset=float(off), gains={k: float(v) for k, v in g.items()},
-                     se=se, rms=float(np.sqrt(np.mean((ym - yl) ** 2))), correlation=corr,
-                     peak_model=float(np.max(np.abs(ym))), peak_log=float(np.max(np.abs(yl))), n=int(tl.size),
-                     window=(float(full[0]), float(full[1])), settings=s,
-                     curves={"t": tl - off, "log": yl, "model": ym})
+    def refine(self, wn0, off0, tl, yl, gains) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Joint least squares of wn, xi, the offset and the free gains; their standard errors."""
+        s, params = self.s, self.params
+        self.off0, self.names = off0, _gain_names(s)
+        self.fixed_g = {"k": s.gain} if (s.kind == "height" and s.gain is not None) else dict(gains or {})
+        self.free_g = [k for k in self.names if k not in self.fixed_g]
+        fit_wx, fit_off = params is None, s.offset is None
+        x0, lb, ub, xsc = self._start_vector(wn0, off0, tl, yl)
+        if x0.size:
+            ysc = float(np.std(yl)) or 1.0
+            res = least_squares(lambda x: (self.predict(x, tl) - yl) / ysc, x0, bounds=(lb, ub), x_scale=xsc,
+                                diff_step=1e-6, method="trf", max_nfev=s.max_nfev)
+            x = res.x
+            rss = float(np.sum((res.fun * ysc) ** 2))
+            J = res.jac * ysc
+            cov = np.linalg.pinv(J.T @ J) * rss / max(tl.size - x.size, 1)
+            sev = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        else:
+            x, sev = x0, np.zeros(0)
+        keys = (["wn", "xi"] if fit_wx else []) + (["offset"] if fit_off else []) + self.free_g
+        return x, sev, keys
+
+    def _start_vector(self, wn0, off0, tl, yl):
+        """Start vector, bounds and scales; the free gains' start by linear least squares."""
+        s, params, names = self.s, self.params, self.names
+        xi0 = s.xi_guess if params is None else params.xi
+        X0 = _regressors(s, self.model.at(self.sim(wn0, xi0), tl - off0))
+        g0 = {}
+        if self.free_g:
+            cols = [names.index(k) for k in self.free_g]
+            rhs = yl - sum(X0[:, names.index(k)] * v for k, v in self.fixed_g.items())
+            g0 = dict(zip(self.free_g, np.linalg.lstsq(X0[:, cols], rhs, rcond=None)[0]))
+        fit_wx, fit_off = params is None, s.offset is None
+        period = 2 * math.pi / wn0
+        x0 = ([wn0, xi0] if fit_wx else []) + ([off0] if fit_off else []) + [g0[k] for k in self.free_g]
+        wlo, whi = (wn0 * 0.8, wn0 * 1.2) if s.wn_guess else (max(wn0 * 0.8, s.wn_range[0]),
+                                                               min(wn0 * 1.2, s.wn_range[1]))
+        lb = ([wlo, 1e-5] if fit_wx else []) + ([off0 - 5 * period] if fit_off else []) + [-np.inf] * len(self.free_g)
+        ub = ([whi, 0.5] if fit_wx else []) + ([off0 + 5 * period] if fit_off else []) + [np.inf] * len(self.free_g)
+        x0 = np.clip(np.array(x0, dtype=float), np.array(lb) + 1e-12, np.array(ub) - 1e-12)
+        gsc = [max(abs(g0[k]), 1e-12) for k in self.free_g]
+        xsc = np.array(([wn0 * 0.01, 0.005] if fit_wx else []) + ([period / 50] if fit_off else []) + gsc)
+        return x0, lb, ub, xsc
+
+    def result(self, x, sev, keys, tl, yl) -> ForcedFit:
+        wn, xi, off, g = self.unpack(x, self.off0)
+        ym = self.predict(x, tl)
+        corr = float(np.corrcoef(ym, yl)[0, 1]) if np.std(ym) > 0 and np.std(yl) > 0 else math.nan
+        return ForcedFit(wn=float(wn), xi=float(xi), offset=float(off), gains={k: float(v) for k, v in g.items()},
+                         se={k: float(v) for k, v in zip(keys, sev)}, rms=float(np.sqrt(np.mean((ym - yl) ** 2))),
+                         correlation=corr, peak_model=float(np.max(np.abs(ym))), peak_log=float(np.max(np.abs(yl))),
+                         n=int(tl.size), window=(float(self.full[0]), float(self.full[1])), settings=self.s,
+                         curves={"t": tl - off, "log": yl, "model": ym})
 
 
 def forced_model(t_path, pos_path, params: SloshParams, t_query, settings: ForcedSettings | None = None,

@@ -331,7 +331,22 @@ def kalman_identify(t: np.ndarray, y: np.ndarray, wn0: float, xi0: float, noise0
     qc = (0.1 * max(noise0, 1e-12)) ** 2 / max(span, 1e-9)
     x0 = (float(y[0]) - c0, 0.0, c0)
     p0 = ((3 * amp0) ** 2, (3 * amp0 * wn0) ** 2, (amp0 + noise0) ** 2)
+    model = (qa, qc, x0, p0)
+    th, evaluations = _search(t, y, wn0, xi0, noise0, model, gate)
+    wn, xi, r = math.exp(th[0]), math.exp(th[1]), math.exp(th[2])
+    f, Xs, Ps, Fs, Qs, gated = run_filter(t, y, wn, xi, r, qa, qc, x0, p0, gate, keep=True)
+    se_h, se_s, se = _standard_errors(t[~gated], y[~gated], th, model)
+    xs = smooth(Xs, Ps, Fs, Qs)
+    return KalmanResult(wn=wn, xi=xi, wn_se=wn * se[0], xi_se=xi * se[1], noise=math.sqrt(r), outliers=gated,
+                        t=t.copy(), smoothed=xs[:, 0] + xs[:, 2], smoothed_offset=xs[:, 2], nll=float(f),
+                        extra={"qa": qa, "qc": qc, "evaluations": evaluations,
+                               "wn_se_hessian": wn * float(se_h[0]), "wn_se_sandwich": wn * float(se_s[0]),
+                               "xi_se_hessian": xi * float(se_h[1]), "xi_se_sandwich": xi * float(se_s[1]),
+                               "smoothed_states": xs})
 
+def _search(t, y, wn0, xi0, noise0, model, gate) -> tuple[np.ndarray, int]:
+    """The maximum of the gated likelihood: log(wn, xi, r) and the number of evaluations."""
+    qa, qc, x0, p0 = model
     r_lo, r_hi = math.log((R_RANGE[0] * max(noise0, 1e-12)) ** 2), math.log((R_RANGE[1] * max(noise0, 1e-12)) ** 2)
 
     def nll(theta):
@@ -355,13 +370,17 @@ def kalman_identify(t: np.ndarray, y: np.ndarray, wn0: float, xi0: float, noise0
     simplex = np.vstack([tha, tha + [1e-3, 0, 0], tha + [0, 0.1, 0], tha + [0, 0, 0.3]])
     best = minimize(nll, tha, method="Nelder-Mead",
                     options={"xatol": 1e-6, "fatol": 1e-4, "maxiter": 2000, "initial_simplex": simplex})
-    th = best.x
-    wn, xi, r = math.exp(th[0]), math.exp(th[1]), math.exp(th[2])
-    f, Xs, Ps, Fs, Qs, gated = run_filter(t, y, wn, xi, r, qa, qc, x0, p0, gate, keep=True)
-    # the standard errors from the likelihood of the frames the gate kept, without the gate: the
-    # trimmed likelihood jumps where a frame's gating flips, and its finite-difference curvature
-    # can be that of a jump (a standard error 20 times too small)
-    tk, yk = t[~gated], y[~gated]
+    return best.x, int(a.nfev + best.nfev)
+
+
+def _standard_errors(tk, yk, th, model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Standard errors of log(wn, xi, r): curvature, sandwich and their mean variance.
+
+    From the likelihood of the frames the gate kept, without the gate: the trimmed likelihood
+    jumps where a frame's gating flips, and its finite-difference curvature can be that of a
+    jump (a standard error 20 times too small).
+    """
+    qa, qc, x0, p0 = model
     step = np.array([1e-4, 1e-3, 1e-2])
 
     def nll_kept(theta):
@@ -376,17 +395,11 @@ def kalman_identify(t: np.ndarray, y: np.ndarray, wn0: float, xi0: float, noise0
         se_s = np.sqrt(np.maximum(np.diag(_sandwich_cov(frames, th, H, step)), 0.0))
         # the mean of the two variances: the larger of them covered the truth in 98.5 % of 200
         # seeded camera logs (a little conservative), the curvature's alone misses model error
-        se = np.sqrt(0.5 * (se_h ** 2 + se_s ** 2))
+        return se_h, se_s, np.sqrt(0.5 * (se_h ** 2 + se_s ** 2))
     except np.linalg.LinAlgError:
-        se_h = se_s = se = np.full(3, np.nan)
-    evaluations = int(a.nfev + best.nfev)
-    xs = smooth(Xs, Ps, Fs, Qs)
-    return KalmanResult(wn=wn, xi=xi, wn_se=wn * se[0], xi_se=xi * se[1], noise=math.sqrt(r), outliers=gated,
-                        t=t.copy(), smoothed=xs[:, 0] + xs[:, 2], smoothed_offset=xs[:, 2], nll=float(f),
-                        extra={"qa": qa, "qc": qc, "evaluations": evaluations,
-                               "wn_se_hessian": wn * float(se_h[0]), "wn_se_sandwich": wn * float(se_s[0]),
-                               "xi_se_hessian": xi * float(se_h[1]), "xi_se_sandwich": xi * float(se_s[1]),
-                               "smoothed_states": xs})
+        nan = np.full(3, np.nan)
+        return nan, nan, nan
+
 
 
 def _hessian(f, x: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ forced part alone does not determine wn.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -211,18 +211,38 @@ def fit_wall_heights(t_path, pos_path, t_log, h_log, radius: float, fill: float 
     if bad or not maps:
         raise ParameterError(f"maps must be a non-empty subset of {FREE_MAPS}, got {maps}")
     base = settings or ForcedSettings()
+    data = (t_path, pos_path, t_log, h_log)
     wn0 = prior_wn(radius, fill)
-    given = offset
-    prior = SloshParams(wn0, 0.01)
-    forced_kw = dict(free_only=False, settle=0.0, wn_guess=None)  # the motion only
     if offset is None:  # stage 1: the forced part's better map gives the offset
-        first = {m: fit_forced(t_path, pos_path, t_log, h_log, params=prior,
-                               settings=_map(base, m, radius, None, offset=None, **forced_kw)) for m in maps}
-        forced_map = max(first, key=lambda m: _score(first[m]))
-        offset = first[forced_map].offset
+        off1, forced_map = _offset_stage(data, base, radius, maps, SloshParams(wn0, 0.01))
     else:
-        forced_map = maps[-1] if len(maps) == 1 else "highest"
+        off1, forced_map = offset, (maps[-1] if len(maps) == 1 else "highest")
+    free_map, fr = _free_stage(data, base, radius, maps, off1, free, wn_range)
+    # stage 3: the gain and the offset at the identified wn
+    k_fixed = gain if forced_map == "highest" else None
+    forced = fit_forced(*data, params=SloshParams(fr.wn, fr.xi), gains=None if k_fixed is None else {"k": k_fixed},
+                        settings=_map(base, forced_map, radius, k_fixed, offset=offset, **_MOTION))
+    se = {"wn": fr.se.get("wn", 0.0), "xi": fr.se.get("xi", 0.0), **{k: v for k, v in forced.se.items()}}
+    k = forced.gains.get("k", gain or 1.0) if forced_map == "highest" else math.nan
+    return WallHeightFit(wn=fr.wn, xi=fr.xi, se=se, offset=forced.offset, k=k, forced_map=forced_map,
+                         free_map=free_map, forced=forced, free=fr, prior=wn0)
 
+
+#: settings of the fits on the motion only
+_MOTION = {"free_only": False, "settle": 0.0, "wn_guess": None}
+
+
+def _offset_stage(data, base, radius, maps, prior: SloshParams) -> tuple[float, str]:
+    """Stage 1: the clock offset [s] from the motion at the prior wn, with the better output map."""
+    first = {m: fit_forced(*data, params=prior, settings=_map(base, m, radius, None, offset=None, **_MOTION))
+             for m in maps}
+    best = max(first, key=lambda m: _score(first[m]))
+    return first[best].offset, best
+
+
+def _free_stage(data, base, radius, maps, offset, free, wn_range) -> tuple[str, ForcedFit]:
+    """Stage 2: wn and xi from the free sloshing after the motion, offset held, the better map."""
+    t_path, _, t_log, h_log = data
     t_log = np.asarray(t_log, dtype=float).ravel()
     t_end = float(np.asarray(t_path, dtype=float)[-1])
     after = float(np.nanmax(t_log)) - offset - t_end
@@ -231,39 +251,31 @@ def fit_wall_heights(t_path, pos_path, t_log, h_log, radius: float, fill: float 
         raise DataError(f"the log ends {after:.3g} s after the motion, less than two periods of the slowest "
                         f"first mode searched ({need:.3g} s at wn = {wn_range[0]:.3g} rad/s): the free "
                         f"sloshing determines wn, the forced part alone does not")
-
     t_f, h_f = _free_part(t_log, np.asarray(h_log, dtype=float).ravel(), offset + t_end, min(free, after))
+    guesses = _candidates(t_f, h_f, wn_range)
     fits = {}
     for m in maps:
         s = _map(base, m, radius, None, offset=offset, free_only=True, settle=min(free, after),
                  wn_range=tuple(wn_range), max_nfev=base.max_nfev or 30)
-        best = None
-        for guess in _candidates(t_f, h_f, wn_range):
-            try:
-                f = fit_forced(t_path, pos_path, t_log, h_log, settings=replace(s, wn_guess=guess))
-            except DataError as e:
-                best = best or e
-                continue
-            if not isinstance(best, ForcedFit) or _score(f) > _score(best):
-                best = f
-        fits[m] = best if best is not None else DataError("no frequency in the free part")
+        fits[m] = _best_start(data, s, guesses)
         if len(maps) == 1 and isinstance(fits[m], DataError):
             raise fits[m]
     ok = {m: f for m, f in fits.items() if isinstance(f, ForcedFit) and _score(f) > -1}
     if not ok:
         raise DataError(f"the free part could not be fitted ({'; '.join(str(f) for f in fits.values())})")
-    free_map = max(ok, key=lambda m: _score(ok[m]))
-    fr = ok[free_map]
-    p = SloshParams(fr.wn, fr.xi)
-    k_fixed = gain if forced_map == "highest" else None
-    forced = fit_forced(t_path, pos_path, t_log, h_log, params=p, gains=None if k_fixed is None else {"k": k_fixed},
-                        settings=_map(base, forced_map, radius, k_fixed, offset=given, **forced_kw))
-    se = {"wn": fr.se.get("wn", 0.0), "xi": fr.se.get("xi", 0.0), **{k: v for k, v in forced.se.items()}}
-    k = forced.gains.get("k", gain or 1.0) if forced_map == "highest" else math.nan
-    return WallHeightFit(wn=fr.wn, xi=fr.xi, se=se, offset=forced.offset, k=k, forced_map=forced_map,
-                         free_map=free_map, forced=forced, free=fr, prior=wn0)
+    best = max(ok, key=lambda m: _score(ok[m]))
+    return best, ok[best]
 
 
-def settings_dict(fit: WallHeightFit) -> dict:
-    """The settings of the two fits (for the configuration saved beside results)."""
-    return {"forced": asdict(fit.forced.settings), "free": asdict(fit.free.settings)}
+def _best_start(data, s: ForcedSettings, guesses) -> ForcedFit | DataError:
+    """The best fit over the start values of wn (or the first error when none fits)."""
+    best: ForcedFit | DataError | None = None
+    for guess in guesses:
+        try:
+            f = fit_forced(*data, settings=replace(s, wn_guess=guess))
+        except DataError as e:
+            best = best or e
+            continue
+        if not isinstance(best, ForcedFit) or _score(f) > _score(best):
+            best = f
+    return best if best is not None else DataError("no frequency in the free part")
