@@ -466,37 +466,14 @@ def envelope_fit(t: np.ndarray, y: np.ndarray, wd_guess: float, noise: float | N
         raise DataError(f"only {pt.size} peaks of |y| above {FLOOR_LOW:g} noise standard deviations "
                         f"({floor:.3g}) in the free decay: fewer than two periods above the noise, too short or "
                         "too noisy (a free decay needs at least two periods above the noise)")
-    # log-linear LS weighted by peak^2 (the variance of log(peak) is noise^2 / peak^2), with
-    # rejection of peaks that do not fit the line (outliers the screen let through)
-    keep = np.ones(pt.size, dtype=bool)
-    logp = np.log(py)
-    for _ in range(3):
-        coef, cov, r = _wls_line(pt[keep], logp[keep], py[keep] ** 2)
-        resid = (logp - (coef[0] * pt + coef[1])) * py
-        s = 1.4826 * np.median(np.abs(resid[keep])) + 1e-300
-        new = np.abs(resid) <= 4 * s
-        if new.sum() < 4 or np.array_equal(new, keep):
-            break
-        keep = new
+    keep, coef, cov = _decay_line(pt, py)
     pt_k, py_k = pt[keep], py[keep]
-    coef, cov, _ = _wls_line(pt_k, logp[keep], py_k**2)
     slope = coef[0]
     sigma, sigma_se = -slope, math.sqrt(cov[0, 0])
     if not sigma > 0:
         raise DataError(f"the oscillation does not decay in the window (fitted decay rate {sigma:.3g} 1/s): "
                         "no free decay, or the window holds the forced motion (use --start)")
-    half = math.pi / wd_guess
-    idx = np.round((pt_k - pt_k[0]) / half)
-    B = np.column_stack([idx, np.ones(idx.size)])
-    c2, *_ = np.linalg.lstsq(B, pt_k, rcond=None)
-    r2 = pt_k - B @ c2
-    # the peak times' errors grow as the peaks sink towards the noise: the sandwich
-    # (heteroscedasticity-consistent, HC1) covariance of the line, not the one of equal errors,
-    # which is too small by about a third on a decay that ends in the noise
-    cov2 = _sandwich(B, r2)
-    half_period, hp_se = c2[0], math.sqrt(cov2[0, 0])
-    wd = math.pi / half_period
-    wd_se = wd * hp_se / half_period
+    wd, wd_se = _peak_frequency(pt_k, wd_guess)
     wn = math.hypot(wd, sigma)
     xi = sigma / wn
     # the peaks' errors are correlated (the sinusoids of neighbouring half-periods share samples,
@@ -510,3 +487,40 @@ def envelope_fit(t: np.ndarray, y: np.ndarray, wd_guess: float, noise: float | N
     return EnvelopeResult(wn=wn, xi=xi, wn_se=wn_se, xi_se=xi_se, sigma=sigma, wd=wd, peak_t=pt_k, peak_y=py_k,
                           offset=offset, noise=float(noise or 0.0), amp0=float(math.exp(coef[1] + slope * pt_k[0])),
                           extra={"peaks_rejected": int((~keep).sum()), "peaks_used": int(keep.sum())})
+
+def _decay_line(pt: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Peaks kept, line ``log(peak) = c0 t + c1`` and its covariance.
+
+    Log-linear least squares weighted by peak^2 (the variance of log(peak) is noise^2 / peak^2),
+    with rejection of peaks that do not fit the line (outliers the screen let through).
+    """
+    keep = np.ones(pt.size, dtype=bool)
+    logp = np.log(py)
+    for _ in range(3):
+        coef, cov, r = _wls_line(pt[keep], logp[keep], py[keep] ** 2)
+        resid = (logp - (coef[0] * pt + coef[1])) * py
+        s = 1.4826 * np.median(np.abs(resid[keep])) + 1e-300
+        new = np.abs(resid) <= 4 * s
+        if new.sum() < 4 or np.array_equal(new, keep):
+            break
+        keep = new
+    coef, cov, _ = _wls_line(pt[keep], logp[keep], py[keep] ** 2)
+    return keep, coef, cov
+
+
+def _peak_frequency(pt_k: np.ndarray, wd_guess: float) -> tuple[float, float]:
+    """Damped frequency [rad/s] and its standard error from the peak times (half a period apart).
+
+    The peak times' errors grow as the peaks sink towards the noise: the sandwich
+    (heteroscedasticity-consistent, HC1) covariance of the line, not the one of equal errors,
+    which is too small by about a third on a decay that ends in the noise.
+    """
+    half = math.pi / wd_guess
+    idx = np.round((pt_k - pt_k[0]) / half)
+    B = np.column_stack([idx, np.ones(idx.size)])
+    c2, *_ = np.linalg.lstsq(B, pt_k, rcond=None)
+    cov2 = _sandwich(B, pt_k - B @ c2)
+    half_period, hp_se = c2[0], math.sqrt(cov2[0, 0])
+    wd = math.pi / half_period
+    return wd, wd * hp_se / half_period
+

@@ -87,36 +87,10 @@ def read_free_decay(path: str | Path, column: str = "angle", time_column: str | 
     p = _existing(path, what)
     name = p.name if p.name.isprintable() else repr(p.name)  # one-line messages
     if is_hdf5(p):
-        with open_h5(p, what) as f:
-            t = h5_dataset(f, time_column or "t", what, 1)
-            y = h5_dataset(f, column, what, (1, 2))
-            description = _text(h5_attr(f, "description", what, ""))
-        if y.shape[0] != t.size:
-            raise DataError(f"{name}: {column!r} has {y.shape[0]} samples but 't' has {t.size}")
-        if y.ndim == 2:
-            if y.shape[1] != 2:
-                raise DataError(f"{name}: {column!r} must be (N,) or (N, 2), got {y.shape}")
-            y = principal_component(y)
+        t, y, description = _read_h5(p, name, column, time_column, what)
     else:
-        header, data, description = _read_table(p, what)
-        if header is None:
-            raise DataError(f"{name}: a CSV free-oscillation log needs a header naming its columns")
-        if column not in header:
-            raise DataError(f"{name} has no column {column!r} (columns: {', '.join(header)})")
-        tc = time_column if time_column is not None else header[0]
-        if tc not in header:
-            raise DataError(f"{name} has no time column {tc!r} (columns: {', '.join(header)})")
-        t, y = data[:, header.index(tc)], data[:, header.index(column)]
-    if t.size == 0:
-        raise DataError(f"{name} holds no samples")
-    if not np.all(np.isfinite(t)):
-        raise DataError(f"{name}: the time column holds NaN or infinite values")
-    if t.size > MAX_SAMPLES:
-        raise DataError(f"{name} has {t.size} samples, more than {MAX_SAMPLES}")
-    big = np.abs(t) > MAX_TIME
-    if np.any(big):
-        k = int(np.argmax(big))
-        raise DataError(f"{name}: sample {k + 1} has t = {t[k]:.6g} s, beyond +-{MAX_TIME:g} s")
+        t, y, description = _read_csv(p, name, column, time_column, what)
+    _check_time(name, t)
     order = np.argsort(t, kind="stable")
     t, y = t[order], y[order]
     keep = np.isfinite(y)
@@ -134,6 +108,48 @@ def read_free_decay(path: str | Path, column: str = "angle", time_column: str | 
         k = np.concatenate([[True], ~dup])
         t, y = t[k], y[k]
     return FreeDecayLog(file=str(p), t=t, y=y, column=column, description=description, dropped=dropped)
+
+
+def _read_h5(p: Path, name: str, column: str, time_column: str | None, what: str):
+    """Time, signal (a 2-D signal reduced to its principal component) and description of an HDF5 log."""
+    with open_h5(p, what) as f:
+        t = h5_dataset(f, time_column or "t", what, 1)
+        y = h5_dataset(f, column, what, (1, 2))
+        description = _text(h5_attr(f, "description", what, ""))
+    if y.shape[0] != t.size:
+        raise DataError(f"{name}: {column!r} has {y.shape[0]} samples but 't' has {t.size}")
+    if y.ndim == 2:
+        if y.shape[1] != 2:
+            raise DataError(f"{name}: {column!r} must be (N,) or (N, 2), got {y.shape}")
+        y = principal_component(y)
+    return t, y, description
+
+
+def _read_csv(p: Path, name: str, column: str, time_column: str | None, what: str):
+    """Time, signal and description of a CSV log with a header."""
+    header, data, description = _read_table(p, what)
+    if header is None:
+        raise DataError(f"{name}: a CSV free-oscillation log needs a header naming its columns")
+    if column not in header:
+        raise DataError(f"{name} has no column {column!r} (columns: {', '.join(header)})")
+    tc = time_column if time_column is not None else header[0]
+    if tc not in header:
+        raise DataError(f"{name} has no time column {tc!r} (columns: {', '.join(header)})")
+    return data[:, header.index(tc)], data[:, header.index(column)], description
+
+
+def _check_time(name: str, t: np.ndarray) -> None:
+    """Some samples, a finite time column, not too many samples, times within +-MAX_TIME."""
+    if t.size == 0:
+        raise DataError(f"{name} holds no samples")
+    if not np.all(np.isfinite(t)):
+        raise DataError(f"{name}: the time column holds NaN or infinite values")
+    if t.size > MAX_SAMPLES:
+        raise DataError(f"{name} has {t.size} samples, more than {MAX_SAMPLES}")
+    big = np.abs(t) > MAX_TIME
+    if np.any(big):
+        k = int(np.argmax(big))
+        raise DataError(f"{name}: sample {k + 1} has t = {t[k]:.6g} s, beyond +-{MAX_TIME:g} s")
 
 
 def _text(v) -> str:
