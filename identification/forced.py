@@ -7,7 +7,7 @@ container path as the known input (an output-error fit):
 1. the path is resampled and differentiated twice exactly as ``slosh predict`` does (the same
    steps as :func:`slosh_toolkit.predict.resample_uniform` and :func:`slosh_toolkit.predict.fulcrum_acceleration`,
    repeated in :func:`path_acceleration` because identification may import only the liquid model
-   of the toolkit, DESIGN.md; a test checks that both agree), and extended at rest by ``settle``
+   and the path check of the toolkit, docs/design.md; a test checks that both agree), and extended at rest by ``settle``
    seconds of free sloshing;
 2. the nonlinear pendulum of :mod:`slosh_toolkit.slosh` (the same CasADi model,
    :func:`slosh_toolkit.slosh.simulate_nonlinear`) is integrated through it;
@@ -38,6 +38,7 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
 from slosh_toolkit.errors import DataError, ParameterError, check_positive
+from slosh_toolkit.paths import check_path
 from slosh_toolkit.slosh import SloshParams, rest_state, simulate_nonlinear, sloshing_angle
 
 __all__ = ["ForcedSettings", "ForcedFit", "fit_forced", "forced_model", "path_acceleration"]
@@ -225,16 +226,7 @@ class _Model:
     """The path's acceleration on a uniform grid and the simulated outputs for given (wn, xi)."""
 
     def __init__(self, t_path, pos_path, s: ForcedSettings) -> None:
-        t = np.asarray(t_path, dtype=float)
-        pos = np.asarray(pos_path, dtype=float)
-        if pos.ndim != 2 or pos.shape != (t.size, 3):
-            raise DataError(f"positions must have shape ({t.size}, 3), got {pos.shape}")
-        if t.size < 5:
-            raise DataError(f"a path needs at least 5 samples, got {t.size}")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
-            raise DataError("the path contains NaN or infinite samples")
-        if np.any(np.diff(t) <= 0):
-            raise DataError("the path's time is not strictly increasing")
+        t, pos = check_path(t_path, pos_path)
         h = min(float(np.median(np.diff(t))), s.max_step)
         tu, pu, self.acc = path_acceleration(t, pos, h, s.smooth, s.settle)
         moving = np.flatnonzero(np.any(np.abs(np.diff(pu, axis=0)) > 1e-9, axis=1))

@@ -53,7 +53,7 @@ def test_toolkit_imports_neither_identification_nor_codegen():
 
 
 def test_identification_uses_only_the_liquid_model():
-    allowed = {f"{NS}.slosh", f"{NS}.errors", f"{NS}.logs", f"{NS}.plotting"}
+    allowed = {f"{NS}.slosh", f"{NS}.errors", f"{NS}.logs", f"{NS}.plotting", f"{NS}.paths"}
     for path in _modules("identification"):
         used = {n for n in _imports(path) if _layer(n) == "toolkit"}
         assert used <= allowed, f"{path.name} imports {used - allowed}"

@@ -1,6 +1,7 @@
-"""Simple container paths for demos and tests: straight lines under an acceleration-limited
-(trapezoidal-velocity) profile, the motion the thesis's Reflexxes Type II generator produces for
-a point-to-point move from rest to rest."""
+"""Container paths: the check every sampled path passes (:func:`check_path`, used by
+``slosh predict`` and the forced-response identification), and simple paths for demos and tests:
+straight lines under an acceleration-limited (trapezoidal-velocity) profile, the motion the
+thesis's Reflexxes Type II generator produces for a point-to-point move from rest to rest."""
 
 from __future__ import annotations
 
@@ -8,9 +9,37 @@ import math
 
 import numpy as np
 
-from slosh_toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.errors import DataError, ParameterError, check_positive
 
-__all__ = ["trapezoid_profile", "straight_line_path"]
+__all__ = ["check_path", "trapezoid_profile", "straight_line_path"]
+
+
+def check_path(t, pos) -> tuple[np.ndarray, np.ndarray]:
+    """A sampled container path as float arrays, or a :class:`DataError` naming what is wrong.
+
+    Parameters
+    ----------
+    t : (N,) array_like
+        Times [s]: finite, strictly increasing, N >= 5.
+    pos : (N, 3) array_like
+        Container (fulcrum) positions x, y, z [m], finite.
+
+    Returns
+    -------
+    t : (N,) ndarray, pos : (N, 3) ndarray
+    """
+    t = np.asarray(t, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    if t.ndim != 1 or pos.ndim != 2 or pos.shape != (t.size, 3):
+        raise DataError(f"positions must have shape ({t.size}, 3), got {pos.shape}")
+    if t.size < 5:
+        raise DataError(f"a path needs at least 5 samples, got {t.size}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
+        raise DataError("the path contains NaN or infinite samples")
+    if np.any(np.diff(t) <= 0):
+        k = int(np.argmax(np.diff(t) <= 0))
+        raise DataError(f"time is not strictly increasing at sample {k + 1} (t = {t[k + 1]:.6g} s after {t[k]:.6g} s)")
+    return t, pos
 
 
 def trapezoid_profile(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from slosh_toolkit.errors import DataError, ParameterError, check_positive
+from slosh_toolkit.paths import check_path
 from slosh_toolkit.slosh import SloshParams, rest_state, simulate_nonlinear, sloshing_angle
 
 __all__ = ["Prediction", "fulcrum_acceleration", "predict", "resample_uniform"]
@@ -156,6 +157,33 @@ def _amplitude(P: np.ndarray, params: SloshParams) -> np.ndarray:
     return np.hypot(a_th, a_ph)
 
 
+def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, substeps: int):
+    """The free sloshing after the path, appended in 2 s chunks: for ``settle`` s, or (None) until
+    the amplitude falls below SETTLE_FRACTION of its peak, at most MAX_SETTLE s."""
+    ts, accs, Ps = [tu], [acc], [P]
+    if settle is None:
+        peak = float(np.max(_amplitude(P, params)))
+        budget = MAX_SETTLE
+    else:
+        peak, budget = math.inf, settle
+    elapsed = 0.0
+    chunk = 2.0
+    while elapsed < budget - 1e-12:
+        amp_now = float(_amplitude(Ps[-1][-1:], params)[0])
+        if settle is None and amp_now <= SETTLE_FRACTION * peak:
+            break
+        span = min(chunk, budget - elapsed)
+        n = max(1, int(round(span / step)))
+        tt = ts[-1][-1] + step * np.arange(n + 1)
+        zero = np.zeros((n + 1, 3))
+        Pn = simulate_nonlinear(tt, zero, params, Ps[-1][-1], substeps=substeps)
+        ts.append(tt[1:])
+        accs.append(zero[1:])
+        Ps.append(Pn[1:])
+        elapsed += n * step
+    return np.concatenate(ts), np.vstack(accs), np.vstack(Ps)
+
+
 def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float | None = None,
             settle: float | None = None, smooth: float = 0.02, max_step: float = 0.005) -> Prediction:
     """Predict the sloshing caused by a container path.
@@ -181,17 +209,7 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
     -------
     Prediction
     """
-    t = np.asarray(t, dtype=float)
-    pos = np.asarray(pos, dtype=float)
-    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] != t.size:
-        raise DataError(f"positions must have shape ({t.size}, 3), got {pos.shape}")
-    if t.size < 5:
-        raise DataError(f"a path needs at least 5 samples, got {t.size}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
-        raise DataError("the path contains NaN or infinite samples")
-    if np.any(np.diff(t) <= 0):
-        k = int(np.argmax(np.diff(t) <= 0))
-        raise DataError(f"time is not strictly increasing at sample {k + 1} (t = {t[k + 1]:.6g} s after {t[k]:.6g} s)")
+    t, pos = check_path(t, pos)
     if radius is not None:
         check_positive("radius", radius, "m")
     if settle is not None and (not math.isfinite(settle) or settle < 0):
@@ -201,31 +219,8 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
     tu, acc = fulcrum_acceleration(tu, pu, smooth)
     substeps = max(1, int(math.ceil(step * params.wn / 0.1)))
     P = simulate_nonlinear(tu, acc, params, rest_state(), substeps=substeps)
-    ts, accs, Ps = [tu], [acc], [P]
     t_end = float(tu[-1])
-    if settle is None:
-        peak = float(np.max(_amplitude(P, params)))
-        budget = MAX_SETTLE
-    else:
-        peak, budget = math.inf, settle
-    elapsed = 0.0
-    chunk = 2.0
-    while elapsed < budget - 1e-12:
-        amp_now = float(_amplitude(Ps[-1][-1:], params)[0])
-        if settle is None and amp_now <= SETTLE_FRACTION * peak:
-            break
-        span = min(chunk, budget - elapsed)
-        n = max(1, int(round(span / step)))
-        tt = ts[-1][-1] + step * np.arange(n + 1)
-        zero = np.zeros((n + 1, 3))
-        Pn = simulate_nonlinear(tt, zero, params, Ps[-1][-1], substeps=substeps)
-        ts.append(tt[1:])
-        accs.append(zero[1:])
-        Ps.append(Pn[1:])
-        elapsed += n * step
-    T = np.concatenate(ts)
-    A = np.vstack(accs)
-    P = np.vstack(Ps)
+    T, A, P = _settle(tu, acc, P, params, settle, step, substeps)
     alpha = sloshing_angle(P[:, 0], P[:, 2])
     if not np.all(np.isfinite(alpha)):
         raise DataError("the predicted sloshing diverged (is the path's acceleration physical?)")
