@@ -283,7 +283,7 @@ def read_depth_log(f, path: str = "depth log") -> DepthLog:
         Missing datasets or attributes, wrong dtype or shape, non-finite or out-of-range values,
         a garbled file.
     """
-    from slosh_toolkit.logs import _short, h5_attr_number, h5_checked, h5_dataset, h5_get, h5_names
+    from slosh_toolkit.logs import _short, h5_checked, h5_dataset, h5_names
 
     what = f"depth log {path!r}"
     kind = "depth log"  # the h5 helpers add the file's name
@@ -302,28 +302,46 @@ def read_depth_log(f, path: str = "depth log") -> DepthLog:
                         f"{MAX_FRAME_BYTES >> 20} MiB each")
     n = d.shape[0]
     t = h5_dataset(f, "t", kind)
-    Tc = h5_dataset(f, "T_world_camera", kind)
     if t.shape != (n,):
         raise DataError(f"dataset 't' of {what} must have shape ({n},) like the depth frames, got {t.shape}")
+    Tc, To = _poses(f, what, kind, n)
+    k, height = _camera(f, what, kind)
+    intr = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], int(d.shape[2]), int(d.shape[1]))
+    return DepthLog(f, path, n, t, intr, Tc, To, k["container_radius"], height, depth=d)
+
+
+def _poses(f, what: str, kind: str, n: int):
+    """The camera pose (4, 4) and the container poses (n, 4, 4) or None, checked."""
+    from slosh_toolkit.logs import h5_dataset, h5_get
+
+    Tc = h5_dataset(f, "T_world_camera", kind)
     if Tc.shape != (4, 4) or not np.all(np.isfinite(Tc)):
         raise DataError(f"dataset 'T_world_camera' of {what} must be a finite (4, 4) matrix, got shape {Tc.shape}")
     if np.max(np.abs(Tc)) > MAX_POSE_ENTRY:
         raise DataError(f"dataset 'T_world_camera' of {what} holds values beyond +-{MAX_POSE_ENTRY:g} (translations "
                         f"in m), got {np.max(np.abs(Tc)):.6g}")
-    To = None
-    if h5_get(f, "T_world_container", kind) is not None:
-        To = h5_dataset(f, "T_world_container", kind)
-        if To.shape != (n, 4, 4):
-            raise DataError(f"dataset 'T_world_container' of {what} must have shape ({n}, 4, 4), got {To.shape}")
-        bad = ~np.all(np.isfinite(To), axis=(1, 2))
-        if np.any(bad):
-            raise DataError(f"dataset 'T_world_container' of {what} holds NaN or infinite values (frame "
-                            f"{int(np.argmax(bad))})")
-        big = np.max(np.abs(To), axis=(1, 2)) > MAX_POSE_ENTRY
-        if np.any(big):
-            i = int(np.argmax(big))
-            raise DataError(f"dataset 'T_world_container' of {what} holds values beyond +-{MAX_POSE_ENTRY:g} "
-                            f"(translations in m) in frame {i}: {np.max(np.abs(To[i])):.6g}")
+    if h5_get(f, "T_world_container", kind) is None:
+        return Tc, None
+    To = h5_dataset(f, "T_world_container", kind)
+    if To.shape != (n, 4, 4):
+        raise DataError(f"dataset 'T_world_container' of {what} must have shape ({n}, 4, 4), got {To.shape}")
+    bad = ~np.all(np.isfinite(To), axis=(1, 2))
+    if np.any(bad):
+        raise DataError(f"dataset 'T_world_container' of {what} holds NaN or infinite values (frame "
+                        f"{int(np.argmax(bad))})")
+    big = np.max(np.abs(To), axis=(1, 2)) > MAX_POSE_ENTRY
+    if np.any(big):
+        i = int(np.argmax(big))
+        raise DataError(f"dataset 'T_world_container' of {what} holds values beyond +-{MAX_POSE_ENTRY:g} "
+                        f"(translations in m) in frame {i}: {np.max(np.abs(To[i])):.6g}")
+    return Tc, To
+
+
+def _camera(f, what: str, kind: str) -> tuple[dict, float | None]:
+    """The intrinsics fx, fy, cx, cy [px] and container_radius [m] attributes, and the optional
+    container_height [m], checked."""
+    from slosh_toolkit.logs import h5_attr_number
+
     k = {a: h5_attr_number(f, a, kind, None) for a in ("fx", "fy", "cx", "cy", "container_radius")}
     missing = [a for a in ("fx", "fy", "cx", "cy") if k[a] is None]
     if missing:
@@ -347,8 +365,7 @@ def read_depth_log(f, path: str = "depth log") -> DepthLog:
     if height is not None and not (0 < height <= MAX_CONTAINER_HEIGHT):
         raise DataError(f"{what}: container_height must be a positive number of metres (at most "
                         f"{MAX_CONTAINER_HEIGHT:g}), got {height:.6g}")
-    intr = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], int(d.shape[2]), int(d.shape[1]))
-    return DepthLog(f, path, n, t, intr, Tc, To, r, height, depth=d)
+    return k, height
 
 
 @dataclass

@@ -158,6 +158,25 @@ def render_depth(scene: Scene, T_world_camera: np.ndarray | None = None, rng: np
          camera_pose(scene.elevation, scene.distance, scene.camera_azimuth, (px, py, cup.height / 2)))
     d = _rays(intr, T)
     o = T[:3, 3] - np.array([px, py, 0.0])  # work in the cup's frame (translated world)
+    hits = _cup_hits(scene, o, d)
+    if scene.fingers:
+        hits += _finger_hits(scene, o, d)
+    depth = np.min(np.stack(hits), axis=0)  # the camera-z scaling of the rays makes t the depth
+    if rng is not None:
+        if scene.noise > 0:
+            depth = depth + rng.normal(0.0, scene.noise, depth.shape)
+        if scene.dropout > 0:
+            depth[rng.random(depth.shape) < scene.dropout] = np.inf
+    depth = np.where(np.isfinite(depth) & (depth > 0.5) & (depth < 4.5), depth, 0.0)
+    return np.round(depth * 1e3).astype(np.uint16).reshape(intr.height, intr.width)
+
+
+def _cup_hits(scene: Scene, o: np.ndarray, d: np.ndarray) -> list[np.ndarray]:
+    """Ray parameters [m] (inf: no hit) on the table, the walls, the rim and the liquid plane.
+
+    ``o`` (3,) is the camera's position in the cup's frame, ``d`` (3, P) the rays.
+    """
+    cup = scene.cup
     dx, dy, dz = d
     R, Ro, H = cup.radius, cup.radius + cup.wall, cup.height
     inf = np.inf
@@ -186,27 +205,27 @@ def render_depth(scene: Scene, T_world_camera: np.ndarray | None = None, rng: np
         p = o[:, None] + t * d
         ok = (t > 0) & (p[0] ** 2 + p[1] ** 2 <= R * R) & (p[2] <= H) & (p[2] >= 0)
         hits.append(np.where(ok, t, inf))
-    if scene.fingers:
-        ca, sa = math.cos(scene.camera_azimuth), math.sin(scene.camera_azimuth)
-        side = np.array([-sa, ca, 0.0])  # horizontal, across the view: left and right in the image
-        view = np.array([ca, sa, 0.0])
-        fw, fd = 0.012, 0.02  # finger thickness (radial) and depth (along the view) [m]
-        # rotate into a frame with x = side, y = view so that the fingers are axis-aligned boxes
-        Rf = np.stack([side, view, [0.0, 0.0, 1.0]])
-        of, df = Rf @ o, Rf @ d
-        for sgn in (-1.0, 1.0):
-            cx = sgn * (Ro + fw / 2)
-            lo = np.array([cx - fw / 2, -fd / 2, 0.25 * H])
-            hi = np.array([cx + fw / 2, fd / 2, 0.75 * H])
-            hits.append(_box_hit(of, df, lo, hi))
-    depth = np.min(np.stack(hits), axis=0)  # the camera-z scaling of the rays makes t the depth
-    if rng is not None:
-        if scene.noise > 0:
-            depth = depth + rng.normal(0.0, scene.noise, depth.shape)
-        if scene.dropout > 0:
-            depth[rng.random(depth.shape) < scene.dropout] = inf
-    depth = np.where(np.isfinite(depth) & (depth > 0.5) & (depth < 4.5), depth, 0.0)
-    return np.round(depth * 1e3).astype(np.uint16).reshape(intr.height, intr.width)
+    return hits
+
+
+def _finger_hits(scene: Scene, o: np.ndarray, d: np.ndarray) -> list[np.ndarray]:
+    """Ray parameters [m] on the two gripper fingers left and right of the cup in the image."""
+    cup = scene.cup
+    Ro, H = cup.radius + cup.wall, cup.height
+    ca, sa = math.cos(scene.camera_azimuth), math.sin(scene.camera_azimuth)
+    side = np.array([-sa, ca, 0.0])  # horizontal, across the view: left and right in the image
+    view = np.array([ca, sa, 0.0])
+    fw, fd = 0.012, 0.02  # finger thickness (radial) and depth (along the view) [m]
+    # rotate into a frame with x = side, y = view so that the fingers are axis-aligned boxes
+    Rf = np.stack([side, view, [0.0, 0.0, 1.0]])
+    of, df = Rf @ o, Rf @ d
+    hits = []
+    for sgn in (-1.0, 1.0):
+        cx = sgn * (Ro + fw / 2)
+        lo = np.array([cx - fw / 2, -fd / 2, 0.25 * H])
+        hi = np.array([cx + fw / 2, fd / 2, 0.75 * H])
+        hits.append(_box_hit(of, df, lo, hi))
+    return hits
 
 
 def render_sequence(scene: Scene, alphas: np.ndarray, azimuths: np.ndarray, rng: np.random.Generator,
