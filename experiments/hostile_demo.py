@@ -9,11 +9,11 @@ also writes ``hostile_inputs.json`` and its configuration).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
-import io
 import json
 import os
+import subprocess
+import sys
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -89,34 +89,24 @@ def snapshot(root: Path) -> dict[str, str]:
 
 
 def run(cfg: HostileDemoConfig) -> list[dict]:
-    """Run the cases; one row each: ``case, command, code, answer, intact``."""
-    from slosh_toolkit.cli import main
-
+    """Run the cases, each as its own ``slosh`` process as a user would; one row each:
+    ``case, command, code, answer, intact``."""
     rows = []
     wanted = set(cfg.cases)
     with tempfile.TemporaryDirectory(prefix="slosh-hostile-") as tmp:
         root = Path(tmp)
         _scratch(root)
-        here = os.getcwd()
-        os.chdir(root)
-        try:
-            for name, argv in CASES:
-                if name not in wanted:
-                    continue
-                before = snapshot(root)
-                err = io.StringIO()
-                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-                    try:
-                        code = main(list(argv))
-                    except SystemExit as e:  # argparse's usage errors
-                        code = int(e.code or 0)
-                lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
-                shown = " ".join(a if len(a) < 40 else a[:12] + "..." for a in argv)
-                rows.append({"case": name, "command": f"slosh {shown}", "code": code,
-                             "answer": lines[-1] if lines else "", "lines": len(lines),
-                             "intact": snapshot(root) == before})
-        finally:
-            os.chdir(here)
+        for name, argv in CASES:
+            if name not in wanted:
+                continue
+            before = snapshot(root)
+            r = subprocess.run([sys.executable, "-m", "slosh_toolkit.cli", *argv], cwd=root, capture_output=True,
+                               text=True, errors="replace", timeout=600)
+            lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+            shown = " ".join(a if len(a) < 40 else a[:12] + "..." for a in argv)
+            rows.append({"case": name, "command": f"slosh {shown}", "code": r.returncode,
+                         "answer": lines[-1] if lines else "", "lines": len(lines),
+                         "intact": snapshot(root) == before})
     return rows
 
 

@@ -111,12 +111,11 @@ def _table(res: dict) -> tuple[list[str], list[list]]:
 def example(out_dir: str | Path, frames: int = 24, seed: int = 11) -> list[str]:
     """A rendered depth log of a decaying slosh (steep view, gripper fingers) through
     ``slosh measure --plot``: writes ``depth_example.h5`` and the two figures; returns their names."""
-    import contextlib
-    import io
+    import subprocess
+    import sys
 
     import numpy as np
 
-    from slosh_toolkit.cli import main as slosh_main
     from slosh_toolkit.perception.render import KINECT_V2, Scene, render_sequence, write_depth_log
 
     out = Path(out_dir)
@@ -127,10 +126,10 @@ def example(out_dir: str | Path, frames: int = 24, seed: int = 11) -> list[str]:
     depth, T, Tc = render_sequence(sc, alpha, azim, np.random.default_rng(seed))
     log = out / "depth_example.h5"
     write_depth_log(log, depth, t, T, KINECT_V2, sc.cup.radius, sc.cup.height, Tc)
-    with contextlib.redirect_stdout(io.StringIO()):
-        code = slosh_main(["measure", str(log), "--plot", str(out), "--json"])
-    if code != 0:
-        raise RuntimeError(f"slosh measure failed on the example log (exit {code})")
+    r = subprocess.run([sys.executable, "-m", "slosh_toolkit.cli", "measure", str(log), "--plot", str(out), "--json"],
+                       capture_output=True, text=True, errors="replace", timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(f"slosh measure failed on the example log (exit {r.returncode}): {r.stderr[-500:]}")
     return ["measure_cloud.png", "measure_angle.png"]
 
 
