@@ -131,14 +131,64 @@ def _offset(text: str) -> float | None:
     return v
 
 
+def _fit_motion_log(args, kind, settings, t_path, pos, log):
+    """The forced-response fit of one log and its line of text."""
+    from pathlib import Path
+
+    from slosh_toolkit.identification.forced import fit_forced
+    from slosh_toolkit.identification.wall_heights import fit_wall_heights
+
+    name = Path(log.file).name
+    if kind == "height":
+        f = fit_wall_heights(t_path, pos, log.t, log.y, radius=args.radius, fill=args.fill,
+                             gain=None if args.free_gain else 1.0, free=args.free, offset=_offset(args.offset))
+        k = "fixed at 1" if not args.free_gain else f"{f.k:.4g} (+-{f.se.get('k', 0):.2g})"
+        return f, (f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
+                   f"(+-{f.se.get('xi', 0):.2g}) from the free sloshing after the motion "
+                   f"({f.free_map} wall height, correlation {f.free.correlation:.3f}); clock offset "
+                   f"{f.offset:.4f} s from the motion ({f.forced_map} wall height, k {k}, correlation "
+                   f"{f.forced.correlation:.3f}, peak error {100 * f.forced.peak_error:+.0f} %)")
+    f = fit_forced(t_path, pos, log.t, log.y, settings=settings)
+    gains = ", ".join(f"{k} = {v:.4g}" for k, v in f.gains.items())
+    return f, (f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
+               f"(+-{f.se.get('xi', 0):.2g}), clock offset {f.offset:.4f} s, {gains}; correlation "
+               f"{f.correlation:.3f}, peak error {100 * f.peak_error:+.0f} %")
+
+
+def _plot_motion(path, logs, fits, kind):
+    """Log and model of each run (for wall heights: the motion's fit and the free part's)."""
+    from pathlib import Path
+
+    from slosh_toolkit.plotting import plt, save_figure
+
+    fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits)), squeeze=False, layout="constrained")
+    for ax, log, f in zip(axes[:, 0], logs, fits):
+        parts = [(f.forced, "motion"), (f.free, "free")] if kind == "height" else [(f, None)]
+        scale = 1e3 if kind == "height" else 1.0
+        for i, (part, what) in enumerate(parts):
+            c = part.curves
+            ax.plot(c["t"], scale * c["log"], ".", ms=2.5, color="k", alpha=0.6, label="log" if i == 0 else None)
+            label = "model" if what is None else \
+                f"model ({what}: {f.forced_map if what == 'motion' else f.free_map} wall height)"
+            ax.plot(c["t"], scale * c["model"], color=f"C{3 + i}", lw=1.2, label=label)
+        ax.set_title(f"{Path(log.file).name}: wn {f.wn:.3f} rad/s, xi {f.xi:.4f}, offset {f.offset:.3f} s",
+                     fontsize=9)
+        if kind == "height":
+            ax.set_ylabel("wall height [mm]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("path time [s]")
+    save_figure(fig, path)
+    return path
+
+
 def run_motion(args) -> CommandResult:
     """``slosh identify --motion PATH LOG...``: fit the forced response of each log."""
     from pathlib import Path
 
     import numpy as np
 
-    from slosh_toolkit.identification.forced import ForcedSettings, fit_forced
-    from slosh_toolkit.identification.wall_heights import fit_wall_heights
+    from slosh_toolkit.identification.forced import ForcedSettings
     from slosh_toolkit.identification.readers import read_free_decay
     from slosh_toolkit.errors import InputError
     from slosh_toolkit.logs import read_container_path, save_params
@@ -157,27 +207,11 @@ def run_motion(args) -> CommandResult:
     args.free = 8.0 if args.free is None else args.free
     t_path, pos = read_container_path(args.motion)
     logs = [read_free_decay(f, args.column, args.time_column, args.start, args.end) for f in args.logs]
-    fits = []
-    lines = []
+    fits, lines = [], []
     for log in logs:
-        name = Path(log.file).name
-        if kind == "height":
-            f = fit_wall_heights(t_path, pos, log.t, log.y, radius=args.radius, fill=args.fill,
-                                 gain=None if args.free_gain else 1.0, free=args.free,
-                                 offset=_offset(args.offset))
-            k = "fixed at 1" if not args.free_gain else f"{f.k:.4g} (+-{f.se.get('k', 0):.2g})"
-            lines.append(f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
-                         f"(+-{f.se.get('xi', 0):.2g}) from the free sloshing after the motion "
-                         f"({f.free_map} wall height, correlation {f.free.correlation:.3f}); clock offset "
-                         f"{f.offset:.4f} s from the motion ({f.forced_map} wall height, k {k}, correlation "
-                         f"{f.forced.correlation:.3f}, peak error {100 * f.forced.peak_error:+.0f} %)")
-        else:
-            f = fit_forced(t_path, pos, log.t, log.y, settings=settings)
-            gains = ", ".join(f"{k} = {v:.4g}" for k, v in f.gains.items())
-            lines.append(f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
-                         f"(+-{f.se.get('xi', 0):.2g}), clock offset {f.offset:.4f} s, {gains}; correlation "
-                         f"{f.correlation:.3f}, peak error {100 * f.peak_error:+.0f} %")
+        f, line = _fit_motion_log(args, kind, settings, t_path, pos, log)
         fits.append(f)
+        lines.append(line)
     wn = np.array([f.wn for f in fits])
     xi = np.array([f.xi for f in fits])
     if len(fits) >= 2:
@@ -199,27 +233,7 @@ def run_motion(args) -> CommandResult:
         data["out"] = args.out
         lines.append(f"params written to {args.out}")
     if args.plot:
-        from slosh_toolkit.plotting import plt, save_figure
-
-        path = Path(args.plot) / "identify_forced.png"
-        fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits)), squeeze=False, layout="constrained")
-        for ax, log, f in zip(axes[:, 0], logs, fits):
-            parts = [(f.forced, "motion"), (f.free, "free")] if kind == "height" else [(f, None)]
-            for i, (part, what) in enumerate(parts):
-                c = part.curves
-                scale = 1e3 if kind == "height" else 1.0
-                ax.plot(c["t"], scale * c["log"], ".", ms=2.5, color="k", alpha=0.6, label="log" if i == 0 else None)
-                label = "model" if what is None else \
-                    f"model ({what}: {f.forced_map if what == 'motion' else f.free_map} wall height)"
-                ax.plot(c["t"], scale * c["model"], color=f"C{3 + i}", lw=1.2, label=label)
-            ax.set_title(f"{Path(log.file).name}: wn {f.wn:.3f} rad/s, xi {f.xi:.4f}, offset {f.offset:.3f} s",
-                         fontsize=9)
-            if kind == "height":
-                ax.set_ylabel("wall height [mm]")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8, loc="upper right")
-        axes[-1, 0].set_xlabel("path time [s]")
-        save_figure(fig, path)
+        path = _plot_motion(Path(args.plot) / "identify_forced.png", logs, fits, kind)
         data["figures"] = [str(path)]
         lines.append(f"figures: {path}")
     return CommandResult(data, "\n".join(lines))
