@@ -100,60 +100,79 @@ def _plot(res, folder) -> list[str]:
     """Two figures: the cloud of one frame with its fits (top and side view), the angle over time."""
     from pathlib import Path
 
+    out = Path(folder)
+    files = []
+    if "cloud" in res.extra:
+        files.append(_plot_cloud(res, out / "measure_cloud.png"))
+    files.append(_plot_angle(res, out / "measure_angle.png"))
+    return files
+
+
+def _plot_cloud(res, path) -> str:
+    """The example frame's cloud, with the points of each fit: top view and side view."""
     import numpy as np
 
     from slosh_toolkit.plotting import plt, save_figure
 
-    out = Path(folder)
-    files = []
     ex = res.extra
-    if "cloud" in ex:
-        i = ex["index"]
-        fr = res.frames[i]
-        p = ex["cloud"].points
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.8), layout="constrained")
-        sel = np.zeros(len(p), bool)
-        sel[np.random.default_rng(0).choice(len(p), size=min(len(p), 6000), replace=False)] = True
-        groups = [(np.ones(len(p), bool), "cloud", "0.75", 1)]
-        if "band" in ex:
-            groups.append((ex["band"], "rim band (cylinder fit)", "C0", 2))
-        if "surface" in ex:
-            groups.append((ex["surface"], "surface points (plane fit)", "C3", 2))
-        ax = axes[0]
-        for m, lab, col, s in groups:
-            ax.scatter(p[m & sel, 0], p[m & sel, 1], s=s, c=col, label=lab, linewidths=0)
-        if math.isfinite(fr.radius):
-            phi = np.linspace(0, 2 * np.pi, 200)
-            cx, cy = fr.center
-            ax.plot(cx + fr.radius * np.cos(phi), cy + fr.radius * np.sin(phi), "k-", lw=1.2, label="cylinder")
-            ax.plot(cx + 0.8 * res.container_radius * np.cos(phi), cy + 0.8 * res.container_radius * np.sin(phi),
-                    "k--", lw=0.8, label="80 % of the radius")
-        ax.set_aspect("equal")
-        ax.locator_params(axis="x", nbins=4)
-        ax.set_xlabel("world x [m]")
-        ax.set_ylabel("world y [m]")
-        ax.set_title(f"frame {i}: top view")
-        ax.legend(fontsize=7, loc="upper right")
-        ax = axes[1]  # side view along the tilt direction
-        az = fr.azimuth if math.isfinite(fr.azimuth) else 0.0
-        cx, cy = fr.center if math.isfinite(fr.radius) else (float(np.median(p[:, 0])), float(np.median(p[:, 1])))
-        s_ax = (p[:, 0] - cx) * math.cos(az) + (p[:, 1] - cy) * math.sin(az)
-        for m, lab, col, s in groups:
-            ax.scatter(s_ax[m & sel], p[m & sel, 2], s=s, c=col, linewidths=0)
-        if math.isfinite(fr.plane_height):
-            r = res.container_radius
-            xs = np.array([-r, r])
-            ax.plot(xs, fr.plane_height - xs * math.tan(fr.alpha if math.isfinite(fr.alpha) else
-                                                         math.acos(min(1.0, fr.normal[2]))), "k-", lw=1.2,
-                    label="plane")
-        ax.set_xlabel("distance from the axis along the azimuth [m]")
-        ax.set_ylabel("world z [m]")
-        a_txt = f"{math.degrees(fr.alpha):.2f} deg" if fr.ok else f"NaN ({fr.reason})"
-        ax.set_title(f"side view: alpha = {a_txt}")
-        ax.set_aspect("equal")
-        f1 = out / "measure_cloud.png"
-        save_figure(fig, f1)
-        files.append(str(f1))
+    fr = res.frames[ex["index"]]
+    p = ex["cloud"].points
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8), layout="constrained")
+    sel = np.zeros(len(p), bool)
+    sel[np.random.default_rng(0).choice(len(p), size=min(len(p), 6000), replace=False)] = True
+    groups = [(np.ones(len(p), bool), "cloud", "0.75", 1)]
+    if "band" in ex:
+        groups.append((ex["band"], "rim band (cylinder fit)", "C0", 2))
+    if "surface" in ex:
+        groups.append((ex["surface"], "surface points (plane fit)", "C3", 2))
+    ax = axes[0]
+    for m, lab, col, s in groups:
+        ax.scatter(p[m & sel, 0], p[m & sel, 1], s=s, c=col, label=lab, linewidths=0)
+    if math.isfinite(fr.radius):
+        phi = np.linspace(0, 2 * np.pi, 200)
+        cx, cy = fr.center
+        ax.plot(cx + fr.radius * np.cos(phi), cy + fr.radius * np.sin(phi), "k-", lw=1.2, label="cylinder")
+        ax.plot(cx + 0.8 * res.container_radius * np.cos(phi), cy + 0.8 * res.container_radius * np.sin(phi),
+                "k--", lw=0.8, label="80 % of the radius")
+    ax.set_aspect("equal")
+    ax.locator_params(axis="x", nbins=4)
+    ax.set_xlabel("world x [m]")
+    ax.set_ylabel("world y [m]")
+    ax.set_title(f"frame {ex['index']}: top view")
+    ax.legend(fontsize=7, loc="upper right")
+    _side_view(axes[1], res, fr, p, sel, groups)
+    save_figure(fig, path)
+    return str(path)
+
+
+def _side_view(ax, res, fr, p, sel, groups) -> None:
+    """The cloud seen along the tilt direction, with the fitted plane."""
+    import numpy as np
+
+    az = fr.azimuth if math.isfinite(fr.azimuth) else 0.0
+    cx, cy = fr.center if math.isfinite(fr.radius) else (float(np.median(p[:, 0])), float(np.median(p[:, 1])))
+    s_ax = (p[:, 0] - cx) * math.cos(az) + (p[:, 1] - cy) * math.sin(az)
+    for m, lab, col, s in groups:
+        ax.scatter(s_ax[m & sel], p[m & sel, 2], s=s, c=col, linewidths=0)
+    if math.isfinite(fr.plane_height):
+        r = res.container_radius
+        xs = np.array([-r, r])
+        ax.plot(xs, fr.plane_height - xs * math.tan(fr.alpha if math.isfinite(fr.alpha) else
+                                                     math.acos(min(1.0, fr.normal[2]))), "k-", lw=1.2,
+                label="plane")
+    ax.set_xlabel("distance from the axis along the azimuth [m]")
+    ax.set_ylabel("world z [m]")
+    a_txt = f"{math.degrees(fr.alpha):.2f} deg" if fr.ok else f"NaN ({fr.reason})"
+    ax.set_title(f"side view: alpha = {a_txt}")
+    ax.set_aspect("equal")
+
+
+def _plot_angle(res, path) -> str:
+    """The measured angle over time, the frames without an answer marked."""
+    import numpy as np
+
+    from slosh_toolkit.plotting import plt, save_figure
+
     fig, ax = plt.subplots(figsize=(8, 3.2), layout="constrained")
     a = np.degrees(res.array("alpha"))
     ax.plot(res.t, a, "C3.-", lw=1, ms=3, label=r"$\alpha$")
@@ -164,7 +183,5 @@ def _plot(res, folder) -> list[str]:
     ax.set_ylabel("sloshing angle [deg]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    f2 = out / "measure_angle.png"
-    save_figure(fig, f2)
-    files.append(str(f2))
-    return files
+    save_figure(fig, path)
+    return str(path)
