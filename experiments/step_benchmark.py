@@ -1,5 +1,7 @@
-"""Time per controller step in C (task state, reference, QCQP step), for the reactive and the
-shaped controller, replaying recorded closed-loop runs (``codegen/runtime/slosh_step_bench.c``).
+"""The report's section on the time per controller step in C, reactive and shaped.
+
+The benchmark is library code (:func:`slosh_toolkit.codegen.benchmark.run_steps`, ``slosh bench
+--controller``); this script writes the report's section and reproduces its table::
 
     python -m experiments.step_benchmark --controller shaped
 """
@@ -7,64 +9,16 @@ shaped controller, replaying recorded closed-loop runs (``codegen/runtime/slosh_
 from __future__ import annotations
 
 import argparse
-import math
-import tempfile
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
+from slosh_toolkit.codegen.benchmark import StepBenchConfig, run_steps
 
-__all__ = ["StepBenchConfig", "run", "section"]
-
-
-@dataclass(frozen=True)
-class StepBenchConfig:
-    """Attributes: ``controllers``; ``runs``: (scenario, alpha_lim [deg]) replayed for each;
-    ``repeat``: replays of each run (the per-step minimum is reported, machine noise removed);
-    ``t_max`` [s] of the recorded runs."""
-
-    controllers: tuple = ("reactive", "shaped")
-    runs: tuple = (("thesis-sim", 15.0), ("thesis-sim", 10.0), ("thesis-sim", 7.0), ("thesis-sim", 5.0),
-                   ("thesis-exp", 7.0))
-    repeat: int = 50
-    t_max: float = 20.0
-
-
-def _stats_us(ns: np.ndarray) -> dict:
-    from slosh_toolkit.simulate import stats
-
-    return {**stats(np.asarray(ns, float) * 1e-3), "steps": int(np.size(ns))}
+__all__ = ["StepBenchConfig", "run", "section", "main"]
 
 
 def run(cfg: StepBenchConfig, workdir: str | Path | None = None, progress: bool = False) -> dict:
-    """Record each run with the controller (generated C step in the loop), replay it in C."""
-    from tqdm import tqdm
-
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
-    from slosh_toolkit.codegen.step_bench import build_step_bench, run_step_bench, write_step_input
-    from slosh_toolkit.simulate import SimConfig, simulate
-
-    with tempfile.TemporaryDirectory(prefix="slosh-stepbench-") as tmp:
-        folder = Path(workdir) if workdir is not None else Path(tmp)
-        exe = build_step_bench(folder / "step_bench")
-        rows = []
-        combos = [(c, sc, lim) for c in cfg.controllers for sc, lim in cfg.runs]
-        for ctrl, sc, lim in tqdm(combos, disable=not progress, leave=False, unit="run"):
-            sim_cfg = SimConfig(scenario=sc, alpha_lim=math.radians(lim), solver="c", controller=ctrl, t_max=cfg.t_max)
-            res = simulate(sim_cfg)
-            inp = write_step_input(folder / f"step_{ctrl}_{sc}_{lim:g}.bin", res, sim_cfg.controller_config(),
-                                   res.params, res.x_target)
-            out = run_step_bench(exe, inp, cfg.repeat)
-            rows.append({"controller": ctrl, "scenario": sc, "alpha_lim_deg": lim, "mode": res.attrs["mode"],
-                         "max_abs_du": float(np.max(np.abs(out["u"] - res.qdd))), **_stats_us(out["ns"]),
-                         "_ns": out["ns"]})
-    summary = {}
-    for ctrl in cfg.controllers:
-        ns = np.concatenate([r["_ns"] for r in rows if r["controller"] == ctrl])
-        summary[ctrl] = _stats_us(ns)
-    for r in rows:
-        r.pop("_ns")
-    return {"config": asdict(cfg), "runs": rows, "controllers": summary}
+    """:func:`slosh_toolkit.codegen.benchmark.run_steps`."""
+    return run_steps(cfg, workdir=workdir, progress=progress)
 
 
 def section(res: dict):

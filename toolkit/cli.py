@@ -6,6 +6,11 @@ path against the inputs and the file system before any work (:mod:`slosh_toolkit
 are written to a temporary file and renamed, and a failing run removes what it wrote; bad input
 exits 2 with a one-line reason on stderr and no traceback (warnings are held back and printed
 after a successful run only); internal errors exit 1 (set ``SLOSH_DEBUG=1`` for the traceback).
+
+Bad input is :class:`slosh_toolkit.errors.InputError` (exit 2); everything else is internal (exit 1,
+``internal error: <class>: <reason>``), in particular :class:`slosh_toolkit.errors.RuntimeFailure`
+(a generated C library that is missing or does not load, a CasADi or solver runtime failure) and
+the code generator's ``BuildError``.
 """
 
 from __future__ import annotations

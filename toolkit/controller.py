@@ -20,7 +20,7 @@ from slosh_toolkit.qcqp import QCQPConfig, QCQPData, data_function
 from slosh_toolkit.robot import IRB140
 from slosh_toolkit.shaping import ShapedReference, ShapingConfig
 from slosh_toolkit.slosh import SloshParams
-from slosh_toolkit.solvers import SOLVERS, IpoptSolver, PolygonSolver, Solution, Status, solve_step
+from slosh_toolkit.solvers import SOLVERS, IpoptSolver, PolygonSolver, Solution, Status, load_c_solver, solve_step
 
 __all__ = ["ControllerConfig", "StepOutput", "ReactiveController", "ShapedController", "make_controller",
            "CONTROLLERS"]
@@ -41,7 +41,8 @@ class ControllerConfig:
     qcqp : QCQPConfig
         Task limits, weights and alpha_lim; its ``Ts`` is set to ``qcqp_period``.
     solver : str
-        ``"casadi"`` (exact, ipopt), ``"piqp"`` (inscribed polygon) or ``"c"`` (generated C).
+        ``"casadi"`` (exact, ipopt), ``"piqp"`` (inscribed polygon) or ``"c"`` (generated C:
+        the caller passes it, ``solver_factory`` of :class:`ReactiveController`).
     polygon_sides : int
         Sides of the polygon of the PIQP fallback.
     phase_sync : bool
@@ -109,9 +110,16 @@ class ReactiveController:
     cfg : ControllerConfig
     x_target : (4,) array
         Target task coordinates (x, y, z, oz0) [m, rad], reached at rest.
+    solver_factory : callable, optional
+        ``solver_factory(robot, qcqp_cfg, params) -> solver``: the primary solver, passed by the
+        caller (the generated C solver for ``cfg.solver == "c"``:
+        :func:`slosh_toolkit.codegen.c_solver.c_solver`; the toolkit never imports codegen).
+        Default: the Python solver ``cfg.solver`` names; for ``"c"`` without a factory, the
+        deprecated registry of :func:`slosh_toolkit.solvers.register_solver`.
     """
 
-    def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> None:
+    def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target,
+                 solver_factory=None) -> None:
         self.robot = robot
         self.params = params
         self.cfg = cfg
@@ -125,16 +133,19 @@ class ReactiveController:
         self._qdd_max = np.asarray(qc.qdd_max)
         self.otg = OTG(cfg.qcqp_period, qc.xd_max, qc.xdd_max, phase=cfg.phase_sync)
         self.fallback = PolygonSolver(cfg.polygon_sides)
-        if cfg.solver == "casadi":
-            self.primary = IpoptSolver()
-        elif cfg.solver == "piqp":
-            self.primary = self.fallback
-        else:
-            from slosh_toolkit.solvers import load_c_solver
-
-            self.primary = load_c_solver(robot, qc, params)
+        self.primary = self._primary(solver_factory)
         self._k = 0
         self._held: StepOutput | None = None
+
+    def _primary(self, solver_factory):
+        """The primary solver: the caller's factory, else the one ``cfg.solver`` names."""
+        if solver_factory is not None:
+            return solver_factory(self.robot, self.cfg.qcqp, self.params)
+        if self.cfg.solver == "casadi":
+            return IpoptSolver()
+        if self.cfg.solver == "piqp":
+            return self.fallback
+        return load_c_solver(self.robot, self.cfg.qcqp, self.params)
 
     def reset(self) -> None:
         self._k = 0
@@ -191,8 +202,9 @@ class ShapedController(ReactiveController):
     stops at the target under tight limits (7 and 5 deg) and leaves the liquid calm; under
     loose ones it is the reactive controller. Same parameters."""
 
-    def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> None:
-        super().__init__(robot, params, cfg, x_target)
+    def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target,
+                 solver_factory=None) -> None:
+        super().__init__(robot, params, cfg, x_target, solver_factory)
         self.shaped = self._new_reference()
 
     def _new_reference(self) -> ShapedReference:
@@ -213,7 +225,9 @@ class ShapedController(ReactiveController):
         return self.shaped.mode
 
 
-def make_controller(robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target) -> ReactiveController:
-    """The controller ``cfg.controller`` names."""
+def make_controller(robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target,
+                    solver_factory=None) -> ReactiveController:
+    """The controller ``cfg.controller`` names, with the primary solver of ``solver_factory``
+    (see :class:`ReactiveController`)."""
     cls = ShapedController if cfg.controller == "shaped" else ReactiveController
-    return cls(robot, params, cfg, x_target)
+    return cls(robot, params, cfg, x_target, solver_factory)

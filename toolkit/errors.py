@@ -1,7 +1,9 @@
 """Typed exceptions.
 
 Every error raised for bad user input names the offending quantity and its value, so that the
-``slosh`` command can print it as a one-line reason and exit with code 2.
+``slosh`` command can print it as a one-line reason and exit with code 2. Failures that are not
+the user's input (a compiled library that is missing or does not load, a CasADi or solver
+runtime failure) are :class:`RuntimeFailure`: the command exits 1 with the reason.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ __all__ = [
     "InputError",
     "ParameterError",
     "DataError",
+    "RuntimeFailure",
     "check_positive",
     "check_finite",
     "check_range",
@@ -34,6 +37,11 @@ class ParameterError(InputError):
 
 class DataError(InputError):
     """A data file that is missing, empty, garbled or inconsistent."""
+
+
+class RuntimeFailure(SloshError, RuntimeError):
+    """An internal failure, not bad input: a generated C library that is missing or does not
+    load, or a CasADi/solver runtime failure. The CLI exits 1 on it, with the reason."""
 
 
 def _fmt(value: Any) -> str:

@@ -4,5 +4,6 @@ fed over UDP by a real-time simulated plant (``slosh hil``).
 Modules: :mod:`slosh_toolkit.codegen.hil.packets` (the packet codec, the Python twin of
 ``runtime/slosh_hil_packet.c``), :mod:`slosh_toolkit.codegen.hil.target` (building, configuring, starting and
 stopping the target), :mod:`slosh_toolkit.codegen.hil.plant` (the plant's real-time loop and its faults),
-:mod:`slosh_toolkit.codegen.hil.report` (summary and latency figure). The protocol is in ``docs/hil.md``.
+:mod:`slosh_toolkit.codegen.hil.session` (a whole run and its result),
+:mod:`slosh_toolkit.codegen.hil.figures` (the latency figure). The protocol is in ``docs/hil.md``.
 """

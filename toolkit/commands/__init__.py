@@ -1,7 +1,9 @@
 """One module per ``slosh`` sub-command; each has ``add_parser(subparsers)`` and a ``run(args)``
 that returns a :class:`slosh_toolkit.commands.common.CommandResult`. Heavy imports stay inside
 ``run`` so that ``slosh --help`` is fast. These modules are the only part of :mod:`toolkit`
-that may import :mod:`identification`, :mod:`codegen` or :mod:`experiments` (lazily)."""
+that may import :mod:`identification` or :mod:`codegen` (lazily); they hand the library what it
+needs explicitly (e.g. the generated C solver to the controller, ``slosh simulate --solver c``).
+Only ``slosh demo`` uses :mod:`experiments`, which exists in a checkout of the repository only."""
 
 from slosh_toolkit.commands import bench, codegen, constraint, demo, hil, identify, measure, params, predict, simulate
 

@@ -37,8 +37,9 @@ def add_parser(sub) -> None:
 def run(args) -> CommandResult:
     import sys
 
-    from experiments.solver_benchmark import BenchConfig, plot, public
-    from experiments.solver_benchmark import run as run_bench
+    from slosh_toolkit.codegen.benchmark import BenchConfig, plot, public
+    from slosh_toolkit.codegen.benchmark import run as run_bench
+
     peers = tuple(p for p in BenchConfig.peers if p not in args.skip)
     res = run_bench(BenchConfig(instances=args.instances, repeat=args.repeat, peers=peers),
                     progress=sys.stderr.isatty())
@@ -46,8 +47,7 @@ def run(args) -> CommandResult:
     if args.plot:
         data["plot"] = str(plot(res, args.plot))
     if args.step_repeat > 0:
-        from experiments.step_benchmark import StepBenchConfig
-        from experiments.step_benchmark import run as run_steps
+        from slosh_toolkit.codegen.benchmark import StepBenchConfig, run_steps
 
         steps = run_steps(StepBenchConfig(controllers=(args.controller,), repeat=args.step_repeat),
                           progress=sys.stderr.isatty())

@@ -76,9 +76,8 @@ def run_coeffs(args) -> CommandResult:
 
 def run_compare(args) -> CommandResult:
     import sys
-    from pathlib import Path
 
-    from experiments.constraint_compare import CompareConfig, compare, plot_compare, public
+    from slosh_toolkit.constraint_compare import CompareConfig, compare, plot_compare, public
     from slosh_toolkit.errors import InputError
     from slosh_toolkit.slosh import SloshParams
 

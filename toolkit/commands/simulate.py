@@ -48,8 +48,11 @@ def run(args) -> CommandResult:
         get_container(args.container)
     if args.polygon_sides < 3:
         raise InputError(f"--polygon-sides must be at least 3, got {args.polygon_sides}")
-    if args.solver == "c":
-        import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
+    factory = None
+    if args.solver == "c":  # the generated C solver, passed explicitly to the controller
+        from slosh_toolkit.codegen.c_solver import c_controller_factory
+
+        factory = c_controller_factory()
     params = None
     if args.params:
         from slosh_toolkit.logs import load_params
@@ -59,7 +62,7 @@ def run(args) -> CommandResult:
                     qcqp_period=args.qcqp_period, container=args.container, t_max=args.t_max,
                     polygon_sides=args.polygon_sides, controller=args.controller)
     cfg.controller_config()  # validates the periods before the run
-    res = simulate(cfg, params=params, progress=sys.stderr.isatty())
+    res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory)
     res.write(args.out)
     data = res.summary()
     data["out"] = args.out

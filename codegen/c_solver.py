@@ -1,0 +1,70 @@
+"""The generated C controller as the controller's solver, passed explicitly.
+
+The Python controller (:class:`slosh_toolkit.controller.ReactiveController`) takes its solver
+from the caller: ``solver_factory(robot, qcqp_cfg, params) -> solver``. :func:`c_solver` is that
+factory for the generated C step (``solver = "c"``); the command line passes it::
+
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    simulate(cfg, controller_factory=c_controller_factory())
+
+Nothing is registered on import. A library that is missing or does not load, and a
+configuration the generated ``slosh_ctrl_init`` rejects after the Python checks accepted it,
+are internal failures (:class:`slosh_toolkit.errors.RuntimeFailure`, exit 1), not bad input.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from slosh_toolkit.errors import InputError, RuntimeFailure
+
+__all__ = ["c_solver", "c_controller_factory", "solver_factory"]
+
+
+def c_solver(robot, qcqp_cfg, params):
+    """The generated C controller (:class:`slosh_toolkit.codegen.ctrl_binding.CController`) for
+    a configuration and liquid parameters, on the cached ``libslosh_ctrl.so``.
+
+    Parameters
+    ----------
+    robot : slosh_toolkit.robot.IRB140
+        The robot the library is generated for.
+    qcqp_cfg : slosh_toolkit.qcqp.QCQPConfig
+        Task limits, weights, alpha_lim and the QCQP period.
+    params : slosh_toolkit.slosh.SloshParams
+        The liquid model of the spill constraint.
+
+    Returns
+    -------
+    CController
+
+    Raises
+    ------
+    RuntimeFailure
+        The library could not be built or loaded, or ``slosh_ctrl_init`` rejected the
+        (already validated) configuration.
+    """
+    from slosh_toolkit.codegen.controller import cached_controller
+    from slosh_toolkit.codegen.ctrl_binding import CController
+
+    shared = cached_controller(robot)
+    try:
+        return CController(shared, qcqp_cfg.vector(), params.vector())
+    except OSError as e:
+        raise RuntimeFailure(f"the generated C controller library {shared.name} does not load: {e}") from e
+    except InputError as e:
+        raise RuntimeFailure(f"the generated C controller rejected a validated configuration: {e}") from e
+
+
+def solver_factory(name: str):
+    """The ``solver_factory`` for the solver ``name``: :func:`c_solver` for ``"c"``, ``None``
+    (the controller's own Python solvers) for ``"casadi"`` and ``"piqp"``."""
+    return c_solver if name == "c" else None
+
+
+def c_controller_factory(factory=c_solver):
+    """A ``controller_factory`` for :func:`slosh_toolkit.simulate.simulate`: the controller its
+    configuration names, with the generated C solver ``factory`` (for ``solver = "c"``)."""
+    from slosh_toolkit.controller import make_controller
+
+    return functools.partial(make_controller, solver_factory=factory)

@@ -1,0 +1,170 @@
+"""The solver is passed explicitly; the Python reference checks the data as the C step does;
+internal failures exit 1; the command line's product code lives in the library."""
+
+from __future__ import annotations
+
+import ast
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from clihelp import slosh
+
+from slosh_toolkit import solvers
+from slosh_toolkit.errors import InputError, RuntimeFailure
+from slosh_toolkit.qcqp import QCQPConfig, QCQPData
+from slosh_toolkit.solvers import PolygonSolver, Status, data_ok, solve_step
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _flat(ell) -> np.ndarray:
+    """A small well-posed problem (63,) with the spill ellipse ``ell``."""
+    M = np.zeros((6, 4))
+    M[:4, :4] = np.eye(4)
+    M[4, 0] = M[5, 1] = 0.5
+    return np.concatenate([np.ones(4), -np.ones(4), np.full(4, -10.0), np.full(4, 10.0), M.T.ravel(), np.zeros(6),
+                           np.full(6, -100.0), np.full(6, 100.0), np.asarray(ell, float)])
+
+
+BAD_ELLS = [(0.0, 1.0, 0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0, 1.0), (-1.0, 1.0, 0.0, 0.0, 1.0),
+            (1.0, -2.0, 0.0, 0.0, 1.0), (1.0, 1.0, 0.0, 0.0, -math.inf), (0.0, 1.0, 0.0, 0.0, -1.0)]
+
+
+@pytest.mark.parametrize("ell", BAD_ELLS)
+def test_python_rejects_what_the_c_step_rejects(ell):
+    d = QCQPData.from_flat(_flat(ell))
+    assert not data_ok(d)
+    qd = np.array([0.1, -0.2, 0.0, 0.3, np.nan, 0.0])
+    qdd_max = np.full(6, 5.0)
+    sol = solve_step(d, PolygonSolver(), PolygonSolver(), qd, qdd_max, 0.004)
+    assert sol.status == Status.BAD_DATA
+    np.testing.assert_array_equal(sol.u, solvers.braking_command(qd, qdd_max, 0.004))
+
+
+@pytest.mark.parametrize("ell", [(1.0, 2.0, 0.1, -0.1, 4.0), (0.0, 0.0, 0.0, 0.0, math.inf),
+                                 (-1.0, 0.0, 0.0, 0.0, math.inf)])
+def test_python_accepts_what_the_c_step_accepts(ell):
+    d = QCQPData.from_flat(_flat(ell))
+    assert data_ok(d)
+    sol = solve_step(d, PolygonSolver(), PolygonSolver(), np.zeros(6), np.full(6, 5.0), 0.004)
+    assert sol.status == Status.SOLVED
+
+
+def test_c_step_agrees_on_the_data_checks(robot):
+    from slosh_toolkit.codegen.c_solver import c_solver
+    from slosh_toolkit.scenarios import get_container
+
+    cc = c_solver(robot, QCQPConfig(), get_container("mug").params())
+    for ell in BAD_ELLS:
+        assert cc.solve_vector(_flat(ell))[2] == Status.BAD_DATA, ell
+    for ell in [(1.0, 2.0, 0.1, -0.1, 4.0), (0.0, 0.0, 0.0, 0.0, math.inf)]:
+        assert cc.solve_vector(_flat(ell))[2] == Status.SOLVED, ell
+
+
+def test_constants_are_those_the_c_solver_is_built_with():
+    from slosh_toolkit.codegen.controller import SolverOptions
+
+    o = SolverOptions()
+    assert (o.tol, o.feas_tol, o.m_limit, o.calm_eps) == (solvers.TOL, solvers.FEAS_TOL, solvers.M_LIMIT,
+                                                          solvers.CALM_EPS)
+
+
+def test_the_controller_takes_its_solver_from_the_caller(robot, scenario):
+    from slosh_toolkit.controller import ControllerConfig, make_controller
+
+    sc, params, x_target = scenario
+    seen = []
+
+    def factory(robot_, qcqp_cfg, params_):
+        seen.append((robot_, qcqp_cfg.Ts, params_))
+        return PolygonSolver(8)
+
+    cfg = ControllerConfig(qcqp=QCQPConfig(alpha_lim=math.radians(10)), solver="c", controller="shaped")
+    ctrl = make_controller(robot, params, cfg, x_target, solver_factory=factory)
+    assert seen == [(robot, cfg.qcqp.Ts, params)] and ctrl.primary.sides == 8
+    out = ctrl.step(sc.q0_array(), np.zeros(6), np.zeros(4))
+    assert np.all(np.isfinite(out.u))
+
+
+def test_no_registered_c_solver_is_an_internal_error(robot, scenario, monkeypatch):
+    from slosh_toolkit.controller import ControllerConfig, ReactiveController
+
+    monkeypatch.setattr(solvers, "_FACTORIES", {})
+    _, params, x_target = scenario
+    with pytest.raises(RuntimeFailure, match="solver_factory") as e:
+        ReactiveController(robot, params, ControllerConfig(solver="c"), x_target)
+    assert not isinstance(e.value, InputError)
+
+
+def test_a_missing_c_library_exits_1_with_the_reason(capsys, tmp_path, monkeypatch):
+    import slosh_toolkit.codegen.controller as cg
+
+    monkeypatch.setattr(cg, "cached_controller", lambda robot=None: tmp_path / "libslosh_ctrl.so")
+    r = slosh(capsys, "simulate", "--scenario", "thesis-exp", "--alpha-lim", "10", "--solver", "c",
+              "--t-max", "0.1", "--out", tmp_path / "o.h5")
+    assert r.code == 1, r.err
+    assert "internal error: RuntimeFailure" in r.err and "libslosh_ctrl.so" in r.err and "Traceback" not in r.err
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_a_casadi_runtime_failure_exits_1(capsys, tmp_path, monkeypatch):
+    import slosh_toolkit.simulate as sim
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("Error in Function::call for 'qcqp_data' [SXFunction]")
+
+    monkeypatch.setattr(sim, "simulate", broken)
+    r = slosh(capsys, "simulate", "--scenario", "thesis-exp", "--alpha-lim", "10", "--out", tmp_path / "o.h5")
+    assert r.code == 1 and "internal error: RuntimeError" in r.err and "qcqp_data" in r.err, r.err
+
+
+def test_demo_outside_a_checkout_says_so(capsys, tmp_path, monkeypatch):
+    import slosh_toolkit.commands.demo as demo
+
+    for name in [m for m in sys.modules if m == "experiments" or m.startswith("experiments.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "experiments", None)
+    monkeypatch.setitem(sys.modules, "experiments.demo", None)
+    monkeypatch.setattr(demo, "_checkout", lambda: None)
+    r = slosh(capsys, "demo", "--out", tmp_path / "out")
+    assert r.code == 2, r.err
+    assert "slosh demo runs from a checkout of the repository: make demo" in r.err
+    assert not (tmp_path / "out").exists()
+
+
+def test_demo_finds_the_checkout_without_sys_path(tmp_path):
+    """The ``slosh`` entry point has no checkout on ``sys.path``: the demo loads it anyway."""
+    code = ("import sys; from slosh_toolkit.commands.demo import load_demo; m = load_demo(); "
+            "print(m.__name__, hasattr(m, 'run_demo'))")
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["experiments.demo", "True"]
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_the_command_line_imports_only_the_library():
+    for path in sorted((ROOT / "toolkit" / "commands").glob("*.py")):
+        bad = {n for n in _imports(path) if n.split(".")[0] == "experiments"}
+        assert not bad or path.name == "demo.py", f"{path.name} imports {bad}"
+    scripts = ("solver_benchmark.py", "step_benchmark.py", "constraint_compare.py", "peers/qocogen_peer.py")
+    for path in [ROOT / "experiments" / name for name in scripts]:
+        bad = {n for n in _imports(path) if n.startswith(("slosh_toolkit.cli", "slosh_toolkit.commands"))}
+        assert not bad, f"{path.relative_to(ROOT)} imports the command line: {bad}"
+
+
+def test_nothing_registers_solvers_on_the_commands_behalf():
+    for path in sorted((ROOT / "toolkit" / "commands").glob("*.py")):
+        assert "slosh_toolkit.codegen.ctrl_binding" not in _imports(path), path.name
