@@ -534,18 +534,21 @@ def test_sigint_ends_the_target_cleanly(target_exe, tmp_path, scenario):
     assert proc.returncode == 0 and proc.counters["received"] == 0
 
 
-def _run_on_time(cfg, exe, tries: int = 3, faults: bool = False):
+def _run_on_time(cfg, exe, tries: int = 3, faults: bool = False, **kw):
     """A real-time run on a loaded 2-core machine can miss deadlines for reasons outside the code
     under test (other processes); rerun, at most ``tries`` times, until a run misses none. With
-    injected ``faults`` (drops miss deadlines by design) a run is rerun when it breaks the limit:
-    a Python plant that the machine delays by several periods on top of the drops can (rarely)
-    drive the loop out of the limit; three such runs in a row fail the test."""
+    injected ``faults`` (drops miss deadlines by design) a run is rerun when it breaks the limit
+    or does not stop: a plant delayed by a few periods is handled (the plant uses the commands
+    the target answered from its prediction, test_a_plant_the_machine_delays_keeps_the_limit),
+    but a machine so loaded that the Python plant's own step takes longer than a period cannot
+    run the loop in real time at all; three such runs in a row fail the test."""
     from slosh_toolkit.codegen.hil.session import run_hil
 
     for _ in range(tries):
-        res = run_hil(cfg, exe=exe)
+        res = run_hil(cfg, exe=exe, **kw)
         s = res.summary()
-        ok = s["peak_alpha"] <= cfg.alpha_lim + math.radians(0.25) if faults else s["deadline_misses"] == 0
+        ok = (s["peak_alpha"] <= cfg.alpha_lim + math.radians(0.25) and s["stopped"]) if faults \
+            else s["deadline_misses"] == 0
         if ok:
             break
     return res
@@ -578,9 +581,34 @@ def test_end_to_end_with_dropped_packets(target_exe):
     # a dropped state is lost; a dropped command may be made up for: after a sequence
     # resynchronisation the target answers a cycle it had answered from its prediction again
     assert dropped > 0 and s["lost_packets"] >= s["plant"]["states_dropped"] > 0
-    assert s["peak_alpha"] <= lim + math.radians(0.25)
+    assert s["peak_alpha"] <= lim + math.radians(0.25) and s["stopped"]
     assert s["extrapolated_commands"] > 0 and s["target"]["extrapolated"] > 0
     assert np.all(np.isfinite(res.run.q)) and np.all(np.isfinite(res.run.qdd))
+
+
+def test_a_plant_the_machine_delays_keeps_the_limit(target_exe):
+    """The dropped-packet run that once peaked at 41.8 deg on a loaded CI machine: the Python
+    plant, held 10 ms (2.5 periods) before every tenth cycle's state, on top of 5 % drops. The
+    target answers those cycles from its prediction before their states arrive; the plant uses
+    these commands (its slot runs from the send, a command answered ahead is kept for its
+    cycle) instead of holding its last acceleration while it catches up, which drove the loop
+    out of the limit and kept the robot from settling (before the fix, on a loaded 2-core
+    machine: 40 to 86 deg, or no stop within 2 s of the undisturbed motion time, in each of six
+    runs; after: 15.0 deg, stopped at 1.44-1.45 s)."""
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+
+    lim = math.radians(15)
+
+    def stall(k):
+        return 0.010 if k % 10 == 0 and 50 <= k <= 600 else 0.0
+
+    res = _run_on_time(HILConfig(alpha_lim=lim, t_max=4.0, drop_rate=0.05, seed=3), target_exe, faults=True,
+                       stall=stall)
+    s = res.summary()
+    assert np.min(res.run.send_lateness_us[50:600:10]) >= 9e3  # the plant really was late
+    assert s["peak_alpha"] <= lim + math.radians(0.25)
+    assert s["stopped"] and s["motion_time"] < 2.0  # undisturbed: 1.44 s
+    assert s["extrapolated_commands"] > 0 and s["target"]["seq_resyncs"] > 0
 
 
 def test_cli_hil(capsys, tmp_path):

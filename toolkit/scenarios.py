@@ -3,7 +3,7 @@
 Containers
 ----------
 ``mug``: ceramic mug, R = 33 mm, milk 50 mm deep (Sec. 5.2.1); identified wn = 22.65 rad/s,
-xi = 0.012 (Table 5.2); theory wn = 23.31 rad/s, xi = 0.0038 (ERRATA 1-2).
+xi = 0.012 (Table 5.2); theory wn = 23.31 rad/s, xi = 0.0038 (docs/errata.md 1-2).
 ``glass``: milk 45 mm deep (Sec. 5.3); identified wn = 20.84 rad/s, xi = 0.017 (Sec. 5.2.1).
 The thesis does not print the glass's radius; we use the radius whose theoretical frequency at
 45 mm depth is the identified 20.84 rad/s (40.3 mm), marked as inferred.
@@ -12,7 +12,7 @@ Motions
 -------
 ``thesis-sim`` (Table 5.3) and ``thesis-exp`` (Table 5.4): initial and target joint positions,
 the robot at rest at both ends. The task positions of the tables follow from the DH model of
-Table 5.1 to 1 mm (ERRATA 13: Table 5.3 prints the target z as 0.224 m, the model gives 0.226 m).
+Table 5.1 to 1 mm (docs/errata.md 13: Table 5.3 prints the target z as 0.224 m, the model gives 0.226 m).
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ import numpy as np
 from slosh_toolkit.errors import InputError
 from slosh_toolkit.slosh import MILK, Liquid, SloshParams, radius_for_frequency, tank_theory
 
-__all__ = ["Container", "CONTAINERS", "Scenario", "SCENARIOS", "get_container", "get_scenario"]
+__all__ = ["Container", "CONTAINERS", "Scenario", "SCENARIOS", "get_container", "get_scenario", "check_names",
+           "scenario_liquid"]
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class Container:
     radius_inferred: bool = False
 
     def theory(self, alpha_lim: float = math.radians(15.0)):
-        """Tank-theory parameters of this container (eq. 5.1, ERRATA 1-3)."""
+        """Tank-theory parameters of this container (eq. 5.1, docs/errata.md 1-3)."""
         return tank_theory(self.radius, self.fill, self.liquid, alpha_lim)
 
     def params(self, which: str = "identified", alpha_lim: float = math.radians(15.0)) -> SloshParams:
@@ -112,6 +113,10 @@ class Scenario:
     def qT_array(self) -> np.ndarray:
         return np.asarray(self.qT, dtype=float)
 
+    def target_pose(self, robot) -> np.ndarray:
+        """The task target ``[x, y, z, oz0]`` (4,) [m, rad] of ``robot`` at ``qT``."""
+        return robot.fk_np(self.qT_array())[:4]
+
 
 def _deg(*v: float) -> tuple[float, ...]:
     return tuple(math.radians(e) for e in v)
@@ -142,3 +147,20 @@ def get_scenario(name: str) -> Scenario:
         return SCENARIOS[name]
     except KeyError:
         raise InputError(f"unknown scenario {name!r} (choose from: {', '.join(SCENARIOS)})") from None
+
+
+def check_names(scenario: str, container: str | None = None) -> None:
+    """:class:`InputError` unless ``scenario`` (and ``container``, when given) are known."""
+    get_scenario(scenario)
+    if container is not None:
+        get_container(container)
+
+
+def scenario_liquid(scenario: str, container: str | None = None, param_set: str = "identified",
+                    params: SloshParams | None = None) -> tuple[Scenario, SloshParams]:
+    """The scenario called ``scenario`` and the liquid of a run of it: ``params`` when given,
+    else the ``param_set`` (``identified`` or ``theory``) of ``container`` (the scenario's own
+    container by default)."""
+    sc = get_scenario(scenario)
+    cont = get_container(container or sc.container)
+    return sc, (params if params is not None else cont.params(param_set))

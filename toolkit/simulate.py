@@ -1,11 +1,13 @@
 """Closed-loop simulation: the reactive controller drives the simulated robot, whose container
 carries the nonlinear liquid (thesis Sec. 5.2.2); the liquid's state feeds the spill constraint
-every step (the virtual loop of Fig. 4.5).
+every step (the virtual loop of Fig. 4.5). The loop itself (plant step, recorder, stop rule,
+log writer) is :mod:`slosh_toolkit.closed_loop`, shared with the HIL plant.
 
 Scenarios: ``thesis-sim`` (Table 5.3, the mug) and ``thesis-exp`` (Table 5.4, the glass), with
 the identified parameters of Sec. 5.2.1 by default. Task limits (our choice; the thesis does
-not print them): 0.8 m/s and 1.5 m/s^2 per Cartesian axis, 1.5 rad/s and 3 rad/s^2 for oz0,
-which make the unconstrained thesis-sim run peak between 15 and 20 deg like Fig. 5.14.
+not print them; :class:`slosh_toolkit.qcqp.QCQPConfig` ``xd_max``, ``xdd_max``): 0.82 m/s and
+1.28 m/s^2 per Cartesian axis, 1.5 rad/s and 3 rad/s^2 for oz0, which make the unconstrained
+thesis-sim run peak between 15 and 20 deg like Fig. 5.14 (15.6 deg).
 
 A run lasts until the container has stayed within 1 mm of the target at rest for 2 s (the
 free sloshing after the stop), or ``t_max``.
@@ -15,52 +17,22 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from slosh_toolkit.closed_loop import (FREE_AFTER, STOP_SPEED, STOP_TOL, Plant, Recorder, StopRule, config_dict,
+                                       liquid_deviation, progress_bar, run_loop, stats, write_log)
 from slosh_toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
 from slosh_toolkit.errors import ParameterError
-from slosh_toolkit.plant import integrate_joints, plant_function
+from slosh_toolkit.plant import plant_function
 from slosh_toolkit.qcqp import QCQPConfig
 from slosh_toolkit.robot import IRB140
-from slosh_toolkit.scenarios import get_container, get_scenario
-from slosh_toolkit.slosh import SloshParams, rest_state, sloshing_angle
+from slosh_toolkit.scenarios import check_names, scenario_liquid
+from slosh_toolkit.slosh import SloshParams, sloshing_angle
 
-__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time", "StopRule", "stats"]
-
-STOP_TOL = 1e-3  # m: "reached" = within 1 mm of the target
-STOP_SPEED = 1e-3  # m/s: and slower than this
-FREE_AFTER = 2.0  # s of free sloshing logged after the stop
-
-
-class StopRule:
-    """The end of a run: the container has been within ``STOP_TOL`` of the target and slower
-    than ``STOP_SPEED`` for ``FREE_AFTER`` s (the free sloshing after the stop is logged).
-    Shared by the simulator and the HIL plant."""
-
-    def __init__(self) -> None:
-        self.settled_since: float | None = None
-
-    def done(self, t: float, err: float, speed) -> bool:
-        """Whether the run ends at ``t`` [s] with position error ``err`` [m]; ``speed()`` [m/s]
-        is evaluated only near the target."""
-        if err <= STOP_TOL:
-            if speed() <= STOP_SPEED:
-                self.settled_since = t if self.settled_since is None else self.settled_since
-                return t - self.settled_since >= FREE_AFTER - 1e-9
-        else:
-            self.settled_since = None
-        return False
-
-
-def stats(v) -> dict:
-    """``{"median", "p99", "max"}`` of the finite entries of ``v`` (NaN when there are none)."""
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"median": math.nan, "p99": math.nan, "max": math.nan}
-    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
+__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time", "StopRule", "stats",
+           "STOP_TOL", "STOP_SPEED", "FREE_AFTER"]
 
 
 @dataclass(frozen=True)
@@ -106,11 +78,9 @@ class SimConfig:
     controller: str = "reactive"
 
     def __post_init__(self) -> None:
-        get_scenario(self.scenario)
+        check_names(self.scenario, self.container)
         if self.controller not in CONTROLLERS:
             raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
-        if self.container is not None:
-            get_container(self.container)
         from slosh_toolkit.limits import check
 
         check("t_max", self.t_max, name="t_max")
@@ -122,14 +92,13 @@ class SimConfig:
                                 solver=self.solver, polygon_sides=self.polygon_sides, controller=self.controller)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["alpha_lim_deg"] = math.degrees(self.alpha_lim) if math.isfinite(self.alpha_lim) else math.inf
-        return d
+        """The configuration with ``alpha_lim_deg`` (:func:`slosh_toolkit.closed_loop.config_dict`)."""
+        return config_dict(self)
 
 
 @dataclass
 class SimResult:
-    """The trajectory log of DESIGN.md plus the run's summary."""
+    """The trajectory log of docs/formats.md plus the run's summary."""
 
     t: np.ndarray
     q: np.ndarray
@@ -184,19 +153,11 @@ class SimResult:
 
 
     def write(self, path) -> None:
-        """Write the trajectory log of DESIGN.md."""
-        from slosh_toolkit.logs import write_trajectory_log
-
-        data = {"t": self.t, "q": self.q, "qd": self.qd, "qdd": self.qdd, "x": self.x, "alpha": self.alpha,
-                "theta": self.theta, "phi": self.phi, "solve_us": self.solve_us, "status": self.status}
-        c = self.config
-        attrs = {"Ts": c.Ts, "qcqp_period": c.qcqp_period, "alpha_lim": c.alpha_lim, "wn": self.params.wn,
-                 "xi": self.params.xi, "scenario": c.scenario, "solver": c.solver, "x_target": self.x_target,
-                 "motion_time": self.motion_time(), "config": c.to_dict()}
+        """Write the trajectory log of docs/formats.md (:func:`slosh_toolkit.closed_loop.write_log`)."""
         extra = {"xref": self.xref}
         if self.a is not None:
             extra.update({"a_demand": self.a_demand, "a": self.a, "spill": self.spill})
-        write_trajectory_log(path, data, attrs, extra=extra)
+        write_log(path, self, extra)
 
 
 def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = STOP_TOL) -> float:
@@ -210,10 +171,14 @@ def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = S
     return float(t[out[-1] + 1])
 
 
+_SIM_FIELDS = {"solve_us": (0, float, math.nan), "status": (0, int, 0), "xref": (4, float, math.nan),
+               "a_demand": (4, float, math.nan), "a": (4, float, math.nan), "spill": (0, float, math.nan)}
+
+
 def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
              progress: bool = False, record_qp: bool = False, controller_factory=None,
              plant_params: SloshParams | None = None) -> SimResult:
-    """Run the closed loop of one scenario.
+    """Run the closed loop of one scenario (:func:`slosh_toolkit.closed_loop.run_loop`).
 
     Parameters
     ----------
@@ -233,72 +198,49 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         ``(robot, params, ControllerConfig, x_target) -> controller`` for experimental
         controllers (default: :func:`slosh_toolkit.controller.make_controller`).
     """
-    from tqdm import tqdm
-
     robot = robot or IRB140()
-    sc = get_scenario(cfg.scenario)
-    cont = get_container(cfg.container or sc.container)
-    params = params or cont.params(cfg.param_set)
-    x_target = robot.fk_np(sc.qT_array())[:4]
+    sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
+    x_target = sc.target_pose(robot)
     ctrl = (controller_factory or make_controller)(robot, params, cfg.controller_config(), x_target)
-    plant = plant_function(robot)
-    prm = (plant_params or params).vector()
-    Ts = cfg.Ts
-    n_max = int(math.ceil(cfg.t_max / Ts)) + 1
-    q, qd = sc.q0_array(), np.zeros(6)
-    p = rest_state()
-    rows = {k: [] for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "status", "xref", "a_demand", "a", "spill")}
+    plant = Plant(robot, (plant_params or params).vector(), cfg.Ts, sc.q0_array())
+    n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
+    rec = Recorder(n_max, _SIM_FIELDS)
     qps, qp_qd = [], []
-    stop = StopRule()
-    bar = tqdm(total=cfg.t_max, unit="s sim", disable=not progress, leave=False,
-               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}]")
-    t_wall = time.perf_counter()
-    for k in range(n_max):
-        t = k * Ts
-        dp = np.array([p[0] - math.pi / 2, p[1], p[2], p[3]])
-        out = ctrl.step(q, qd, dp)
-        u = out.u
-        x = robot.fk_np(q)
-        rows["t"].append(t)
-        rows["q"].append(q)
-        rows["qd"].append(qd)
-        rows["qdd"].append(u)
-        rows["x"].append(x)
-        rows["p"].append(p)
-        rows["solve_us"].append(out.solve_us)
-        rows["status"].append(out.status)
-        rows["xref"].append(out.xref)
+
+    def cycle(k: int, x: np.ndarray) -> np.ndarray:
+        out = ctrl.step(plant.q, plant.qd, liquid_deviation(plant.p))
         d, sol = out.data, out.solution
         if record_qp and out.solved and d is not None:
             qps.append(d.flat())
-            qp_qd.append(qd)
+            qp_qd.append(plant.qd)
         ok = d is not None and sol is not None and np.all(np.isfinite(sol.a))
-        rows["a_demand"].append(d.unconstrained() if d is not None else np.full(4, np.nan))
-        rows["a"].append(sol.a if ok else np.full(4, np.nan))
-        rows["spill"].append(d.spill_value(sol.a) if ok and d.spill_active else np.nan)
-        if stop.done(t, float(np.linalg.norm(x[:3] - x_target[:3])),
-                     lambda: float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd))):
-            break
-        p_next, _ = plant(p, q, qd, u, prm, Ts)
-        p = np.asarray(p_next).ravel()
-        q, qd = integrate_joints(q, qd, u, Ts)
-        if k % 25 == 0:
-            bar.update(min(25 * Ts, cfg.t_max - bar.n))
-    bar.close()
-    P = np.asarray(rows["p"])
-    res = SimResult(t=np.asarray(rows["t"]), q=np.asarray(rows["q"]), qd=np.asarray(rows["qd"]),
-                    qdd=np.asarray(rows["qdd"]), x=np.asarray(rows["x"]),
-                    alpha=sloshing_angle(P[:, 0], P[:, 2]), theta=P[:, 0], phi=P[:, 2],
-                    solve_us=np.asarray(rows["solve_us"], dtype=float), status=np.asarray(rows["status"], dtype=int),
-                    xref=np.asarray(rows["xref"]), config=cfg, params=params, x_target=x_target,
-                    a_demand=np.asarray(rows["a_demand"]), a=np.asarray(rows["a"]), spill=np.asarray(rows["spill"]),
-                    p=P,
-                    attrs={"wall_time_s": time.perf_counter() - t_wall,
-                           "mode": getattr(ctrl, "mode", "reactive"), "plant_prm": prm})
+        rec.put(k, solve_us=out.solve_us, status=out.status, xref=out.xref,
+                a_demand=d.unconstrained() if d is not None else None, a=sol.a if ok else None,
+                spill=d.spill_value(sol.a) if ok and d.spill_active else None)
+        return out.u
+
+    bar = progress_bar(cfg.t_max, progress, "s sim")
+    t_wall = time.perf_counter()
+    try:
+        n = run_loop(plant, x_target, n_max, cycle, rec, bar)
+    finally:
+        bar.close()
+    res = _result(cfg, rec.arrays(n), params, x_target)
+    res.attrs.update({"wall_time_s": time.perf_counter() - t_wall, "mode": getattr(ctrl, "mode", "reactive"),
+                      "plant_prm": plant.prm})
     if record_qp:
         res.attrs["qp"] = np.asarray(qps).reshape(-1, 63)
         res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(-1, 6)
     return res
+
+
+def _result(cfg: SimConfig, r: dict, params: SloshParams, x_target: np.ndarray) -> SimResult:
+    """The :class:`SimResult` of the records ``r`` (:meth:`Recorder.arrays`)."""
+    P = r["p"]
+    return SimResult(t=r["t"], q=r["q"], qd=r["qd"], qdd=r["qdd"], x=r["x"], alpha=sloshing_angle(P[:, 0], P[:, 2]),
+                     theta=P[:, 0], phi=P[:, 2], solve_us=r["solve_us"], status=r["status"], xref=r["xref"],
+                     config=cfg, params=params, x_target=x_target, a_demand=r["a_demand"], a=r["a"],
+                     spill=r["spill"], p=P)
 
 
 def residual_slosh_time(res: SimResult, threshold: float = math.radians(1.0), extra: float = 20.0,

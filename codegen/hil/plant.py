@@ -1,13 +1,16 @@
 """The real-time plant of the HIL loop (``slosh hil``): a simulated IRB 140 carrying the
 nonlinear liquid, exchanging UDP packets with ``slosh-hil-target`` every command period.
 
-Each cycle k (slot ``[t_k, t_k + Ts)``, ``t_k = t_0 + k Ts`` on ``time.perf_counter``, so the
-schedule does not drift):
+Each cycle k (``t_k = t_0 + k Ts`` on ``time.perf_counter``, so the schedule does not drift;
+the slot runs ``Ts`` from the send, ``[s_k, s_k + Ts)``, ``s_k >= t_k``):
 
-1. at ``t_k`` the state packet of cycle k (``q``, ``qd``, and the liquid: the pendulum
-   deviation, or with ``feedback="angle"`` only the angles) is sent;
-2. the plant waits for the command of cycle k until the slot ends; a command that arrives
-   after its slot is a *deadline miss* (counted, not used);
+1. at ``t_k`` (or as soon as the machine lets the plant: ``send_lateness_us``) the state packet
+   of cycle k (``q``, ``qd``, and the liquid: the pendulum deviation, or with
+   ``feedback="angle"`` only the angles) is sent;
+2. the plant waits for the command of cycle k until the slot ends
+   (:class:`slosh_toolkit.codegen.hil.link.Link`; a command the target answered ahead, from its
+   prediction, before the late plant sent the state, is kept for its cycle); a command that
+   arrives after its slot is a *deadline miss* (counted, not used);
 3. the robot executes the command's joint acceleration over the slot (eq. 4.2; the target's
    ``q_ref, qd_ref`` are this motion's end), optionally through a first-order axis lag
    ``u_act <- b u_act + (1 - b) u_cmd``, ``b = exp(-Ts / lag)``; without a command it reuses the
@@ -17,32 +20,32 @@ schedule does not drift):
 Faults: ``drop_rate`` drops each packet, in both directions, with that probability
 (seeded); ``delay_ms`` holds each packet that long in both directions. With a shared ``key``
 every packet is keyed (HMAC-SHA256, docs/hil.md); ``peer`` is the plant's own UDP address (the
-one the target is bound to). The run ends like
-:func:`slosh_toolkit.simulate.simulate`: 2 s after the container is within 1 mm of the target at
-rest, or at ``t_max``.
+one the target is bound to). The loop, the plant step and the stop rule are those of
+:func:`slosh_toolkit.simulate.simulate` (:mod:`slosh_toolkit.closed_loop`): the run ends 2 s after
+the container is within 1 mm of the target at rest, or at ``t_max``.
 """
 
 from __future__ import annotations
 
 import gc
 import math
-import select
-import socket
 import time
-from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
+from slosh_toolkit.closed_loop import Plant, Recorder, config_dict, liquid_deviation, progress_bar, run_loop
 from slosh_toolkit.codegen.hil import packets as pk
+from slosh_toolkit.codegen.hil.link import Link, parse_peer, sleep_until
 from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.scenarios import check_names
 
 __all__ = ["HILConfig", "HILRun", "run_plant", "parse_peer", "SOURCE_FRESH", "SOURCE_EXTRAPOLATED", "SOURCE_REUSED",
            "STATUS_NO_COMMAND"]
 
 SOURCE_FRESH, SOURCE_EXTRAPOLATED, SOURCE_REUSED = 0, 1, 2
 STATUS_NO_COMMAND = 10  # status of a slot without a command (the plant reused the last one)
-SPIN_S = 2e-4  # the last 0.2 ms before an event are waited actively (select's timer slack)
 
 
 @dataclass(frozen=True)
@@ -51,10 +54,9 @@ class HILConfig:
 
     Attributes
     ----------
-    scenario : str
-        ``thesis-sim`` or ``thesis-exp``.
-    alpha_lim : float
-        Sloshing limit [rad] or ``inf``.
+    scenario, alpha_lim : str, float
+        The motion and the sloshing limit [rad] (``inf``: none), as in
+        :class:`slosh_toolkit.simulate.SimConfig`.
     Ts : float
         Command period [s] (the target's cycle).
     container, param_set : str
@@ -103,11 +105,7 @@ class HILConfig:
     peer: str | None = None
 
     def __post_init__(self) -> None:
-        from slosh_toolkit.scenarios import get_container, get_scenario
-
-        get_scenario(self.scenario)
-        if self.container is not None:
-            get_container(self.container)
+        check_names(self.scenario, self.container)
         checks = [("Ts", self.Ts, "s", 0 < self.Ts <= 1), ("t_max", self.t_max, "s", 0 < self.t_max <= 3600),
                   ("drop_rate", self.drop_rate, "", 0 <= self.drop_rate < 1),
                   ("delay_ms", self.delay_ms, "ms", 0 <= self.delay_ms <= 1000),
@@ -125,9 +123,8 @@ class HILConfig:
             parse_peer(self.peer)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["alpha_lim_deg"] = math.degrees(self.alpha_lim) if math.isfinite(self.alpha_lim) else math.inf
-        return d
+        """The configuration with ``alpha_lim_deg`` (:func:`slosh_toolkit.closed_loop.config_dict`)."""
+        return config_dict(self)
 
     def sim_config(self):
         """The :class:`slosh_toolkit.simulate.SimConfig` of the same run (for the log and the summary)."""
@@ -157,187 +154,85 @@ class HILRun:
     counters: dict
 
 
-def parse_peer(s: str) -> tuple[str, int]:
-    """``"ADDR:PORT"`` (IPv4, port 1..65535) as ``(addr, port)``; :class:`ParameterError` otherwise."""
-    import ipaddress
-
-    host, sep, port = str(s).rpartition(":")
-    try:
-        ipaddress.IPv4Address(host)
-        p = int(port, 10)
-    except ValueError:
-        p = 0
-    if not sep or not 1 <= p <= 65535:
-        raise ParameterError(f"peer must be IPV4ADDR:PORT with a port 1..65535, got {s!r}")
-    return host, p
-
-
-def _sleep_until(t: float) -> None:
-    while True:
-        dt = t - time.perf_counter()
-        if dt <= 0:
-            return
-        if dt > SPIN_S:
-            time.sleep(dt - SPIN_S)
+_HIL_FIELDS = {"status": (0, int, STATUS_NO_COMMAND), "compute_us": (0, float, math.nan),
+               "source": (0, int, SOURCE_REUSED)}
 
 
 def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target: np.ndarray, q0: np.ndarray,
-              progress: bool = False, key: bytes | None = None) -> HILRun:
-    """The real-time loop against a running target at ``address`` (keyed packets with ``key``)."""
-    from tqdm import tqdm
+              progress: bool = False, key: bytes | None = None,
+              stall: Callable[[int], float] | None = None) -> HILRun:
+    """The real-time loop against a running target at ``address``.
 
-    from slosh_toolkit.plant import integrate_joints, plant_function
-    from slosh_toolkit.simulate import StopRule
-    from slosh_toolkit.slosh import rest_state
-
-    Ts = cfg.Ts
-    D = cfg.delay_ms * 1e-3
-    n_max = int(math.ceil(cfg.t_max / Ts)) + 1
-    plant = plant_function(robot)
-    prm = params.vector()
-    beta = math.exp(-Ts / cfg.lag) if cfg.lag > 0 else 0.0
-    flags = pk.LIQUID_STATE if cfg.feedback == "state" else pk.LIQUID_ANGLE
-    rng_out = np.random.default_rng([cfg.seed, 1])
-    rng_in = np.random.default_rng([cfg.seed, 2])
-
-    rec = {k: np.full((n_max, n), np.nan) for k, n in (("q", 6), ("qd", 6), ("qdd", 6), ("p", 4), ("x", 6))}
-    status = np.full(n_max, STATUS_NO_COMMAND, dtype=int)
-    compute = np.full(n_max, np.nan)
-    roundtrip = np.full(n_max, np.nan)
-    send_late = np.full(n_max, np.nan)
-    miss = np.zeros(n_max, dtype=bool)
-    source = np.full(n_max, SOURCE_REUSED, dtype=int)
-    sent_at = np.full(n_max, np.nan)
-    answered = np.zeros(n_max, dtype=bool)  # a command of this cycle came through (on time or late)
-    c = {"states_sent": 0, "states_dropped": 0, "commands_received": 0, "commands_dropped": 0, "malformed": 0,
-         "late_commands": 0, "unexpected_commands": 0, "reused": 0}
-
-    q, qd = np.asarray(q0, float).copy(), np.zeros(6)
-    p = rest_state()
-    u_act, u_last = np.zeros(6), np.zeros(6)
-    plant(p, q, qd, u_act, prm, Ts)  # warm up
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        sock.bind(parse_peer(cfg.peer) if cfg.peer is not None else (address[0], 0))
-    except OSError as e:
-        sock.close()
-        from slosh_toolkit.errors import InputError
-
-        raise InputError(f"peer {cfg.peer!r}: the plant cannot bind it ({e.strerror or e})") from None
-    sock.connect(address)
-    sock.setblocking(False)
-    out_q: deque = deque()
-    in_q: deque = deque()
-    bar = tqdm(total=cfg.t_max, unit="s", disable=not progress, leave=False,
-               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s real time [{elapsed}<{remaining}]")
-    stop = StopRule()
-    n = n_max
+    Parameters
+    ----------
+    cfg : HILConfig
+    address : (str, int)
+        The target's UDP address.
+    params : SloshParams
+        The plant's liquid.
+    robot : IRB140
+    x_target : numpy.ndarray, shape (4,)
+        The target's task pose [m, rad] (the stop rule's).
+    q0 : numpy.ndarray, shape (6,)
+        Initial joint position [rad].
+    progress : bool
+        A progress bar on stderr.
+    key : bytes, optional
+        Keyed packets (HMAC-SHA256).
+    stall : callable, optional
+        ``k -> seconds`` the plant sleeps before it sends cycle ``k``'s state: a machine that
+        delays the plant, injected (tests).
+    """
+    n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
+    plant = Plant(robot, params.vector(), cfg.Ts, q0)
+    plant.warm_up()
+    rec = Recorder(n_max, _HIL_FIELDS)
+    link = Link(cfg, address, n_max, key)
+    bar = progress_bar(cfg.t_max, progress, "s", "real time ")
     gc_was = gc.isenabled()
     gc.disable()
-    t0 = time.perf_counter() + 0.02
     try:
-        for k in range(n_max):
-            t_k = t0 + k * Ts
-            slot_end = t_k + Ts
-            x = robot.fk_np(q)
-            rec["q"][k], rec["qd"][k], rec["p"][k], rec["x"][k] = q, qd, p, x
-            liquid = np.array([p[0] - math.pi / 2, p[1], p[2], p[3]])
-            if flags == pk.LIQUID_ANGLE:
-                liquid[[1, 3]] = 0.0
-            pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), q, qd, liquid, flags), key)
-            _sleep_until(t_k)
-            now = time.perf_counter()
-            sent_at[k] = now
-            send_late[k] = (now - t_k) * 1e6
-            if rng_out.random() < cfg.drop_rate:
-                c["states_dropped"] += 1
-            else:
-                out_q.append((now + D, pkt))
-            c["states_sent"] += 1
-            cmd = None
-            while True:
-                now = time.perf_counter()
-                while out_q and out_q[0][0] <= now:
-                    try:
-                        sock.send(out_q.popleft()[1])
-                    except OSError:
-                        pass  # the target is gone: the loop goes on, reusing the last command
-                while True:
-                    try:
-                        data = sock.recv(pk.COMMAND_BYTES + 64)
-                    except (BlockingIOError, ConnectionRefusedError):
-                        break
-                    # stamped after recv: the target may have run (and answered) while this
-                    # process was inside send()
-                    t_rx = time.perf_counter()
-                    c["commands_received"] += 1
-                    if rng_in.random() < cfg.drop_rate:
-                        c["commands_dropped"] += 1
-                    else:
-                        in_q.append((t_rx + D, data))
-                now = time.perf_counter()
-                while in_q and in_q[0][0] <= now:
-                    t_arr, data = in_q.popleft()
-                    got, _ = pk.decode_command(data, key)
-                    if got is not None and got.seq < n_max:
-                        answered[got.seq] = True
-                    if got is None:
-                        c["malformed"] += 1
-                    elif got.seq == k and cmd is None and t_arr < slot_end:
-                        cmd = got
-                        roundtrip[k] = (t_arr - sent_at[k]) * 1e6
-                    elif got.seq < k:
-                        c["late_commands"] += 1
-                        miss[got.seq] = True
-                    else:
-                        c["unexpected_commands"] += 1
-                if cmd is not None or now >= slot_end:
-                    break
-                wake = min(slot_end, out_q[0][0] if out_q else slot_end, in_q[0][0] if in_q else slot_end)
-                dt = wake - now
-                if dt > SPIN_S:
-                    select.select([sock], [], [], dt - SPIN_S)
-            if cmd is not None:
-                u_cmd = cmd.u
-                u_last = u_cmd
-                status[k] = cmd.status
-                compute[k] = cmd.compute_ns * 1e-3
-                source[k] = SOURCE_EXTRAPOLATED if cmd.extrapolated else SOURCE_FRESH
-            else:
-                u_cmd = u_last
-                c["reused"] += 1
-            u_act = beta * u_act + (1.0 - beta) * u_cmd if beta > 0 else u_cmd
-            rec["qdd"][k] = u_act
-            if stop.done(k * Ts, float(np.linalg.norm(x[:3] - x_target[:3])),
-                         lambda: float(np.linalg.norm(np.asarray(robot.jac(q)) @ qd))):
-                n = k + 1
-                break
-            p_next, _ = plant(p, q, qd, u_act, prm, Ts)
-            p = np.asarray(p_next).ravel()
-            q, qd = integrate_joints(q, qd, u_act, Ts)
-            if k % 25 == 0:
-                bar.update(min(25 * Ts, cfg.t_max - bar.n))
-        # late commands still on their way are counted, not used
-        t_drain = time.perf_counter() + max(2 * D, 0.0) + 0.01
-        while time.perf_counter() < t_drain:
-            try:
-                data = sock.recv(pk.COMMAND_BYTES + 64)
-            except (BlockingIOError, ConnectionRefusedError):
-                time.sleep(0.001)
-                continue
-            c["commands_received"] += 1
-            got, _ = pk.decode_command(data, key)
-            if got is not None and got.seq < n:
-                c["late_commands"] += 1
-                miss[got.seq] = True
-                answered[got.seq] = True
+        cycle = _cycle(cfg, plant, link, rec, key, time.perf_counter() + 0.02, stall)
+        n = run_loop(plant, x_target, n_max, cycle, rec, bar)
+        link.drain(n)  # late commands still on their way are counted, not used
     finally:
         if gc_was:
             gc.enable()
-        sock.close()
+        link.close()
         bar.close()
-    c["states_unsent"] = len(out_q)
-    c["commands_missing"] = int(n - np.sum(answered[:n]))  # cycles whose command never came through
-    return HILRun(t=np.arange(n) * Ts, q=rec["q"][:n], qd=rec["qd"][:n], qdd=rec["qdd"][:n], p=rec["p"][:n],
-                  x=rec["x"][:n], status=status[:n], compute_us=compute[:n], roundtrip_us=roundtrip[:n],
-                  deadline_miss=miss[:n], source=source[:n], send_lateness_us=send_late[:n], counters=c)
+    r = rec.arrays(n)
+    return HILRun(t=np.arange(n) * cfg.Ts, q=r["q"], qd=r["qd"], qdd=r["qdd"], p=r["p"], x=r["x"], status=r["status"],
+                  compute_us=r["compute_us"], roundtrip_us=link.roundtrip_us[:n], deadline_miss=link.deadline_miss[:n],
+                  source=r["source"], send_lateness_us=link.send_lateness_us[:n], counters=link.final_counters(n))
+
+
+def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes | None, t0: float,
+           stall: Callable[[int], float] | None):
+    """The HIL cycle of :func:`slosh_toolkit.closed_loop.run_loop`: send the state at
+    ``t0 + k Ts`` [s, perf_counter], wait for the command, and return the applied joint
+    acceleration (the command's, or the last one; through the axis lag)."""
+    Ts = cfg.Ts
+    beta = math.exp(-Ts / cfg.lag) if cfg.lag > 0 else 0.0
+    flags = pk.LIQUID_STATE if cfg.feedback == "state" else pk.LIQUID_ANGLE
+    u = {"act": np.zeros(6), "last": np.zeros(6)}
+
+    def cycle(k: int, x: np.ndarray) -> np.ndarray:
+        liquid = liquid_deviation(plant.p)
+        if flags == pk.LIQUID_ANGLE:
+            liquid[[1, 3]] = 0.0
+        pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), plant.q, plant.qd, liquid, flags), key)
+        t_k = t0 + k * Ts
+        if stall is not None:
+            sleep_until(t_k)
+            time.sleep(stall(k))
+        link.send_state(k, t_k, pkt)
+        cmd = link.wait_command(k)
+        if cmd is not None:
+            u["last"] = cmd.u
+            rec.put(k, status=cmd.status, compute_us=cmd.compute_ns * 1e-3,
+                    source=SOURCE_EXTRAPOLATED if cmd.extrapolated else SOURCE_FRESH)
+        u_cmd = u["last"]
+        u["act"] = beta * u["act"] + (1.0 - beta) * u_cmd if beta > 0 else u_cmd
+        return u["act"]
+
+    return cycle

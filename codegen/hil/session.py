@@ -1,7 +1,7 @@
 """One HIL session: build (cached) and start the target, run the real-time plant against it,
 stop the target, and put the plant's and the target's records together.
 
-:func:`run_hil` returns a :class:`HILResult`: the trajectory log of DESIGN.md (``write``) with
+:func:`run_hil` returns a :class:`HILResult`: the trajectory log of docs/formats.md (``write``) with
 the per-cycle ``roundtrip_us``, ``compute_us``, ``deadline_miss`` and ``source`` datasets, and the
 summary of ``slosh hil --json`` (``summary``).
 """
@@ -17,7 +17,7 @@ import numpy as np
 
 from slosh_toolkit.codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
 from slosh_toolkit.codegen.hil.target import TargetError, TargetProcess, cached_target, scenario_config, write_config
-from slosh_toolkit.simulate import stats
+from slosh_toolkit.closed_loop import stats, write_log
 
 __all__ = ["HILResult", "run_hil"]
 
@@ -75,38 +75,36 @@ class HILResult:
         }
 
     def write(self, path) -> None:
-        """The trajectory log of DESIGN.md plus the HIL datasets and the configuration."""
-        from slosh_toolkit.logs import write_trajectory_log
-
-        sr = self.sim_result()
+        """The trajectory log of docs/formats.md (:func:`slosh_toolkit.closed_loop.write_log`) plus the
+        HIL datasets and the configuration with both sides' counters."""
         r, c = self.run, self.config
-        data = {"t": sr.t, "q": sr.q, "qd": sr.qd, "qdd": sr.qdd, "x": sr.x, "alpha": sr.alpha, "theta": sr.theta,
-                "phi": sr.phi, "solve_us": r.compute_us, "status": r.status}
-        attrs = {"Ts": c.Ts, "qcqp_period": c.Ts, "alpha_lim": c.alpha_lim, "wn": self.params.wn,
-                 "xi": self.params.xi, "scenario": c.scenario, "solver": "hil-c", "x_target": self.x_target,
-                 "motion_time": sr.motion_time(), "config": {**c.to_dict(), "target_counters": self.target_counters,
-                                                             "plant_counters": r.counters}}
         extra = {"roundtrip_us": r.roundtrip_us, "compute_us": r.compute_us, "deadline_miss": r.deadline_miss,
                  "source": r.source, "send_lateness_us": r.send_lateness_us}
-        write_trajectory_log(path, data, attrs, extra=extra)
+        write_log(path, self.sim_result(), extra, solver="hil-c",
+                  config={**c.to_dict(), "target_counters": self.target_counters, "plant_counters": r.counters})
 
 
 def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
-            progress: bool = False, key_file: str | Path | None = None) -> HILResult:
+            progress: bool = False, key_file: str | Path | None = None, stall=None) -> HILResult:
     """Run one HIL session (builds the target on first use, then reuses the cached build).
 
     Parameters
     ----------
     cfg : HILConfig
     params : SloshParams, optional
-        The liquid (plant and constraint); the container's ``param_set`` by default.
+        The liquid of the plant and of the target's spill constraint (by default the
+        ``param_set`` of the configured container).
     robot : IRB140, optional
+        The robot of the plant and of the target's model (default: a new one).
     exe : path, optional
         A ``slosh-hil-target`` built by ``slosh codegen`` (default: the cached build).
     progress : bool
         A progress bar on stderr.
     key_file : path, optional
         The shared key (:func:`slosh_toolkit.codegen.hil.packets.load_key`): every packet keyed with HMAC-SHA256.
+    stall : callable, optional
+        ``k -> seconds`` the plant is held before cycle ``k`` (a loaded machine, injected;
+        :func:`slosh_toolkit.codegen.hil.plant.run_plant`).
 
     The target is bound to the plant (``cfg.peer``, or the plant's first packet) and dies with
     this process (``--die-with-parent``).
@@ -114,11 +112,10 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     from slosh_toolkit.codegen.hil.packets import load_key
     from slosh_toolkit.qcqp import QCQPConfig
     from slosh_toolkit.robot import IRB140
-    from slosh_toolkit.scenarios import get_container, get_scenario
+    from slosh_toolkit.scenarios import scenario_liquid
 
     robot = robot or IRB140()
-    sc = get_scenario(cfg.scenario)
-    params = params or get_container(cfg.container or sc.container).params(cfg.param_set)
+    sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
     key = load_key(key_file) if key_file is not None else None
     exe = Path(exe) if exe is not None else cached_target(robot)
     qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
@@ -128,7 +125,8 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
         conf = write_config(Path(tmp) / "target.conf", tcfg)
         proc = TargetProcess(exe, conf, peer=cfg.peer, key_file=key_file, die_with_parent=True)
         with proc:
-            run = run_plant(cfg, proc.address, params, robot, x_target, sc.q0_array(), progress=progress, key=key)
+            run = run_plant(cfg, proc.address, params, robot, x_target, sc.q0_array(), progress=progress, key=key,
+                            stall=stall)
             if not proc.alive():
                 raise TargetError(f"slosh-hil-target died during the run (exit {proc.proc.returncode}): "
                                   f"{proc.proc.stderr.read().strip()}")
