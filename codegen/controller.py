@@ -4,8 +4,9 @@ Pipeline (one stage per function, like cvxpygen's generator / writer / compiler)
 
 1. :func:`emit_data` - the per-step problem data, :func:`slosh_toolkit.qcqp.data_function` (the same
    CasADi Function the Python controller evaluates), through CasADi's CodeGenerator;
-2. :func:`write_solver` - the QCQP solver and the API from the templates
-   ``slosh_ctrl.h.j2`` / ``slosh_ctrl.c.j2`` (sizes from step 1);
+2. :func:`write_solver` - the API header ``slosh_ctrl.h`` (layouts of :mod:`slosh_toolkit.layouts`,
+   sizes from step 1) and ``slosh_ctrl_solver.h`` (tolerances, the data function's name) from
+   templates; the QCQP solver itself is plain C, ``codegen/runtime/slosh_ctrl.c``;
 3. :func:`write_project` - a CMakeLists.txt for users who embed the controller, and a
    ``slosh_ctrl_config.h`` with the configuration the sources were generated for;
 4. :func:`build` - shared and static libraries with strict C99 flags.
@@ -24,6 +25,7 @@ from pathlib import Path
 from slosh_toolkit.codegen.build import Libraries, compile_libraries
 from slosh_toolkit.codegen.emit import EmittedFunction, emit_casadi
 from slosh_toolkit.codegen.render import render
+from slosh_toolkit import solvers as _solvers
 
 __all__ = ["GeneratedController", "SolverOptions", "emit_data", "write_solver", "write_project", "build",
            "generate_controller", "cached_controller", "build_bench", "copy_runtime"]
@@ -49,13 +51,15 @@ class SolverOptions:
         Entries of J^-1 beyond this count as a singular configuration.
     calm_eps : float
         Weight of tracking in the calmest command.
+
+    The defaults are the Python reference's constants (:data:`slosh_toolkit.solvers.TOL` etc.).
     """
 
     max_iter: int = 30
-    tol: float = 1e-10
-    feas_tol: float = 1e-12
-    m_limit: float = 1e6
-    calm_eps: float = 1e-6
+    tol: float = _solvers.TOL
+    feas_tol: float = _solvers.FEAS_TOL
+    m_limit: float = _solvers.M_LIMIT
+    calm_eps: float = _solvers.CALM_EPS
 
 
 @dataclass(frozen=True)
@@ -76,19 +80,40 @@ def emit_data(out: Path, robot) -> tuple[Path, Path, EmittedFunction]:
     return c, h, emitted[0]
 
 
-def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverOptions) -> tuple[Path, Path]:
-    """Stage 2: the solver and API from the templates."""
-    from slosh_toolkit import __version__
-    from slosh_toolkit.qcqp import N_CFG
+def layout_context() -> dict:
+    """The layouts of :mod:`slosh_toolkit.layouts` as the header template wants them: ``dims``
+    (the dimensions), ``arrays`` (layouts of doubles: size macro, offset macros) and ``structs``
+    (the C structs, members from the tables)."""
+    from slosh_toolkit import layouts as L
 
-    ctx = {"version": __version__, "header": f"{BASENAME}.h", "cg_header": cg_header, "data_fn": data.name,
-           "n_cfg": N_CFG, "n_con": 21, "max_iter": opts.max_iter, "tol": opts.tol, "feas_tol": opts.feas_tol,
-           "m_limit": opts.m_limit, "calm_eps": opts.calm_eps, "sz_arg": max(data.sz_arg, 1),
-           "sz_res": max(data.sz_res, 1), "sz_iw": max(data.sz_iw, 1), "sz_w": max(data.sz_w, 1)}
+    def fields(lay):
+        return [{"name": f.name, "length": f.length, "unit": f.unit, "meaning": f.meaning, "ctype": f.ctype,
+                 "offset": lay.offset(f.name), "macro": lay.macro(f.name),
+                 "dims": f"[{f.length}]" if f.length > 1 else ""} for f in lay.fields]
+
+    def table(lay):
+        return {"name": lay.name, "struct": lay.struct, "meaning": lay.meaning, "size": lay.size,
+                "size_macro": f"SLOSH_CTRL_N{lay.name.upper()}", "fields": fields(lay)}
+
+    dims = {k: getattr(L, k) for k in ("NQ", "NA", "NX", "NP", "NPRM", "NELL", "NCOEFF", "NCON")}
+    arrays = [table(lay) for lay in L.LAYOUTS if all(f.ctype == "double" for f in lay.fields)]
+    structs = [table(lay) for lay in L.LAYOUTS if lay.struct]
+    return {"dims": dims, "arrays": arrays, "structs": structs}
+
+
+def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverOptions) -> tuple[Path, Path]:
+    """Stage 2: the API header and the solver's constants from the templates, the solver itself
+    (plain C, ``codegen/runtime/slosh_ctrl.c``) copied beside them."""
+    from slosh_toolkit import __version__
+
+    ctx = {"version": __version__, "cg_header": cg_header, "data_fn": data.name, "max_iter": opts.max_iter,
+           "tol": opts.tol, "feas_tol": opts.feas_tol, "m_limit": opts.m_limit, "calm_eps": opts.calm_eps,
+           "sz_arg": max(data.sz_arg, 1), "sz_res": max(data.sz_res, 1), "sz_iw": max(data.sz_iw, 1),
+           "sz_w": max(data.sz_w, 1), **layout_context()}
     h = out / f"{BASENAME}.h"
-    c = out / f"{BASENAME}.c"
     h.write_text(render("slosh_ctrl.h.j2", **ctx))
-    c.write_text(render("slosh_ctrl.c.j2", **ctx))
+    (out / f"{BASENAME}_solver.h").write_text(render("slosh_ctrl_solver.h.j2", **ctx))
+    (c,) = copy_runtime(out, (f"{BASENAME}.c",))
     return c, h
 
 
@@ -180,6 +205,6 @@ def cached_controller(robot=None) -> Path:
 
     def generate(folder):
         gens[folder] = generate_controller(folder, robot, compile_=False)
-        return [*gens[folder].sources, gens[folder].header]
+        return [*gens[folder].sources, *sorted(Path(folder).glob("*.h"))]
 
     return cached_build("ctrl", generate, lambda folder: build(gens[folder]), "libslosh_ctrl.so")

@@ -14,25 +14,37 @@ import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.layouts import CFG, IN, INFO, NA, NQ, QP
 
-__all__ = ["QPStruct", "InfoStruct", "CController", "QP_FIELDS"]
+__all__ = ["QPStruct", "InfoStruct", "CController", "QP_FIELDS", "structure_fields"]
 
-QP_FIELDS = (("h", 4), ("g", 4), ("lb", 4), ("ub", 4), ("M", 24), ("u0", 6), ("ulo", 6), ("uhi", 6), ("ell", 5))
-N_QP = sum(n for _, n in QP_FIELDS)
+_CT = {"double": ctypes.c_double, "int": ctypes.c_int}
+
+
+def structure_fields(layout) -> list[tuple[str, type]]:
+    """ctypes ``_fields_`` of a :class:`slosh_toolkit.layouts.Layout` (a length-1 field is a scalar)."""
+    return [(f.name, _CT[f.ctype] * f.length if f.length > 1 else _CT[f.ctype]) for f in layout.fields]
+
+
+QP_FIELDS = tuple((f.name, f.length) for f in QP.fields)
+N_QP = QP.size
 _DP = ctypes.POINTER(ctypes.c_double)
 
 
 class QPStruct(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_double * n) for name, n in QP_FIELDS]
+    """``slosh_ctrl_qp``, from :data:`slosh_toolkit.layouts.QP`."""
+
+    _fields_ = structure_fields(QP)
 
 
 class InfoStruct(ctypes.Structure):
-    _fields_ = [("status", ctypes.c_int), ("path", ctypes.c_int), ("iterations", ctypes.c_int),
-                ("spill", ctypes.c_double), ("residual", ctypes.c_double)]
+    """``slosh_ctrl_info``, from :data:`slosh_toolkit.layouts.INFO`."""
+
+    _fields_ = structure_fields(INFO)
 
 
 def qp_vector(d) -> np.ndarray:
-    """A :class:`slosh_toolkit.qcqp.QCQPData` as the flat layout of ``slosh_ctrl_qp`` (63 doubles)."""
+    """A :class:`slosh_toolkit.qcqp.QCQPData` as the flat layout of ``slosh_ctrl_qp`` (:data:`N_QP` doubles)."""
     return d.flat()
 
 
@@ -43,9 +55,9 @@ class CController:
     ----------
     shared : path
         ``libslosh_ctrl.so``.
-    cfg : (44,) array
+    cfg : (N_CFG,) array (:data:`slosh_toolkit.layouts.CFG`)
         :meth:`slosh_toolkit.qcqp.QCQPConfig.vector`.
-    prm : (3,) array
+    prm : (NPRM,) array
         :meth:`slosh_toolkit.slosh.SloshParams.vector`.
     """
 
@@ -63,17 +75,17 @@ class CController:
         st = lib.slosh_ctrl_init(self._mem, self._cfg.ctypes.data_as(_DP), self._prm.ctypes.data_as(_DP))
         if st != 0:
             raise ParameterError(f"slosh_ctrl_init rejected the configuration (status {st})")
-        self.qdd_max = self._cfg[10:16].copy()
-        self.Ts = float(self._cfg[0])
+        self.qdd_max = self._cfg[CFG.slice("qdd_max")].copy()
+        self.Ts = float(self._cfg[CFG.offset("Ts")])
         # prebuilt buffers and pointers
         self._qp = QPStruct()
         self._qpv = np.frombuffer(self._qp, dtype=np.float64)
         self._info = InfoStruct()
-        self._a = np.zeros(4)
-        self._u = np.zeros(6)
-        self._qd = np.zeros(6)
+        self._a = np.zeros(NA)
+        self._u = np.zeros(NQ)
+        self._qd = np.zeros(NQ)
         self._qdd = np.ascontiguousarray(self.qdd_max)
-        self._in = {k: np.zeros(n) for k, n in (("q", 6), ("qd", 6), ("dp", 4), ("xref", 4), ("xdref", 4))}
+        self._in = {f.name: np.zeros(f.length) for f in IN.fields}
         p = {k: v.ctypes.data_as(_DP) for k, v in self._in.items()}
         self._solve = lib.slosh_ctrl_solve
         self._solve.restype = ctypes.c_int
@@ -92,7 +104,7 @@ class CController:
 
     # ------------------------------------------------------------------ calls
     def solve_vector(self, qp: np.ndarray, qd=None) -> tuple[np.ndarray, np.ndarray, int]:
-        """Solve a flat problem (63,); returns (a, u, status)."""
+        """Solve a flat problem (:data:`N_QP`,); returns (a, u, status)."""
         self._qpv[:] = qp
         self._qd[:] = 0.0 if qd is None else qd
         st = self._solve(*self._solve_args)
@@ -126,7 +138,7 @@ class CController:
         return self._u.copy(), self._a.copy(), int(st)
 
     def data(self, q, qd, dp, xref, xdref) -> np.ndarray:
-        """The C problem data (63,) of a state."""
+        """The C problem data (:data:`N_QP`,) of a state."""
         self._set_inputs(q, qd, dp, xref, xdref)
         st = self._data(*self._data_args)
         if st != 0:
@@ -135,7 +147,9 @@ class CController:
 
     def last(self):
         """The data of the last :meth:`step` as a :class:`slosh_toolkit.qcqp.QCQPData`."""
-        x, v, k = np.zeros(6), np.zeros(6), np.zeros(6)
+        from slosh_toolkit.layouts import NCOEFF, NX
+
+        x, v, k = np.zeros(NX), np.zeros(NX), np.zeros(NCOEFF)
         qp = QPStruct()
         self._last(self._mem, ctypes.byref(qp), x.ctypes.data_as(_DP), v.ctypes.data_as(_DP), k.ctypes.data_as(_DP))
         return self.to_qcqp_data(np.frombuffer(qp, dtype=np.float64).copy(), x, v, k)
@@ -164,18 +178,3 @@ class CController:
 
         return QCQPData.from_flat(v, x, vel, coeffs)
 
-
-def _factory(robot, qcqp_cfg, params):
-    from slosh_toolkit.codegen.controller import cached_controller
-
-    return CController(cached_controller(robot), qcqp_cfg.vector(), params.vector())
-
-
-def register() -> None:
-    """Make ``--solver c`` available to :mod:`slosh_toolkit.controller`."""
-    from slosh_toolkit.solvers import register_solver
-
-    register_solver("c", _factory)
-
-
-register()

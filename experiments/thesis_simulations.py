@@ -68,8 +68,10 @@ def run(cfg: ThesisSimConfig, out_dir: str | Path, progress: bool = False) -> di
     jobs += [(f"piqp_{_label(d)}", SimConfig(cfg.scenario, _rad(d), "piqp", t_max=cfg.t_max, polygon_sides=cfg.sides))
              for d in cfg.piqp_limits_deg]
     runs: dict[str, SimResult] = {}
+    from slosh_toolkit.codegen.c_solver import c_controller_factory, solver_factory
+
     for name, sc in tqdm(jobs, desc="thesis simulations", disable=not progress):
-        r = simulate(sc)
+        r = simulate(sc, controller_factory=c_controller_factory(solver_factory(sc.solver)))
         r.write(out / f"sim_{name}.h5")
         runs[name] = r
     ref = runs[f"{cfg.solver}_inf"]

@@ -26,7 +26,7 @@ PRINTED_5_2 = {
 
 
 def table_5_2() -> dict:
-    """Parameters of the thesis's mug and glass: theory (ERRATA 1-3) and identified."""
+    """Parameters of the thesis's mug and glass: theory (docs/errata.md 1-3) and identified."""
     out = {}
     for name, c in CONTAINERS.items():
         th = c.params("theory")
@@ -83,7 +83,7 @@ def section(t52: dict, t534: dict):
                          ", ".join(f"{v:.3f}" for v in x[:3]), ", ".join(f"{v:.3f}" for v in xp[:3]),
                          f"{math.degrees(x[3]):.1f}, {math.degrees(x[4]):.1f}, {math.degrees(x[5]):.1f}"])
     s.table(["motion", "q [deg]", "x, y, z model [m]", "x, y, z printed [m]", "oz0, oy, oz1 model [deg]"], rows,
-            "Tables 5.3 and 5.4 from the DH model of Table 5.1 (ERRATA 13: the printed target z of Table "
+            "Tables 5.3 and 5.4 from the DH model of Table 5.1 (docs/errata.md 13: the printed target z of Table "
             "5.3, 0.224 m, is 0.226 m).")
     return s
 

@@ -37,7 +37,7 @@ class TightConfig:
     calm_deg: float = 1.0
 
 
-def capped_controller(k: float):
+def capped_controller(k: float, solver_factory=None):
     """Candidate (a) of issue 9, for comparison only: the reactive controller whose trajectory
     generator caps the x and y accelerations at ``g tan(alpha_lim) / (k sqrt 2)`` in every
     phase (a braking-aware limit derived from the constraint's static bound)."""
@@ -45,7 +45,7 @@ def capped_controller(k: float):
     from slosh_toolkit.otg import OTG
 
     def make(robot, params, ccfg, x_target):
-        ctrl = ReactiveController(robot, params, ccfg, x_target)
+        ctrl = ReactiveController(robot, params, ccfg, x_target, solver_factory)
         qc = ccfg.qcqp
         a = np.array(qc.xdd_max, float)
         if math.isfinite(qc.alpha_lim):
@@ -60,15 +60,15 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
     """All runs; returns rows and keeps the results for the figures (``_results``)."""
     from tqdm import tqdm
 
-    if cfg.solver == "c":
-        import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the generated C solver)
+    from slosh_toolkit.codegen.c_solver import c_controller_factory, solver_factory
     from slosh_toolkit.simulate import SimConfig, residual_slosh_time, simulate
 
     rows, results = [], {}
     combos = [(s, c, lim) for s in cfg.scenarios for c in cfg.controllers for lim in cfg.limits_deg]
     for sc, ctrl, lim in tqdm(combos, disable=not progress, leave=False, unit="run"):
         a = math.radians(lim) if math.isfinite(lim) else math.inf
-        factory = capped_controller(cfg.capped_k) if ctrl == "capped" else None
+        factory = capped_controller(cfg.capped_k, solver_factory(cfg.solver)) if ctrl == "capped" else \
+            c_controller_factory(solver_factory(cfg.solver))
         res = simulate(SimConfig(scenario=sc, alpha_lim=a, solver=cfg.solver,
                                  controller="reactive" if ctrl == "capped" else ctrl, t_max=cfg.t_max),
                        controller_factory=factory)
@@ -96,6 +96,7 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
     goals = _goals(rows)
     from dataclasses import replace
 
+    from slosh_toolkit.codegen.c_solver import c_controller_factory, solver_factory
     from slosh_toolkit.scenarios import get_container, get_scenario
 
     model = get_container(get_scenario("thesis-sim").container).params()
@@ -104,7 +105,8 @@ def run(cfg: TightConfig, out: Path | None = None, progress: bool = False) -> di
         for sc_wn in cfg.robust_wn_scales:
             res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(lim), solver=cfg.solver,
                                      controller="shaped", t_max=cfg.t_max),
-                           plant_params=replace(model, wn=model.wn * sc_wn))
+                           plant_params=replace(model, wn=model.wn * sc_wn),
+                           controller_factory=c_controller_factory(solver_factory(cfg.solver)))
             s = res.summary()
             robust.append({"alpha_lim_deg": lim, "wn_scale": sc_wn, "peak_alpha_deg": s["peak_alpha_deg"],
                            "motion_time": s["motion_time"], "stopped": s["stopped"], "final_error": s["final_error"],

@@ -1,4 +1,4 @@
-"""Readers of free-oscillation logs (DESIGN.md formats), one run per file.
+"""Readers of free-oscillation logs (docs/design.md formats), one run per file.
 
 - HDF5: datasets ``t`` (s) and ``angle`` (rad): a signed planar angle (N,) or (N, 2) for
   (dtheta, dphi); a 2-column angle is projected on its principal direction of oscillation.

@@ -177,14 +177,15 @@ EXPECTED_MODE = {("thesis-sim", 10.0, "shaped"): "shaped", ("thesis-sim", 5.0, "
 def runs():
     """Closed loops with the generated C step (the Python reference), and their task states
     (x4 with oz0 unwrapped, v4) as slosh_toolkit.controller.ReactiveController.step computes them."""
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers solver "c")
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.robot import IRB140
     from slosh_toolkit.simulate import SimConfig, simulate
 
     robot = IRB140()
     out = {}
     for sc, deg, ctl in RUNS:
-        res = simulate(SimConfig(scenario=sc, alpha_lim=math.radians(deg), solver="c", controller=ctl))
+        res = simulate(SimConfig(scenario=sc, alpha_lim=math.radians(deg), solver="c", controller=ctl),
+                       controller_factory=c_controller_factory())
         xt = res.x_target
         X4, V4 = np.empty((len(res.t), 4)), np.empty((len(res.t), 4))
         for k, (q, qd) in enumerate(zip(res.q, res.qd)):

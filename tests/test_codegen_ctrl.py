@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from slosh_toolkit.codegen.bench_io import run_bench
-from slosh_toolkit.codegen.controller import build_bench, generate_controller
+from slosh_toolkit.codegen.controller import RUNTIME, build_bench, generate_controller
 from slosh_toolkit.codegen.ctrl_binding import CController
 from slosh_toolkit.codegen.render import check_no_placeholders
 from statehelp import reference_ahead, upright_state
@@ -68,15 +68,33 @@ def test_no_allocation_no_globals_no_placeholders(gen):
     syms = subprocess.run([nm, "--defined-only", str(gen.libraries.static)], capture_output=True, text=True).stdout
     writable = [ln for ln in syms.splitlines() if len(ln.split()) == 3 and ln.split()[1] in "DdBbCc"]
     assert not writable, writable
+    checked = set()
     for p in gen.folder.iterdir():
         if p.suffix in (".c", ".h", ".txt"):
             check_no_placeholders(p.read_text(), p.name)
+            checked.add(p.name)
+    # the generated headers that carry what the templates used to substitute, and the plain C
+    assert {"slosh_ctrl.h", "slosh_ctrl_solver.h", "slosh_ctrl_config.h", "slosh_ctrl.c"} <= checked, checked
+    for p in RUNTIME.glob("*.[ch]"):
+        check_no_placeholders(p.read_text(), p.name)
+
+
+def test_runtime_c_is_plain_c_and_templates_only_substitute():
+    """Static C lives in codegen/runtime; every template has something to substitute."""
+    from slosh_toolkit.codegen.render import TEMPLATES
+
+    assert (RUNTIME / "slosh_ctrl.c").exists() and (RUNTIME / "slosh_hil_target.c").exists()
+    assert not (TEMPLATES / "slosh_ctrl.c.j2").exists() and not (TEMPLATES / "slosh_hil_target.c.j2").exists()
+    for t in TEMPLATES.glob("*.j2"):
+        assert "{{" in t.read_text(), t.name
 
 
 def test_generation_is_deterministic(tmp_path, robot, gen):
     again = generate_controller(tmp_path, robot, CFG, PRM, compile_=False)
     for a, b in zip((*gen.sources, gen.header), (*again.sources, again.header)):
         assert a.read_bytes() == b.read_bytes(), a.name
+    for h in sorted(gen.folder.glob("*.h")):
+        assert h.read_bytes() == (tmp_path / h.name).read_bytes(), h.name
 
 
 def test_c_data_equals_casadi(ctrl, robot, rng):
@@ -183,11 +201,11 @@ def test_c_loop_under_sanitizers(gen, robot, rng, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("deg", [math.inf, 15.0, 10.0, 7.0])
 def test_thesis_runs_c_matches_python_reference(deg):
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.simulate import SimConfig, simulate
 
     lim = math.radians(deg) if math.isfinite(deg) else math.inf
-    rc = simulate(SimConfig(alpha_lim=lim, solver="c", t_max=8.0))
+    rc = simulate(SimConfig(alpha_lim=lim, solver="c", t_max=8.0), controller_factory=c_controller_factory())
     rp = simulate(SimConfig(alpha_lim=lim, solver="casadi", t_max=8.0))
     assert rc.t.size == rp.t.size
     assert np.max(np.abs(rc.q - rp.q)) <= 1e-6

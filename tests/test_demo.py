@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import re
 
+import pytest
+
 from experiments.demo import DemoConfig, run_demo
 
 
+@pytest.mark.slow  # about 6 minutes: the whole demo (CI runs the slow tests too)
 def test_demo_writes_report_with_figures(tmp_path):
     summary = run_demo(DemoConfig(out=str(tmp_path), accuracy_runs=2, bench_instances=200, real_forced=False))
     report = (tmp_path / "report.md").read_text()

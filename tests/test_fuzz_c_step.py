@@ -61,7 +61,7 @@ class _Recorder:
 @pytest.fixture(scope="module")
 def recorded(robot):
     """Per run: its configuration vector, the (n, 24) step inputs and the (n, 6) commands."""
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers solver "c")
+    from slosh_toolkit.codegen.c_solver import c_solver
     from slosh_toolkit.controller import make_controller
     from slosh_toolkit.simulate import SimConfig, simulate
 
@@ -70,7 +70,7 @@ def recorded(robot):
         rec = {}
 
         def factory(robot_, params, ccfg, x_target, rec=rec):
-            rec["r"] = _Recorder(make_controller(robot_, params, ccfg, x_target))
+            rec["r"] = _Recorder(make_controller(robot_, params, ccfg, x_target, c_solver))
             rec["cfg"] = ccfg.qcqp.vector()
             rec["prm"] = params.vector()
             return rec["r"]

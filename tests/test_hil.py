@@ -73,7 +73,7 @@ class Harness:
 def test_target_answers_like_the_python_controller(target_exe, tmp_path, scenario, robot):
     """One state -> one command: the generated step with the C OTG equals the Python controller
     (ruckig OTG + the same generated step) to the OTG's tolerance."""
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401  (registers the "c" solver)
+    from slosh_toolkit.codegen.c_solver import c_solver
     from slosh_toolkit.codegen.hil.target import TargetProcess
     from slosh_toolkit.controller import ControllerConfig, ReactiveController
     from slosh_toolkit.qcqp import QCQPConfig
@@ -81,7 +81,7 @@ def test_target_answers_like_the_python_controller(target_exe, tmp_path, scenari
     sc, params, x_target = scenario
     rng = np.random.default_rng(11)
     ctrl = ReactiveController(robot, params, ControllerConfig(qcqp=QCQPConfig(Ts=TS, alpha_lim=math.radians(10)),
-                                                              solver="c"), x_target)
+                                                              solver="c"), x_target, c_solver)
     with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e5)) as proc:
         h = Harness(proc)
         for seq in range(20):
@@ -317,7 +317,7 @@ def test_keyed_end_to_end(target_exe, tmp_path):
 def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path, scenario, robot):
     """A moving robot whose states stop coming: the target extrapolates, then stops it; along the
     commanded motion the liquid stays within the limit and the robot comes to rest."""
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.codegen.hil.target import TargetProcess
     from slosh_toolkit.plant import plant_function
     from slosh_toolkit.simulate import SimConfig, simulate
@@ -325,7 +325,8 @@ def test_stop_after_missing_data_keeps_the_spill_constraint(target_exe, tmp_path
 
     _, params, _ = scenario
     lim = math.radians(10)
-    sim = simulate(SimConfig(scenario="thesis-sim", alpha_lim=lim, solver="c", t_max=0.5))
+    sim = simulate(SimConfig(scenario="thesis-sim", alpha_lim=lim, solver="c", t_max=0.5),
+                   controller_factory=c_controller_factory())
     k = sim.t.size - 1  # mid-motion, fast, the liquid near its limit
     q, qd, p = sim.q[k], sim.qd[k], sim.p[k]
     assert np.linalg.norm(robot.jac_np(q)[:3] @ qd) > 0.3  # really moving

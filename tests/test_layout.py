@@ -1,4 +1,4 @@
-"""Project layout rules: the import arrows of DESIGN.md, module sizes, no sys.path hacks."""
+"""Project layout rules: the import arrows of docs/design.md, module sizes, no sys.path hacks."""
 
 from __future__ import annotations
 
@@ -87,3 +87,26 @@ def test_no_sys_path_hacks():
             continue
         text = path.read_text()
         assert "sys.path.insert" not in text and "sys.path.append" not in text, path
+
+
+def test_every_document_the_code_cites_is_in_the_repository():
+    """The code cites the errata and the design by their files (docs/errata.md N, docs/design.md),
+    never by names a user who clones the repository cannot open."""
+    import re
+
+    for path in [p for pkg in (*PACKAGES, "tests") for p in _modules(pkg)] + sorted((ROOT / "codegen").rglob("*.[ch]")) \
+            + sorted((ROOT / "codegen").rglob("*.j2")):
+        text = path.read_text()
+        rel = path.relative_to(ROOT)
+        if path.name != "test_layout.py":
+            assert not re.search(r"\bERRATA\b|(?<![\w/])DESIGN\.md", text), f"{rel} cites ERRATA or docs/design.md"
+        for doc in set(re.findall(r"\bdocs/[\w.-]+\.md\b", text)):
+            assert (ROOT / doc).is_file(), f"{rel} cites {doc}, which does not exist"
+
+
+def test_no_experiment_imports_the_command_line():
+    """experiments/ reproduces figures and tables through the library; a script that shows the
+    command line runs it as a process (python -m slosh_toolkit.cli), as a user would."""
+    for path in _modules("experiments"):
+        bad = {n for n in _imports(path) if n in (f"{NS}.cli", f"{NS}.commands") or n.startswith(f"{NS}.commands.")}
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"

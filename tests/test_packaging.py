@@ -44,7 +44,7 @@ def test_wheel_holds_one_namespace_without_experiments(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"slosh_toolkit"}
-    for must in ("slosh_toolkit/codegen/templates/slosh_ctrl.c.j2", "slosh_toolkit/codegen/runtime/slosh_otg.c",
+    for must in ("slosh_toolkit/codegen/templates/slosh_ctrl.h.j2", "slosh_toolkit/codegen/runtime/slosh_ctrl.c",
                  "slosh_toolkit/identification/data/example_free_decay_1.csv", "slosh_toolkit/cli.py"):
         assert must in names, must
     assert not any("experiments" in n for n in names)

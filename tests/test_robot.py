@@ -22,7 +22,7 @@ def test_tables_5_3_and_5_4_to_1mm(robot, name):
         x = robot.fk_np(q)
         expected = np.array(printed, dtype=float)
         if name == "thesis-sim" and printed is sc.xT_printed:
-            expected[2] = 0.226  # ERRATA 13: printed 0.224
+            expected[2] = 0.226  # docs/errata.md 13: printed 0.224
         np.testing.assert_allclose(x[:3], expected[:3], atol=1 * MM)
         assert abs(wrap_angle(x[3] - expected[3])) < 1e-9
         assert abs(x[4] - math.pi / 2) < 1e-9
@@ -76,7 +76,7 @@ def test_jdot_qd_matches_finite_differences(robot, rng):
 
 
 def test_task_acceleration_of_a_quadratic_joint_path(robot, rng):
-    """xdd = J u + Jdot qd (ERRATA 10), checked by differentiating x(q(t)) twice."""
+    """xdd = J u + Jdot qd (docs/errata.md 10), checked by differentiating x(q(t)) twice."""
     q0 = _random_q(rng, 1)[0]
     qd, u = rng.normal(0, 0.5, 6), rng.normal(0, 2.0, 6)
     h = 1e-4

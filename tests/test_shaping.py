@@ -82,13 +82,13 @@ def test_shaped_reference_reaches_the_target_with_capped_acceleration():
 
 @pytest.fixture(scope="module")
 def runs():
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.simulate import SimConfig, residual_slosh_time, simulate
 
     out = {}
     for ctrl, lim in (("shaped", 7.0), ("shaped", 15.0), ("reactive", 15.0)):
         res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(lim), solver="c", controller=ctrl,
-                                 t_max=10.0))
+                                 t_max=10.0), controller_factory=c_controller_factory())
         out[(ctrl, lim)] = (res, residual_slosh_time(res))
     return out
 
@@ -126,13 +126,14 @@ def test_shaped_stops_with_a_model_error():
     """The plant's wn 5 % above the model's: still stops within the limit (+0.25 deg)."""
     from dataclasses import replace
 
-    import slosh_toolkit.codegen.ctrl_binding  # noqa: F401
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.scenarios import get_container
     from slosh_toolkit.simulate import SimConfig, simulate
 
     model = get_container("mug").params()
     res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(5), solver="c", controller="shaped",
-                             t_max=10.0), plant_params=replace(model, wn=1.05 * model.wn))
+                             t_max=10.0), plant_params=replace(model, wn=1.05 * model.wn),
+                   controller_factory=c_controller_factory())
     s = res.summary()
     assert s["stopped"] and s["final_error"] <= 1e-3 and s["peak_alpha"] <= math.radians(5.25)
     assert res.params.wn == model.wn and res.attrs["plant_prm"][0] == pytest.approx(1.05 * model.wn)

@@ -29,7 +29,7 @@ def test_table_5_2():
     """Theory and identified columns of Table 5.2 (mug), to the printed precision."""
     mug = CONTAINERS["mug"]
     th, idf = mug.params("theory"), mug.params("identified")
-    assert round(th.wn, 0) == round(23.34, 0)  # 23.31 vs 23.34 (ERRATA 1)
+    assert round(th.wn, 0) == round(23.34, 0)  # 23.31 vs 23.34 (docs/errata.md 1)
     assert round(th.xi, 3) == 0.004
     assert round(th.mu, 3) == 0.102
     assert round(th.mass, 2) == 0.03
@@ -93,7 +93,7 @@ def test_derived_quantities():
 
 @pytest.mark.parametrize("wn, xi", [(22.65, 0.012), (20.84, 0.017), (5.0, 0.3)])
 def test_jacobian_at_equilibrium_is_the_linear_model(wn, xi):
-    """ERRATA 4-6: the nonlinear model with relative damping linearises exactly to eq. 4.10."""
+    """docs/errata.md 4-6: the nonlinear model with relative damping linearises exactly to eq. 4.10."""
     f = pendulum_rhs()
     p, a = ca.SX.sym("p", 4), ca.SX.sym("a", 3)
     prm = SloshParams(wn, xi)

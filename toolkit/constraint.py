@@ -3,7 +3,7 @@
 The container acceleration is held for one sample ``Ts`` (the pulse of eq. 4.13), ``Y`` along
 +y and ``X`` along +x [m/s^2]. For each pendulum axis of the linear model (eq. 4.10) the state
 after the pulse is affine in the pulse, and the envelope amplitude of the free response that
-follows is a quadratic in it (eq. 4.18 with ERRATA 7):
+follows is a quadratic in it (eq. 4.18 with docs/errata.md 7):
 
 .. math::
     \\delta\\vartheta_{max}^2 = t_0 + t_1 Y + t_2 Y^2, \\qquad
@@ -13,7 +13,7 @@ and the constraint (eq. 4.20) keeps the sum below the limit:
 
 .. math:: t_0 + p_0 + t_1 Y + p_1 X + t_2 Y^2 + p_2 X^2 \\le \\alpha_{lim}^2
 
-Derivation (ERRATA 7). With the state ``x = (d, d')`` of one axis, ``A = [[0, 1], [-wn^2,
+Derivation (docs/errata.md 7). With the state ``x = (d, d')`` of one axis, ``A = [[0, 1], [-wn^2,
 -2 xi wn]]``, ``B = [0, 1/L]^T`` and an input ``U`` held over ``[0, Ts]``, the steady deflection
 is ``mu U`` (``mu = 1/g``) and
 
@@ -86,7 +86,7 @@ def _axis_coefficients(d0, dd0, wn, xi, g, Ts, sign: float):
 
 @functools.lru_cache(maxsize=None)
 def coefficients_function() -> ca.Function:
-    """The coefficient Function (eq. 4.18 with ERRATA 7).
+    """The coefficient Function (eq. 4.18 with docs/errata.md 7).
 
     Returns
     -------

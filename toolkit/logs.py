@@ -534,7 +534,7 @@ TRAJECTORY_DATASETS = ("t", "q", "qd", "qdd", "x", "alpha", "theta", "phi", "sol
 
 
 def write_trajectory_log(path: str | os.PathLike, data: dict, attrs: dict, extra: dict | None = None) -> None:
-    """Write the trajectory log of DESIGN.md (HDF5), atomically.
+    """Write the trajectory log of docs/design.md (HDF5), atomically.
 
     Parameters
     ----------

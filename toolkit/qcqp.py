@@ -3,12 +3,12 @@
 Formulation
 -----------
 The decision variable is the task acceleration of the four free coordinates,
-``a = (ax, ay, az, a_oz0)``: with ``xdd = J u + Jdot qd`` (ERRATA 10) and ``J`` invertible, the
+``a = (ax, ay, az, a_oz0)``: with ``xdd = J u + Jdot qd`` (docs/errata.md 10) and ``J`` invertible, the
 joint acceleration is ``u = J^-1 (xdd - Jdot qd)`` and the problem is well conditioned (the
 joint-space form of eq. 4.4 has a rank-4 Hessian and mixes metres with radians).
 
 Substituting the predictions 4.3a-b, ``x_k+1 = x_k + Ts v_k + Ts^2/2 a`` and ``v_k+1 = v_k + Ts a``
-(``v = J qd``), into the tracking cost 4.3 on the free coordinates (ERRATA 11: derived, not the
+(``v = J qd``), into the tracking cost 4.3 on the free coordinates (docs/errata.md 11: derived, not the
 printed ``g_k``) gives, per coordinate i,
 
 .. math::
@@ -22,7 +22,7 @@ Constraints:
 
 - task velocity (4.3d) and acceleration (4.3e) bounds: boxes ``lb <= a <= ub`` (a velocity
   already beyond its limit gives full braking rather than an empty box);
-- the two orientation equalities (4.5, ERRATA 9) fix the acceleration of ``(oy, oz1)``. The
+- the two orientation equalities (4.5, docs/errata.md 9) fix the acceleration of ``(oy, oz1)``. The
   thesis's form ``J_dw u = -(1/Ts)(2 J_dw + Ts Jdot_dw) qd`` keeps ``o_k+1 = o_k`` but flips
   the orientation's velocity each step and lets round-off drift accumulate; we use the
   deadbeat law ``a_dw = -kp (o - o*) - kd v_dw`` with ``kp = 1/Ts^2``, ``kd = 3/(2 Ts)``, which
@@ -35,8 +35,9 @@ Constraints:
 - the spill constraint (4.20) on ``(X, Y) = (a_0, a_1)``, written as the ellipse
   ``p2 (X - xc)^2 + t2 (Y - yc)^2 <= r2`` (:class:`slosh_toolkit.constraint.SpillEllipse`).
 
-Layout of the configuration vector ``cfg`` (:class:`QCQPConfig`): ``Ts, alpha_lim, xd_max[4],
-xdd_max[4], qdd_max[6], q_min[6], q_max[6], qd_max[6], wp[4], wv[4], kp_o, kd_o``.
+Layout of the configuration vector ``cfg`` (:class:`QCQPConfig`): :data:`slosh_toolkit.layouts.CFG`
+(``Ts, alpha_lim, xd_max[4], xdd_max[4], qdd_max[6], q_min[6], q_max[6], qd_max[6], wp[4], wv[4],
+kp_o, kd_o``); of the flat problem data (:meth:`QCQPData.flat`): :data:`slosh_toolkit.layouts.QP`.
 """
 
 from __future__ import annotations
@@ -50,11 +51,12 @@ import numpy as np
 
 from slosh_toolkit.constraint import coefficients_function
 from slosh_toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.layouts import CFG, IN, NA, NCOEFF, NPRM, NQ, NX, QP
 from slosh_toolkit.robot import IRB140, JointLimits
 
 __all__ = ["QCQPConfig", "QCQPData", "data_function", "OUTPUTS", "N_CFG", "joint_bounds"]
 
-N_CFG = 44
+N_CFG = CFG.size
 OUTPUTS = ("h", "g", "lb", "ub", "M", "u0", "ulo", "uhi", "ell", "x", "v", "coeffs")
 
 
@@ -84,7 +86,7 @@ class QCQPConfig:
     wp, wv : tuple of 4 float
         Diagonal weights Qp [1/m^2] and Qv [s^2/m^2] of eq. 4.3 (rad for oz0).
     orientation : str
-        ``"deadbeat"`` (default) or ``"thesis"`` (eq. 4.5 with ERRATA 9).
+        ``"deadbeat"`` (default) or ``"thesis"`` (eq. 4.5 with docs/errata.md 9).
     """
 
     Ts: float = 0.004
@@ -102,7 +104,7 @@ class QCQPConfig:
 
         check("Ts", self.Ts, name="QCQP period Ts")
         check_positive("alpha_lim", self.alpha_lim, "rad", allow_inf=True)
-        for name, n in (("xd_max", 4), ("xdd_max", 4), ("qdd_max", 6), ("wp", 4), ("wv", 4)):
+        for name, n in (("xd_max", NA), ("xdd_max", NA), ("qdd_max", NQ), ("wp", NA), ("wv", NA)):
             v = getattr(self, name)
             if len(v) != n:
                 raise ParameterError(f"{name} must have {n} entries, got {len(v)}")
@@ -120,11 +122,10 @@ class QCQPConfig:
     def vector(self) -> np.ndarray:
         """The ``cfg`` input of :func:`data_function` (see the module notes)."""
         kp, kd = self.orientation_gains()
-        v = np.concatenate([[self.Ts, self.alpha_lim], self.xd_max, self.xdd_max, self.qdd_max,
-                            self.limits.q_min, self.limits.q_max, self.limits.qd_max, self.wp, self.wv, [kp, kd]])
-        if v.size != N_CFG:
-            raise RuntimeError(f"QCQP configuration layout has {v.size} entries, expected {N_CFG}")
-        return v
+        lim = self.limits
+        return CFG.pack({"Ts": self.Ts, "alpha_lim": self.alpha_lim, "xd_max": self.xd_max, "xdd_max": self.xdd_max,
+                         "qdd_max": self.qdd_max, "q_min": lim.q_min, "q_max": lim.q_max, "qd_max": lim.qd_max,
+                         "wp": self.wp, "wv": self.wv, "kp_o": kp, "kd_o": kd})
 
     def replace(self, **kw) -> "QCQPConfig":
         from dataclasses import replace
@@ -159,18 +160,15 @@ def joint_bounds(q, qd, qmin, qmax, qdmax, umax, Ts):
 
 @functools.lru_cache(maxsize=4)
 def _data_function(robot_key: int, robot: IRB140) -> ca.Function:
-    q = ca.SX.sym("q", 6)
-    qd = ca.SX.sym("qd", 6)
-    dp = ca.SX.sym("dp", 4)
-    xref = ca.SX.sym("xref", 4)
-    xdref = ca.SX.sym("xdref", 4)
-    prm = ca.SX.sym("prm", 3)
+    q, qd, dp, xref, xdref = (ca.SX.sym(f.name, f.length) for f in IN.fields)
+    prm = ca.SX.sym("prm", NPRM)
     cfg = ca.SX.sym("cfg", N_CFG)
-    Ts, alpha_lim = cfg[0], cfg[1]
-    xd_max, xdd_max, qdd_max = cfg[2:6], cfg[6:10], cfg[10:16]
-    q_min, q_max, qd_max = cfg[16:22], cfg[22:28], cfg[28:34]
-    wp, wv = cfg[34:38], cfg[38:42]
-    kp_o, kd_o = cfg[42], cfg[43]
+    f = {n.name: cfg[CFG.slice(n.name)] for n in CFG.fields}
+    Ts, alpha_lim = f["Ts"], f["alpha_lim"]
+    xd_max, xdd_max, qdd_max = f["xd_max"], f["xdd_max"], f["qdd_max"]
+    q_min, q_max, qd_max = f["q_min"], f["q_max"], f["qd_max"]
+    wp, wv = f["wp"], f["wv"]
+    kp_o, kd_o = f["kp_o"], f["kd_o"]
 
     x, J, c = robot.kinematics(q, qd)
     v = ca.mtimes(J, qd)
@@ -210,7 +208,7 @@ def data_function(robot: IRB140) -> ca.Function:
     Returns
     -------
     casadi.Function
-        ``qcqp_data(q[6], qd[6], dp[4], xref[4], xdref[4], prm[3], cfg[44])`` ->
+        ``qcqp_data(q[6], qd[6], dp[4], xref[4], xdref[4], prm[3], cfg[N_CFG])`` ->
         ``h[4], g[4], lb[4], ub[4], M[24] (6x4, column-major), u0[6], ulo[6], uhi[6],
         ell[5] = (p2, t2, xc, yc, r2), x[6], v[6], coeffs[6]``.
         The QCQP is ``min 1/2 sum h_i a_i^2 + g_i a_i`` s.t. ``lb <= a <= ub``,
@@ -240,30 +238,26 @@ class QCQPData:
     def from_outputs(cls, outs) -> "QCQPData":
         vals = [np.asarray(o, dtype=float).ravel() for o in outs]
         d = dict(zip(OUTPUTS, vals))
-        d["M"] = d["M"].reshape(4, 6).T
+        d["M"] = d["M"].reshape(NA, NQ).T
         return cls(**d)
 
     def flat(self) -> np.ndarray:
-        """The 63 numbers of the solver's input, in the layout of the generated C struct
-        ``slosh_ctrl_qp``: h, g, lb, ub (4 each), M (24, column-major), u0, ulo, uhi (6 each), ell (5)."""
-        return np.concatenate([self.h, self.g, self.lb, self.ub, self.M.T.ravel(), self.u0, self.ulo, self.uhi,
-                               self.ell])
+        """The :data:`slosh_toolkit.layouts.QP` numbers of the solver's input, in the layout of the
+        generated C struct ``slosh_ctrl_qp`` (M column-major)."""
+        return QP.pack({f.name: (self.M.T if f.name == "M" else getattr(self, f.name)) for f in QP.fields})
 
     @classmethod
     def from_flat(cls, v: np.ndarray, x=None, vel=None, coeffs=None) -> "QCQPData":
         """Inverse of :meth:`flat` (pose, velocity and coefficients NaN unless given)."""
         v = np.asarray(v, dtype=float)
-        if v.shape != (63,):
-            raise ParameterError(f"a flat QCQP has 63 numbers, got shape {v.shape}")
-        parts, k = {}, 0
-        for name, n in (("h", 4), ("g", 4), ("lb", 4), ("ub", 4), ("M", 24), ("u0", 6), ("ulo", 6), ("uhi", 6),
-                        ("ell", 5)):
-            parts[name] = v[k:k + n].copy()
-            k += n
-        parts["M"] = parts["M"].reshape(4, 6).T
-        nan6 = np.full(6, np.nan)
+        if v.shape != (QP.size,):
+            raise ParameterError(f"a flat QCQP has {QP.size} numbers, got shape {v.shape}")
+        parts = QP.unpack(v)
+        parts["M"] = parts["M"].reshape(NA, NQ).T
+        nan6 = np.full(NX, np.nan)
+        nanc = np.full(NCOEFF, np.nan)
         return cls(x=nan6 if x is None else np.asarray(x, float), v=nan6 if vel is None else np.asarray(vel, float),
-                   coeffs=nan6 if coeffs is None else np.asarray(coeffs, float), **parts)
+                   coeffs=nanc if coeffs is None else np.asarray(coeffs, float), **parts)
 
     @property
     def spill_active(self) -> bool:

@@ -9,7 +9,7 @@ Python and emitted as C by :mod:`codegen` from the very same expression graph:
 
 - ``fk(q) -> x`` (6,)
 - ``jac(q) -> J`` (6, 6), the analytic Jacobian ``dx/dq``
-- ``jdot_qd(q, qd) -> Jdot(q, qd) qd`` (6,), so that ``xdd = J u + Jdot qd`` (ERRATA 10)
+- ``jdot_qd(q, qd) -> Jdot(q, qd) qd`` (6,), so that ``xdd = J u + Jdot qd`` (docs/errata.md 10)
 - ``pose(q) -> T`` (4, 4), the homogeneous transform of the tool frame in the world frame
 
 ZYZ singularity
@@ -72,7 +72,7 @@ class DHParams:
     Notes
     -----
     The DH table is ``a = (a1, a2, 0, 0, 0, 0)``, ``alpha = (-pi/2, 0, -pi/2, pi/2, -pi/2, 0)``,
-    ``d = (b1, 0, 0, b4, 0, b6)``, ``theta = (q1, q2 - pi/2, q3, q4, q5, q6)`` (ERRATA 14: the
+    ``d = (b1, 0, 0, b4, 0, b6)``, ``theta = (q1, q2 - pi/2, q3, q4, q5, q6)`` (docs/errata.md 14: the
     joint 2 offset; models without it see q2 shifted by pi/2).
     """
 

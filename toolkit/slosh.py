@@ -10,8 +10,8 @@ plane (0 when vertical). The bob sits at ``r = L [sin(theta) sin(phi), cos(theta
 ``dp = [dtheta, d dtheta/dt, dphi, d dphi/dt]`` with ``dtheta = theta - pi/2``, ``dphi = phi``;
 ``dtheta`` is driven by ``+ay`` and ``dphi`` by ``-ax`` (eq. 4.10).
 
-Damping acts on the bob's velocity relative to the container (ERRATA 6), so that the nonlinear
-model linearises exactly to eq. 4.10-4.12 (with ERRATA 4: ``-g/L``, not ``-g/M``):
+Damping acts on the bob's velocity relative to the container (docs/errata.md 6), so that the nonlinear
+model linearises exactly to eq. 4.10-4.12 (with docs/errata.md 4: ``-g/L``, not ``-g/M``):
 
 .. math::
     \\ddot\\vartheta &= \\sin\\vartheta\\cos\\vartheta\\,\\dot\\varphi^2
@@ -22,7 +22,7 @@ model linearises exactly to eq. 4.10-4.12 (with ERRATA 4: ``-g/L``, not ``-g/M``
         - 2\\xi\\omega_n\\dot\\varphi
 
 with ``L = g / wn^2`` and ``C / M = 2 xi wn`` (eq. 4.12). These are the Euler-Lagrange
-equations of eq. 4.9 (ERRATA 5: its ``D`` is the coefficient ``C``) with the relative damping.
+equations of eq. 4.9 (docs/errata.md 5: its ``D`` is the coefficient ``C``) with the relative damping.
 The sloshing angle is the rod's angle from the downward vertical,
 ``cos(alpha) = sin(theta) cos(phi)`` (eq. 4.7).
 """
@@ -76,7 +76,7 @@ class SloshParams:
     xi : float
         Damping ratio [-], 0 <= xi < 1 (the constraint of Sec. 4.3 assumes an underdamped mode).
     mass : float or None
-        Sloshing mass M [kg], in (0, 1e4]; only scales the damping coefficient C (ERRATA 3).
+        Sloshing mass M [kg], in (0, 1e4]; only scales the damping coefficient C (docs/errata.md 3).
     g : float
         Gravitational acceleration [m/s^2], in [0.1, 100].
     source : str
@@ -172,7 +172,7 @@ MILK = Liquid("milk", 1.13e-6, 1030.0)
 
 @dataclass(frozen=True)
 class TankTheory:
-    """Sloshing parameters of an upright cylindrical tank from theory (eq. 5.1, ERRATA 1-3).
+    """Sloshing parameters of an upright cylindrical tank from theory (eq. 5.1, docs/errata.md 1-3).
 
     Attributes
     ----------
@@ -183,7 +183,7 @@ class TankTheory:
     wn : float
         Natural frequency of the first antisymmetric mode [rad/s].
     xi : float
-        Damping ratio from the empirical formula [-] (a first guess: ERRATA 2).
+        Damping ratio from the empirical formula [-] (a first guess: docs/errata.md 2).
     L : float
         Pendulum length [m].
     M : float
@@ -226,7 +226,7 @@ class TankTheory:
 def tank_theory(radius: float, fill: float, liquid: Liquid = WATER,
                 alpha_lim: float = math.radians(15.0), freeboard: float | None = None,
                 g: float = G) -> TankTheory:
-    """Model parameters of a cylindrical tank from its geometry (eq. 5.1 with ERRATA 1-3).
+    """Model parameters of a cylindrical tank from its geometry (eq. 5.1 with docs/errata.md 1-3).
 
     .. math::
         \\omega_n^2 &= \\frac{1.841\\,g}{R}\\tanh\\left(\\frac{1.841\\,d}{R}\\right),
@@ -308,7 +308,7 @@ def radius_for_frequency(wn: float, fill: float, g: float = G) -> float:
 # --------------------------------------------------------------------------- nonlinear model
 @functools.lru_cache(maxsize=None)
 def pendulum_rhs() -> ca.Function:
-    """Nonlinear spherical pendulum ``pdot = f(p, a, prm)`` (eq. 4.9 with ERRATA 5-6).
+    """Nonlinear spherical pendulum ``pdot = f(p, a, prm)`` (eq. 4.9 with docs/errata.md 5-6).
 
     Returns
     -------
@@ -356,7 +356,7 @@ def sloshing_angle(theta, phi):
 
 # --------------------------------------------------------------------------- linear model
 def linear_matrices(params: SloshParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Linearised model about the vertical equilibrium (eq. 4.10 with ERRATA 4).
+    """Linearised model about the vertical equilibrium (eq. 4.10 with docs/errata.md 4).
 
     .. math::
         \\delta\\dot{\\mathbf p} = A\\,\\delta\\mathbf p + B\\begin{bmatrix}a_x\\\\a_y\\end{bmatrix},

@@ -21,10 +21,20 @@ code  name                  command
                             within the task and joint limits
 3     INFEASIBLE            the task limits contradict the joint limits: the calmest
                             command within the joint limits only
-4     BAD_DATA              non-finite data, a singular Jacobian, or no command within
-                            the joint limits alone: joint braking
+4     BAD_DATA              non-finite data, a singular Jacobian, a spill constraint with
+                            ``p2 <= 0`` or ``t2 <= 0`` or ``r2 = NaN or -inf``, or no
+                            command within the joint limits alone: joint braking
                             ``u = clip(-qd / Ts, -qdd_max, qdd_max)`` (0 where qd is NaN)
 ====  ====================  ==========================================================
+
+The data checks (:func:`data_ok`) are those of the generated C step (``data_ok`` in
+``codegen/runtime/slosh_ctrl.c``), and the constants :data:`TOL`, :data:`FEAS_TOL`,
+:data:`M_LIMIT` and :data:`CALM_EPS` are the values the generated solver is built with
+(``SolverOptions`` of :mod:`slosh_toolkit.codegen.controller` should read them from here).
+
+The generated C solver (``"c"``) is not part of this module: the caller builds it
+(:func:`slosh_toolkit.codegen.c_solver.c_solver`) and passes it, or a factory, to the
+controller (``solver_factory`` of :class:`slosh_toolkit.controller.ReactiveController`).
 """
 
 from __future__ import annotations
@@ -35,14 +45,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.errors import ParameterError, RuntimeFailure
 from slosh_toolkit.qcqp import QCQPData
 
 __all__ = ["Status", "Solution", "IpoptSolver", "PolygonSolver", "polygon_halfspaces", "solve_step", "polish",
-           "braking_command", "load_c_solver", "register_solver", "SOLVERS"]
+           "braking_command", "data_ok", "load_c_solver", "register_solver", "SOLVERS", "TOL", "FEAS_TOL",
+           "M_LIMIT", "CALM_EPS", "POLISH_ITERATIONS"]
 
 SOLVERS = ("casadi", "piqp", "c")
-M_LIMIT = 1e6  # |J^-1| beyond this counts as singular
+TOL = 1e-10  # optimality tolerance: ipopt's here, the interior point's in C (TOL)
+FEAS_TOL = 1e-12  # relative joint-row feasibility of the C separable path (FEAS_TOL)
+M_LIMIT = 1e6  # |J^-1| beyond this counts as singular (M_LIMIT)
+CALM_EPS = 1e-6  # weight of tracking in the calmest command (CALM_EPS)
+POLISH_ITERATIONS = 6  # Newton iterations of the active-set polish at most
 
 
 class Status:
@@ -73,17 +88,9 @@ def braking_command(qd: np.ndarray, qdd_max: np.ndarray, Ts: float) -> np.ndarra
     return np.where(np.isfinite(u), u, 0.0)
 
 
-def polish(d: QCQPData, a: np.ndarray, active_tol: float = 1e-7) -> np.ndarray | None:
-    """Exact solution on the active set of a nearly optimal ``a``; ``None`` if it does not verify.
-
-    The constraints within ``active_tol`` of their bounds at ``a`` are made equalities and the
-    KKT system of that equality-constrained problem is solved (Newton; the spill constraint is
-    the only nonlinear one). The result is kept only if it is feasible and its multipliers are
-    non-negative: then it is the QCQP's optimum to rounding. Interior points approach active
-    bounds only as ``mu / z``; this removes that error.
-    """
-    sc = float(np.max(d.h))
-    H, g = d.h / sc, d.g / sc
+def _active_rows(d: QCQPData, a: np.ndarray, active_tol: float) -> tuple[list, list]:
+    """The box and joint constraints within ``active_tol`` of their bounds at ``a``, as rows
+    ``e . a = b`` (joint rows normalised)."""
     rows, rhs = [], []
     for i in range(4):
         for sgn, bound in ((1.0, d.ub[i]), (-1.0, -d.lb[i])):
@@ -101,6 +108,21 @@ def polish(d: QCQPData, a: np.ndarray, active_tol: float = 1e-7) -> np.ndarray |
             if abs(sgn * Ma[r] - bound) <= active_tol * max(nrm, abs(bound)):
                 rows.append(sgn * d.M[r] / nrm)
                 rhs.append(bound / nrm)
+    return rows, rhs
+
+
+def polish(d: QCQPData, a: np.ndarray, active_tol: float = 1e-7) -> np.ndarray | None:
+    """Exact solution on the active set of a nearly optimal ``a``; ``None`` if it does not verify.
+
+    The constraints within ``active_tol`` of their bounds at ``a`` are made equalities and the
+    KKT system of that equality-constrained problem is solved (Newton; the spill constraint is
+    the only nonlinear one). The result is kept only if it is feasible and its multipliers are
+    non-negative: then it is the QCQP's optimum to rounding. Interior points approach active
+    bounds only as ``mu / z``; this removes that error.
+    """
+    sc = float(np.max(d.h))
+    H, g = d.h / sc, d.g / sc
+    rows, rhs = _active_rows(d, a, active_tol)
     ell = d.spill_active and abs(d.spill_value(a)) <= active_tol * max(d.ell[4], 1e-300)
     na = len(rows) + int(ell)
     if na > 4:
@@ -109,7 +131,7 @@ def polish(d: QCQPData, a: np.ndarray, active_tol: float = 1e-7) -> np.ndarray |
     b = np.array(rhs)
     x, lam, lam_e = a.copy(), np.zeros(len(rows)), 0.0
     p2, t2, xc, yc, r2 = d.ell
-    for _ in range(6):
+    for _ in range(POLISH_ITERATIONS):
         n = 4 + na
         K = np.zeros((n, n))
         r = np.zeros(n)
@@ -154,7 +176,7 @@ class IpoptSolver:
 
     name = "casadi"
 
-    def __init__(self, tol: float = 1e-10) -> None:
+    def __init__(self, tol: float = TOL) -> None:
         import casadi as ca
 
         a = ca.SX.sym("a", 4)
@@ -273,7 +295,12 @@ class PolygonSolver:
         return Solution(a, d.u_of(a), Status.SOLVED, us, {"iterations": it})
 
     def calmest(self, d: QCQPData, joint_only: bool = False) -> Solution:
-        """The command minimising the spill bound (plus a little tracking) within the limits."""
+        """The command minimising the spill bound (plus a little tracking) within the limits.
+
+        The cost is separable, so the box-clipped minimiser (:meth:`_calm_closed_form`) is
+        taken when it keeps the joint rows (relative tolerance :data:`FEAS_TOL`, the check of
+        the C solver's ``calmest``); only otherwise is the QP with the joint rows solved by PIQP.
+        """
         p2, t2, xc, yc, _ = d.ell
         sc = max(p2, t2)
         eps = 1e-6 / float(np.max(d.h))
@@ -283,6 +310,9 @@ class PolygonSolver:
         c = eps * d.g
         c[0] -= 2 * p2 * xc / sc
         c[1] -= 2 * t2 * yc / sc
+        a = self._calm_closed_form(d, np.diag(P), c, joint_only)
+        if self._joint_violation(d, a) <= FEAS_TOL:
+            return Solution(a, d.u_of(a), Status.SOLVED, 0.0, {"iterations": 0})
         big = 1e9
         lb, ub = (np.full(4, -big), np.full(4, big)) if joint_only else (d.lb, d.ub)
         a, us, it = self._qp(P, c, d.M, d.ulo, d.uhi, lb, ub)
@@ -290,15 +320,43 @@ class PolygonSolver:
             return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.INFEASIBLE, us, {"iterations": it})
         return Solution(a, d.u_of(a), Status.SOLVED, us, {"iterations": it})
 
+    @staticmethod
+    def _calm_closed_form(d: QCQPData, H: np.ndarray, c: np.ndarray, joint_only: bool) -> np.ndarray:
+        """Minimiser of the separable calmest cost ``1/2 sum H_i a_i^2 + c_i a_i`` without the
+        joint rows [m/s^2, rad/s^2]: each ``-c_i / H_i``, clipped into its box unless ``joint_only``."""
+        a = -c / H
+        return a if joint_only else np.minimum(np.maximum(a, d.lb), d.ub)
 
-def _data_ok(d: QCQPData) -> bool:
-    return d.is_finite() and float(np.max(np.abs(d.M))) < M_LIMIT and bool(np.all(d.h > 0))
+    @staticmethod
+    def _joint_violation(d: QCQPData, a: np.ndarray) -> float:
+        """Largest joint-row violation by ``a``, relative to ``max(1, |uhi - ulo|)`` [-] (0 when
+        every row holds): the C solver's ``joint_violation``."""
+        Ma = d.M @ a
+        v = np.maximum(d.ulo - Ma, Ma - d.uhi) / np.maximum(1.0, np.abs(d.uhi - d.ulo))
+        return float(max(0.0, np.max(v)))
+
+
+def data_ok(d: QCQPData) -> bool:
+    """Whether the solver may use ``d``: the checks of the C step's ``data_ok``.
+
+    Finite data (``r2`` may be ``+inf``: no spill constraint), ``h > 0``, ``|M| < M_LIMIT``
+    (else the Jacobian is singular), and, when the spill constraint is present (``r2 < inf``),
+    ``r2 > -inf`` and positive coefficients ``p2 > 0`` and ``t2 > 0``. Data failing them get
+    :attr:`Status.BAD_DATA` (joint braking), as in C.
+    """
+    if not (d.is_finite() and float(np.max(np.abs(d.M))) < M_LIMIT and bool(np.all(d.h > 0))):
+        return False
+    r2 = float(d.ell[4])
+    if r2 == -math.inf:
+        return False
+    return r2 == math.inf or bool(d.ell[0] > 0 and d.ell[1] > 0)
+
 
 
 def solve_step(d: QCQPData, primary, fallback: PolygonSolver, qd: np.ndarray, qdd_max: np.ndarray,
                Ts: float) -> Solution:
     """One step's command with its status (see the module table)."""
-    if not _data_ok(d):
+    if not data_ok(d):
         return Solution(np.full(4, np.nan), braking_command(qd, qdd_max, Ts), Status.BAD_DATA)
     if d.spill_active and not d.ell[4] > 0:
         sol = fallback.calmest(d)
@@ -331,19 +389,29 @@ _FACTORIES: dict = {}
 
 
 def register_solver(name: str, factory) -> None:
-    """Register a solver factory ``factory(robot, qcqp_cfg, params) -> solver``.
+    """Deprecated: register a solver factory ``factory(robot, qcqp_cfg, params) -> solver``.
 
-    :mod:`codegen` registers ``"c"`` (the generated C controller) when imported; the toolkit
-    itself never imports :mod:`codegen`.
+    Kept so that old code calling it keeps working; nothing in the toolkit or the ``slosh``
+    command relies on it any more. Pass the solver explicitly instead: ``solver_factory`` of
+    :class:`slosh_toolkit.controller.ReactiveController` and
+    :func:`slosh_toolkit.controller.make_controller`, e.g.
+    :func:`slosh_toolkit.codegen.c_solver.c_solver`.
     """
     _FACTORIES[name] = factory
 
 
 def load_c_solver(robot, qcqp_cfg, params):
-    """The solver registered as ``"c"`` (``import slosh_toolkit.codegen.ctrl_binding`` registers it)."""
+    """Deprecated: the solver factory registered as ``"c"`` by :func:`register_solver`.
+
+    Raises
+    ------
+    RuntimeFailure
+        Nothing was registered (an internal error of the caller, not bad input: the caller
+        must pass ``solver_factory``).
+    """
     try:
         factory = _FACTORIES["c"]
     except KeyError:
-        raise ParameterError("the generated C solver is not registered: import slosh_toolkit.codegen.ctrl_binding "
-                             "(the slosh command does) or use --solver casadi or piqp") from None
+        raise RuntimeFailure("solver 'c' needs the generated C solver passed explicitly: "
+                             "solver_factory=slosh_toolkit.codegen.c_solver.c_solver") from None
     return factory(robot, qcqp_cfg, params)

@@ -2,7 +2,8 @@
 
 Pipeline (like :mod:`slosh_toolkit.codegen.controller`): :func:`emit_helpers` (the CasADi Functions
 ``task_state`` and ``plant_step`` through CasADi's CodeGenerator), :func:`write_target` (the
-main program from ``templates/slosh_hil_target.c.j2``, the runtime sources copied beside it),
+main program, plain C ``runtime/slosh_hil_target.c``, copied beside the generated header
+``slosh_hil_target_gen.h`` (the Functions' names and work sizes) with the other runtime sources),
 :func:`build_target` (one strict-C99 executable with the generated controller). The
 configuration reaches the process as a text file (:func:`write_config`; :func:`scenario_config`
 builds it for a scenario, as ``slosh hil`` and ``slosh codegen`` write it), so one executable
@@ -55,10 +56,10 @@ def write_target(out: Path, emitted: list[EmittedFunction], cg_header: str) -> l
 
     task, plant = emitted
     sz = {k: max(getattr(task, k), getattr(plant, k), 1) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-    main = out / "slosh_hil_target.c"
-    main.write_text(render("slosh_hil_target.c.j2", version=__version__, cg_header=cg_header, task_fn=task.name,
-                           plant_fn=plant.name, **sz))
-    files = copy_runtime(out, RUNTIME_SOURCES)
+    (out / "slosh_hil_target_gen.h").write_text(render("slosh_hil_target_gen.h.j2", version=__version__,
+                                                       cg_header=cg_header, task_fn=task.name, plant_fn=plant.name,
+                                                       **sz))
+    main, *files = copy_runtime(out, ("slosh_hil_target.c", *RUNTIME_SOURCES))
     return [main, *[f for f in files if f.suffix == ".c"]]
 
 

@@ -1,11 +1,11 @@
 /* slosh_ctrl_bench: time slosh_ctrl_solve on recorded QCQP instances, in a C loop.
  *
  * usage: slosh_ctrl_bench IN.bin OUT.bin REPEAT
- *   IN.bin : "SLQP" (4 bytes), uint32 version = 1, uint32 count, uint32 record doubles = 75,
- *            then count records of 75 little-endian doubles:
- *            the slosh_ctrl_qp (63: h, g, lb, ub, M, u0, ulo, uhi, ell), qd (6), qdd_max (6)
- *   OUT.bin: count records of 14 doubles: a (4), u (6), status, path, iterations,
- *            nanoseconds per solve (the mean over REPEAT solves of this instance)
+ *   IN.bin : "SLQP" (4 bytes), uint32 version = 1, uint32 count, uint32 record doubles
+ *            (SLOSH_CTRL_NBENCH_IN), then count records of that many little-endian doubles in the
+ *            layout SLOSH_CTRL_BENCH_IN_* (slosh_toolkit.layouts.BENCH_IN): the slosh_ctrl_qp, qd, qdd_max
+ *   OUT.bin: count records of SLOSH_CTRL_NBENCH_OUT doubles, layout SLOSH_CTRL_BENCH_OUT_*: a, u,
+ *            status, path, iterations, nanoseconds per solve (the mean over REPEAT solves)
  * Ts is taken as 0.004 s for the braking command. Exits 0 on success, 2 on bad input.
  */
 #define _POSIX_C_SOURCE 199309L
@@ -17,8 +17,8 @@
 
 #include "slosh_ctrl.h"
 
-#define REC 75
-#define OUT 14
+#define REC SLOSH_CTRL_NBENCH_IN
+#define OUT SLOSH_CTRL_NBENCH_OUT
 
 static double now_ns(void)
 {
@@ -59,25 +59,25 @@ int main(int argc, char **argv)
     for (i = 0; i < hdr[1]; i++) {
         slosh_ctrl_qp qp;
         slosh_ctrl_info info;
-        double a[4], u[6], t0, t1;
+        double a[SLOSH_CTRL_NA], u[SLOSH_CTRL_NQ], t0, t1;
         const double *r = buf + (size_t)i * REC;
         double *o = res + (size_t)i * OUT;
         long k;
-        memcpy(&qp, r, sizeof qp);
+        memcpy(&qp, r + SLOSH_CTRL_BENCH_IN_QP, sizeof qp);
         /* warm-up, then the timed repetitions */
-        slosh_ctrl_solve(&qp, r + 63, r + 69, 0.004, a, u, &info);
+        slosh_ctrl_solve(&qp, r + SLOSH_CTRL_BENCH_IN_QD, r + SLOSH_CTRL_BENCH_IN_QDD_MAX, 0.004, a, u, &info);
         t0 = now_ns();
         for (k = 0; k < repeat; k++) {
-            slosh_ctrl_solve(&qp, r + 63, r + 69, 0.004, a, u, &info);
+            slosh_ctrl_solve(&qp, r + SLOSH_CTRL_BENCH_IN_QD, r + SLOSH_CTRL_BENCH_IN_QDD_MAX, 0.004, a, u, &info);
             sink += u[0];
         }
         t1 = now_ns();
-        memcpy(o, a, sizeof a);
-        memcpy(o + 4, u, sizeof u);
-        o[10] = info.status;
-        o[11] = info.path;
-        o[12] = info.iterations;
-        o[13] = (t1 - t0) / (double)repeat;
+        memcpy(o + SLOSH_CTRL_BENCH_OUT_A, a, sizeof a);
+        memcpy(o + SLOSH_CTRL_BENCH_OUT_U, u, sizeof u);
+        o[SLOSH_CTRL_BENCH_OUT_STATUS] = info.status;
+        o[SLOSH_CTRL_BENCH_OUT_PATH] = info.path;
+        o[SLOSH_CTRL_BENCH_OUT_ITERATIONS] = info.iterations;
+        o[SLOSH_CTRL_BENCH_OUT_NS] = (t1 - t0) / (double)repeat;
     }
     out = fopen(argv[2], "wb");
     if (!out || fwrite(res, sizeof(double) * OUT, hdr[1], out) != hdr[1]) {

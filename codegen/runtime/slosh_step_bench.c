@@ -191,8 +191,9 @@ int main(int argc, char **argv)
     controller = target[4] == 0.0 ? SLOSH_REF_REACTIVE : target[4] == 1.0 ? SLOSH_REF_SHAPED : -1;
     phase = target[5] != 0.0;
     if (slosh_ctrl_init(&ctrl, cfg, prm) != SLOSH_CTRL_SOLVED ||
-        slosh_ref_init(&ref, controller, cfg[0], cfg + 2, cfg + 6, cfg[1], prm[0], prm[1], prm[2], target, shaping,
-                       phase) != SLOSH_REF_OK) {
+        slosh_ref_init(&ref, controller, cfg[SLOSH_CTRL_CFG_TS], cfg + SLOSH_CTRL_CFG_XD_MAX,
+                       cfg + SLOSH_CTRL_CFG_XDD_MAX, cfg[SLOSH_CTRL_CFG_ALPHA_LIM], prm[0], prm[1], prm[2], target,
+                       shaping, phase) != SLOSH_REF_OK) {
         fprintf(stderr, "%s: the configuration is not valid (slosh_ctrl_init or slosh_ref_init refused it)\n",
                 argv[1]);
         return 2;
