@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from pathhelp import two_moves
 from clihelp import assert_bad_input, slosh
 from slosh_toolkit.identification.forced import ForcedSettings, fit_forced, forced_model
 from slosh_toolkit.slosh import SloshParams
@@ -15,16 +16,8 @@ TRUE = SloshParams(19.0, 0.008)
 OFFSET = 1.2345  # s, log time = path time + offset
 
 
-def _bump(t, t0, T, A):
-    u = np.clip((t - t0) / T, 0, 1)
-    return A * (10 * u**3 - 15 * u**4 + 6 * u**5)
-
-
 def _path():
-    t = np.arange(0, 4.0, 0.002)
-    x = _bump(t, 0.5, 0.6, 0.2) - _bump(t, 2.0, 0.5, 0.2)
-    y = _bump(t, 1.0, 0.4, 0.15) - _bump(t, 2.6, 0.7, 0.15)
-    return t, np.column_stack([x, y, 0 * t])
+    return two_moves(0.2, 0.15)
 
 
 def _log(settings, step, gains=None, noise=0.02, seed=1):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pathhelp import two_moves
 from slosh_toolkit.identification.forced import ForcedSettings, forced_model
 from slosh_toolkit.identification.wall_heights import fit_wall_heights, prior_wn
 from slosh_toolkit.errors import DataError, ParameterError
@@ -16,16 +17,8 @@ R = 0.049
 STEP = 1 / 60
 
 
-def _bump(t, t0, T, A):
-    u = np.clip((t - t0) / T, 0, 1)
-    return A * (10 * u**3 - 15 * u**4 + 6 * u**5)
-
-
 def _path():
-    t = np.arange(0, 4.0, 0.002)
-    x = _bump(t, 0.5, 0.6, 0.04) - _bump(t, 2.0, 0.5, 0.04)
-    y = _bump(t, 1.0, 0.4, 0.03) - _bump(t, 2.6, 0.7, 0.03)
-    return t, np.column_stack([x, y, 0 * t])
+    return two_moves(0.04, 0.03)
 
 
 def _video(kind, span=16.0, noise=0.01, seed=3, **gains):
