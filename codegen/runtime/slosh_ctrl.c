@@ -41,6 +41,11 @@
 #define FEAS_TOL SLOSH_CTRL_FEAS_TOL
 #define M_LIMIT SLOSH_CTRL_M_LIMIT
 #define CALM_EPS SLOSH_CTRL_CALM_EPS
+#if defined(__GNUC__)
+#define SLOSH_COLD __attribute__((noinline, cold)) /* the rare paths, kept out of the hot one */
+#else
+#define SLOSH_COLD
+#endif
 #define JOINT_DELTA 1e-6 /* infeasibility margin of the certificates (normalised rows) */
 
 static int is_finite(double x) { return (x - x) == 0.0; }
@@ -648,7 +653,7 @@ static int separated(double N[2][NJ], const double *c, const double *w, double d
     return fabs(z) > rhs + 1e-9 * scale;
 }
 
-static int joint_rows_infeasible(const slosh_ctrl_qp *qp)
+SLOSH_COLD static int joint_rows_infeasible(const slosh_ctrl_qp *qp)
 {
     double T[NA][NJ], N[2][NJ], c[NJ], w[NJ];
     int r, k;
@@ -699,7 +704,7 @@ static int command(const slosh_ctrl_qp *qp, const double *a, double *u)
 }
 
 /* the calmest command: min eps (1/2 h a^2 + g a) + e(a0, a1), with or without the boxes */
-static int calmest(const slosh_ctrl_qp *qp, int with_box, double sc, double *a, int *iters, double *res)
+SLOSH_COLD static int calmest(const slosh_ctrl_qp *qp, int with_box, double sc, double *a, int *iters, double *res)
 {
     ipm_problem p;
     double H[NA], G[NA], es = dmax(qp->ell[0], qp->ell[1]);
