@@ -86,8 +86,10 @@ def record_instances(cfg: BenchConfig, progress: bool = False) -> tuple[np.ndarr
 
 
 def _stats(us: np.ndarray) -> dict:
-    us = us[np.isfinite(us)]
-    return {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)), "max_us": float(np.max(us))}
+    """:func:`slosh_toolkit.closed_loop.stats` of times in microseconds, keys ending in ``_us``."""
+    from slosh_toolkit.closed_loop import stats
+
+    return {f"{k}_us": v for k, v in stats(us).items()}
 
 
 def _summary(us: np.ndarray, u: np.ndarray, ok: np.ndarray, ref: dict, exact: bool = True) -> dict:
@@ -324,7 +326,7 @@ class StepBenchConfig:
 
 
 def _stats_us(ns: np.ndarray) -> dict:
-    from slosh_toolkit.simulate import stats
+    from slosh_toolkit.closed_loop import stats
 
     return {**stats(np.asarray(ns, float) * 1e-3), "steps": int(np.size(ns))}
 

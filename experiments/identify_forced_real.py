@@ -33,7 +33,7 @@ import numpy as np
 
 from experiments.validate_real import find_cases, load_heights
 from slosh_toolkit.identification.forced import ForcedSettings, fit_forced
-from slosh_toolkit.identification.wall_heights import fit_wall_heights
+from slosh_toolkit.identification.wall_heights import fit_wall_heights, map_settings
 from slosh_toolkit.errors import InputError
 from slosh_toolkit.logs import read_container_path, write_json
 from slosh_toolkit.slosh import SloshParams
@@ -72,10 +72,9 @@ def _predict(data, p: SloshParams, k: float, own, cfg: ForcedRealConfig) -> dict
                      settings=ForcedSettings(kind="height", radius=cfg.radius, gain=k, settle=0.0))
     t_path = data[0]
     after = float(np.max(data[2])) - own["offset"] - float(t_path[-1])
-    free = fit_forced(*data, params=p, settings=ForcedSettings(kind=own["free_map"] == "signed" and "signal" or "height",
-                                                                radius=None if own["free_map"] == "signed" else cfg.radius,
-                                                                offset=own["offset"], free_only=True,
-                                                                settle=min(cfg.free, after)))
+    free = fit_forced(*data, params=p, settings=map_settings(ForcedSettings(), own["free_map"], cfg.radius, None,
+                                                              offset=own["offset"], free_only=True,
+                                                              settle=min(cfg.free, after)))
     return {"correlation": mot.correlation, "peak_error": mot.peak_error, "rms": mot.rms, "offset": mot.offset,
             "free_correlation": free.correlation, "free_rms": free.rms}
 

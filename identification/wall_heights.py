@@ -41,7 +41,7 @@ from slosh_toolkit.identification.forced import ForcedFit, ForcedSettings, fit_f
 from slosh_toolkit.errors import DataError, ParameterError, check_positive
 from slosh_toolkit.slosh import G, SloshParams, tank_theory
 
-__all__ = ["WallHeightFit", "fit_wall_heights", "prior_wn", "FREE_MAPS"]
+__all__ = ["WallHeightFit", "fit_wall_heights", "prior_wn", "map_settings", "FREE_MAPS"]
 
 FREE_MAPS = ("signed", "highest")
 
@@ -140,8 +140,10 @@ def _candidates(t, y, wn_range) -> list[float]:
     return out or [math.sqrt(lo * hi)]
 
 
-def _map(base: ForcedSettings, m: str, radius: float, gain: float | None, **kw) -> ForcedSettings:
-    """Settings of a fit with output map ``m`` (:data:`FREE_MAPS`)."""
+def map_settings(base: ForcedSettings, m: str, radius: float, gain: float | None, **kw) -> ForcedSettings:
+    """Settings of a :func:`~slosh_toolkit.identification.forced.fit_forced` fit with the output
+    map ``m`` (:data:`FREE_MAPS`): ``"signed"`` is the signal kind, ``"highest"`` the wall height
+    ``gain R tan(alpha)``; ``kw`` replaces further fields of ``base``."""
     if m == "signed":
         return replace(base, kind="signal", radius=None, gain=None, **kw)
     return replace(base, kind="height", radius=radius, gain=gain, **kw)
@@ -156,9 +158,7 @@ def _check_inputs(radius, free, wn_range) -> None:
     check_positive("radius", radius, "m")
     if not (math.isfinite(free) and free > 0):
         raise ParameterError(f"free must be a positive duration [s], got {free}")
-    lo, hi = wn_range
-    if not (0 < lo < hi <= 1000):
-        raise ParameterError(f"wn_range must satisfy 0 < lo < hi <= 1000 rad/s, got {wn_range}")
+    ForcedSettings(wn_range=tuple(wn_range))  # the range check of the underlying fits
 
 
 def fit_wall_heights(t_path, pos_path, t_log, h_log, radius: float, fill: float | None = None,
@@ -221,7 +221,7 @@ def fit_wall_heights(t_path, pos_path, t_log, h_log, radius: float, fill: float 
     # stage 3: the gain and the offset at the identified wn
     k_fixed = gain if forced_map == "highest" else None
     forced = fit_forced(*data, params=SloshParams(fr.wn, fr.xi), gains=None if k_fixed is None else {"k": k_fixed},
-                        settings=_map(base, forced_map, radius, k_fixed, offset=offset, **_MOTION))
+                        settings=map_settings(base, forced_map, radius, k_fixed, offset=offset, **_MOTION))
     se = {"wn": fr.se.get("wn", 0.0), "xi": fr.se.get("xi", 0.0), **{k: v for k, v in forced.se.items()}}
     k = forced.gains.get("k", gain or 1.0) if forced_map == "highest" else math.nan
     return WallHeightFit(wn=fr.wn, xi=fr.xi, se=se, offset=forced.offset, k=k, forced_map=forced_map,
@@ -234,7 +234,7 @@ _MOTION = {"free_only": False, "settle": 0.0, "wn_guess": None}
 
 def _offset_stage(data, base, radius, maps, prior: SloshParams) -> tuple[float, str]:
     """Stage 1: the clock offset [s] from the motion at the prior wn, with the better output map."""
-    first = {m: fit_forced(*data, params=prior, settings=_map(base, m, radius, None, offset=None, **_MOTION))
+    first = {m: fit_forced(*data, params=prior, settings=map_settings(base, m, radius, None, offset=None, **_MOTION))
              for m in maps}
     best = max(first, key=lambda m: _score(first[m]))
     return first[best].offset, best
@@ -255,7 +255,7 @@ def _free_stage(data, base, radius, maps, offset, free, wn_range) -> tuple[str, 
     guesses = _candidates(t_f, h_f, wn_range)
     fits = {}
     for m in maps:
-        s = _map(base, m, radius, None, offset=offset, free_only=True, settle=min(free, after),
+        s = map_settings(base, m, radius, None, offset=offset, free_only=True, settle=min(free, after),
                  wn_range=tuple(wn_range), max_nfev=base.max_nfev or 30)
         fits[m] = _best_start(data, s, guesses)
         if len(maps) == 1 and isinstance(fits[m], DataError):

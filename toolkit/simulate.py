@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slosh_toolkit.closed_loop import (FREE_AFTER, STOP_SPEED, STOP_TOL, Plant, Recorder, StopRule, config_dict,
-                                       liquid_deviation, progress_bar, run_loop, stats, write_log)
+from slosh_toolkit.closed_loop import (STOP_TOL, Plant, Recorder, config_dict, liquid_deviation, progress_bar,
+                                       run_loop, stats, write_log)
 from slosh_toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
 from slosh_toolkit.errors import ParameterError
 from slosh_toolkit.plant import plant_function
@@ -31,8 +31,7 @@ from slosh_toolkit.robot import IRB140
 from slosh_toolkit.scenarios import check_names, scenario_liquid
 from slosh_toolkit.slosh import SloshParams, sloshing_angle
 
-__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time", "StopRule", "stats",
-           "STOP_TOL", "STOP_SPEED", "FREE_AFTER"]
+__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time"]
 
 
 @dataclass(frozen=True)

@@ -140,8 +140,8 @@ def _fit_motion_log(args, kind, settings, t_path, pos, log):
 
     name = Path(log.file).name
     if kind == "height":
-        f = fit_wall_heights(t_path, pos, log.t, log.y, radius=args.radius, fill=args.fill,
-                             gain=None if args.free_gain else 1.0, free=args.free, offset=_offset(args.offset))
+        f = fit_wall_heights(t_path, pos, log.t, log.y, radius=args.radius, fill=args.fill, gain=settings.gain,
+                             free=args.free, offset=settings.offset)
         k = "fixed at 1" if not args.free_gain else f"{f.k:.4g} (+-{f.se.get('k', 0):.2g})"
         return f, (f"{name}: wn = {f.wn:.4f} rad/s (+-{f.se.get('wn', 0):.2g}), xi = {f.xi:.5f} "
                    f"(+-{f.se.get('xi', 0):.2g}) from the free sloshing after the motion "
