@@ -6,8 +6,8 @@ Instances are the QCQPs the controller solved in closed-loop runs of the thesis 
 inactive). The reference is the exact solve of :class:`slosh_toolkit.solvers.IpoptSolver` (ipopt at
 1e-10, then the active set solved exactly). Timed on the same instances:
 
-- ``generated_c``: ``slosh_ctrl_solve`` in a C loop (``slosh_ctrl_bench``: the mean of 20 solves
-  per instance, clock_gettime);
+- ``generated_c``: ``slosh_ctrl_solve`` in a C loop (``slosh_ctrl_bench``: per instance the mean
+  of 20 solves, the best of 5 such blocks, clock_gettime);
 - ``python_binding``: the same C through ctypes with prebuilt pointers, per call;
 - ``ipopt``: CasADi's ipopt through Python (the reference's first stage);
 - ``clarabel``: the exact QCQP as an SOCP, Clarabel through Python (setup and solve);
@@ -40,6 +40,7 @@ from slosh_toolkit.qcqp import QCQPData
 __all__ = ["BenchConfig", "record_instances", "run", "plot", "public", "StepBenchConfig", "run_steps", "TOL_U"]
 
 TOL_U = 1e-6
+PATHS = {"separable": 0, "active_set": 3, "interior_point": 1, "safe": 2}  # SLOSH_CTRL_PATH_*
 
 
 @dataclass(frozen=True)
@@ -159,10 +160,9 @@ def _generated_c(res: dict, ref: dict) -> dict:
     """The C loop's summary, with its paths and the medians by path."""
     active = ref["active"]
     g = _summary(res["ns"] / 1e3, res["u"], res["status"] == 0, ref)
-    g["paths"] = {"separable": int(np.sum(res["path"] == 0)), "interior_point": int(np.sum(res["path"] == 1)),
-                  "safe": int(np.sum(res["path"] == 2))}
+    g["paths"] = {name: int(np.sum(res["path"] == p)) for name, p in PATHS.items()}
     g["median_us_by_path"] = {k: float(np.median(res["ns"][res["path"] == p] / 1e3))
-                              for k, p in (("separable", 0), ("interior_point", 1)) if np.any(res["path"] == p)}
+                              for k, p in PATHS.items() if k != "safe" and np.any(res["path"] == p)}
     g["median_us_spill_active"] = float(np.median(res["ns"][active] / 1e3)) if active.any() else None
     return g
 
@@ -282,11 +282,15 @@ def plot(res: dict, path: str | Path) -> Path:
     c_us = res["_c_us"]
     paths = res["_paths"]
     bins = np.logspace(np.log10(max(c_us.min(), 1e-3)), np.log10(c_us.max() + 1e-9), 60)
-    for p, lab in ((0, "separable path"), (1, "interior point")):
+    for lab, p in PATHS.items():
         sel = paths == p
+        lab = lab.replace("_", " ") + (" command" if lab == "safe" else " path")
         if sel.any():
             axes[0].hist(c_us[sel], bins=bins, alpha=0.7, label=f"{lab} ({sel.sum()})")
     axes[0].set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    axes[0].xaxis.set_minor_formatter(NullFormatter())  # the decades only: minor labels overlap
     axes[0].set_xlabel("generated C solve time [us] (C loop)")
     axes[0].set_ylabel("instances")
     axes[0].legend(fontsize=8)

@@ -19,7 +19,7 @@ as defaults (``%.17g``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from slosh_toolkit.codegen.build import Libraries, compile_libraries
@@ -70,14 +70,24 @@ class GeneratedController:
     sources: tuple[Path, ...]
     header: Path
     libraries: Libraries | None = None
+    functions: tuple[EmittedFunction, ...] = ()  # the CasADi Functions in the data file: data, task, plant
 
 
-def emit_data(out: Path, robot) -> tuple[Path, Path, EmittedFunction]:
-    """Stage 1: the problem-data Function as C."""
+CG_FUNCTIONS = ("slosh_ctrl_cg_data", "slosh_ctrl_cg_task", "slosh_ctrl_cg_plant")
+
+
+def emit_data(out: Path, robot) -> tuple[Path, Path, tuple[EmittedFunction, ...]]:
+    """Stage 1: every CasADi Function of the generated C, registered once in one CodeGenerator
+    with one prefix (``slosh_ctrl_cg_``): the problem data (:func:`slosh_toolkit.qcqp.data_function`),
+    and for the HIL target and the step benchmark ``task_state(q, qd) -> x, v`` and the
+    prediction ``plant_step`` (:func:`slosh_toolkit.plant.plant_function`). Returns the C file, its
+    header and the emitted Functions in the order of :data:`CG_FUNCTIONS`."""
+    from slosh_toolkit.plant import plant_function
     from slosh_toolkit.qcqp import data_function
 
-    c, h, emitted = emit_casadi({"slosh_ctrl_cg_data": data_function(robot)}, out, CG_BASENAME, "slosh_ctrl_cg_")
-    return c, h, emitted[0]
+    fns = dict(zip(CG_FUNCTIONS, (data_function(robot), robot.task_state, plant_function(robot))))
+    c, h, emitted = emit_casadi(fns, out, CG_BASENAME, "slosh_ctrl_cg_")
+    return c, h, tuple(emitted)
 
 
 def layout_context() -> dict:
@@ -113,7 +123,7 @@ def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverO
     h = out / f"{BASENAME}.h"
     h.write_text(render("slosh_ctrl.h.j2", **ctx))
     (out / f"{BASENAME}_solver.h").write_text(render("slosh_ctrl_solver.h.j2", **ctx))
-    (c,) = copy_runtime(out, (f"{BASENAME}.c",))
+    c, _ = copy_runtime(out, (f"{BASENAME}.c", f"{BASENAME}_dual.h"))
     return c, h
 
 
@@ -135,12 +145,12 @@ def write_project(out: Path, sources: list[Path], cfg_vector, prm, executables: 
 def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> GeneratedController:
     """Stage 4: compile ``libslosh_ctrl.so`` and ``libslosh_ctrl.a``."""
     libs = compile_libraries(list(gen.sources), gen.folder, "slosh_ctrl", opt="-O2", extra_flags=extra_flags)
-    return GeneratedController(gen.folder, gen.sources, gen.header, libs)
+    return replace(gen, libraries=libs)
 
 
 RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (slosh_toolkit.codegen.hil.target writes them beside the controller)
-HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c", "slosh_hil_cg.c")
+HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c")
 # the trajectory generator and the reactive/shaped reference (runtime C, twins of slosh_toolkit.otg and slosh_toolkit.shaping)
 REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 
@@ -181,8 +191,8 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     params = params or SloshParams(22.65, 0.012)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    c_cg, h_cg, data = emit_data(out, robot)
-    c_api, h_api = write_solver(out, data, h_cg.name, opts)
+    c_cg, h_cg, emitted = emit_data(out, robot)
+    c_api, h_api = write_solver(out, emitted[0], h_cg.name, opts)
     # the reference generators (reactive and shaped) ship in the library beside the step
     ref = [f for f in copy_runtime(out, REFERENCE_SOURCES) if f.suffix == ".c"]
     sources = [c_api, c_cg, *ref]
@@ -191,7 +201,7 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
                   executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]},
                                {"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]}],
                   controller=controller)
-    gen = GeneratedController(out, tuple(sources), h_api)
+    gen = GeneratedController(out, tuple(sources), h_api, functions=emitted)
     return build(gen) if compile_ else gen
 
 

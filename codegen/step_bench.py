@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from slosh_toolkit.errors import ParameterError, SloshError
+from slosh_toolkit.layouts import NP, NQ
 
 __all__ = ["MAGIC_IN", "MAGIC_OUT", "BENCH", "write_step_input", "read_step_output", "build_step_bench",
            "run_step_bench", "StepBenchError"]
@@ -30,8 +31,8 @@ __all__ = ["MAGIC_IN", "MAGIC_OUT", "BENCH", "write_step_input", "read_step_outp
 MAGIC_IN = b"SLST"
 MAGIC_OUT = b"SLSO"
 VERSION = 1
-N_REC = 16  # q (6), qd (6), dp (4)
-N_OUT = 11  # u (6), status, ref code, mode + 10 tail, ns_min, ns_mean
+N_REC = 2 * NQ + NP  # q, qd, dp (slosh_step_bench.c's REC)
+N_OUT = NQ + 5  # u, status, ref code, mode + 10 tail, ns_min, ns_mean (its OUT)
 BENCH = "slosh_step_bench"
 BENCH_SOURCES = ("slosh_step_bench.c", "slosh_ref.c", "slosh_ref.h")
 CONTROLLER_CODES = {"reactive": 0, "shaped": 1}
@@ -93,10 +94,10 @@ def read_step_output(path) -> dict:
     if version != VERSION or n_out != N_OUT or len(b) != 16 + 8 * n_out * count:
         raise StepBenchError(f"{path}: unexpected layout (version {version}, {n_out} doubles, {len(b)} bytes)")
     a = np.frombuffer(b, dtype="<f8", offset=16).reshape(count, n_out).astype(float)
-    mt = a[:, 8].astype(int)
+    mt = a[:, NQ + 2].astype(int)
     tail = (mt >= 9).astype(int)  # mode + 10 tail, mode in -1..1
-    return {"u": a[:, :6].copy(), "status": a[:, 6].astype(int), "ref_rc": a[:, 7].astype(int),
-            "mode": mt - 10 * tail, "tail": tail, "ns": a[:, 9].copy(), "ns_mean": a[:, 10].copy()}
+    return {"u": a[:, :NQ].copy(), "status": a[:, NQ].astype(int), "ref_rc": a[:, NQ + 1].astype(int),
+            "mode": mt - 10 * tail, "tail": tail, "ns": a[:, NQ + 3].copy(), "ns_mean": a[:, NQ + 4].copy()}
 
 
 def build_step_bench(folder, robot=None) -> Path:

@@ -42,7 +42,9 @@ def section(res: dict, fig: str):
              "max abs diff u [rad/s^2]", "median vs generated C"], rows)
     bp = g.get("median_us_by_path", {})
     s.text(f"The generated solver took the separable path on {g['paths']['separable']} instances (median "
-           f"{bp.get('separable', math.nan):.3f} us) and the interior point on {g['paths']['interior_point']} "
+           f"{bp.get('separable', math.nan):.3f} us), the dual active set on {g['paths'].get('active_set', 0)} "
+           f"({bp.get('active_set', math.nan):.2f} us when used: joint rows binding, the spill constraint not) and "
+           f"the interior point on {g['paths']['interior_point']} "
            f"({bp.get('interior_point', math.nan):.2f} us when used); safe commands: {g['paths']['safe']}. "
            "The separable path costs about 150 floating-point operations when the spill constraint is inactive "
            "and about 400 when it is active (the secular equation's Newton steps and four box faces), i.e. "

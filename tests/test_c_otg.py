@@ -28,6 +28,8 @@ import numpy as np
 import pytest
 
 from slosh_toolkit.codegen.build import compile_libraries
+from slosh_toolkit.codegen.ctrl_binding import structure_fields
+from slosh_toolkit.layouts import OTG as OTG_LAYOUT, OTG_OUT
 from slosh_toolkit.otg import OTG
 
 from otghelp import ruckig_second_order_fails
@@ -48,12 +50,11 @@ _D4 = ctypes.c_double * 4
 
 
 class _Otg(ctypes.Structure):
-    _fields_ = [("Ts", ctypes.c_double), ("v_max", _D4), ("a_max", _D4), ("phase", ctypes.c_int)]
+    _fields_ = structure_fields(OTG_LAYOUT)
 
 
 class _Out(ctypes.Structure):
-    _fields_ = [("position", _D4), ("velocity", _D4), ("acceleration", _D4), ("duration", ctypes.c_double),
-                ("finished", ctypes.c_int), ("phase_synchronised", ctypes.c_int), ("attempt", ctypes.c_int)]
+    _fields_ = structure_fields(OTG_OUT)
 
 
 @pytest.fixture(scope="module")

@@ -155,7 +155,7 @@ def check_outcome(step: Step, x, u, a, st) -> None:
     info consistent, and for a non-finite input BAD_DATA with the braking command (bits)."""
     assert np.all(np.isfinite(u)) and np.all(np.isfinite(a)), x
     assert st in STEP_STATUSES, (st, x)
-    assert step.info.status == st and step.info.path in (0, 1, 2)
+    assert step.info.status == st and step.info.path in (0, 1, 2, 3)
     if not np.all(np.isfinite(x)):
         assert st == BAD_DATA, x
     if st == BAD_DATA:

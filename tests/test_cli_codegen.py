@@ -12,8 +12,13 @@ def test_codegen_writes_sources_without_building(capsys, tmp_path):
     assert {"slosh_ctrl.c", "slosh_ctrl.h", "slosh_ctrl_data.c", "CMakeLists.txt", "slosh_ctrl_config.h"} <= set(d["files"])
     assert "shared" not in d
     # the HIL target's sources, and its place in the CMake project
-    assert {"slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h",
-            "slosh_hil_cg.c"} <= set(d["files"])
+    assert {"slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_otg.c", "slosh_otg.h"} <= set(d["files"])
+    # every CasADi Function registered once, in one generation context with one prefix
+    c_files = {p.name: p.read_text() for p in (tmp_path / "c").glob("*.c")}
+    for fn in ("slosh_ctrl_cg_data", "slosh_ctrl_cg_task", "slosh_ctrl_cg_plant"):
+        defs = [n for n, t in c_files.items() if f"int {fn}(const casadi_real" in t]
+        assert defs == ["slosh_ctrl_data.c"], (fn, defs)
+    assert not [n for n, t in c_files.items() if "casadi_real" in t and n != "slosh_ctrl_data.c"]
     assert "add_executable(slosh-hil-target" in (tmp_path / "c" / "CMakeLists.txt").read_text()
     assert "#define SLOSH_CTRL_DEFAULT_CONTROLLER 0" in (tmp_path / "c" / "slosh_ctrl_config.h").read_text()
 

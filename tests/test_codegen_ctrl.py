@@ -121,7 +121,26 @@ def test_c_solve_equals_the_exact_reference(ctrl, robot, rng, tight):
             checked += 1
         assert np.all(np.isfinite(sol.u))
     assert checked >= 100
-    assert (1 if tight else 0) in paths  # the tight instances exercise the interior point
+    assert (3 if tight else 0) in paths  # the tight instances exercise the joint rows (dual active set)
+
+
+def test_interior_point_fallback_equals_the_exact_reference(tmp_path, robot, rng):
+    """Built with -DSLOSH_CTRL_FORCE_INTERIOR, the dual active set gives up on every problem, so
+    the interior point (its fallback) solves what it would have: the same optimum."""
+    from slosh_toolkit.codegen.controller import build
+
+    gen_ip = build(generate_controller(tmp_path, robot, CFG, PRM, compile_=False),
+                   extra_flags=("-DSLOSH_CTRL_FORCE_INTERIOR",))
+    c_ip = CController(gen_ip.libraries.shared, CFG.vector(), PRM.vector())
+    ref, paths, checked = IpoptSolver(), set(), 0
+    for *_, d in _instances(robot, rng, 60, tight=True):
+        sol, r = c_ip.solve(d), ref.solve(d)
+        paths.add(sol.info["path"])
+        if r.status == Status.SOLVED and r.info["polished"]:
+            assert sol.status == Status.SOLVED
+            np.testing.assert_allclose(sol.u, r.u, atol=1e-6)
+            checked += 1
+    assert checked >= 40 and 1 in paths and 3 not in paths, (checked, paths)
 
 
 def test_statuses_and_safe_commands(ctrl, robot, rng):

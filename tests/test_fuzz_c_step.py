@@ -287,7 +287,7 @@ def test_fuzz_c_step(robot, recorded, tmp_path):
         finite_in = np.all(np.isfinite(X), axis=1)
     assert np.all(np.isfinite(U)) and np.all(np.isfinite(A))
     assert np.all(np.isin(S, STEP_STATUSES)), np.unique(S)
-    assert np.array_equal(info["status"], S) and np.all(np.isin(info["path"], (0, 1, 2)))
+    assert np.array_equal(info["status"], S) and np.all(np.isin(info["path"], (0, 1, 2, 3)))
     assert np.all(S[~finite_in] == BAD_DATA)
     bad = S == BAD_DATA
     assert np.all(info["path"][bad] == PATH_SAFE) and not A[bad].any()

@@ -16,19 +16,29 @@ import numpy as np
 import pytest
 
 from slosh_toolkit.codegen.hil import packets as pk
+from slosh_toolkit.layouts import WIRE_COMMAND, WIRE_STATE
 
 RUNTIME = Path(__file__).resolve().parents[1] / "codegen" / "runtime"
 
 
+_CT = {"u16": ctypes.c_uint16, "u32": ctypes.c_uint32, "i32": ctypes.c_int32, "u64": ctypes.c_uint64,
+       "f64": ctypes.c_double}
+
+
+def _struct_fields(wire):
+    """The C struct of a packet (slosh_hil_packet.h): seq, flags, then the payload's fields."""
+    fields = [("seq", ctypes.c_uint32), ("flags", ctypes.c_uint16)]
+    for f in wire.fields:
+        fields.append((f.name, _CT[f.kind] * f.length if f.length > 1 else _CT[f.kind]))
+    return fields
+
+
 class CState(ctypes.Structure):
-    _fields_ = [("seq", ctypes.c_uint32), ("flags", ctypes.c_uint16), ("t_ns", ctypes.c_uint64),
-                ("q", ctypes.c_double * 6), ("qd", ctypes.c_double * 6), ("liquid", ctypes.c_double * 4)]
+    _fields_ = _struct_fields(WIRE_STATE)
 
 
 class CCommand(ctypes.Structure):
-    _fields_ = [("seq", ctypes.c_uint32), ("flags", ctypes.c_uint16), ("t_ns", ctypes.c_uint64),
-                ("q_ref", ctypes.c_double * 6), ("qd_ref", ctypes.c_double * 6), ("u", ctypes.c_double * 6),
-                ("status", ctypes.c_int32), ("info", ctypes.c_uint32), ("compute_ns", ctypes.c_uint64)]
+    _fields_ = _struct_fields(WIRE_COMMAND)
 
 
 class CSha(ctypes.Structure):
@@ -49,7 +59,9 @@ def clib(tmp_path_factory):
     from slosh_toolkit.codegen.build import compile_libraries
 
     folder = tmp_path_factory.mktemp("hilpk")
-    libs = compile_libraries([RUNTIME / "slosh_hil_packet.c", RUNTIME / "slosh_hmac.c"], folder, "slosh_hil_packet")
+    from slosh_toolkit.codegen.hil.wire import codec_sources
+
+    libs = compile_libraries(codec_sources(folder), folder, "slosh_hil_packet")
     lib = ctypes.CDLL(str(libs.shared))
     buf = ctypes.c_char_p
     key = ctypes.POINTER(CKey)
@@ -279,8 +291,10 @@ def test_non_finite_commands_are_never_encoded(clib):
 
 
 # (byte offset of the double, bound): q, qd, liquid angles, liquid rates
-_BOUNDED = ([(24 + 8 * i, pk.Q_MAX) for i in range(6)] + [(72 + 8 * i, pk.QD_MAX) for i in range(6)]
-            + [(120, pk.ANGLE_MAX), (128, pk.RATE_MAX), (136, pk.ANGLE_MAX), (144, pk.RATE_MAX)])
+_LIQ = WIRE_STATE.offset("liquid")
+_BOUNDED = ([(WIRE_STATE.offset("q") + 8 * i, pk.Q_MAX) for i in range(6)]
+            + [(WIRE_STATE.offset("qd") + 8 * i, pk.QD_MAX) for i in range(6)]
+            + [(_LIQ, pk.ANGLE_MAX), (_LIQ + 8, pk.RATE_MAX), (_LIQ + 16, pk.ANGLE_MAX), (_LIQ + 24, pk.RATE_MAX)])
 
 
 def test_bounds_are_the_c_bounds():

@@ -123,3 +123,91 @@ def test_bad_sizes_are_refused_with_the_quantity_named():
         L.CFG.pack({**L.CFG.unpack(QCQPConfig().vector()), "qdd_max": np.zeros(L.NQ + 1)})
     with pytest.raises(ParameterError, match="nope"):
         L.QP.offset("nope")
+
+
+def test_hil_wire_header_and_structs_equal_the_tables(tmp_path):
+    """slosh_hil_wire.h (generated from the WIRE tables) gives every field's byte offset and length;
+    the in-memory structs of slosh_hil_packet.h hold each payload field with the table's length;
+    the Python codec's struct formats have the tables' sizes."""
+    from slosh_toolkit.codegen.hil import packets as pk
+    from slosh_toolkit.codegen.hil.wire import codec_sources
+
+    codec_sources(tmp_path)
+    lines = ['#include <stdio.h>', '#include "slosh_hil_packet.h"', "int main(void)", "{"]
+    for t in L.WIRES:
+        for f in t.fields:
+            lines.append(f'    printf("{t.macro(f.name)} %ld %ld\\n", (long){t.macro(f.name)}, (long){t.macro(f.name)}_LEN);')
+    for t, struct in ((L.WIRE_STATE, "slosh_hil_state"), (L.WIRE_COMMAND, "slosh_hil_command")):
+        for f in t.fields:
+            lines.append(f'    printf("{struct}.{f.name} %ld 0\\n", (long)sizeof((({struct} *)0)->{f.name}));')
+    lines.append('    printf("bytes %ld %ld\\n", (long)SLOSH_HIL_STATE_BYTES, (long)SLOSH_HIL_COMMAND_BYTES);')
+    lines += ["    return 0;", "}", ""]
+    (tmp_path / "wire_probe.c").write_text("\n".join(lines))
+    exe = tmp_path / "wire_probe"
+    subprocess.run([*compiler(), "-std=c99", "-Wall", "-Werror", "-I", str(tmp_path), str(tmp_path / "wire_probe.c"),
+                    "-o", str(exe)], check=True, capture_output=True, timeout=120)
+    text = subprocess.run([str(exe)], check=True, capture_output=True, text=True, timeout=60).stdout
+    got = {ln.split()[0]: (int(ln.split()[1]), int(ln.split()[2])) for ln in text.splitlines()}
+    k = 0
+    for t in L.WIRES:
+        k = t.start
+        for f in t.fields:
+            assert got[t.macro(f.name)] == (k, f.length), (t.name, f.name)
+            k += f.bytes
+    for t, struct in ((L.WIRE_STATE, "slosh_hil_state"), (L.WIRE_COMMAND, "slosh_hil_command")):
+        for f in t.fields:
+            assert got[f"{struct}.{f.name}"][0] == f.bytes, (struct, f.name)
+    assert got["bytes"] == (pk.STATE_BYTES, pk.COMMAND_BYTES) == (156, 188)  # docs/hil.md
+
+
+def test_prm_layout_is_the_params_vector():
+    from slosh_toolkit.slosh import SloshParams
+
+    p = SloshParams(22.65, 0.012)
+    assert np.array_equal(L.PRM.pack({"wn": p.wn, "xi": p.xi, "g": p.g}), p.vector())
+
+
+def test_docs_hil_tables_are_the_wire_tables():
+    """docs/hil.md's packet tables (offset, field, type) say what slosh_toolkit.layouts declares."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "hil.md").read_text()
+    rows = re.findall(r"^\|\s*(\d+)\s*\|\s*(\w+)\s*\|\s*([\w\[\] ]+?)\s*\|", text, re.MULTILINE)
+    doc = {}
+    for off, name, typ in rows:
+        doc.setdefault(name, []).append((int(off), typ))
+    kinds = {"u16": "uint16", "u32": "uint32", "i32": "int32", "u64": "uint64", "f64": "float64", "char": "4 bytes"}
+    for t in L.WIRES:
+        for f in t.fields:
+            typ = kinds[f.kind] + (f"[{f.length}]" if f.kind == "f64" and f.length > 1 else "")
+            assert (t.offset(f.name), typ) in doc.get(f.name, []), (t.name, f.name, doc.get(f.name))
+
+
+def test_static_c_structs_equal_their_tables(tmp_path):
+    """The structs of the plain-C runtime headers (slosh_otg.h) against their mirrored tables and
+    the ctypes Structures built from them: every sizeof and offsetof."""
+    from slosh_toolkit.codegen.controller import RUNTIME
+    from slosh_toolkit.codegen.ctrl_binding import structure_fields
+
+    lines = ['#include <stddef.h>', '#include <stdio.h>']
+    lines += [f'#include "{h}"' for h in L.STATIC_STRUCTS]
+    lines += ["int main(void)", "{"]
+    for lays in L.STATIC_STRUCTS.values():
+        for lay in lays:
+            lines.append(f'    printf("{lay.struct}.sizeof %ld\\n", (long)sizeof({lay.struct}));')
+            for f in lay.fields:
+                lines.append(f'    printf("{lay.struct}.{f.name} %ld\\n", (long)offsetof({lay.struct}, {f.name}));')
+    lines += ["    return 0;", "}", ""]
+    (tmp_path / "probe.c").write_text("\n".join(lines))
+    exe = tmp_path / "probe"
+    subprocess.run([*compiler(), "-std=c99", "-Wall", "-Werror", "-I", str(RUNTIME), str(tmp_path / "probe.c"),
+                    "-o", str(exe)], check=True, capture_output=True, timeout=120)
+    got = dict(ln.split() for ln in subprocess.run([str(exe)], check=True, capture_output=True, text=True,
+                                                   timeout=60).stdout.splitlines())
+    for lays in L.STATIC_STRUCTS.values():
+        for lay in lays:
+            st = type(lay.struct, (ctypes.Structure,), {"_fields_": structure_fields(lay)})
+            assert int(got[f"{lay.struct}.sizeof"]) == ctypes.sizeof(st), lay.struct
+            for f in lay.fields:
+                assert int(got[f"{lay.struct}.{f.name}"]) == getattr(st, f.name).offset, (lay.struct, f.name)

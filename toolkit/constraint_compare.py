@@ -105,9 +105,11 @@ def analytic_bounds(dp: np.ndarray, pulse: np.ndarray, params: SloshParams, Ts: 
 
 
 def _stats(r: np.ndarray) -> dict:
+    """:func:`slosh_toolkit.closed_loop.stats` of the finite ratios, with their minimum and count."""
+    from slosh_toolkit.closed_loop import stats
+
     r = r[np.isfinite(r)]
-    return {"min": float(np.min(r)), "median": float(np.median(r)), "p99": float(np.percentile(r, 99)),
-            "max": float(np.max(r)), "n": int(r.size)}
+    return {"min": float(np.min(r)), **stats(r), "n": int(r.size)}
 
 
 def compare(cfg: CompareConfig, progress: bool = False) -> dict:

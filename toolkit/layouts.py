@@ -11,6 +11,8 @@ Layouts
 -------
 ``CFG``
     The configuration vector ``cfg`` of ``slosh_ctrl_init`` (doubles).
+``PRM``
+    The liquid parameters ``prm`` of ``slosh_ctrl_init`` (doubles).
 ``QP``
     The problem data of one step, the C struct ``slosh_ctrl_qp`` (doubles).
 ``INFO``
@@ -19,6 +21,14 @@ Layouts
     The inputs of one step (q, qd, dp, xref, xdref) as the C step stores them (doubles).
 ``BENCH_IN``, ``BENCH_OUT``
     One record of the C-loop benchmark's instance and result files (doubles).
+``OTG``, ``OTG_OUT``
+    The structs of the plain-C OTG ``slosh_otg.h`` (a standalone library, so declared there and
+    mirrored here: the ctypes Structures come from these tables, and the probe checks both).
+``WIRE_HEADER``, ``WIRE_STATE``, ``WIRE_COMMAND``
+    The bytes of the HIL packets (:class:`Wire`, little-endian, docs/hil.md): the header, and
+    the payloads of a state and a command packet. The Python codec
+    (:mod:`slosh_toolkit.codegen.hil.packets`) takes its ``struct`` formats from them, the C codec
+    its offsets and lengths from the generated ``slosh_hil_wire.h``.
 
 Dimensions come from the robot model (:data:`NQ`, the joints of
 :class:`slosh_toolkit.robot.JointLimits`) and from the formulation (:data:`NA` free task
@@ -34,8 +44,9 @@ import numpy as np
 from slosh_toolkit.errors import ParameterError
 from slosh_toolkit.robot import JointLimits
 
-__all__ = ["Field", "Layout", "NQ", "NA", "NX", "NP", "NPRM", "NELL", "NCOEFF", "NCON", "CFG", "QP", "INFO", "IN",
-           "BENCH_IN", "BENCH_OUT", "LAYOUTS"]
+__all__ = ["Field", "Layout", "NQ", "NA", "NX", "NP", "NPRM", "NELL", "NCOEFF", "NCON", "CFG", "PRM", "QP", "INFO", "IN",
+           "BENCH_IN", "BENCH_OUT", "LAYOUTS", "OTG", "OTG_OUT", "STATIC_STRUCTS", "WireField", "Wire", "WIRE_HEADER", "WIRE_STATE", "WIRE_COMMAND",
+           "WIRE_CRC_BYTES", "WIRES"]
 
 NQ = len(JointLimits().q_min)  # joints of the robot model
 NA = 4  # decision variables: task accelerations of x, y, z, oz0
@@ -180,9 +191,17 @@ QP = Layout("qp", "slosh_ctrl_qp", "problem data of one step (slosh_toolkit.qcqp
 INFO = Layout("info", "slosh_ctrl_info", "the solver's report of one solve", (
     Field("status", 1, "-", "SLOSH_CTRL_* status", "int"),
     Field("path", 1, "-", "SLOSH_CTRL_PATH_*", "int"),
-    Field("iterations", 1, "-", "interior-point iterations (0 on the separable path)", "int"),
+    Field("iterations", 1, "-", "steps of the path taken (dual active-set steps, or its QP solves when the spill "
+          "constraint binds; interior-point iterations); 0 on the separable path and for a closed-form calmest "
+          "command", "int"),
     Field("spill", 1, "rad^2", "spill constraint value at the command (<= 0: holds)"),
     Field("residual", 1, "-", "KKT residual of the solution (scaled)"),
+))
+
+PRM = Layout("prm", "", "liquid parameters of slosh_ctrl_init (slosh_toolkit.slosh.SloshParams.vector)", (
+    Field("wn", 1, "rad/s", "natural frequency of the first sloshing mode"),
+    Field("xi", 1, "-", "damping ratio"),
+    Field("g", 1, "m/s^2", "gravity"),
 ))
 
 IN = Layout("in", "", "the inputs of one step, flushed, in one array (slosh_ctrl.c's data())", (
@@ -204,8 +223,130 @@ BENCH_OUT = Layout("bench_out", "", "one result of the C-loop benchmark slosh_ct
     Field("u", NQ, "rad/s^2", "joint acceleration command"),
     Field("status", 1, "-", "status"),
     Field("path", 1, "-", "solution path"),
-    Field("iterations", 1, "-", "interior-point iterations"),
-    Field("ns", 1, "ns", "median solve time"),
+    Field("iterations", 1, "-", "iterations (slosh_ctrl_info.iterations)"),
+    Field("ns", 1, "ns", "time per solve: the mean of REPEAT solves, the best of 5 blocks"),
 ))
 
-LAYOUTS = (CFG, QP, INFO, IN, BENCH_IN, BENCH_OUT)
+LAYOUTS = (CFG, PRM, QP, INFO, IN, BENCH_IN, BENCH_OUT)
+
+# The structs of the plain-C OTG (codegen/runtime/slosh_otg.h, a standalone library): declared
+# there, mirrored here for the ctypes Structures, and checked against the C by a compiled probe.
+OTG = Layout("otg", "slosh_otg", "settings of the C99 OTG (slosh_otg_init)", (
+    Field("Ts", 1, "s", "cycle time"),
+    Field("v_max", NA, "m/s, rad/s", "speed limits"),
+    Field("a_max", NA, "m/s^2, rad/s^2", "acceleration limits"),
+    Field("phase", 1, "-", "nonzero: phase-synchronise when the state allows it", "int"),
+))
+
+OTG_OUT = Layout("otg_out", "slosh_otg_out", "one reference of the C99 OTG (slosh_otg_update)", (
+    Field("position", NA, "m, rad", "the reference at t + Ts"),
+    Field("velocity", NA, "m/s, rad/s", "its speed"),
+    Field("acceleration", NA, "m/s^2, rad/s^2", "its acceleration"),
+    Field("duration", 1, "s", "of the whole motion from (x, v)"),
+    Field("finished", 1, "-", "1 when Ts > duration", "int"),
+    Field("phase_synchronised", 1, "-", "1 when the scaled limits gave the profile", "int"),
+    Field("attempt", 1, "-", "SLOSH_OTG_ATTEMPT_*", "int"),
+))
+
+STATIC_STRUCTS = {"slosh_otg.h": (OTG, OTG_OUT)}  # runtime header -> the layouts it declares
+
+
+# ---------------------------------------------------------------------------- HIL packet bytes
+_WIRE_KINDS = {"char": ("s", 1, "char"), "u16": ("H", 2, "uint16_t"), "u32": ("I", 4, "uint32_t"),
+               "i32": ("i", 4, "int32_t"), "u64": ("Q", 8, "uint64_t"), "f64": ("d", 8, "double")}
+WIRE_CRC_BYTES = 4  # the CRC-32 trailer of every packet
+
+
+@dataclass(frozen=True)
+class WireField:
+    """One field of a packet: ``name``, ``length`` (elements), ``kind`` (``char``, ``u16``,
+    ``u32``, ``i32``, ``u64``, ``f64``; little-endian), ``unit``, ``meaning``."""
+
+    name: str
+    length: int
+    kind: str
+    unit: str
+    meaning: str
+
+    def __post_init__(self) -> None:
+        if self.length < 1:
+            raise ParameterError(f"wire field {self.name}: length must be at least 1, got {self.length}")
+        if self.kind not in _WIRE_KINDS:
+            raise ParameterError(f"wire field {self.name}: kind must be one of {tuple(_WIRE_KINDS)}, got {self.kind!r}")
+
+    @property
+    def bytes(self) -> int:
+        """Its size on the wire [bytes]."""
+        return self.length * _WIRE_KINDS[self.kind][1]
+
+    @property
+    def ctype(self) -> str:
+        """The C type of one element."""
+        return _WIRE_KINDS[self.kind][2]
+
+
+@dataclass(frozen=True)
+class Wire:
+    """A table of packet fields in wire order, starting at byte ``start`` of the packet."""
+
+    name: str
+    meaning: str
+    start: int
+    fields: tuple[WireField, ...]
+
+    @property
+    def bytes(self) -> int:
+        """Bytes of the table's fields."""
+        return sum(f.bytes for f in self.fields)
+
+    @property
+    def format(self) -> str:
+        """The :mod:`struct` format of the fields (little-endian, no padding)."""
+        codes = []
+        for f in self.fields:
+            code = _WIRE_KINDS[f.kind][0]
+            codes.append(f"{f.length}s" if f.kind == "char" else (code if f.length == 1 else f"{f.length}{code}"))
+        return "<" + "".join(codes)
+
+    def offset(self, name: str) -> int:
+        """Byte offset of field ``name`` in the packet."""
+        k = self.start
+        for f in self.fields:
+            if f.name == name:
+                return k
+            k += f.bytes
+        raise ParameterError(f"wire table {self.name} has no field {name!r}")
+
+    def macro(self, name: str) -> str:
+        """The C macro of the field's offset, ``SLOSH_HIL_<TABLE>_<FIELD>``."""
+        return f"SLOSH_HIL_{self.name.upper()}_{name.upper()}"
+
+
+WIRE_HEADER = Wire("hdr", "the header of every packet", 0, (
+    WireField("magic", 4, "char", "-", '"SLSH"'),
+    WireField("version", 1, "u16", "-", "SLOSH_HIL_VERSION"),
+    WireField("type", 1, "u16", "-", "SLOSH_HIL_STATE or SLOSH_HIL_COMMAND"),
+    WireField("length", 1, "u16", "bytes", "of the whole packet, trailer and tag included"),
+    WireField("flags", 1, "u16", "-", "per type; bit 15 SLOSH_HIL_KEYED"),
+    WireField("seq", 1, "u32", "-", "the plant's cycle number k"),
+))
+_PAYLOAD = WIRE_HEADER.bytes
+
+WIRE_STATE = Wire("state", "a state packet's payload (plant -> target)", _PAYLOAD, (
+    WireField("t_ns", 1, "u64", "ns", "plant time of the state"),
+    WireField("q", NQ, "f64", "rad", "joint positions"),
+    WireField("qd", NQ, "f64", "rad/s", "joint velocities"),
+    WireField("liquid", NP, "f64", "rad, rad/s", "pendulum deviation, or measured angles (per flags)"),
+))
+
+WIRE_COMMAND = Wire("command", "a command packet's payload (target -> plant)", _PAYLOAD, (
+    WireField("t_ns", 1, "u64", "ns", "t_ns of the state it answers"),
+    WireField("q_ref", NQ, "f64", "rad", "joint position at the next sample"),
+    WireField("qd_ref", NQ, "f64", "rad/s", "joint velocity at the next sample"),
+    WireField("u", NQ, "f64", "rad/s^2", "joint acceleration over the cycle"),
+    WireField("status", 1, "i32", "-", "slosh_ctrl status of the step"),
+    WireField("info", 1, "u32", "-", "solution path (bits 0-7) and iterations (bits 8-15)"),
+    WireField("compute_ns", 1, "u64", "ns", "target time from receipt to reply"),
+))
+
+WIRES = (WIRE_HEADER, WIRE_STATE, WIRE_COMMAND)

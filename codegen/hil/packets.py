@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from slosh_toolkit.layouts import NQ, WIRE_COMMAND, WIRE_HEADER, WIRE_STATE
+
 __all__ = ["VERSION", "STATE", "COMMAND", "STATE_BYTES", "COMMAND_BYTES", "TAG_BYTES", "KEYED", "LIQUID_STATE",
            "LIQUID_ANGLE", "EXTRAPOLATED", "STOPPING", "BOUNDS", "Q_MAX", "QD_MAX", "ANGLE_MAX", "RATE_MAX",
            "T_NS_MAX", "State", "Command", "encode_state", "encode_command", "decode_state", "decode_command",
@@ -51,14 +53,15 @@ BOUNDS = {"q": Q_MAX, "qd": QD_MAX, "liquid_angle": ANGLE_MAX, "liquid_rate": RA
 # the shared key of keyed sessions: every byte of the key file
 KEY_MIN_BYTES, KEY_MAX_BYTES = 16, 1024
 
-_HEADER = struct.Struct("<4sHHHHI")
-_STATE = struct.Struct("<Q16d")
-_COMMAND = struct.Struct("<Q18diIQ")
+# the byte layout: the tables of slosh_toolkit.layouts, which generate the C codec's slosh_hil_wire.h
+_HEADER = struct.Struct(WIRE_HEADER.format)
+_STATE = struct.Struct(WIRE_STATE.format)
+_COMMAND = struct.Struct(WIRE_COMMAND.format)
 _CRC = struct.Struct("<I")
 STATE_BYTES = _HEADER.size + _STATE.size + _CRC.size
 COMMAND_BYTES = _HEADER.size + _COMMAND.size + _CRC.size
-if (STATE_BYTES, COMMAND_BYTES) != (156, 188):  # the layout is fixed by docs/hil.md
-    raise RuntimeError(f"HIL packet layout changed: {STATE_BYTES}, {COMMAND_BYTES} bytes")
+_N_STATE = sum(f.length for f in WIRE_STATE.fields if f.kind == "f64")  # the doubles of a state
+_N_COMMAND = sum(f.length for f in WIRE_COMMAND.fields if f.kind == "f64")
 
 # the decode results of slosh_hil_packet.h
 REASONS = {0: "ok", 1: "length", 2: "magic", 3: "version", 4: "type", 5: "checksum", 6: "value", 7: "range",
@@ -145,8 +148,9 @@ def encode_state(s: State, key: bytes | None = None) -> bytes:
     the target does that (a plant may send what it measures)."""
     vals = np.concatenate([np.asarray(s.q, float).ravel(), np.asarray(s.qd, float).ravel(),
                            np.asarray(s.liquid, float).ravel()])
-    if vals.size != 16:
-        raise ValueError(f"state packet needs q (6), qd (6) and liquid (4), got {vals.size} numbers")
+    if vals.size != _N_STATE:
+        raise ValueError(f"state packet needs q ({NQ}), qd ({NQ}) and liquid ({_N_STATE - 2 * NQ}), "
+                         f"got {vals.size} numbers")
     body = _header(STATE, STATE_BYTES, s.flags, s.seq, key)
     body += _STATE.pack(int(s.t_ns), *vals.tolist())
     return _seal(body, key)
@@ -156,8 +160,8 @@ def encode_command(c: Command, key: bytes | None = None) -> bytes:
     """The 188 bytes of a command packet (220 keyed; the target's side, used by tests). Like the C
     encoder it refuses a command with a number that is not finite (``ValueError``)."""
     vals = np.concatenate([np.asarray(c.q_ref, float), np.asarray(c.qd_ref, float), np.asarray(c.u, float)])
-    if vals.size != 18:
-        raise ValueError(f"command packet needs q_ref, qd_ref and u (6 each), got {vals.size} numbers")
+    if vals.size != _N_COMMAND:
+        raise ValueError(f"command packet needs q_ref, qd_ref and u ({NQ} each), got {vals.size} numbers")
     if not np.all(np.isfinite(vals)):
         raise ValueError("a command packet's numbers must be finite")
     body = _header(COMMAND, COMMAND_BYTES, c.flags, c.seq, key)
@@ -206,7 +210,7 @@ def decode_state(buf: bytes, key: bytes | None = None) -> tuple[State | None, in
     if not all(math.isfinite(x) for x in v) or flags not in (LIQUID_STATE, LIQUID_ANGLE):
         return None, 6
     a = np.array(v)
-    s = State(seq, t_ns, a[0:6], a[6:12], a[12:16], flags)
+    s = State(seq, t_ns, a[:NQ], a[NQ:2 * NQ], a[2 * NQ:], flags)
     if not state_in_range(s):
         return None, 7
     return s, 0
@@ -220,8 +224,8 @@ def decode_command(buf: bytes, key: bytes | None = None) -> tuple[Command | None
     _, _, _, _, flags, seq = _HEADER.unpack_from(buf)
     flags &= ~KEYED
     t_ns, *rest = _COMMAND.unpack_from(buf, _HEADER.size)
-    v, status, info, compute_ns = rest[:18], rest[18], rest[19], rest[20]
+    v, (status, info, compute_ns) = rest[:_N_COMMAND], rest[_N_COMMAND:]
     if not all(math.isfinite(x) for x in v) or flags & ~(EXTRAPOLATED | STOPPING):
         return None, 6
     a = np.array(v)
-    return Command(seq, t_ns, a[0:6], a[6:12], a[12:18], status, info, compute_ns, flags), 0
+    return Command(seq, t_ns, a[:NQ], a[NQ:2 * NQ], a[2 * NQ:], status, info, compute_ns, flags), 0

@@ -1,10 +1,11 @@
 """The HIL target ``slosh-hil-target``: generation, build, configuration, process control.
 
-Pipeline (like :mod:`slosh_toolkit.codegen.controller`): :func:`emit_helpers` (the CasADi Functions
-``task_state`` and ``plant_step`` through CasADi's CodeGenerator), :func:`write_target` (the
-main program, plain C ``runtime/slosh_hil_target.c``, copied beside the generated header
-``slosh_hil_target_gen.h`` (the Functions' names and work sizes) with the other runtime sources),
-:func:`build_target` (one strict-C99 executable with the generated controller). The
+Pipeline (like :mod:`slosh_toolkit.codegen.controller`, whose generation emits the CasADi
+Functions the target calls, ``task_state`` and ``plant_step``, once, beside the problem data):
+:func:`write_target` (the main program, plain C ``runtime/slosh_hil_target.c``, copied beside
+the generated header ``slosh_hil_target_gen.h`` (the Functions' names and work sizes) with the
+other runtime sources), :func:`build_target` (one strict-C99 executable with the generated
+controller). The
 configuration reaches the process as a text file (:func:`write_config`; :func:`scenario_config`
 builds it for a scenario, as ``slosh hil`` and ``slosh codegen`` write it), so one executable
 serves every run. :class:`TargetProcess` starts it (bound to its peer, keyed, dying with this
@@ -24,57 +25,53 @@ from pathlib import Path
 import numpy as np
 
 from slosh_toolkit.codegen.build import compile_executable
-from slosh_toolkit.codegen.emit import EmittedFunction, emit_casadi
+from slosh_toolkit.codegen.emit import EmittedFunction
+from slosh_toolkit.codegen.hil.wire import CODEC_SOURCES, codec_sources
 from slosh_toolkit.codegen.render import c_number, render
 from slosh_toolkit.errors import SloshError
 
-__all__ = ["TARGET", "RUNTIME_SOURCES", "emit_helpers", "write_target", "build_target", "add_target", "generate_target",
+__all__ = ["TARGET", "RUNTIME_SOURCES", "write_target", "build_target", "add_target", "generate_target",
            "cached_target", "TargetConfig", "scenario_config", "write_config", "TargetProcess", "TargetError"]
 
 TARGET = "slosh-hil-target"
-CG_BASENAME = "slosh_hil_cg"
 # slosh_otg and slosh_ref come with the controller
-RUNTIME_SOURCES = ("slosh_hil_packet.c", "slosh_hil_packet.h", "slosh_hmac.c", "slosh_hmac.h")
+RUNTIME_SOURCES = CODEC_SOURCES
 
 
 class TargetError(SloshError):
     """The target process failed to start, or died."""
 
 
-def emit_helpers(out: Path, robot) -> tuple[Path, Path, list[EmittedFunction]]:
-    """Stage 1: ``task_state(q, qd) -> x, v`` and ``plant_step`` (the prediction) as C."""
-    from slosh_toolkit.plant import plant_function
-
-    return emit_casadi({"slosh_hil_cg_task": robot.task_state, "slosh_hil_cg_plant": plant_function(robot)},
-                       out, CG_BASENAME, "slosh_hil_cg_")
-
-
-def write_target(out: Path, emitted: list[EmittedFunction], cg_header: str) -> list[Path]:
-    """Stage 2: the main program and the runtime sources; returns the C files to compile."""
+def write_target(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str) -> list[Path]:
+    """Stage 1: the main program and the runtime sources; returns the C files to compile.
+    ``emitted``: the controller generation's Functions (data, task, plant), ``cg_header`` their
+    header."""
     from slosh_toolkit.codegen.controller import copy_runtime
     from slosh_toolkit import __version__
 
-    task, plant = emitted
+    _, task, plant = emitted
     sz = {k: max(getattr(task, k), getattr(plant, k), 1) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
     (out / "slosh_hil_target_gen.h").write_text(render("slosh_hil_target_gen.h.j2", version=__version__,
                                                        cg_header=cg_header, task_fn=task.name, plant_fn=plant.name,
                                                        **sz))
-    main, *files = copy_runtime(out, ("slosh_hil_target.c", *RUNTIME_SOURCES))
-    return [main, *[f for f in files if f.suffix == ".c"]]
+    (main,) = copy_runtime(out, ("slosh_hil_target.c",))
+    return [main, *codec_sources(out)]
 
 
 def build_target(out: Path, sources: list[Path]) -> Path:
-    """Stage 3: compile ``slosh-hil-target`` (strict C99 + POSIX sockets: the main program sets
+    """Stage 2: compile ``slosh-hil-target`` (strict C99 + POSIX sockets: the main program sets
     ``_POSIX_C_SOURCE`` itself)."""
     return compile_executable(sources, out, TARGET, opt="-O2", libs=("-lm",))
 
 
-def add_target(out: str | Path, robot, controller_sources: list[Path], compile_: bool = True
-               ) -> tuple[list[Path], Path | None]:
-    """Stages 1-3 beside a generated controller (its ``controller_sources``) in ``out``."""
+def add_target(out: str | Path, gen, compile_: bool = True) -> tuple[list[Path], Path | None]:
+    """Stages 1-2 beside the generated controller ``gen``
+    (:class:`slosh_toolkit.codegen.controller.GeneratedController`) in ``out``; returns the target's
+    own sources followed by the controller's, and the executable."""
+    from slosh_toolkit.codegen.controller import CG_BASENAME
+
     out = Path(out)
-    c_cg, h_cg, emitted = emit_helpers(out, robot)
-    sources = [*write_target(out, emitted, h_cg.name), c_cg, *controller_sources]
+    sources = [*write_target(out, gen.functions, f"{CG_BASENAME}.h"), *gen.sources]
     return sources, (build_target(out, sources) if compile_ else None)
 
 
@@ -85,7 +82,7 @@ def generate_target(out: str | Path, robot=None, compile_: bool = True) -> tuple
 
     robot = robot or IRB140()
     gen = generate_controller(out, robot, compile_=False)
-    return add_target(out, robot, list(gen.sources), compile_)
+    return add_target(out, gen, compile_)
 
 
 def cached_target(robot=None) -> Path:

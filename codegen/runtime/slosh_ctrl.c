@@ -9,20 +9,26 @@
  *     of the ellipse from the 1-D secular equation of the KKT conditions, and the best point
  *     of each box face inside the ellipse: the cheapest feasible candidate is the optimum).
  *     If the joint rows hold there, it is the optimum of the whole problem.
- *  2. otherwise a primal-dual interior point (Mehrotra predictor-corrector) on the whole
- *     problem, at most SLOSH_CTRL_MAX_ITER iterations of a 4x4 Cholesky each.
+ *  2. otherwise the linear relaxation (boxes and joint rows, no spill constraint) by the dual
+ *     active-set method (slosh_ctrl_dual.h): exact, a few steps of at most 4x4 each. Its
+ *     optimum is the whole problem's when it meets the spill constraint; when it is
+ *     infeasible, so is the whole problem (INFEASIBLE).
+ *  3. otherwise (the spill constraint binds with joint rows) a primal-dual interior point
+ *     (Mehrotra predictor-corrector) on the whole problem, at most SLOSH_CTRL_MAX_ITER
+ *     iterations of a 4x4 Cholesky each.
  *
  * Safe commands (slosh_toolkit.solvers): SPILL_INFEASIBLE -> the command minimising the spill bound
  * within the task and joint limits; INFEASIBLE -> the same within the joint limits only;
  * BAD_DATA -> joint braking clip(-qd / Ts, -qdd_max, qdd_max) (0 where qd is not finite).
  * The calmest command's cost is separable: its box-clipped minimiser is taken when the joint
- * rows hold there (as the separable path); only otherwise the interior point.
+ * rows hold there (as the separable path); only otherwise the dual active-set method (the
+ * interior point only if that stops undecided, which no recorded or fuzzed instance does).
  *
- * Two infeasibility certificates skip interior-point solves that could only fail (each is sound:
- * it proves that no point comes within JOINT_DELTA of the rows, while the interior point needs
- * 1e2 TOL to converge), so statuses and commands are those of the full solves: the joint rows
- * alone (joint_rows_infeasible, exact, before every solve that includes them) and a Farkas
- * certificate from the multipliers of each iteration (farkas_infeasible, with boxes).
+ * Two infeasibility certificates skip solves that could only fail (each is sound: it proves
+ * that no point comes within JOINT_DELTA of the rows, while the interior point needs 1e2 TOL to
+ * converge): the joint rows alone (joint_rows_infeasible, exact, at most once per solve, before
+ * the calmest commands' solves) and a Farkas certificate from the multipliers of each
+ * interior-point iteration (farkas_infeasible, with boxes).
  *
  * Tiny inputs are flushed to zero (flush() below): every double that enters - the step's
  * inputs, the configuration and the parameters at init, the problem data at the solver's entry
@@ -187,6 +193,16 @@ typedef struct {
     int box;             /* rows 0 .. 2 NA - 1 are the boxes a_i <= ub_i, -a_i <= -lb_i */
     double e[5];
 } ipm_problem;
+
+#include "slosh_ctrl_dual.h"
+
+/* Built with -DSLOSH_CTRL_FORCE_INTERIOR (the tests only), the dual active set always stops
+ * undecided: every solve that it would take goes to the interior point, its fallback. */
+#ifdef SLOSH_CTRL_FORCE_INTERIOR
+#define DUAL_SOLVE(p, H, G, a, it) ((void)(H), (void)(G), (void)(a), *(it) = 0, DUAL_UNDECIDED)
+#else
+#define DUAL_SOLVE dual_solve
+#endif
 
 /* Certificate of infeasibility from the multipliers z > 0 of the linear rows (Farkas): with
  * r = sum z_j A_j, every a with A_j a - b_j <= JOINT_DELTA for all j (so within the boxes
@@ -704,11 +720,12 @@ static int command(const slosh_ctrl_qp *qp, const double *a, double *u)
 }
 
 /* the calmest command: min eps (1/2 h a^2 + g a) + e(a0, a1), with or without the boxes */
-SLOSH_COLD static int calmest(const slosh_ctrl_qp *qp, int with_box, double sc, double *a, int *iters, double *res)
+SLOSH_COLD static int calmest(const slosh_ctrl_qp *qp, int with_box, double sc, double *a, int *iters, double *res,
+                              int *rows_infeasible)
 {
     ipm_problem p;
     double H[NA], G[NA], es = dmax(qp->ell[0], qp->ell[1]);
-    int i;
+    int i, rc;
     for (i = 0; i < NA; i++) {
         H[i] = CALM_EPS * qp->h[i] / sc;
         G[i] = CALM_EPS * qp->g[i] / sc;
@@ -729,15 +746,53 @@ SLOSH_COLD static int calmest(const slosh_ctrl_qp *qp, int with_box, double sc, 
     *res = 0.0;
     if (joint_violation(qp, a) <= FEAS_TOL)
         return 0;
-    if (joint_rows_infeasible(qp))
+    if (*rows_infeasible < 0) /* once per solve: both calmest commands need it */
+        *rows_infeasible = joint_rows_infeasible(qp);
+    if (*rows_infeasible)
         return 1;
+    ipm_setup(&p, qp, H, G, with_box, 0);
+    rc = DUAL_SOLVE(&p, p.H, p.G, a, iters);
+    if (rc != DUAL_UNDECIDED)
+        return rc == DUAL_OPTIMAL ? 0 : 1;
     for (i = 0; i < NA; i++)
         a[i] = with_box ? clip(0.0, qp->lb[i], qp->ub[i]) : 0.0;
-    ipm_setup(&p, qp, H, G, with_box, 0);
     return ipm_solve(&p, a, iters, res);
 }
 
 /* ------------------------------------------------------------------ the solve */
+/* Steps 2 and 3 (the separable optimum a violates a joint row): the linear relaxation by the
+ * dual active set, then, if its optimum violates the spill constraint, the interior point from
+ * a. Returns the status; sets inf's path, iterations and residual, and a when solved. */
+static int joint_rows_solve(const slosh_ctrl_qp *qp, double sc, int spill, double *a, slosh_ctrl_info *inf)
+{
+    ipm_problem p;
+    double H[NA], G[NA], lin[NA];
+    int i, rc;
+    for (i = 0; i < NA; i++) {
+        H[i] = qp->h[i] / sc;
+        G[i] = qp->g[i] / sc;
+    }
+    ipm_setup(&p, qp, H, G, 1, spill);
+    rc = DUAL_SOLVE(&p, p.H, p.G, lin, &inf->iterations);
+    if (rc == DUAL_INFEASIBLE)
+        return SLOSH_CTRL_INFEASIBLE; /* boxes and joint rows alone have no common point */
+    inf->path = SLOSH_CTRL_PATH_ACTIVE_SET;
+    if (rc == DUAL_OPTIMAL && spill && ell_val(qp->ell, lin[0], lin[1]) > qp->ell[4]) {
+        rc = dual_spill_solve(&p, lin, &inf->iterations);
+        if (rc == DUAL_INFEASIBLE)
+            return SLOSH_CTRL_SPILL_INFEASIBLE;
+    }
+    if (rc == DUAL_OPTIMAL) {
+        for (i = 0; i < NA; i++)
+            a[i] = lin[i];
+        return SLOSH_CTRL_SOLVED;
+    }
+    inf->path = SLOSH_CTRL_PATH_INTERIOR;
+    if ((rc == DUAL_UNDECIDED && joint_rows_infeasible(qp)) || ipm_solve(&p, a, &inf->iterations, &inf->residual))
+        return spill ? SLOSH_CTRL_SPILL_INFEASIBLE : SLOSH_CTRL_INFEASIBLE;
+    return SLOSH_CTRL_SOLVED;
+}
+
 /* slosh_ctrl_solve on non-NULL qp, a, u, with flushed data (qd and qdd_max may be NULL) */
 static int solve(const slosh_ctrl_qp *qp, const double *qd, const double *qdd_max, double Ts, double *a, double *u,
                  slosh_ctrl_info *info)
@@ -745,7 +800,7 @@ static int solve(const slosh_ctrl_qp *qp, const double *qd, const double *qdd_ma
     slosh_ctrl_info local;
     slosh_ctrl_info *inf = info ? info : &local;
     double sc, s[NA];
-    int i, spill;
+    int i, spill, rows_infeasible = -1;
     inf->iterations = 0;
     inf->residual = 0.0;
     inf->spill = 0.0;
@@ -780,29 +835,18 @@ static int solve(const slosh_ctrl_qp *qp, const double *qd, const double *qdd_ma
             a[2] = clip(s[2], qp->lb[2], qp->ub[2]);
             a[3] = clip(s[3], qp->lb[3], qp->ub[3]);
             inf->path = SLOSH_CTRL_PATH_SEPARABLE;
-            if (joint_violation(qp, a) > FEAS_TOL) {
-                /* 2. the whole problem */
-                ipm_problem p;
-                double H[NA], G[NA];
-                for (i = 0; i < NA; i++) {
-                    H[i] = qp->h[i] / sc;
-                    G[i] = qp->g[i] / sc;
-                }
-                ipm_setup(&p, qp, H, G, 1, spill);
-                inf->path = SLOSH_CTRL_PATH_INTERIOR;
-                if (joint_rows_infeasible(qp) || ipm_solve(&p, a, &inf->iterations, &inf->residual) != 0)
-                    inf->status = spill ? SLOSH_CTRL_SPILL_INFEASIBLE : SLOSH_CTRL_INFEASIBLE;
-            }
+            if (joint_violation(qp, a) > FEAS_TOL)
+                inf->status = joint_rows_solve(qp, sc, spill, a, inf);
         }
     }
     if (inf->status == SLOSH_CTRL_SPILL_INFEASIBLE) {
         inf->path = SLOSH_CTRL_PATH_SAFE;
-        if (calmest(qp, 1, sc, a, &inf->iterations, &inf->residual) != 0)
+        if (calmest(qp, 1, sc, a, &inf->iterations, &inf->residual, &rows_infeasible) != 0)
             inf->status = SLOSH_CTRL_INFEASIBLE;
     }
     if (inf->status == SLOSH_CTRL_INFEASIBLE) {
         inf->path = SLOSH_CTRL_PATH_SAFE;
-        if (calmest(qp, 0, sc, a, &inf->iterations, &inf->residual) != 0)
+        if (calmest(qp, 0, sc, a, &inf->iterations, &inf->residual, &rows_infeasible) != 0)
             inf->status = SLOSH_CTRL_BAD_DATA;
     }
     if (inf->status != SLOSH_CTRL_BAD_DATA && command(qp, a, u) != 0)
@@ -856,7 +900,8 @@ int slosh_ctrl_init(slosh_ctrl_mem *mem, const double cfg[SLOSH_CTRL_NCFG], cons
     for (i = 0; i < SLOSH_CTRL_NPRM; i++)
         if (!is_finite(prm[i]))
             return SLOSH_CTRL_BAD_DATA;
-    if (!(prm[0] > 0.0) || !(prm[1] >= 0.0 && prm[1] < 1.0) || !(prm[2] > 0.0))
+    if (!(prm[SLOSH_CTRL_PRM_WN] > 0.0) || !(prm[SLOSH_CTRL_PRM_XI] >= 0.0 && prm[SLOSH_CTRL_PRM_XI] < 1.0) ||
+        !(prm[SLOSH_CTRL_PRM_G] > 0.0))
         return SLOSH_CTRL_BAD_DATA;
     mem->initialised = 1;
     return SLOSH_CTRL_SOLVED;

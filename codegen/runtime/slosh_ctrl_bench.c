@@ -5,7 +5,9 @@
  *            (SLOSH_CTRL_NBENCH_IN), then count records of that many little-endian doubles in the
  *            layout SLOSH_CTRL_BENCH_IN_* (slosh_toolkit.layouts.BENCH_IN): the slosh_ctrl_qp, qd, qdd_max
  *   OUT.bin: count records of SLOSH_CTRL_NBENCH_OUT doubles, layout SLOSH_CTRL_BENCH_OUT_*: a, u,
- *            status, path, iterations, nanoseconds per solve (the mean over REPEAT solves)
+ *            status, path, iterations, nanoseconds per solve: the mean over REPEAT solves, in
+ *            the best of BLOCKS blocks (an interrupt or a migration inflates one block, not the
+ *            instance's time; the step benchmark takes the minimum over replays likewise)
  * Ts is taken as 0.004 s for the braking command. Exits 0 on success, 2 on bad input.
  */
 #define _POSIX_C_SOURCE 199309L
@@ -19,6 +21,7 @@
 
 #define REC SLOSH_CTRL_NBENCH_IN
 #define OUT SLOSH_CTRL_NBENCH_OUT
+#define BLOCKS 5
 
 static double now_ns(void)
 {
@@ -59,25 +62,29 @@ int main(int argc, char **argv)
     for (i = 0; i < hdr[1]; i++) {
         slosh_ctrl_qp qp;
         slosh_ctrl_info info;
-        double a[SLOSH_CTRL_NA], u[SLOSH_CTRL_NQ], t0, t1;
+        double a[SLOSH_CTRL_NA], u[SLOSH_CTRL_NQ], best = -1.0;
         const double *r = buf + (size_t)i * REC;
         double *o = res + (size_t)i * OUT;
-        long k;
+        long k, blk;
         memcpy(&qp, r + SLOSH_CTRL_BENCH_IN_QP, sizeof qp);
         /* warm-up, then the timed repetitions */
         slosh_ctrl_solve(&qp, r + SLOSH_CTRL_BENCH_IN_QD, r + SLOSH_CTRL_BENCH_IN_QDD_MAX, 0.004, a, u, &info);
-        t0 = now_ns();
-        for (k = 0; k < repeat; k++) {
-            slosh_ctrl_solve(&qp, r + SLOSH_CTRL_BENCH_IN_QD, r + SLOSH_CTRL_BENCH_IN_QDD_MAX, 0.004, a, u, &info);
-            sink += u[0];
+        for (blk = 0; blk < BLOCKS; blk++) {
+            double t0 = now_ns(), t;
+            for (k = 0; k < repeat; k++) {
+                slosh_ctrl_solve(&qp, r + SLOSH_CTRL_BENCH_IN_QD, r + SLOSH_CTRL_BENCH_IN_QDD_MAX, 0.004, a, u, &info);
+                sink += u[0];
+            }
+            t = (now_ns() - t0) / (double)repeat;
+            if (best < 0.0 || t < best)
+                best = t;
         }
-        t1 = now_ns();
         memcpy(o + SLOSH_CTRL_BENCH_OUT_A, a, sizeof a);
         memcpy(o + SLOSH_CTRL_BENCH_OUT_U, u, sizeof u);
         o[SLOSH_CTRL_BENCH_OUT_STATUS] = info.status;
         o[SLOSH_CTRL_BENCH_OUT_PATH] = info.path;
         o[SLOSH_CTRL_BENCH_OUT_ITERATIONS] = info.iterations;
-        o[SLOSH_CTRL_BENCH_OUT_NS] = (t1 - t0) / (double)repeat;
+        o[SLOSH_CTRL_BENCH_OUT_NS] = best;
     }
     out = fopen(argv[2], "wb");
     if (!out || fwrite(res, sizeof(double) * OUT, hdr[1], out) != hdr[1]) {

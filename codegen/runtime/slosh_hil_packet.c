@@ -69,12 +69,12 @@ static double get_f64(const unsigned char *b)
 
 static void put_header(unsigned char *b, uint16_t type, uint16_t length, uint16_t flags, uint32_t seq)
 {
-    memcpy(b, "SLSH", 4);
-    put_u16(b + 4, SLOSH_HIL_VERSION);
-    put_u16(b + 6, type);
-    put_u16(b + 8, length);
-    put_u16(b + 10, flags);
-    put_u32(b + 12, seq);
+    memcpy(b + SLOSH_HIL_HDR_MAGIC, "SLSH", SLOSH_HIL_HDR_MAGIC_LEN);
+    put_u16(b + SLOSH_HIL_HDR_VERSION, SLOSH_HIL_VERSION);
+    put_u16(b + SLOSH_HIL_HDR_TYPE, type);
+    put_u16(b + SLOSH_HIL_HDR_LENGTH, length);
+    put_u16(b + SLOSH_HIL_HDR_FLAGS, flags);
+    put_u32(b + SLOSH_HIL_HDR_SEQ, seq);
 }
 
 static size_t put_vec(unsigned char *b, const double *x, int n)
@@ -120,7 +120,7 @@ size_t slosh_hil_command_bytes(int keyed) { return SLOSH_HIL_COMMAND_BYTES + (ke
 /* base bytes written (the CRC's last one at base - 1): seal with the CRC, and the tag if keyed */
 static size_t seal(unsigned char *buf, size_t base, const slosh_hmac_key *key)
 {
-    put_u32(buf + base - 4, slosh_hil_crc32(buf, base - 4));
+    put_u32(buf + base - SLOSH_HIL_CRC_BYTES, slosh_hil_crc32(buf, base - SLOSH_HIL_CRC_BYTES));
     if (!key)
         return base;
     slosh_hmac_tag(key, buf, base, buf + base);
@@ -137,21 +137,21 @@ static int check_header(const unsigned char *buf, size_t n, uint16_t type, size_
 {
     size_t length;
     int keyed;
-    if (n < SLOSH_HIL_HEADER_BYTES + 4)
+    if (n < SLOSH_HIL_HEADER_BYTES + SLOSH_HIL_CRC_BYTES)
         return SLOSH_HIL_E_LENGTH;
-    if (memcmp(buf, "SLSH", 4) != 0)
+    if (memcmp(buf + SLOSH_HIL_HDR_MAGIC, "SLSH", SLOSH_HIL_HDR_MAGIC_LEN) != 0)
         return SLOSH_HIL_E_MAGIC;
-    if (get_u16(buf + 4) != SLOSH_HIL_VERSION)
+    if (get_u16(buf + SLOSH_HIL_HDR_VERSION) != SLOSH_HIL_VERSION)
         return SLOSH_HIL_E_VERSION;
-    if (get_u16(buf + 6) != type)
+    if (get_u16(buf + SLOSH_HIL_HDR_TYPE) != type)
         return SLOSH_HIL_E_TYPE;
-    keyed = (get_u16(buf + 10) & SLOSH_HIL_KEYED) != 0;
+    keyed = (get_u16(buf + SLOSH_HIL_HDR_FLAGS) & SLOSH_HIL_KEYED) != 0;
     if (keyed != (key != NULL))
         return SLOSH_HIL_E_KEYING;
     length = base + (keyed ? SLOSH_HIL_TAG_BYTES : 0);
-    if (n != length || get_u16(buf + 8) != length)
+    if (n != length || get_u16(buf + SLOSH_HIL_HDR_LENGTH) != length)
         return SLOSH_HIL_E_LENGTH;
-    if (slosh_hil_crc32(buf, base - 4) != get_u32(buf + base - 4))
+    if (slosh_hil_crc32(buf, base - SLOSH_HIL_CRC_BYTES) != get_u32(buf + base - SLOSH_HIL_CRC_BYTES))
         return SLOSH_HIL_E_CHECKSUM;
     if (keyed) {
         unsigned char tag[SLOSH_HIL_TAG_BYTES];
@@ -164,14 +164,16 @@ static int check_header(const unsigned char *buf, size_t n, uint16_t type, size_
 
 int slosh_hil_command_finite(const slosh_hil_command *c)
 {
-    return all_finite(c->q_ref, 6) && all_finite(c->qd_ref, 6) && all_finite(c->u, 6);
+    return all_finite(c->q_ref, SLOSH_HIL_COMMAND_Q_REF_LEN) && all_finite(c->qd_ref, SLOSH_HIL_COMMAND_QD_REF_LEN) &&
+           all_finite(c->u, SLOSH_HIL_COMMAND_U_LEN);
 }
 
 int slosh_hil_state_in_range(const slosh_hil_state *s)
 {
-    return s->t_ns <= SLOSH_HIL_T_NS_MAX && within(s->q, 6, 1, SLOSH_HIL_Q_MAX) &&
-           within(s->qd, 6, 1, SLOSH_HIL_QD_MAX) && within(s->liquid, 4, 2, SLOSH_HIL_ANGLE_MAX) &&
-           within(s->liquid + 1, 3, 2, SLOSH_HIL_RATE_MAX);
+    return s->t_ns <= SLOSH_HIL_T_NS_MAX && within(s->q, SLOSH_HIL_STATE_Q_LEN, 1, SLOSH_HIL_Q_MAX) &&
+           within(s->qd, SLOSH_HIL_STATE_QD_LEN, 1, SLOSH_HIL_QD_MAX) &&
+           within(s->liquid, SLOSH_HIL_STATE_LIQUID_LEN, 2, SLOSH_HIL_ANGLE_MAX) &&
+           within(s->liquid + 1, SLOSH_HIL_STATE_LIQUID_LEN - 1, 2, SLOSH_HIL_RATE_MAX);
 }
 
 const char *slosh_hil_reason(int code)
@@ -183,34 +185,29 @@ const char *slosh_hil_reason(int code)
 
 size_t slosh_hil_encode_state_keyed(const slosh_hil_state *s, const slosh_hmac_key *key, unsigned char *buf)
 {
-    size_t o = SLOSH_HIL_HEADER_BYTES;
     put_header(buf, SLOSH_HIL_STATE, (uint16_t)slosh_hil_state_bytes(key != NULL), header_flags(s->flags, key),
                s->seq);
-    put_u64(buf + o, s->t_ns);
-    o += 8;
-    o += put_vec(buf + o, s->q, 6);
-    o += put_vec(buf + o, s->qd, 6);
-    o += put_vec(buf + o, s->liquid, 4);
-    return seal(buf, o + 4, key);
+    put_u64(buf + SLOSH_HIL_STATE_T_NS, s->t_ns);
+    put_vec(buf + SLOSH_HIL_STATE_Q, s->q, SLOSH_HIL_STATE_Q_LEN);
+    put_vec(buf + SLOSH_HIL_STATE_QD, s->qd, SLOSH_HIL_STATE_QD_LEN);
+    put_vec(buf + SLOSH_HIL_STATE_LIQUID, s->liquid, SLOSH_HIL_STATE_LIQUID_LEN);
+    return seal(buf, SLOSH_HIL_STATE_BYTES, key);
 }
 
 size_t slosh_hil_encode_command_keyed(const slosh_hil_command *c, const slosh_hmac_key *key, unsigned char *buf)
 {
-    size_t o = SLOSH_HIL_HEADER_BYTES;
     if (!slosh_hil_command_finite(c))
         return 0;
     put_header(buf, SLOSH_HIL_COMMAND, (uint16_t)slosh_hil_command_bytes(key != NULL), header_flags(c->flags, key),
                c->seq);
-    put_u64(buf + o, c->t_ns);
-    o += 8;
-    o += put_vec(buf + o, c->q_ref, 6);
-    o += put_vec(buf + o, c->qd_ref, 6);
-    o += put_vec(buf + o, c->u, 6);
-    put_u32(buf + o, (uint32_t)c->status);
-    put_u32(buf + o + 4, c->info);
-    put_u64(buf + o + 8, c->compute_ns);
-    o += 16;
-    return seal(buf, o + 4, key);
+    put_u64(buf + SLOSH_HIL_COMMAND_T_NS, c->t_ns);
+    put_vec(buf + SLOSH_HIL_COMMAND_Q_REF, c->q_ref, SLOSH_HIL_COMMAND_Q_REF_LEN);
+    put_vec(buf + SLOSH_HIL_COMMAND_QD_REF, c->qd_ref, SLOSH_HIL_COMMAND_QD_REF_LEN);
+    put_vec(buf + SLOSH_HIL_COMMAND_U, c->u, SLOSH_HIL_COMMAND_U_LEN);
+    put_u32(buf + SLOSH_HIL_COMMAND_STATUS, (uint32_t)c->status);
+    put_u32(buf + SLOSH_HIL_COMMAND_INFO, c->info);
+    put_u64(buf + SLOSH_HIL_COMMAND_COMPUTE_NS, c->compute_ns);
+    return seal(buf, SLOSH_HIL_COMMAND_BYTES, key);
 }
 
 size_t slosh_hil_encode_state(const slosh_hil_state *s, unsigned char *buf)
@@ -225,17 +222,15 @@ size_t slosh_hil_encode_command(const slosh_hil_command *c, unsigned char *buf)
 
 int slosh_hil_decode_state_keyed(const unsigned char *buf, size_t n, const slosh_hmac_key *key, slosh_hil_state *out)
 {
-    size_t o = SLOSH_HIL_HEADER_BYTES;
     int ok, e = check_header(buf, n, SLOSH_HIL_STATE, SLOSH_HIL_STATE_BYTES, key);
     if (e != SLOSH_HIL_OK)
         return e;
-    out->flags = (uint16_t)(get_u16(buf + 10) & ~(uint16_t)SLOSH_HIL_KEYED);
-    out->seq = get_u32(buf + 12);
-    out->t_ns = get_u64(buf + o);
-    o += 8;
-    ok = get_vec(buf + o, out->q, 6);
-    ok = get_vec(buf + o + 48, out->qd, 6) && ok;
-    ok = get_vec(buf + o + 96, out->liquid, 4) && ok;
+    out->flags = (uint16_t)(get_u16(buf + SLOSH_HIL_HDR_FLAGS) & ~(uint16_t)SLOSH_HIL_KEYED);
+    out->seq = get_u32(buf + SLOSH_HIL_HDR_SEQ);
+    out->t_ns = get_u64(buf + SLOSH_HIL_STATE_T_NS);
+    ok = get_vec(buf + SLOSH_HIL_STATE_Q, out->q, SLOSH_HIL_STATE_Q_LEN);
+    ok = get_vec(buf + SLOSH_HIL_STATE_QD, out->qd, SLOSH_HIL_STATE_QD_LEN) && ok;
+    ok = get_vec(buf + SLOSH_HIL_STATE_LIQUID, out->liquid, SLOSH_HIL_STATE_LIQUID_LEN) && ok;
     if (!ok || (out->flags != SLOSH_HIL_LIQUID_STATE && out->flags != SLOSH_HIL_LIQUID_ANGLE))
         return SLOSH_HIL_E_VALUE;
     if (!slosh_hil_state_in_range(out))
@@ -246,21 +241,18 @@ int slosh_hil_decode_state_keyed(const unsigned char *buf, size_t n, const slosh
 int slosh_hil_decode_command_keyed(const unsigned char *buf, size_t n, const slosh_hmac_key *key,
                                    slosh_hil_command *out)
 {
-    size_t o = SLOSH_HIL_HEADER_BYTES;
     int ok, e = check_header(buf, n, SLOSH_HIL_COMMAND, SLOSH_HIL_COMMAND_BYTES, key);
     if (e != SLOSH_HIL_OK)
         return e;
-    out->flags = (uint16_t)(get_u16(buf + 10) & ~(uint16_t)SLOSH_HIL_KEYED);
-    out->seq = get_u32(buf + 12);
-    out->t_ns = get_u64(buf + o);
-    o += 8;
-    ok = get_vec(buf + o, out->q_ref, 6);
-    ok = get_vec(buf + o + 48, out->qd_ref, 6) && ok;
-    ok = get_vec(buf + o + 96, out->u, 6) && ok;
-    o += 144;
-    out->status = (int32_t)get_u32(buf + o);
-    out->info = get_u32(buf + o + 4);
-    out->compute_ns = get_u64(buf + o + 8);
+    out->flags = (uint16_t)(get_u16(buf + SLOSH_HIL_HDR_FLAGS) & ~(uint16_t)SLOSH_HIL_KEYED);
+    out->seq = get_u32(buf + SLOSH_HIL_HDR_SEQ);
+    out->t_ns = get_u64(buf + SLOSH_HIL_COMMAND_T_NS);
+    ok = get_vec(buf + SLOSH_HIL_COMMAND_Q_REF, out->q_ref, SLOSH_HIL_COMMAND_Q_REF_LEN);
+    ok = get_vec(buf + SLOSH_HIL_COMMAND_QD_REF, out->qd_ref, SLOSH_HIL_COMMAND_QD_REF_LEN) && ok;
+    ok = get_vec(buf + SLOSH_HIL_COMMAND_U, out->u, SLOSH_HIL_COMMAND_U_LEN) && ok;
+    out->status = (int32_t)get_u32(buf + SLOSH_HIL_COMMAND_STATUS);
+    out->info = get_u32(buf + SLOSH_HIL_COMMAND_INFO);
+    out->compute_ns = get_u64(buf + SLOSH_HIL_COMMAND_COMPUTE_NS);
     if (!ok || (out->flags & ~(uint16_t)(SLOSH_HIL_EXTRAPOLATED | SLOSH_HIL_STOPPING)) != 0)
         return SLOSH_HIL_E_VALUE;
     return SLOSH_HIL_OK;

@@ -1,6 +1,7 @@
 /* slosh_hil_packet: the UDP packets between the HIL plant and slosh-hil-target (docs/hil.md).
  *
- * Every packet: a 16-byte header, a payload, and a CRC-32 trailer, all little-endian:
+ * Every packet: a 16-byte header, a payload, and a CRC-32 trailer, all little-endian (the
+ * offsets and lengths: the generated slosh_hil_wire.h, from slosh_toolkit.layouts' WIRE tables):
  *   offset 0  magic    4 bytes "SLSH"
  *          4  version  uint16 (SLOSH_HIL_VERSION)
  *          6  type     uint16 (SLOSH_HIL_STATE or SLOSH_HIL_COMMAND)
@@ -21,6 +22,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "slosh_hil_wire.h"
 #include "slosh_hmac.h"
 
 #ifdef __cplusplus
@@ -30,9 +32,6 @@ extern "C" {
 #define SLOSH_HIL_VERSION 1
 #define SLOSH_HIL_STATE 1
 #define SLOSH_HIL_COMMAND 2
-#define SLOSH_HIL_HEADER_BYTES 16
-#define SLOSH_HIL_STATE_BYTES 156   /* header + t_ns + q, qd (6 each) + liquid (4) + crc */
-#define SLOSH_HIL_COMMAND_BYTES 188 /* header + t_ns + q_ref, qd_ref, u (6 each) + status, info, compute_ns + crc */
 #define SLOSH_HIL_TAG_BYTES 32      /* HMAC-SHA256 tag of a keyed packet */
 #define SLOSH_HIL_MAX_BYTES 512     /* receive buffer: longer datagrams are malformed */
 
@@ -76,18 +75,18 @@ typedef struct {
     uint32_t seq;
     uint16_t flags;    /* SLOSH_HIL_LIQUID_* (SLOSH_HIL_KEYED is the codec's business: never set here) */
     uint64_t t_ns;     /* plant time of the state [ns] */
-    double q[6];       /* joint positions [rad] */
-    double qd[6];      /* joint velocities [rad/s] */
-    double liquid[4];  /* per flags */
+    double q[SLOSH_HIL_STATE_Q_LEN];           /* joint positions [rad] */
+    double qd[SLOSH_HIL_STATE_QD_LEN];         /* joint velocities [rad/s] */
+    double liquid[SLOSH_HIL_STATE_LIQUID_LEN]; /* per flags */
 } slosh_hil_state;
 
 typedef struct {
     uint32_t seq;      /* the cycle this command is for */
     uint16_t flags;
     uint64_t t_ns;     /* t_ns of the state it answers (of the last state when extrapolated) */
-    double q_ref[6];   /* joint position at the next sample [rad] (eq. 4.2) */
-    double qd_ref[6];  /* joint velocity at the next sample [rad/s] */
-    double u[6];       /* joint acceleration over the cycle [rad/s^2] */
+    double q_ref[SLOSH_HIL_COMMAND_Q_REF_LEN];   /* joint position at the next sample [rad] (eq. 4.2) */
+    double qd_ref[SLOSH_HIL_COMMAND_QD_REF_LEN]; /* joint velocity at the next sample [rad/s] */
+    double u[SLOSH_HIL_COMMAND_U_LEN];           /* joint acceleration over the cycle [rad/s^2] */
     int32_t status;    /* slosh_ctrl status of the step */
     uint32_t info;     /* solution path (bits 0-7) and interior-point iterations (bits 8-15) */
     uint64_t compute_ns; /* target time from receipt to reply [ns] */

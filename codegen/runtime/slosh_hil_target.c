@@ -617,14 +617,14 @@ int main(int argc, char **argv)
         /* a_liquid: no limit, the plain generator */
         double a_stop[4], lim = h->cfg.cfg[SLOSH_CTRL_CFG_ALPHA_LIM], a_liquid = HUGE_VAL;
         if (isfinite(lim) && lim > 0 && lim < PI / 2)
-            a_liquid = h->cfg.prm[2] * tan(lim) / STOP_MARGIN;
+            a_liquid = h->cfg.prm[SLOSH_CTRL_PRM_G] * tan(lim) / STOP_MARGIN;
         for (i = 0; i < 4; i++)
             a_stop[i] = (i < 3 && a_liquid < h->cfg.cfg[SLOSH_CTRL_CFG_XDD_MAX + i]) ? a_liquid
                                                                             : h->cfg.cfg[SLOSH_CTRL_CFG_XDD_MAX + i];
         if (slosh_ctrl_init(&h->ctrl, h->cfg.cfg, h->cfg.prm) != SLOSH_CTRL_SOLVED ||
             slosh_otg_init(&h->otg_stop, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX, a_stop, 1) != 0 ||
             slosh_ref_init(&h->ref, h->cfg.controller, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX,
-                           h->cfg.cfg + SLOSH_CTRL_CFG_XDD_MAX, lim, h->cfg.prm[0], h->cfg.prm[1], h->cfg.prm[2],
+                           h->cfg.cfg + SLOSH_CTRL_CFG_XDD_MAX, lim, h->cfg.prm[SLOSH_CTRL_PRM_WN], h->cfg.prm[SLOSH_CTRL_PRM_XI], h->cfg.prm[SLOSH_CTRL_PRM_G],
                            h->cfg.target, h->cfg.shaping, 1) != SLOSH_REF_OK) {
             fprintf(stderr, "slosh-hil-target: %s: the configuration or the parameters are not valid\n", config);
             return 2;

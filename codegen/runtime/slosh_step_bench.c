@@ -2,7 +2,7 @@
  *
  * One step is what the controller does every cycle (slosh_toolkit.controller.ReactiveController.step
  * and ShapedController, the HIL target's control()): the task state (x, v) of the joint state
- * (the CasADi Function task_state, slosh_hil_cg_task), oz0 unwrapped next to the target, the
+ * (the CasADi Function task_state, SLOSH_HIL_TASK_FN), oz0 unwrapped next to the target, the
  * reference (slosh_ref_update, reactive or shaped; the target at rest when the state is not
  * finite), and the QCQP step (slosh_ctrl_step). Every record is one step, in order, from one
  * reference state at the start: the reference has memory (the mode, the nominal motion, the
@@ -12,13 +12,13 @@
  *
  * IN.bin, little-endian (codegen/step_bench.py write_step_input):
  *   "SLST" (4 bytes), uint32 version = 1, uint32 count, uint32 n_cfg = SLOSH_CTRL_NCFG (44),
- *   uint32 record doubles = 16;
+ *   uint32 record doubles = REC (2 SLOSH_CTRL_NQ + SLOSH_CTRL_NP = 16);
  *   then the run's configuration, doubles: cfg (n_cfg: slosh_toolkit.qcqp.QCQPConfig.vector(), its Ts
  *   is the step period), prm (3: wn, xi, g), target (4: x, y, z, oz0), controller (1: 0 reactive,
  *   1 shaped), phase (1: nonzero = phase synchronisation), shaping (4: ShapingConfig.vector());
- *   then count records of 16 doubles: q (6), qd (6), dp (4: dtheta, dtheta_dot, dphi, dphi_dot).
+ *   then count records of REC doubles: q (NQ), qd (NQ), dp (NP: dtheta, dtheta_dot, dphi, dphi_dot).
  * OUT.bin, little-endian: "SLSO" (4 bytes), uint32 version = 1, uint32 count, uint32 record
- *   doubles = 11; then count records of 11 doubles: u (6), status (slosh_ctrl_step's), reference
+ *   doubles = OUT (SLOSH_CTRL_NQ + 5 = 11); then count records of OUT doubles: u (NQ), status (slosh_ctrl_step's), reference
  *   return code (SLOSH_REF_*), reference mode after the step (-1, 0, 1) + 10 * tail flag,
  *   ns_min, ns_mean: the step's wall time [ns] (CLOCK_MONOTONIC, around the whole step), the
  *   minimum and the mean over the REPEAT replays of the sequence.
@@ -36,17 +36,17 @@
 #include <time.h>
 
 #include "slosh_ctrl.h"
-#include "slosh_hil_cg.h"
+#include "slosh_hil_target_gen.h" /* the task-state Function's name and work sizes */
 #include "slosh_ref.h"
 
 #define NQ SLOSH_CTRL_NQ
-#define REC 16
-#define OUT 11
+#define REC (2 * SLOSH_CTRL_NQ + SLOSH_CTRL_NP)
+#define OUT (SLOSH_CTRL_NQ + 5)
 #define PI 3.14159265358979323846
-#define SZ_ARG 16
-#define SZ_RES 16
-#define SZ_IW 256
-#define SZ_W 1024
+#define SZ_ARG SLOSH_HIL_SZ_ARG
+#define SZ_RES SLOSH_HIL_SZ_RES
+#define SZ_IW SLOSH_HIL_SZ_IW
+#define SZ_W SLOSH_HIL_SZ_W
 
 typedef struct {
     const double *arg[SZ_ARG];
@@ -75,7 +75,7 @@ static int task_state(task_work *t, const double q[NQ], const double qd[NQ], dou
     t->arg[1] = qdf;
     t->res[0] = x;
     t->res[1] = v;
-    return slosh_hil_cg_task(t->arg, t->res, t->iw, t->w, 0);
+    return SLOSH_HIL_TASK_FN(t->arg, t->res, t->iw, t->w, 0);
 }
 
 /* One controller step; returns the slosh_ctrl status, writes u and the reference code. */
@@ -83,7 +83,7 @@ static int step(task_work *t, slosh_ref *ref, slosh_ctrl_mem *ctrl, const double
                 double u[NQ], int *ref_rc)
 {
     double x[6], v[6], x4[4], xref[4], xdref[4];
-    const double *q = rec, *qd = rec + 6, *dp = rec + 12;
+    const double *q = rec, *qd = rec + NQ, *dp = rec + 2 * NQ;
     int i, finite = task_state(t, q, qd, x, v) == 0;
     for (i = 0; i < 6; i++)
         finite = finite && isfinite(x[i]) && isfinite(v[i]);
@@ -159,7 +159,7 @@ int main(int argc, char **argv)
     repeat = strtol(argv[3], NULL, 10);
     if (repeat < 1)
         repeat = 1;
-    if (slosh_hil_cg_task_work(&sa, &sr, &si, &sw) != 0 || sa > SZ_ARG || sr > SZ_RES || si > SZ_IW || sw > SZ_W) {
+    if (SLOSH_HIL_TASK_WORK(&sa, &sr, &si, &sw) != 0 || sa > SZ_ARG || sr > SZ_RES || si > SZ_IW || sw > SZ_W) {
         fprintf(stderr, "slosh_step_bench: task_state needs more work space than compiled in\n");
         return 2;
     }
@@ -173,7 +173,7 @@ int main(int argc, char **argv)
     }
     recs = (double *)malloc(sizeof(double) * REC * (size_t)count);
     res = (double *)malloc(sizeof(double) * OUT * (size_t)count);
-    first = (double *)malloc(sizeof(double) * 8 * (size_t)count);
+    first = (double *)malloc(sizeof(double) * (NQ + 2) * (size_t)count);
     ns_min = (double *)malloc(sizeof(double) * (size_t)count);
     ns_sum = (double *)malloc(sizeof(double) * (size_t)count);
     if (!recs || !res || !first || !ns_min || !ns_sum) {
@@ -192,7 +192,8 @@ int main(int argc, char **argv)
     phase = target[5] != 0.0;
     if (slosh_ctrl_init(&ctrl, cfg, prm) != SLOSH_CTRL_SOLVED ||
         slosh_ref_init(&ref, controller, cfg[SLOSH_CTRL_CFG_TS], cfg + SLOSH_CTRL_CFG_XD_MAX,
-                       cfg + SLOSH_CTRL_CFG_XDD_MAX, cfg[SLOSH_CTRL_CFG_ALPHA_LIM], prm[0], prm[1], prm[2], target,
+                       cfg + SLOSH_CTRL_CFG_XDD_MAX, cfg[SLOSH_CTRL_CFG_ALPHA_LIM], prm[SLOSH_CTRL_PRM_WN], prm[SLOSH_CTRL_PRM_XI],
+                       prm[SLOSH_CTRL_PRM_G], target,
                        shaping, phase) != SLOSH_REF_OK) {
         fprintf(stderr, "%s: the configuration is not valid (slosh_ctrl_init or slosh_ref_init refused it)\n",
                 argv[1]);
@@ -205,7 +206,7 @@ int main(int argc, char **argv)
     for (rep = 0; rep < repeat; rep++) {
         slosh_ref_reset(&ref);
         for (k = 0; k < count; k++) {
-            double u[NQ], row[8];
+            double u[NQ], row[NQ + 2];
             int ref_rc, status, i;
             long long t0, t1;
             t0 = now_ns();
@@ -216,16 +217,16 @@ int main(int argc, char **argv)
             ns_sum[k] += (double)(t1 - t0);
             for (i = 0; i < NQ; i++)
                 row[i] = u[i];
-            row[6] = status;
-            row[7] = ref_rc + 16 * (slosh_ref_mode(&ref) + 1) + 256 * slosh_ref_tail(&ref); /* replay check */
+            row[NQ] = status;
+            row[NQ + 1] = ref_rc + 16 * (slosh_ref_mode(&ref) + 1) + 256 * slosh_ref_tail(&ref); /* replay check */
             if (rep == 0) {
                 double *o = res + (size_t)k * OUT;
-                memcpy(first + (size_t)k * 8, row, sizeof row);
+                memcpy(first + (size_t)k * (NQ + 2), row, sizeof row);
                 memcpy(o, u, sizeof u);
-                o[6] = status;
-                o[7] = ref_rc;
-                o[8] = slosh_ref_mode(&ref) + 10 * slosh_ref_tail(&ref);
-            } else if (memcmp(first + (size_t)k * 8, row, sizeof row) != 0) {
+                o[NQ] = status;
+                o[NQ + 1] = ref_rc;
+                o[NQ + 2] = slosh_ref_mode(&ref) + 10 * slosh_ref_tail(&ref);
+            } else if (memcmp(first + (size_t)k * (NQ + 2), row, sizeof row) != 0) {
                 fprintf(stderr, "slosh_step_bench: replay %ld differs from the first at step %lu\n", rep,
                         (unsigned long)k);
                 return 3;
@@ -233,8 +234,8 @@ int main(int argc, char **argv)
         }
     }
     for (k = 0; k < count; k++) {
-        res[(size_t)k * OUT + 9] = ns_min[k];
-        res[(size_t)k * OUT + 10] = ns_sum[k] / (double)repeat;
+        res[(size_t)k * OUT + NQ + 3] = ns_min[k];
+        res[(size_t)k * OUT + NQ + 4] = ns_sum[k] / (double)repeat;
     }
     from_le(res, (size_t)OUT * count); /* to little-endian (the same swap) */
     memcpy(hdr, "SLSO", 4);

@@ -12,6 +12,7 @@ import tempfile
 
 import numpy as np
 
+from slosh_toolkit.closed_loop import stats
 from slosh_toolkit.codegen.qocogen_peer import ABSTOL, run_qocogen, solve_clarabel, unpack
 
 __all__ = ["run_qocogen", "solve_clarabel", "unpack", "main"]
@@ -24,10 +25,9 @@ def main(argv: list[str]) -> int:
     qp = np.load(argv[1])["qp"]
     with tempfile.TemporaryDirectory() as tmp:
         r = run_qocogen(qp, tmp)
-    us = r["ns"] / 1e3
+    st = stats(r["ns"] / 1e3)
     print(f"QOCOGEN on {len(qp)} instances (abstol = reltol = {ABSTOL:g}): "
-          f"median {np.median(us):.2f} us, p99 {np.percentile(us, 99):.2f} us, "
-          f"max {us.max():.2f} us")
+          f"median {st['median']:.2f} us, p99 {st['p99']:.2f} us, max {st['max']:.2f} us")
     print(f"solved {int(r['solved'].sum())} / {len(qp)}; status counts "
           f"{dict(zip(*[x.tolist() for x in np.unique(r['status'], return_counts=True)]))}; "
           f"iterations median {np.median(r['iterations']):.0f}, max {r['iterations'].max()}")

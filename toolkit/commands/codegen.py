@@ -43,7 +43,6 @@ def run(args) -> CommandResult:
 
     from slosh_toolkit.codegen.controller import build_bench, generate_controller
     from slosh_toolkit.codegen.hil.target import add_target
-    from slosh_toolkit.robot import IRB140
     from slosh_toolkit.qcqp import QCQPConfig
     from slosh_toolkit.scenarios import get_container
 
@@ -61,7 +60,7 @@ def run(args) -> CommandResult:
     out = track_tree(args.out)  # a failing generation or build removes what it added to the folder
     gen = generate_controller(out, qcqp_cfg=cfg, params=params, compile_=not args.no_build,
                               controller=args.controller)
-    hil_sources, target = add_target(out, IRB140(), list(gen.sources), compile_=not args.no_build)
+    hil_sources, target = add_target(out, gen, compile_=not args.no_build)
     write_config(Path(out) / "target.conf", target_conf)
     data = {"out": str(out), "controller": args.controller, "sources": [s.name for s in gen.sources],
             "header": gen.header.name,
