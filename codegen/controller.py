@@ -51,6 +51,8 @@ class SolverOptions:
         Entries of J^-1 beyond this count as a singular configuration.
     calm_eps : float
         Weight of tracking in the calmest command.
+    polish_iterations : int
+        Newton iterations of the interior point's active-set polish at most.
 
     The defaults are the Python reference's constants (:data:`slosh_toolkit.solvers.TOL` etc.).
     """
@@ -60,6 +62,7 @@ class SolverOptions:
     feas_tol: float = _solvers.FEAS_TOL
     m_limit: float = _solvers.M_LIMIT
     calm_eps: float = _solvers.CALM_EPS
+    polish_iterations: int = _solvers.POLISH_ITERATIONS
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,7 @@ def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverO
 
     ctx = {"version": __version__, "cg_header": cg_header, "data_fn": data.name, "max_iter": opts.max_iter,
            "tol": opts.tol, "feas_tol": opts.feas_tol, "m_limit": opts.m_limit, "calm_eps": opts.calm_eps,
+           "polish_iterations": opts.polish_iterations,
            "sz_arg": max(data.sz_arg, 1), "sz_res": max(data.sz_res, 1), "sz_iw": max(data.sz_iw, 1),
            "sz_w": max(data.sz_w, 1), **layout_context()}
     h = out / f"{BASENAME}.h"

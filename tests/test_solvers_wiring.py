@@ -69,8 +69,8 @@ def test_constants_are_those_the_c_solver_is_built_with():
     from slosh_toolkit.codegen.controller import SolverOptions
 
     o = SolverOptions()
-    assert (o.tol, o.feas_tol, o.m_limit, o.calm_eps) == (solvers.TOL, solvers.FEAS_TOL, solvers.M_LIMIT,
-                                                          solvers.CALM_EPS)
+    assert (o.tol, o.feas_tol, o.m_limit, o.calm_eps, o.polish_iterations) == (
+        solvers.TOL, solvers.FEAS_TOL, solvers.M_LIMIT, solvers.CALM_EPS, solvers.POLISH_ITERATIONS)
 
 
 def test_the_controller_takes_its_solver_from_the_caller(robot, scenario):

@@ -375,7 +375,7 @@ static int ipm_polish(const ipm_problem *p, const double *s, const double *z, do
         return 0; /* degenerate: keep the interior point's solution */
     for (i = 0; i < NA; i++)
         x[i] = a[i];
-    for (it = 0; it < 4; it++) {
+    for (it = 0; it < SLOSH_CTRL_POLISH_ITERATIONS; it++) {
         double K[2 * NA + 1][2 * NA + 2];
         int n = NA + na;
         ipm_eval(p, x, c, ge, he);
@@ -430,41 +430,106 @@ static int ipm_polish(const ipm_problem *p, const double *s, const double *z, do
     return 0;
 }
 
+/* the residuals at (a, s, z): dual rd (NA), primal rp (m), and their norms and mu */
+static void ipm_residuals(const ipm_problem *p, const double *a, const double *s, const double *z, double *c,
+                          double *ge, double *he, double *rd, double *rp, double *mu, double *nd, double *np_)
+{
+    const int m = p->nl + p->ell;
+    int i, j;
+    ipm_eval(p, a, c, ge, he);
+    for (i = 0; i < NA; i++)
+        rd[i] = p->H[i] * a[i] + p->G[i];
+    for (j = 0; j < p->nl; j++)
+        for (i = 0; i < NA; i++)
+            rd[i] += z[j] * p->A[j][i];
+    if (p->ell) {
+        rd[0] += z[p->nl] * ge[0];
+        rd[1] += z[p->nl] * ge[1];
+    }
+    *mu = *nd = *np_ = 0.0;
+    for (j = 0; j < m; j++) {
+        rp[j] = c[j] + s[j];
+        *mu += s[j] * z[j];
+        *np_ = dmax(*np_, fabs(rp[j]));
+    }
+    *mu /= (double)m;
+    for (i = 0; i < NA; i++)
+        *nd = dmax(*nd, fabs(rd[i]));
+}
+
+/* the reduced KKT matrix H + sum_j z_j / s_j g_j g_j^T (+ z_ell he on the ellipse's diagonal) */
+static void ipm_kkt(const ipm_problem *p, const double *s, const double *z, const double *ge, const double *he,
+                    double K[NA][NA])
+{
+    const int m = p->nl + p->ell;
+    int i, j, k;
+    for (i = 0; i < NA; i++)
+        for (k = 0; k < NA; k++)
+            K[i][k] = (i == k) ? p->H[i] : 0.0;
+    if (p->ell) {
+        K[0][0] += z[p->nl] * he[0];
+        K[1][1] += z[p->nl] * he[1];
+    }
+    for (j = 0; j < m; j++) {
+        double wgt = z[j] / s[j];
+        const double *row = (j < p->nl) ? p->A[j] : NULL;
+        double gr[NA];
+        for (i = 0; i < NA; i++)
+            gr[i] = row ? row[i] : (i < 2 ? ge[i] : 0.0);
+        for (i = 0; i < NA; i++)
+            for (k = 0; k <= i; k++)
+                K[i][k] += wgt * gr[i] * gr[k];
+    }
+    for (i = 0; i < NA; i++)
+        for (k = i + 1; k < NA; k++)
+            K[i][k] = K[k][i];
+}
+
+/* one Mehrotra predictor-corrector step from (a, s, z) with the factor L of the KKT matrix */
+static void ipm_step(const ipm_problem *p, double L[NA][NA], const double *ge, const double *rd, const double *rp,
+                     double mu, double *a, double *s, double *z)
+{
+    const int m = p->nl + p->ell;
+    double rc[NL + 1], da[NA], ds[NL + 1], dz[NL + 1], alpha, mu_aff = 0.0, sigma, tau;
+    int i, j;
+    for (j = 0; j < m; j++) /* predictor */
+        rc[j] = s[j] * z[j];
+    ipm_direction(p, L, s, z, ge, rd, rp, rc, da, ds, dz);
+    alpha = dmin(max_step(s, ds, m, 1.0), max_step(z, dz, m, 1.0));
+    for (j = 0; j < m; j++)
+        mu_aff += (s[j] + alpha * ds[j]) * (z[j] + alpha * dz[j]);
+    mu_aff /= (double)m;
+    sigma = mu_aff / mu;
+    sigma = sigma * sigma * sigma;
+    for (j = 0; j < m; j++) /* corrector */
+        rc[j] = s[j] * z[j] + ds[j] * dz[j] - sigma * mu;
+    ipm_direction(p, L, s, z, ge, rd, rp, rc, da, ds, dz);
+    tau = dmax(0.99, 1.0 - mu);
+    alpha = dmin(max_step(s, ds, m, tau), max_step(z, dz, m, tau));
+    for (i = 0; i < NA; i++)
+        a[i] += alpha * da[i];
+    for (j = 0; j < m; j++) {
+        s[j] += alpha * ds[j];
+        z[j] += alpha * dz[j];
+    }
+}
+
 /* Returns 0 when converged (a is the optimum), 1 otherwise; *iters and *res report. */
 static int ipm_solve(const ipm_problem *p, double *a, int *iters, double *resid)
 {
     const int m = p->nl + p->ell;
     double s[NL + 1], z[NL + 1], c[NL + 1], ge[2] = {0.0, 0.0}, he[2] = {0.0, 0.0};
-    double rd[NA], rp[NL + 1], rc[NL + 1], da[NA], ds[NL + 1], dz[NL + 1];
-    double da2[NA], ds2[NL + 1], dz2[NL + 1];
-    double K[NA][NA], L[NA][NA];
+    double rd[NA], rp[NL + 1], K[NA][NA], L[NA][NA];
     double hist[4] = {INFINITY, INFINITY, INFINITY, INFINITY}; /* primal residuals of the last iterations */
-    int it, i, j, k;
+    int it, j;
     ipm_eval(p, a, c, ge, he);
     for (j = 0; j < m; j++) {
         s[j] = dmax(-c[j], 1.0);
         z[j] = 1.0;
     }
     for (it = 0; it < SLOSH_CTRL_MAX_ITER; it++) {
-        double mu = 0.0, nd = 0.0, np_ = 0.0, alpha, mu_aff, sigma, tau;
-        ipm_eval(p, a, c, ge, he);
-        for (i = 0; i < NA; i++)
-            rd[i] = p->H[i] * a[i] + p->G[i];
-        for (j = 0; j < p->nl; j++)
-            for (i = 0; i < NA; i++)
-                rd[i] += z[j] * p->A[j][i];
-        if (p->ell) {
-            rd[0] += z[p->nl] * ge[0];
-            rd[1] += z[p->nl] * ge[1];
-        }
-        for (j = 0; j < m; j++) {
-            rp[j] = c[j] + s[j];
-            mu += s[j] * z[j];
-            np_ = dmax(np_, fabs(rp[j]));
-        }
-        mu /= (double)m;
-        for (i = 0; i < NA; i++)
-            nd = dmax(nd, fabs(rd[i]));
+        double mu, nd, np_;
+        ipm_residuals(p, a, s, z, c, ge, he, rd, rp, &mu, &nd, &np_);
         *iters = it;
         *resid = dmax(dmax(nd, np_), mu);
         if (!is_finite(*resid))
@@ -478,51 +543,10 @@ static int ipm_solve(const ipm_problem *p, double *a, int *iters, double *resid)
         hist[it % 4] = np_;
         if (farkas_infeasible(p, z))
             return 1;
-        for (i = 0; i < NA; i++)
-            for (k = 0; k < NA; k++)
-                K[i][k] = (i == k) ? p->H[i] : 0.0;
-        if (p->ell) {
-            K[0][0] += z[p->nl] * he[0];
-            K[1][1] += z[p->nl] * he[1];
-        }
-        for (j = 0; j < m; j++) {
-            double wgt = z[j] / s[j];
-            const double *row = (j < p->nl) ? p->A[j] : NULL;
-            double gr[NA];
-            for (i = 0; i < NA; i++)
-                gr[i] = row ? row[i] : (i < 2 ? ge[i] : 0.0);
-            for (i = 0; i < NA; i++)
-                for (k = 0; k <= i; k++)
-                    K[i][k] += wgt * gr[i] * gr[k];
-        }
-        for (i = 0; i < NA; i++)
-            for (k = i + 1; k < NA; k++)
-                K[i][k] = K[k][i];
+        ipm_kkt(p, s, z, ge, he, K);
         if (chol4(K, L)) /* only so close to the solution that the weights overflow the factorisation */
             return (nd <= 1e4 * TOL && np_ <= 1e2 * TOL && mu <= 1e2 * TOL) ? ipm_polish(p, s, z, a) : 1;
-        /* predictor */
-        for (j = 0; j < m; j++)
-            rc[j] = s[j] * z[j];
-        ipm_direction(p, L, s, z, ge, rd, rp, rc, da, ds, dz);
-        alpha = dmin(max_step(s, ds, m, 1.0), max_step(z, dz, m, 1.0));
-        mu_aff = 0.0;
-        for (j = 0; j < m; j++)
-            mu_aff += (s[j] + alpha * ds[j]) * (z[j] + alpha * dz[j]);
-        mu_aff /= (double)m;
-        sigma = mu_aff / mu;
-        sigma = sigma * sigma * sigma;
-        /* corrector */
-        for (j = 0; j < m; j++)
-            rc[j] = s[j] * z[j] + ds[j] * dz[j] - sigma * mu;
-        ipm_direction(p, L, s, z, ge, rd, rp, rc, da2, ds2, dz2);
-        tau = dmax(0.99, 1.0 - mu);
-        alpha = dmin(max_step(s, ds2, m, tau), max_step(z, dz2, m, tau));
-        for (i = 0; i < NA; i++)
-            a[i] += alpha * da2[i];
-        for (j = 0; j < m; j++) {
-            s[j] += alpha * ds2[j];
-            z[j] += alpha * dz2[j];
-        }
+        ipm_step(p, L, ge, rd, rp, mu, a, s, z);
     }
     *iters = SLOSH_CTRL_MAX_ITER;
     return 1;
