@@ -194,8 +194,6 @@ typedef struct {
     double e[5];
 } ipm_problem;
 
-#include "slosh_ctrl_dual.h"
-
 /* Built with -DSLOSH_CTRL_FORCE_INTERIOR (the tests only), the dual active set always stops
  * undecided: every solve that it would take goes to the interior point, its fallback. */
 #ifdef SLOSH_CTRL_FORCE_INTERIOR
@@ -227,17 +225,18 @@ static int farkas_infeasible(const ipm_problem *p, const double *z)
     return -zb > ra + JOINT_DELTA * zs + 1e-9 * (fabs(zb) + ra + zs);
 }
 
-static int chol4(double K[NA][NA], double L[NA][NA])
+/* Cholesky K = L L^T of the leading n x n block (n <= NA); 1 when not positive definite */
+static int choln(int n, double K[NA][NA], double L[NA][NA])
 {
     int i, j, k;
-    for (j = 0; j < NA; j++) {
+    for (j = 0; j < n; j++) {
         double d = K[j][j];
         for (k = 0; k < j; k++)
             d -= L[j][k] * L[j][k];
         if (!(d > 0.0))
             return 1;
         L[j][j] = sqrt(d);
-        for (i = j + 1; i < NA; i++) {
+        for (i = j + 1; i < n; i++) {
             double v = K[i][j];
             for (k = 0; k < j; k++)
                 v -= L[i][k] * L[j][k];
@@ -247,23 +246,26 @@ static int chol4(double K[NA][NA], double L[NA][NA])
     return 0;
 }
 
-static void chol4_solve(double L[NA][NA], const double *r, double *x)
+/* x = (L L^T)^-1 r on the leading n x n block */
+static void choln_solve(int n, double L[NA][NA], const double *r, double *x)
 {
     double y[NA];
     int i, k;
-    for (i = 0; i < NA; i++) {
+    for (i = 0; i < n; i++) {
         double v = r[i];
         for (k = 0; k < i; k++)
             v -= L[i][k] * y[k];
         y[i] = v / L[i][i];
     }
-    for (i = NA - 1; i >= 0; i--) {
+    for (i = n - 1; i >= 0; i--) {
         double v = y[i];
-        for (k = i + 1; k < NA; k++)
+        for (k = i + 1; k < n; k++)
             v -= L[k][i] * x[k];
         x[i] = v / L[i][i];
     }
 }
+
+#include "slosh_ctrl_dual.h" /* uses choln */
 
 /* constraint values c (m), the ellipse's gradient ge (2) and Hessian diagonal he (2) at a */
 static void ipm_eval(const ipm_problem *p, const double *a, double *c, double *ge, double *he)
@@ -305,7 +307,7 @@ static void ipm_direction(const ipm_problem *p, double L[NA][NA], const double *
             rhs[1] += ge[1] * t;
         }
     }
-    chol4_solve(L, rhs, da);
+    choln_solve(NA, L, rhs, da);
     for (j = 0; j < m; j++) {
         double jd = (j < p->nl) ? (p->A[j][0] * da[0] + p->A[j][1] * da[1] + p->A[j][2] * da[2] + p->A[j][3] * da[3])
                                 : (ge[0] * da[0] + ge[1] * da[1]);
@@ -544,7 +546,7 @@ static int ipm_solve(const ipm_problem *p, double *a, int *iters, double *resid)
         if (farkas_infeasible(p, z))
             return 1;
         ipm_kkt(p, s, z, ge, he, K);
-        if (chol4(K, L)) /* only so close to the solution that the weights overflow the factorisation */
+        if (choln(NA, K, L)) /* only so close to the solution that the weights overflow the factorisation */
             return (nd <= 1e4 * TOL && np_ <= 1e2 * TOL && mu <= 1e2 * TOL) ? ipm_polish(p, s, z, a) : 1;
         ipm_step(p, L, ge, rd, rp, mu, a, s, z);
     }

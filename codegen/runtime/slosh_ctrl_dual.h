@@ -32,7 +32,7 @@ enum { DUAL_OPTIMAL = 0, DUAL_INFEASIBLE = 1, DUAL_UNDECIDED = 2 };
 static int dual_multiplier_step(const ipm_problem *P, const double *Hinv, const int *act, int na,
                                 const double *n, double *r)
 {
-    double S[NA][NA], L[NA][NA], w[NA], y[NA];
+    double S[NA][NA], L[NA][NA], w[NA];
     int i, j, k;
     for (i = 0; i < na; i++) {
         w[i] = 0.0;
@@ -45,32 +45,9 @@ static int dual_multiplier_step(const ipm_problem *P, const double *Hinv, const 
             S[i][j] = v;
         }
     }
-    for (j = 0; j < na; j++) { /* Cholesky S = L L^T */
-        double d = S[j][j];
-        for (k = 0; k < j; k++)
-            d -= L[j][k] * L[j][k];
-        if (!(d > 0.0))
-            return 1;
-        L[j][j] = sqrt(d);
-        for (i = j + 1; i < na; i++) {
-            double v = S[i][j];
-            for (k = 0; k < j; k++)
-                v -= L[i][k] * L[j][k];
-            L[i][j] = v / L[j][j];
-        }
-    }
-    for (i = 0; i < na; i++) {
-        double v = w[i];
-        for (k = 0; k < i; k++)
-            v -= L[i][k] * y[k];
-        y[i] = v / L[i][i];
-    }
-    for (i = na - 1; i >= 0; i--) {
-        double v = y[i];
-        for (k = i + 1; k < na; k++)
-            v -= L[k][i] * r[k];
-        r[i] = v / L[i][i];
-    }
+    if (choln(na, S, L))
+        return 1;
+    choln_solve(na, L, w, r);
     return 0;
 }
 
