@@ -97,16 +97,19 @@ class DHParams:
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Joint ranges and speed limits of the IRB 140 (Sec. 5.1.1).
+    """Joint ranges and speed limits; the defaults are the IRB 140's (Sec. 5.1.1).
 
     Attributes
     ----------
-    q_min : tuple of 6 float
-        Lower joint limits [rad] (-180, -90, -230, -200, -115, -400 deg).
-    q_max : tuple of 6 float
-        Upper joint limits [rad] (180, 110, 50, 200, 115, 400 deg).
-    qd_max : tuple of 6 float
-        Maximum joint speeds, absolute [rad/s] (200, 200, 260, 360, 360, 450 deg/s).
+    q_min : tuple of n float
+        Lower joint limits [rad] (IRB 140: -180, -90, -230, -200, -115, -400 deg).
+    q_max : tuple of n float
+        Upper joint limits [rad] (IRB 140: 180, 110, 50, 200, 115, 400 deg).
+    qd_max : tuple of n float
+        Maximum joint speeds, absolute [rad/s] (IRB 140: 200, 200, 260, 360, 360, 450 deg/s).
+
+    All three have one entry per joint (n = 6 or 7 for the robots of
+    :mod:`slosh_toolkit.robots`).
     """
 
     q_min: tuple[float, ...] = field(default=_deg(-180, -90, -230, -200, -115, -400))
@@ -114,20 +117,28 @@ class JointLimits:
     qd_max: tuple[float, ...] = field(default=_deg(200, 200, 260, 360, 360, 450))
 
     def __post_init__(self) -> None:
+        n = len(self.q_min)
+        if n < 1:
+            raise ParameterError("q_min must have one entry per joint, got none")
         for name in ("q_min", "q_max", "qd_max"):
             v = getattr(self, name)
-            if len(v) != 6:
-                raise ParameterError(f"{name} must have 6 entries (one per joint), got {len(v)}")
+            if len(v) != n:
+                raise ParameterError(f"{name} must have {n} entries (one per joint, as q_min), got {len(v)}")
             if not all(math.isfinite(float(e)) for e in v):
                 raise ParameterError(f"{name} must be finite, got {tuple(v)}")
-        for i in range(6):
+        for i in range(n):
             if not self.q_min[i] < self.q_max[i]:
                 raise ParameterError(
                     f"joint {i + 1} range is empty: q_min = {self.q_min[i]:.6g} rad >= q_max = {self.q_max[i]:.6g} rad")
             check_positive(f"qd_max of joint {i + 1}", self.qd_max[i], "rad/s")
 
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return len(self.q_min)
+
     def contains(self, q: np.ndarray) -> bool:
-        """True when every joint of ``q`` (6,) [rad] lies inside its range."""
+        """True when every joint of ``q`` (n,) [rad] lies inside its range."""
         q = np.asarray(q, dtype=float)
         return bool(np.all(q >= np.asarray(self.q_min)) and np.all(q <= np.asarray(self.q_max)))
 
