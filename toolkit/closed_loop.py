@@ -38,10 +38,12 @@ BAR_EVERY = 25  # cycles between progress-bar updates
 
 class StopRule:
     """The end of a run: the container has been within ``STOP_TOL`` of the target and slower
-    than ``STOP_SPEED`` for ``FREE_AFTER`` s (the free sloshing after the stop is logged)."""
+    than ``STOP_SPEED`` for ``hold`` s (default ``FREE_AFTER``: the free sloshing after the stop
+    is logged; a waypoint's dwell between the legs of a task)."""
 
-    def __init__(self) -> None:
+    def __init__(self, hold: float = FREE_AFTER) -> None:
         self.settled_since: float | None = None
+        self.hold = hold
 
     def done(self, t: float, err: float, speed: Callable[[], float]) -> bool:
         """Whether the run ends at ``t`` [s] with position error ``err`` [m]; ``speed()`` [m/s]
@@ -49,7 +51,7 @@ class StopRule:
         if err <= STOP_TOL:
             if speed() <= STOP_SPEED:
                 self.settled_since = t if self.settled_since is None else self.settled_since
-                return t - self.settled_since >= FREE_AFTER - 1e-9
+                return t - self.settled_since >= self.hold - 1e-9
         else:
             self.settled_since = None
         return False
@@ -107,12 +109,13 @@ class Plant:
             raise ParameterError(f"plant step Ts must be positive and finite, got {Ts!r} s")
         self.robot, self.prm, self.Ts = robot, prm, Ts
         self._f = plant_function(robot)
-        self.q, self.qd = np.asarray(q0, float).copy(), np.zeros(6)
+        self.q = np.asarray(q0, float).copy()
+        self.qd = np.zeros(self.q.size)
         self.p = rest_state()
 
     def warm_up(self) -> None:
         """Evaluate the liquid's step once (the first call of a CasADi function is slower)."""
-        self._f(self.p, self.q, self.qd, np.zeros(6), self.prm, self.Ts)
+        self._f(self.p, self.q, self.qd, np.zeros(self.q.size), self.prm, self.Ts)
 
     def pose(self) -> np.ndarray:
         """The container's task pose, shape (6,) [m, rad]."""
@@ -144,12 +147,13 @@ class Recorder:
     BASE = {"t": (0, float, math.nan), "q": (6, float, math.nan), "qd": (6, float, math.nan),
             "qdd": (6, float, math.nan), "x": (6, float, math.nan), "p": (4, float, math.nan)}
 
-    def __init__(self, n_max: int, fields: dict | None = None) -> None:
+    def __init__(self, n_max: int, fields: dict | None = None, n_joints: int = 6) -> None:
         if n_max < 1:
             raise ParameterError(f"recorder needs at least one cycle, got n_max={n_max!r}")
         self.n_max = int(n_max)
+        base = {k: ((n_joints if k in ("q", "qd", "qdd") else w), dt, fill) for k, (w, dt, fill) in self.BASE.items()}
         self.data = {name: np.full((self.n_max, w) if w else self.n_max, fill, dtype=dt)
-                     for name, (w, dt, fill) in {**self.BASE, **(fields or {})}.items()}
+                     for name, (w, dt, fill) in {**base, **(fields or {})}.items()}
 
     def put(self, k: int, **values) -> None:
         """Record cycle ``k``'s ``values`` (None: left at the fill value)."""
@@ -163,7 +167,7 @@ class Recorder:
 
 
 def run_loop(plant: Plant, x_target: np.ndarray, n_max: int, cycle: Callable[[int, np.ndarray], np.ndarray],
-             rec: Recorder, bar=None) -> int:
+             rec: Recorder, bar=None, hold: float = FREE_AFTER, t0: float = 0.0) -> int:
     """The closed loop: at most ``n_max`` cycles of record, ``u = cycle(k, x)``, stop rule and
     plant step (module docstring). Returns the number of cycles run (recorded in ``rec``).
 
@@ -179,13 +183,17 @@ def run_loop(plant: Plant, x_target: np.ndarray, n_max: int, cycle: Callable[[in
     rec : Recorder
     bar : tqdm progress bar, optional
         Advanced by the simulated time [s].
+    hold : float
+        Seconds at rest within the tolerance that end the run (:class:`StopRule`).
+    t0 : float
+        Time of the first cycle [s] (a task's later legs).
     """
     Ts = plant.Ts
-    stop = StopRule()
+    stop = StopRule(hold)
     for k in range(n_max):
         x = plant.pose()
         u = cycle(k, x)
-        rec.put(k, t=k * Ts, q=plant.q, qd=plant.qd, qdd=u, x=x, p=plant.p)
+        rec.put(k, t=t0 + k * Ts, q=plant.q, qd=plant.qd, qdd=u, x=x, p=plant.p)
         if stop.done(k * Ts, float(np.linalg.norm(x[:3] - x_target[:3])), plant.speed):
             return k + 1
         plant.step(u)
@@ -202,7 +210,8 @@ def progress_bar(t_max: float, enabled: bool, unit: str, clock: str = ""):
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s " + clock + "[{elapsed}<{remaining}]")
 
 
-def write_log(path, res, extra: dict, solver: str | None = None, config: dict | None = None) -> None:
+def write_log(path, res, extra: dict, solver: str | None = None, config: dict | None = None,
+              more_attrs: dict | None = None) -> None:
     """Write the trajectory log of docs/formats.md of a run.
 
     Parameters
@@ -217,6 +226,8 @@ def write_log(path, res, extra: dict, solver: str | None = None, config: dict | 
         The ``solver`` attribute (the run's configured solver by default).
     config : dict, optional
         The ``config`` attribute (the run configuration's ``to_dict()`` by default).
+    more_attrs : dict, optional
+        Further attributes (a task's ``robot``, ``tool``, ``waypoint_positions``, ``waypoint_times``).
     """
     from slosh_toolkit.logs import write_trajectory_log
 
@@ -226,5 +237,5 @@ def write_log(path, res, extra: dict, solver: str | None = None, config: dict | 
     attrs = {"Ts": c.Ts, "qcqp_period": c.qcqp_period, "alpha_lim": c.alpha_lim, "wn": res.params.wn,
              "xi": res.params.xi, "scenario": c.scenario, "solver": c.solver if solver is None else solver,
              "x_target": res.x_target, "motion_time": res.motion_time(),
-             "config": c.to_dict() if config is None else config}
+             "config": c.to_dict() if config is None else config, **(more_attrs or {})}
     write_trajectory_log(path, data, attrs, extra=extra)

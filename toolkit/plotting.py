@@ -55,11 +55,16 @@ def plot_simulation(res, folder: str | os.PathLike, tag: str = "") -> list:
 
     out = Path(folder)
     lim = res.config.alpha_lim
-    name = tag or f"{res.config.scenario}_{'inf' if not math.isfinite(lim) else f'{math.degrees(lim):g}'}"
+    run = res.attrs.get("task") or res.config.scenario
+    name = tag or f"{run}_{'inf' if not math.isfinite(lim) else f'{math.degrees(lim):g}'}"
+    arrivals = np.asarray(res.attrs.get("waypoint_times", []), float)[1:]  # a task's waypoints after the start
     files = []
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
     for i, lab in enumerate(("x", "y", "z")):
         axes[0].plot(res.t, res.x[:, i], label=lab)
+    for k, tk in enumerate(arrivals[np.isfinite(arrivals)]):
+        for a in axes:
+            a.axvline(tk, color="0.6", ls=":", lw=0.8, label="waypoint reached" if (k == 0 and a is axes[0]) else None)
     axes[0].set_ylabel("position [m]")
     axes[0].legend(fontsize=8)
     for i, lab in enumerate(("oz0", "oy", "oz1")):
@@ -73,11 +78,11 @@ def plot_simulation(res, folder: str | os.PathLike, tag: str = "") -> list:
     save_figure(fig, f)
     files.append(f)
     fig, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
-    for j in range(6):
+    for j in range(res.q.shape[1]):
         ax.plot(res.t, np.degrees(res.q[:, j]), label=f"q{j + 1}")
     ax.set_ylabel("joint [deg]")
     ax.set_xlabel("t [s]")
-    ax.legend(fontsize=8, ncol=6)
+    ax.legend(fontsize=8, ncol=res.q.shape[1])
     ax.grid(alpha=0.3)
     f = out / f"{name}_joints.png"
     save_figure(fig, f)
@@ -89,6 +94,8 @@ def plot_simulation(res, folder: str | os.PathLike, tag: str = "") -> list:
     if math.isfinite(lim):
         ax.axhline(math.degrees(lim), color="C3", ls="--", lw=0.8, label=r"$\alpha_{lim}$")
     mt = res.motion_time()
+    for tk in arrivals[np.isfinite(arrivals)][:-1]:
+        ax.axvline(tk, color="0.7", ls=":", lw=0.8)
     if math.isfinite(mt):
         ax.axvline(mt, color="0.5", ls=":", lw=0.8, label="stop")
     ax.set_ylabel("angle [deg]")

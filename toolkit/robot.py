@@ -221,6 +221,11 @@ class IRB140:
     def __init__(self, dh: DHParams | None = None, limits: JointLimits | None = None) -> None:
         self.dh = dh if dh is not None else DHParams()
         self.limits = limits if limits is not None else JointLimits()
+        self.name = "irb140"
+        self.n_joints = 6
+        # flange to container frame: the tool centre point b6 along the flange's z (Table 5.1)
+        self.tool = np.eye(4)
+        self.tool[2, 3] = self.dh.b6
         self._build()
 
     def _build(self) -> None:

@@ -31,7 +31,9 @@ from slosh_toolkit.robot import IRB140
 from slosh_toolkit.scenarios import check_names, scenario_liquid
 from slosh_toolkit.slosh import SloshParams, sloshing_angle
 
-__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time"]
+__all__ = ["SimConfig", "SimResult", "simulate", "motion_time", "residual_slosh_time", "TASK_ATTRS"]
+
+TASK_ATTRS = ("robot", "tool", "waypoint_positions", "waypoint_times", "task")  # a task run's log attributes
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,11 @@ class SimConfig:
         ``deadbeat`` or ``thesis`` orientation law.
     controller : str
         ``reactive`` (the thesis's) or ``shaped`` (:mod:`slosh_toolkit.shaping`).
+    task : str or None
+        A task file (:mod:`slosh_toolkit.task`): its robot, container, limit and waypoints replace
+        the scenario's (``alpha_lim`` and ``controller`` then come from the file unless
+        :func:`simulate` is told otherwise by the caller, as ``slosh simulate`` does for options
+        given on its command line).
     """
 
     scenario: str = "thesis-sim"
@@ -75,6 +82,7 @@ class SimConfig:
     polygon_sides: int = 16
     orientation: str = "deadbeat"
     controller: str = "reactive"
+    task: str | None = None
 
     def __post_init__(self) -> None:
         check_names(self.scenario, self.container)
@@ -83,6 +91,16 @@ class SimConfig:
         from slosh_toolkit.limits import check
 
         check("t_max", self.t_max, name="t_max")
+
+    @classmethod
+    def for_task(cls, path, **overrides) -> "SimConfig":
+        """The run of the task file ``path``: its limit and controller, unless ``overrides``
+        (any field) say otherwise."""
+        from slosh_toolkit.task import load_task
+
+        task = load_task(path)
+        kw = {"alpha_lim": task.alpha_lim, "controller": task.controller, "t_max": task.t_max, **overrides}
+        return cls(task=str(path), **kw)
 
     def controller_config(self) -> ControllerConfig:
         return ControllerConfig(Ts=self.Ts, qcqp_period=self.qcqp_period,
@@ -136,7 +154,9 @@ class SimResult:
         final = float(np.linalg.norm(self.x[-1, :3] - self.x_target[:3]))
         lim = self.config.alpha_lim
         return {
-            "scenario": self.config.scenario, "solver": self.config.solver, "controller": self.config.controller,
+            "scenario": self.config.scenario if self.config.task is None else None, "task": self.attrs.get("task"),
+            "robot": self.attrs.get("robot", "irb140"),
+            "solver": self.config.solver, "controller": self.config.controller,
             "alpha_lim": lim,
             "alpha_lim_deg": math.degrees(lim) if math.isfinite(lim) else math.inf,
             "qcqp_period": self.config.qcqp_period,
@@ -156,7 +176,8 @@ class SimResult:
         extra = {"xref": self.xref}
         if self.a is not None:
             extra.update({"a_demand": self.a_demand, "a": self.a, "spill": self.spill})
-        write_log(path, self, extra)
+        task = {k: self.attrs[k] for k in TASK_ATTRS if k in self.attrs}
+        write_log(path, self, extra, more_attrs=task)
 
 
 def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = STOP_TOL) -> float:
@@ -197,6 +218,11 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         ``(robot, params, ControllerConfig, x_target) -> controller`` for experimental
         controllers (default: :func:`slosh_toolkit.controller.make_controller`).
     """
+    if cfg.task is not None:
+        from slosh_toolkit.task import load_task
+        from slosh_toolkit.task_run import simulate_task
+
+        return simulate_task(cfg, load_task(cfg.task), params, progress, controller_factory, record_qp)
     robot = robot or IRB140()
     sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
     x_target = sc.target_pose(robot)
@@ -205,18 +231,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     rec = Recorder(n_max, _SIM_FIELDS)
     qps, qp_qd = [], []
-
-    def cycle(k: int, x: np.ndarray) -> np.ndarray:
-        out = ctrl.step(plant.q, plant.qd, liquid_deviation(plant.p))
-        d, sol = out.data, out.solution
-        if record_qp and out.solved and d is not None:
-            qps.append(d.flat())
-            qp_qd.append(plant.qd)
-        ok = d is not None and sol is not None and np.all(np.isfinite(sol.a))
-        rec.put(k, solve_us=out.solve_us, status=out.status, xref=out.xref,
-                a_demand=d.unconstrained() if d is not None else None, a=sol.a if ok else None,
-                spill=d.spill_value(sol.a) if ok and d.spill_active else None)
-        return out.u
+    cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd)
 
     bar = progress_bar(cfg.t_max, progress, "s sim")
     t_wall = time.perf_counter()
@@ -231,6 +246,26 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         res.attrs["qp"] = np.asarray(qps).reshape(-1, 63)
         res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(-1, 6)
     return res
+
+
+def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd: list):
+    """The simulator's ``cycle`` of :func:`slosh_toolkit.closed_loop.run_loop`: the controller's
+    step on the plant's state, recorded in ``rec`` (and each solved QCQP in ``qps`` with its joint
+    velocity in ``qp_qd``, unless ``qps`` is None)."""
+
+    def cycle(k: int, x: np.ndarray) -> np.ndarray:
+        out = ctrl.step(plant.q, plant.qd, liquid_deviation(plant.p))
+        d, sol = out.data, out.solution
+        if qps is not None and out.solved and d is not None:
+            qps.append(d.flat())
+            qp_qd.append(plant.qd)
+        ok = d is not None and sol is not None and np.all(np.isfinite(sol.a))
+        rec.put(k, solve_us=out.solve_us, status=out.status, xref=out.xref,
+                a_demand=d.unconstrained() if d is not None else None, a=sol.a if ok else None,
+                spill=d.spill_value(sol.a) if ok and d.spill_active else None)
+        return out.u
+
+    return cycle
 
 
 def _result(cfg: SimConfig, r: dict, params: SloshParams, x_target: np.ndarray) -> SimResult:

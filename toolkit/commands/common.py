@@ -119,19 +119,32 @@ def params_from_args(args: argparse.Namespace, default=None):
     raise InputError("no sloshing model: give --wn W --xi X or --params FILE")
 
 
-def add_run_options(p: argparse.ArgumentParser) -> None:
-    """The closed-loop run's scenario options: ``--scenario --alpha-lim [--params] [--container]``."""
-    p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
-    p.add_argument("--alpha-lim", required=True, type=arg_angle_deg(), metavar="DEG",
-                   help="sloshing limit [deg] in (0, 90), or inf for none")
+def add_run_options(p: argparse.ArgumentParser, tasks: bool = False) -> None:
+    """The closed-loop run's scenario options: ``--scenario --alpha-lim [--params] [--container]``;
+    with ``tasks``, ``--scenario NAME | --task FILE`` and ``--alpha-lim`` optional for a task
+    (:func:`run_target`)."""
+    if tasks:
+        g = p.add_mutually_exclusive_group(required=True)
+        g.add_argument("--scenario", help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
+        g.add_argument("--task", metavar="FILE.toml",
+                       help="a task file: robot (irb140, ur5, ur10, panda or a URDF), tool, container, limit "
+                            "and waypoints (docs/tasks.md)")
+        p.add_argument("--alpha-lim", type=arg_angle_deg(), metavar="DEG",
+                       help="sloshing limit [deg] in (0, 90), or inf for none (required with --scenario; a task "
+                            "file's alpha_lim_deg by default)")
+    else:
+        p.add_argument("--scenario", required=True, help="thesis-sim (Table 5.3) or thesis-exp (Table 5.4)")
+        p.add_argument("--alpha-lim", required=True, type=arg_angle_deg(), metavar="DEG",
+                       help="sloshing limit [deg] in (0, 90), or inf for none")
     p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's "
                                                     "identified values of Sec. 5.2.1)")
     p.add_argument("--container", help="mug or glass (default: the scenario's)")
 
 
-def add_controller_option(p: argparse.ArgumentParser, what: str = "the controller") -> None:
-    """``--controller reactive|shaped``."""
-    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+def add_controller_option(p: argparse.ArgumentParser, what: str = "the controller", tasks: bool = False) -> None:
+    """``--controller reactive|shaped`` (with ``tasks``: a task file's ``controller`` by default)."""
+    p.add_argument("--controller", choices=("reactive", "shaped"), default=None if tasks else "reactive",
                    help=f"{what}: reactive, the thesis's (trajectory generation from the actual state each cycle); "
                         "shaped, a ZV-shaped reference when the limit is tight (stops at 7 and 5 deg with calm "
-                        "liquid; docs/controller.md), else the reactive one")
+                        "liquid; docs/controller.md), else the reactive one"
+                        + (" (default: reactive with --scenario, the task file's with --task)" if tasks else ""))

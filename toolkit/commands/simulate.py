@@ -1,4 +1,4 @@
-"""``slosh simulate``: the closed loop of a thesis scenario."""
+"""``slosh simulate``: the closed loop of a thesis scenario or of a task file."""
 
 from __future__ import annotations
 
@@ -14,25 +14,27 @@ def add_parser(sub) -> None:
         "simulate",
         help="closed-loop simulation of the reactive controller carrying the liquid (thesis Sec. 5.2)",
         description="Simulate the reactive controller (trajectory generation -> QCQP -> joint accelerations) "
-                    "moving the container of a thesis scenario, with the nonlinear liquid as the plant. Writes "
-                    "the trajectory log (HDF5, docs/formats.md): joint state, commands, task pose, sloshing "
-                    "angle [rad], solve times [us], statuses. The run lasts until the container has been within "
-                    "1 mm of the target for 2 s, or --t-max.",
+                    "moving the container of a thesis scenario, or of a task file (your robot, container and "
+                    "waypoints: docs/tasks.md), with the nonlinear liquid as the plant. Writes the trajectory "
+                    "log (HDF5, docs/formats.md): joint state, commands, task pose, sloshing angle [rad], solve "
+                    "times [us], statuses. The run lasts until the container has been within 1 mm of the "
+                    "target for 2 s, or --t-max; a task stops at each waypoint for its dwell and goes on.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    add_run_options(p)
+    add_run_options(p, tasks=True)
     p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
                    help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
-    add_controller_option(p)
+    add_controller_option(p, tasks=True)
     p.add_argument("--qcqp-period", type=arg_float("qcqp_period"), default=0.004, metavar="S",
                    help="period of the QCQP [s] in [1e-4, 0.1], a multiple of the 4 ms command period (0.012: the thesis's)")
     p.add_argument("--polygon-sides", type=arg_int("polygon_sides"), default=16,
                    help="sides of the PIQP fallback's polygon, 3..1024")
-    p.add_argument("--t-max", type=arg_float("t_max"), default=20.0, metavar="S", help="longest run [s], at most 600")
+    p.add_argument("--t-max", type=arg_float("t_max"), default=None, metavar="S",
+                   help="longest run [s], at most 600 (per leg with --task; default 20, or the task file's t_max)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
     add_json_flag(p)
-    declare_io(p, inputs=("params",), files=("out",), dirs=("plot",))
+    declare_io(p, inputs=("params", "task"), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 
@@ -43,7 +45,12 @@ def run(args) -> CommandResult:
     from slosh_toolkit.scenarios import get_container, get_scenario
     from slosh_toolkit.simulate import SimConfig, simulate
 
-    get_scenario(args.scenario)
+    if args.scenario is not None:
+        get_scenario(args.scenario)
+        if args.alpha_lim is None:
+            raise InputError("--alpha-lim is required with --scenario")
+    elif args.container:
+        raise InputError("--container goes with --scenario; a task file names its container")
     if args.container:
         get_container(args.container)
     if args.polygon_sides < 3:
@@ -58,9 +65,14 @@ def run(args) -> CommandResult:
         from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
-    cfg = SimConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, solver=args.solver,
-                    qcqp_period=args.qcqp_period, container=args.container, t_max=args.t_max,
-                    polygon_sides=args.polygon_sides, controller=args.controller)
+    common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides}
+    given = {k: v for k, v in (("alpha_lim", args.alpha_lim), ("controller", args.controller),
+                               ("t_max", args.t_max)) if v is not None}
+    if args.task is not None:
+        cfg = SimConfig.for_task(args.task, **common, **given)
+    else:
+        cfg = SimConfig(scenario=args.scenario, container=args.container,
+                        **{"controller": "reactive", "t_max": 20.0, **common, **given})
     cfg.controller_config()  # validates the periods before the run
     res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory)
     res.write(args.out)
@@ -71,12 +83,13 @@ def run(args) -> CommandResult:
         from slosh_toolkit.plotting import plot_simulation
 
         data["figures"] = [str(f) for f in plot_simulation(res, args.plot)]
-    lim = "no limit" if not math.isfinite(args.alpha_lim) else f"alpha_lim {math.degrees(args.alpha_lim):g} deg"
+    lim = "no limit" if not math.isfinite(cfg.alpha_lim) else f"alpha_lim {math.degrees(cfg.alpha_lim):g} deg"
     mt = data["motion_time"]
-    lim += f", {args.controller} controller" + (f" ({res.attrs['mode']} mode)" if args.controller == "shaped" else "")
-    text = (f"{args.scenario}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
+    lim += f", {cfg.controller} controller" + (f" ({res.attrs['mode']} mode)" if cfg.controller == "shaped" else "")
+    what = args.scenario if args.task is None else f"task {res.attrs['task']} ({res.attrs['robot']})"
+    text = (f"{what}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
             f"motion time {mt:.3f} s" if math.isfinite(mt) else
-            f"{args.scenario}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
+            f"{what}, {lim}, solver {args.solver}: peak alpha {data['peak_alpha_deg']:.2f} deg, "
             f"the robot did not stop within 1 mm of the target in {data['duration']:.1f} s")
     text += (f"; final error {1e3 * data['final_error']:.3f} mm; solve {data['solve_us']['median']:.0f} us median, "
              f"{data['fallbacks']} steps with a non-zero status\nwritten {args.out}")

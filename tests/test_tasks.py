@@ -1,0 +1,117 @@
+"""Task files: checked fields with one-line reasons, inverse kinematics of position waypoints,
+the closed loop through the waypoints (stops within 1 mm, the liquid within the limit), the
+thesis motions as shipped task files, and the log's task attributes."""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from clihelp import assert_bad_input, slosh
+from slosh_toolkit.errors import InputError
+from slosh_toolkit.simulate import SimConfig, simulate
+from slosh_toolkit.task import load_task, shipped_task
+
+UR5 = shipped_task("ur5_pick_place")
+GOOD = UR5.read_text()
+
+
+def _write(tmp_path, text, name="t.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda s: s.replace('robot = "ur5"', 'robot = "kuka"'), "not a built-in robot"),
+    (lambda s: s.replace('robot = "ur5"', 'robot = "arm.urdf"'), "needs base_link and tip_link"),
+    (lambda s: s.replace("q_deg = [0, -90, 90, -90, -90, 0]", "q_deg = [0, -90, 90, -90, -90]"),
+     "q_deg has 5 entries, the robot has 6 joints"),
+    (lambda s: s.replace("radius = 0.033", "radius = -0.033"), "radius must lie in"),
+    (lambda s: s.replace("acceleration = [5, 5, 5, 5, 5, 5]", "acceleration = [5, 5, 0, 5, 5, 5]"),
+     "acceleration must be finite and > 0"),
+    (lambda s: s.replace("acceleration = [5, 5, 5, 5, 5, 5]", "acceleration = [5, 5, 5]"),
+     "acceleration has 3 entries"),
+    (lambda s: s[:s.index("[[waypoints]]")], "waypoints must list at least two"),
+    (lambda s: s.replace("alpha_lim_deg = 10", "alpha_lim_deg = -3"), "alpha_lim_deg must lie in"),
+    (lambda s: s.replace("alpha_lim_deg = 10", "alpha_lim = 10"), "unknown field 'alpha_lim'"),
+    (lambda s: s.replace("tool_rpy_deg = [180, 0, 0]", "tool_rpy_deg = [0, 0, 0]"), "not upright"),
+    (lambda s: s.replace("position = [0.30, -0.35, 0.25]", "position = [3.0, 0.0, 0.25]"), "waypoint 3: position"),
+    (lambda s: s.replace('controller = "shaped"', 'controller = "fast"'), "controller must be one of"),
+    (lambda s: s.replace("dwell = 0.3", "dwell = -1"), "waypoint 2: dwell must lie in"),
+    (lambda s: s + "\n[[waypoints]]\nq_deg = [0, 0, 0, 0, 0, 0]\nposition = [0.3, 0.0, 0.3]\n",
+     "either q_deg or position"),
+    (lambda s: s.replace("[container]", "[cup]"), "unknown field 'cup'"),
+    (lambda s: "robot = ", "not TOML"),
+])
+def test_bad_task_files_name_the_field(tmp_path, edit, match):
+    p = _write(tmp_path, edit(GOOD))
+    with pytest.raises(InputError, match=match):
+        load_task(p).joint_waypoints()
+
+
+def test_bad_task_file_exits_2_with_one_line(capsys, tmp_path):
+    p = _write(tmp_path, GOOD.replace("radius = 0.033", "radius = -0.033"))
+    r = slosh(capsys, "simulate", "--task", p, "--out", tmp_path / "o.h5")
+    assert_bad_input(r, "radius")
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_position_waypoints_by_inverse_kinematics():
+    task = load_task(UR5)
+    robot = task.robot_model()
+    Q = task.joint_waypoints()
+    for w, q in zip(task.waypoints, Q):
+        x = robot.fk_np(q)
+        assert robot.limits.contains(q)
+        assert abs(x[4] - math.pi / 2) < 1e-8 and abs(math.sin(x[5])) < 1e-8 and math.cos(x[5]) < 0  # upright
+        if w.position is not None:
+            np.testing.assert_allclose(x[:3], w.position, atol=1e-9)
+    # nearest to the previous configuration: a small joint motion for a 10 cm move
+    assert np.max(np.abs(Q[1] - Q[0])) < math.radians(20)
+
+
+@pytest.fixture(scope="module")
+def ur5_run():
+    return simulate(SimConfig.for_task(UR5))
+
+
+def test_ur5_task_stops_at_every_waypoint_within_the_limit(ur5_run):
+    res = ur5_run
+    times, pos = res.attrs["waypoint_times"], res.attrs["waypoint_positions"]
+    assert np.all(np.isfinite(times)) and np.all(np.diff(times) > 0)
+    for tk, p in zip(times, pos):
+        i = int(np.searchsorted(res.t, tk - 1e-9))
+        assert np.linalg.norm(res.x[i, :3] - p) <= 1e-3
+    assert np.degrees(np.max(res.alpha)) <= 10 + 0.25
+    assert res.summary()["stopped"] and res.summary()["final_error"] <= 1e-3
+
+
+def test_task_log_attributes(ur5_run, tmp_path):
+    path = tmp_path / "ur5.h5"
+    ur5_run.write(path)
+    with h5py.File(path) as f:
+        assert f.attrs["robot"] == "ur5" and f.attrs["task"] == "ur5_pick_place"
+        assert f.attrs["tool"].shape == (4, 4) and f["q"].shape[1] == 6
+        assert f.attrs["waypoint_positions"].shape == (3, 3) and f.attrs["waypoint_times"].shape == (3,)
+
+
+def test_thesis_task_file_is_the_scenario():
+    a = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(10)))
+    b = simulate(SimConfig.for_task(shipped_task("thesis-sim"), alpha_lim=math.radians(10)))
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.alpha, b.alpha)
+
+
+def test_simulate_task_cli(capsys, tmp_path):
+    r = slosh(capsys, "simulate", "--task", UR5, "--alpha-lim", "inf", "--out", tmp_path / "o.h5", "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["task"] == "ur5_pick_place" and d["robot"] == "ur5" and str(d["alpha_lim"]) == "inf"
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--out", tmp_path / "o2.h5")
+    assert_bad_input(r, "--alpha-lim is required")
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--task", UR5, "--alpha-lim", "10",
+              "--out", tmp_path / "o3.h5")
+    assert r.code == 2

@@ -1,0 +1,347 @@
+"""Task files: your robot, your container, your waypoints (TOML, read with :mod:`tomllib`).
+
+.. code-block:: toml
+
+    robot = "ur5"                  # built-in (slosh_toolkit.robots), or a URDF path with base_link, tip_link
+    tool_xyz = [0.0, 0.0, 0.10]    # container frame in the flange frame [m]
+    tool_rpy_deg = [0.0, 0.0, 0.0] # its roll, pitch, yaw [deg]; its z axis is the container's axis
+    alpha_lim_deg = 10             # sloshing limit [deg]; "inf" for none
+    controller = "shaped"          # optional: "shaped" (default) or "reactive"
+    [container]                    # radius and fill [m] (tank theory), params = "file.json", or name = "mug"
+    radius = 0.033
+    fill = 0.05
+    [limits]                       # optional
+    acceleration = [5, 5, 5, 5, 5, 5]  # [rad/s^2] per joint (default: slosh_toolkit.robots.ACCEL_DEFAULTS)
+    velocity_scale = 1.0           # of the URDF's joint speed limits, in (0, 1]
+    [[waypoints]]                  # the first is the start, at rest
+    q_deg = [0, -90, 90, -90, -90, 0]
+    [[waypoints]]
+    position = [0.45, 0.20, 0.30]  # container-frame origin in the base frame [m], upright
+    yaw_deg = 0                    # optional
+    dwell = 0.3                    # optional: seconds at rest here [s]
+
+Every field is checked when the file is read (:func:`load_task`); a bad one raises
+:class:`slosh_toolkit.errors.InputError` naming the field (the command line exits 2). Position
+waypoints are solved by inverse kinematics (:func:`solve_waypoints`): the container upright,
+the configuration nearest to the previous waypoint's within the joint limits; an unreachable one
+is refused naming the waypoint.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from slosh_toolkit.errors import InputError
+
+__all__ = ["Waypoint", "Task", "load_task", "solve_waypoints", "TASK_KEYS", "SHIPPED", "shipped_task"]
+
+SHIPPED = Path(__file__).with_name("tasks")  # the shipped task files (the thesis motions among them)
+
+
+def shipped_task(name: str) -> Path:
+    """The shipped task file ``name`` (``thesis-sim``, ``thesis-exp``, ``ur5_pick_place``, ...)."""
+    p = SHIPPED / f"{name}.toml"
+    if not p.is_file():
+        names = ", ".join(sorted(f.stem for f in SHIPPED.glob("*.toml")))
+        raise InputError(f"no shipped task {name!r} (shipped: {names})")
+    return p
+
+TASK_KEYS = {"robot", "base_link", "tip_link", "tool_xyz", "tool_rpy_deg", "alpha_lim_deg", "controller", "container",
+             "limits", "waypoints", "name", "t_max"}
+_CONTROLLERS = ("shaped", "reactive")
+UPRIGHT_TOL_DEG = 1.0  # a waypoint's container axis within this of the vertical [deg]
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One waypoint: joint positions ``q`` [rad], or a container ``position`` [m] (with an
+    optional ``yaw`` [rad]); ``dwell`` [s] at rest there."""
+
+    q: tuple[float, ...] | None = None
+    position: tuple[float, float, float] | None = None
+    yaw: float | None = None
+    dwell: float = 0.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """A task file's content, checked (SI units: m, rad, s).
+
+    Attributes
+    ----------
+    name : str
+    robot : str
+        Built-in name or URDF path (relative paths resolved against the task file).
+    base_link, tip_link : str or None
+    tool_xyz : (3,) tuple [m]
+    tool_rpy : (3,) tuple [rad]
+    alpha_lim : float [rad] (inf: no limit)
+    controller : str
+    container : dict
+        ``{"radius", "fill"}`` [m], ``{"params": path}`` or ``{"name": builtin}``.
+    acceleration : tuple or None
+        Joint acceleration limits [rad/s^2], one per joint (None: the robot's default).
+    velocity_scale : float
+    waypoints : tuple of Waypoint
+    t_max : float
+        Longest simulated time per leg [s].
+    source : str
+        The file.
+    """
+
+    name: str
+    robot: str
+    base_link: str | None
+    tip_link: str | None
+    tool_xyz: tuple[float, ...]
+    tool_rpy: tuple[float, ...]
+    alpha_lim: float
+    controller: str
+    container: dict
+    acceleration: tuple[float, ...] | None
+    velocity_scale: float
+    waypoints: tuple[Waypoint, ...]
+    t_max: float = 20.0
+    source: str = ""
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def tool(self) -> np.ndarray:
+        """Flange to container frame (4, 4)."""
+        from slosh_toolkit.urdf_robot import tool_transform
+
+        return tool_transform(self.tool_xyz, self.tool_rpy)
+
+    def robot_model(self):
+        """The robot (built once per task), with the task's tool and limits."""
+        if "robot" not in self._cache:
+            from dataclasses import replace as dc_replace
+
+            from slosh_toolkit.robots import get_robot
+
+            tool = None if np.allclose(self.tool(), np.eye(4)) else self.tool()
+            r = get_robot(self.robot, tool=tool, base_link=self.base_link, tip_link=self.tip_link)
+            if self.velocity_scale != 1.0:
+                r.limits = dc_replace(r.limits, qd_max=tuple(v * self.velocity_scale for v in r.limits.qd_max))
+            if self.acceleration is not None and len(self.acceleration) != r.limits.n:
+                raise InputError(f"task {self.name}: limits.acceleration has {len(self.acceleration)} entries, "
+                                 f"the robot {getattr(r, 'name', self.robot)} has {r.limits.n} joints")
+            self._cache["robot"] = r
+        return self._cache["robot"]
+
+    def qdd_max(self) -> tuple[float, ...]:
+        """Joint acceleration limits [rad/s^2]: the task's, or the robot's default."""
+        from slosh_toolkit.robots import BUILTIN
+
+        if self.acceleration is not None:
+            return self.acceleration
+        spec = BUILTIN.get(str(self.robot).lower())
+        if spec is None:
+            raise InputError(f"task {self.name}: a URDF robot needs limits.acceleration (URDF has none)")
+        return spec.accel
+
+    def params(self):
+        """The liquid (:class:`slosh_toolkit.slosh.SloshParams`) of the container."""
+        from slosh_toolkit.slosh import MILK, tank_theory
+
+        c = self.container
+        if "params" in c:
+            from slosh_toolkit.logs import load_params
+
+            return load_params(c["params"])[0]
+        if "name" in c:
+            from slosh_toolkit.scenarios import get_container
+
+            return get_container(c["name"]).params()
+        return tank_theory(c["radius"], c["fill"], MILK, self.alpha_lim if math.isfinite(self.alpha_lim)
+                           else math.radians(15.0)).params(source=f"task {self.name}: tank theory")
+
+    def joint_waypoints(self) -> list[np.ndarray]:
+        """Every waypoint as joint positions [rad] (:func:`solve_waypoints`), computed once."""
+        if "q" not in self._cache:
+            self._cache["q"] = solve_waypoints(self.robot_model(), self.waypoints, self.name)
+        return self._cache["q"]
+
+
+def _num(d: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.inf, allow_inf: bool = False,
+         default=None) -> float:
+    if key not in d:
+        if default is None:
+            raise InputError(f"{where}: missing {key}")
+        return default
+    v = d[key]
+    if allow_inf and isinstance(v, str) and v.strip().lower() == "inf":
+        return math.inf
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        alt = ' or "inf"' if allow_inf else ""
+        raise InputError(f"{where}: {key} must be a finite number{alt}, got {v!r}")
+    if not lo <= v <= hi:
+        raise InputError(f"{where}: {key} must lie in [{lo:g}, {hi:g}], got {v!r}")
+    return float(v)
+
+
+def _vector(d: dict, key: str, where: str, n: int | None = None, default=None, positive: bool = False):
+    if key not in d:
+        if default is None:
+            raise InputError(f"{where}: missing {key}")
+        return default
+    v = d[key]
+    if not isinstance(v, list) or not v or any(isinstance(e, bool) or not isinstance(e, (int, float)) for e in v):
+        raise InputError(f"{where}: {key} must be a list of numbers, got {v!r}")
+    if n is not None and len(v) != n:
+        raise InputError(f"{where}: {key} must have {n} entries, got {len(v)}")
+    if not all(math.isfinite(e) for e in v) or (positive and not all(e > 0 for e in v)):
+        raise InputError(f"{where}: {key} must be finite{' and > 0' if positive else ''}, got {v!r}")
+    return tuple(float(e) for e in v)
+
+
+def _container(d, where: str, base: Path) -> dict:
+    if not isinstance(d, dict):
+        raise InputError(f"{where}: [container] is missing or not a table")
+    if "params" in d:
+        p = Path(str(d["params"]))
+        return {"params": str(p if p.is_absolute() else base / p)}
+    if "name" in d:
+        from slosh_toolkit.scenarios import get_container
+
+        get_container(str(d["name"]))
+        return {"name": str(d["name"])}
+    return {"radius": _num(d, "radius", f"{where} [container]", 1e-3, 2.0),
+            "fill": _num(d, "fill", f"{where} [container]", 1e-3, 2.0)}
+
+
+def _waypoint(w, k: int, where: str) -> Waypoint:
+    here = f"{where} waypoint {k + 1}"
+    if not isinstance(w, dict):
+        raise InputError(f"{here}: not a table")
+    unknown = set(w) - {"q_deg", "position", "yaw_deg", "dwell"}
+    if unknown:
+        raise InputError(f"{here}: unknown field {sorted(unknown)[0]!r}")
+    dwell = _num(w, "dwell", here, 0.0, 60.0, default=0.0)
+    if ("q_deg" in w) == ("position" in w):
+        raise InputError(f"{here}: give either q_deg or position")
+    if "q_deg" in w:
+        return Waypoint(q=tuple(math.radians(e) for e in _vector(w, "q_deg", here)), dwell=dwell)
+    pos = _vector(w, "position", here, 3)
+    yaw = math.radians(_num(w, "yaw_deg", here, -360.0, 360.0)) if "yaw_deg" in w else None
+    return Waypoint(position=pos, yaw=yaw, dwell=dwell)
+
+
+def load_task(path: str | Path) -> Task:
+    """Read and check the task file ``path`` (module docstring); InputError naming the bad field."""
+    p = Path(path)
+    where = f"task file {str(p)!r}"
+    try:
+        d = tomllib.loads(p.read_text())
+    except OSError as e:
+        raise InputError(f"{where}: cannot read it ({e.strerror or e})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise InputError(f"{where}: not TOML ({e})") from None
+    unknown = set(d) - TASK_KEYS
+    if unknown:
+        raise InputError(f"{where}: unknown field {sorted(unknown)[0]!r}")
+    if not isinstance(d.get("robot"), str) or not d["robot"]:
+        raise InputError(f"{where}: robot must be a built-in name or a URDF path, got {d.get('robot')!r}")
+    robot = d["robot"]
+    if robot.lower().endswith(".urdf") and not Path(robot).is_absolute():
+        robot = str(p.parent / robot)
+    controller = d.get("controller", "shaped")
+    if controller not in _CONTROLLERS:
+        raise InputError(f"{where}: controller must be one of {', '.join(_CONTROLLERS)}, got {controller!r}")
+    lim = d.get("limits", {})
+    if not isinstance(lim, dict):
+        raise InputError(f"{where}: [limits] must be a table")
+    wps = d.get("waypoints")
+    if not isinstance(wps, list) or len(wps) < 2:
+        raise InputError(f"{where}: waypoints must list at least two [[waypoints]] (the start and a goal), "
+                         f"got {0 if not isinstance(wps, list) else len(wps)}")
+    waypoints = tuple(_waypoint(w, k, where) for k, w in enumerate(wps))
+    if waypoints[0].q is None:
+        raise InputError(f"{where} waypoint 1: the start must be given as q_deg (joint positions)")
+    alpha = _num(d, "alpha_lim_deg", where, 0.1, 90.0, allow_inf=True)
+    return Task(name=str(d.get("name", p.stem)), robot=robot, base_link=d.get("base_link"), tip_link=d.get("tip_link"),
+                tool_xyz=_vector(d, "tool_xyz", where, 3, default=(0.0, 0.0, 0.0)),
+                tool_rpy=tuple(math.radians(e) for e in _vector(d, "tool_rpy_deg", where, 3, default=(0.0, 0.0, 0.0))),
+                alpha_lim=math.radians(alpha) if math.isfinite(alpha) else math.inf, controller=controller,
+                container=_container(d.get("container"), where, p.parent),
+                acceleration=_vector(lim, "acceleration", f"{where} [limits]", default=None, positive=True)
+                if "acceleration" in lim else None,
+                velocity_scale=_num(lim, "velocity_scale", f"{where} [limits]", 1e-3, 1.0, default=1.0),
+                waypoints=waypoints, t_max=_num(d, "t_max", where, 1.0, 600.0, default=20.0), source=str(p))
+
+
+def solve_waypoints(robot, waypoints, label: str = "task") -> list[np.ndarray]:
+    """Joint positions [rad] of every waypoint: joint waypoints as given (checked against the
+    limits), position waypoints by inverse kinematics from the previous one (:func:`_ik`)."""
+    out: list[np.ndarray] = []
+    lim = robot.limits
+    for k, w in enumerate(waypoints):
+        here = f"{label} waypoint {k + 1}"
+        if w.q is not None:
+            q = np.asarray(w.q, float)
+            if q.size != lim.n:
+                raise InputError(f"{here}: q_deg has {q.size} entries, the robot has {lim.n} joints")
+        else:
+            q = _ik(robot, np.asarray(w.position, float), w.yaw, out[-1], here)
+        tilt = _tilt_deg(robot, q)
+        if tilt > UPRIGHT_TOL_DEG:
+            raise InputError(f"{here}: the container is not upright there (its axis is {tilt:.1f} deg from the "
+                             "vertical; check tool_rpy_deg and the joint positions)")
+        if not lim.contains(q):
+            bad = int(np.argmax((q < np.asarray(lim.q_min)) | (q > np.asarray(lim.q_max))))
+            raise InputError(f"{here}: joint {bad + 1} at {math.degrees(q[bad]):.1f} deg is outside its range "
+                             f"[{math.degrees(lim.q_min[bad]):.1f}, {math.degrees(lim.q_max[bad]):.1f}] deg")
+        out.append(q)
+    return out
+
+
+def _tilt_deg(robot, q) -> float:
+    """Angle [deg] between the container's axis (the task frame's x axis) and the vertical."""
+    x = robot.fk_np(q)
+    axis_z = math.sin(x[4]) * -math.cos(x[5])  # R_task[2, 0] = -cos(oz1) sin(oy)
+    return math.degrees(math.acos(max(-1.0, min(1.0, axis_z))))
+
+
+def _ik(robot, position: np.ndarray, yaw: float | None, q_prev: np.ndarray, here: str) -> np.ndarray:
+    """The configuration nearest to ``q_prev`` with the container frame's origin at ``position``
+    and its axis vertical, pointing up (``oy = pi/2``, ``oz1 = pi``), and with ``oz0 = yaw + pi/2``
+    when ``yaw`` is given (the container frame's x axis at ``yaw`` on a URDF robot), within the
+    joint limits (ipopt, from ``q_prev`` and then from seeded random starts)."""
+    import casadi as ca
+
+    n = robot.limits.n
+    q = ca.SX.sym("q", n)
+    x = robot.fk(q)
+    g = [x[0:3] - position, ca.cos(x[4]), ca.sin(x[5])]  # position, oy = pi/2, oz1 = 0 or pi ...
+    up = [-ca.cos(x[5])]  # ... pi: the axis up
+    if yaw is not None:
+        g.append(ca.sin(x[3] - yaw - math.pi / 2))
+        up.append(ca.cos(x[3] - yaw - math.pi / 2))
+    gv = ca.vertcat(*g)
+    nlp = {"x": q, "f": ca.sumsqr(q - q_prev), "g": ca.vertcat(gv, *up)}
+    solver = ca.nlpsol("ik", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-12,
+                                            "ipopt.sb": "yes"})
+    n_up = 1 if yaw is None else 2
+    lbg = np.r_[np.zeros(gv.shape[0]), np.zeros(n_up)]
+    ubg = np.r_[np.zeros(gv.shape[0]), 2.0 * np.ones(n_up)]
+    lo, hi = np.asarray(robot.limits.q_min), np.asarray(robot.limits.q_max)
+    rng = np.random.default_rng(0)
+    starts = [q_prev] + [rng.uniform(np.maximum(lo, -math.pi), np.minimum(hi, math.pi)) for _ in range(8)]
+    best = None
+    for q0 in starts:
+        r = solver(x0=np.clip(q0, lo, hi), lbx=lo, ubx=hi, lbg=lbg, ubg=ubg)
+        qs = np.asarray(r["x"]).ravel()
+        res = np.asarray(ca.Function("g", [q], [gv])(qs)).ravel()
+        if np.all(np.isfinite(qs)) and np.max(np.abs(res)) <= 1e-9:
+            if best is None or np.sum((qs - q_prev) ** 2) < np.sum((best - q_prev) ** 2):
+                best = qs
+            if q0 is q_prev:
+                break
+    if best is None:
+        raise InputError(f"{here}: position {position.tolist()} m is unreachable with the container upright "
+                         "within the joint limits")
+    return best

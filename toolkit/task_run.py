@@ -1,0 +1,84 @@
+"""A task's closed loop: the robot drives its container through the waypoints, stopping at each.
+
+Each leg (waypoint k-1 to waypoint k) is one point-to-point motion of the controller (a new
+target, the liquid's state carried over): it ends when the container has stayed within 1 mm of
+the waypoint, at rest, for the waypoint's ``dwell`` (at least one cycle), and after the last one
+for the free sloshing time of a run (:data:`slosh_toolkit.closed_loop.FREE_AFTER`). The legs form
+one trajectory log (docs/formats.md) with the attributes ``robot``, ``tool`` (4x4, flange to
+container frame), ``waypoint_positions`` (K, 3) [m] and ``waypoint_times`` (K,) [s] (the start,
+then each arrival; NaN for a waypoint not reached).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from slosh_toolkit.closed_loop import FREE_AFTER, Plant, Recorder, progress_bar, run_loop
+from slosh_toolkit.controller import ControllerConfig, make_controller
+from slosh_toolkit.qcqp import QCQPConfig
+
+__all__ = ["task_controller_config", "simulate_task"]
+
+
+def task_controller_config(task, robot, cfg) -> ControllerConfig:
+    """The controller of ``task`` on ``robot`` with the run settings ``cfg``
+    (:class:`slosh_toolkit.simulate.SimConfig`: limit, controller, solver, periods): the robot's
+    joint limits and the task's (or the robot's default) acceleration limits."""
+    qp = QCQPConfig(Ts=cfg.qcqp_period, alpha_lim=cfg.alpha_lim, qdd_max=task.qdd_max(), limits=robot.limits,
+                    orientation=cfg.orientation)
+    return ControllerConfig(Ts=cfg.Ts, qcqp_period=cfg.qcqp_period, qcqp=qp, solver=cfg.solver,
+                            polygon_sides=cfg.polygon_sides, controller=cfg.controller)
+
+
+def simulate_task(cfg, task, params=None, progress: bool = False, controller_factory=None, record_qp: bool = False):
+    """Run ``task`` (:class:`slosh_toolkit.task.Task`) in closed loop with the settings of ``cfg``
+    (:class:`slosh_toolkit.simulate.SimConfig`, made by :meth:`~slosh_toolkit.simulate.SimConfig.for_task`:
+    limit, controller, solver, periods); returns the :class:`slosh_toolkit.simulate.SimResult` of
+    all legs."""
+    from slosh_toolkit.simulate import _SIM_FIELDS, _result, controller_cycle
+
+    robot = task.robot_model()
+    Q = task.joint_waypoints()
+    params = params if params is not None else task.params()
+    ccfg = task_controller_config(task, robot, cfg)
+    plant = Plant(robot, params.vector(), cfg.Ts, Q[0])
+    n_max = int(math.ceil(task.t_max / cfg.Ts)) + 1
+    parts, arrivals, t0, qps, qp_qd = [], [0.0], 0.0, [], []
+    bar = progress_bar(task.t_max * (len(Q) - 1), progress, "s sim")
+    t_wall = time.perf_counter()
+    try:
+        for k in range(1, len(Q)):
+            last = k == len(Q) - 1
+            x_target = robot.fk_np(Q[k])[:4]
+            ctrl = (controller_factory or make_controller)(robot, params, ccfg, x_target)
+            rec = Recorder(n_max, _SIM_FIELDS, robot.n_joints)
+            cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd)
+            hold = FREE_AFTER if last else max(task.waypoints[k].dwell, cfg.Ts)
+            n = run_loop(plant, x_target, n_max, cycle, rec, bar, hold=hold, t0=t0)
+            r = rec.arrays(n)
+            err = np.linalg.norm(r["x"][:, :3] - x_target[:3], axis=1)
+            inside = np.flatnonzero(err > 1e-3)
+            reached = n < n_max
+            arrivals.append(float(r["t"][inside[-1] + 1]) if reached and inside.size else (t0 if reached else math.nan))
+            if not last and reached:  # the leg's last record is the next leg's first
+                r = {key: v[:-1] for key, v in r.items()}
+            parts.append(r)
+            t0 += (n - 1) * cfg.Ts if not last else 0.0
+            if not reached:
+                break
+    finally:
+        bar.close()
+    merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    res = _result(cfg, merged, params, robot.fk_np(Q[-1]))
+    arrivals += [math.nan] * (len(Q) - len(arrivals))
+    res.attrs.update({"wall_time_s": time.perf_counter() - t_wall, "mode": getattr(ctrl, "mode", "reactive"),
+                      "plant_prm": plant.prm, "robot": getattr(robot, "name", "robot"), "tool": np.asarray(robot.tool),
+                      "waypoint_positions": np.array([robot.fk_np(q)[:3] for q in Q]),
+                      "waypoint_times": np.asarray(arrivals), "task": task.name, "n_joints": robot.n_joints})
+    if record_qp:
+        res.attrs["qp"] = np.asarray(qps).reshape(len(qps), -1)
+        res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(len(qp_qd), -1)
+    return res
