@@ -37,6 +37,7 @@ coordinates, :data:`NX` task coordinates, :data:`NELL` ellipse numbers).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +47,7 @@ from slosh_toolkit.robot import JointLimits
 
 __all__ = ["Field", "Layout", "NQ", "NA", "NX", "NP", "NPRM", "NELL", "NCOEFF", "NCON", "CFG", "PRM", "QP", "INFO", "IN",
            "BENCH_IN", "BENCH_OUT", "LAYOUTS", "OTG", "OTG_OUT", "STATIC_STRUCTS", "WireField", "Wire", "WIRE_HEADER", "WIRE_STATE", "WIRE_COMMAND",
-           "WIRE_CRC_BYTES", "WIRES"]
+           "WIRE_CRC_BYTES", "WIRES", "JointLayouts", "for_joints"]
 
 NQ = len(JointLimits().q_min)  # joints of the robot model
 NA = 4  # decision variables: task accelerations of x, y, z, oz0
@@ -161,33 +162,6 @@ class Layout:
         return f"{prefix}_{self.name.upper()}_{name.upper()}"
 
 
-CFG = Layout("cfg", "", "configuration vector of slosh_ctrl_init (slosh_toolkit.qcqp.QCQPConfig.vector)", (
-    Field("Ts", 1, "s", "period of the QCQP"),
-    Field("alpha_lim", 1, "rad", "sloshing limit (inf: no spill constraint)"),
-    Field("xd_max", NA, "m/s, rad/s", "task speed limits of x, y, z, oz0"),
-    Field("xdd_max", NA, "m/s^2, rad/s^2", "task acceleration limits"),
-    Field("qdd_max", NQ, "rad/s^2", "joint acceleration limits used for braking"),
-    Field("q_min", NQ, "rad", "lower joint limits"),
-    Field("q_max", NQ, "rad", "upper joint limits"),
-    Field("qd_max", NQ, "rad/s", "joint speed limits"),
-    Field("wp", NA, "1/m^2", "position weights Qp of the tracking cost"),
-    Field("wv", NA, "s^2/m^2", "velocity weights Qv of the tracking cost"),
-    Field("kp_o", 1, "1/s^2", "orientation law's position gain"),
-    Field("kd_o", 1, "1/s", "orientation law's velocity gain"),
-))
-
-QP = Layout("qp", "slosh_ctrl_qp", "problem data of one step (slosh_toolkit.qcqp.QCQPData.flat)", (
-    Field("h", NA, "-", "diagonal Hessian of the cost (normalised by the solver)"),
-    Field("g", NA, "-", "linear term of the cost"),
-    Field("lb", NA, "m/s^2, rad/s^2", "lower box of the task accelerations a"),
-    Field("ub", NA, "m/s^2, rad/s^2", "upper box of the task accelerations a"),
-    Field("M", NQ * NA, "-", "joint rows u = M a + u0, 6x4 column-major"),
-    Field("u0", NQ, "rad/s^2", "joint acceleration at a = 0"),
-    Field("ulo", NQ, "rad/s^2", "lower joint rows (ulo <= M a)"),
-    Field("uhi", NQ, "rad/s^2", "upper joint rows (M a <= uhi)"),
-    Field("ell", NELL, "-, -, m/s^2, m/s^2, rad^2", "spill ellipse p2, t2, xc, yc, r2"),
-))
-
 INFO = Layout("info", "slosh_ctrl_info", "the solver's report of one solve", (
     Field("status", 1, "-", "SLOSH_CTRL_* status", "int"),
     Field("path", 1, "-", "SLOSH_CTRL_PATH_*", "int"),
@@ -204,30 +178,60 @@ PRM = Layout("prm", "", "liquid parameters of slosh_ctrl_init (slosh_toolkit.slo
     Field("g", 1, "m/s^2", "gravity"),
 ))
 
-IN = Layout("in", "", "the inputs of one step, flushed, in one array (slosh_ctrl.c's data())", (
-    Field("q", NQ, "rad", "joint positions"),
-    Field("qd", NQ, "rad/s", "joint speeds"),
-    Field("dp", NP, "rad, rad/s", "pendulum deviation dtheta, dtheta_dot, dphi, dphi_dot"),
-    Field("xref", NA, "m, rad", "reference of x, y, z, oz0 at the next sample"),
-    Field("xdref", NA, "m/s, rad/s", "reference speed at the next sample"),
-))
+def _joint_tables(n: int) -> tuple[Layout, ...]:
+    """CFG, QP, IN, BENCH_IN, BENCH_OUT for a robot with ``n`` joints."""
+    cfg = Layout("cfg", "", "configuration vector of slosh_ctrl_init (slosh_toolkit.qcqp.QCQPConfig.vector)", (
+        Field("Ts", 1, "s", "period of the QCQP"),
+        Field("alpha_lim", 1, "rad", "sloshing limit (inf: no spill constraint)"),
+        Field("xd_max", NA, "m/s, rad/s", "task speed limits of x, y, z, oz0"),
+        Field("xdd_max", NA, "m/s^2, rad/s^2", "task acceleration limits"),
+        Field("qdd_max", n, "rad/s^2", "joint acceleration limits used for braking"),
+        Field("q_min", n, "rad", "lower joint limits"),
+        Field("q_max", n, "rad", "upper joint limits"),
+        Field("qd_max", n, "rad/s", "joint speed limits"),
+        Field("wp", NA, "1/m^2", "position weights Qp of the tracking cost"),
+        Field("wv", NA, "s^2/m^2", "velocity weights Qv of the tracking cost"),
+        Field("kp_o", 1, "1/s^2", "orientation law's position gain"),
+        Field("kd_o", 1, "1/s", "orientation law's velocity gain"),
+    ))
 
-BENCH_IN = Layout("bench_in", "", "one instance of the C-loop benchmark slosh_ctrl_bench", (
-    Field("qp", QP.size, "-", "the problem data (layout QP)"),
-    Field("qd", NQ, "rad/s", "joint speeds (braking command)"),
-    Field("qdd_max", NQ, "rad/s^2", "joint acceleration limits (braking command)"),
-))
+    qp = Layout("qp", "slosh_ctrl_qp", "problem data of one step (slosh_toolkit.qcqp.QCQPData.flat)", (
+        Field("h", NA, "-", "diagonal Hessian of the cost (normalised by the solver)"),
+        Field("g", NA, "-", "linear term of the cost"),
+        Field("lb", NA, "m/s^2, rad/s^2", "lower box of the task accelerations a"),
+        Field("ub", NA, "m/s^2, rad/s^2", "upper box of the task accelerations a"),
+        Field("M", n * NA, "-", f"joint rows u = M a + u0, {n}x4 column-major"),
+        Field("u0", n, "rad/s^2", "joint acceleration at a = 0"),
+        Field("ulo", n, "rad/s^2", "lower joint rows (ulo <= M a)"),
+        Field("uhi", n, "rad/s^2", "upper joint rows (M a <= uhi)"),
+        Field("ell", NELL, "-, -, m/s^2, m/s^2, rad^2", "spill ellipse p2, t2, xc, yc, r2"),
+    ))
 
-BENCH_OUT = Layout("bench_out", "", "one result of the C-loop benchmark slosh_ctrl_bench", (
-    Field("a", NA, "m/s^2, rad/s^2", "task acceleration"),
-    Field("u", NQ, "rad/s^2", "joint acceleration command"),
-    Field("status", 1, "-", "status"),
-    Field("path", 1, "-", "solution path"),
-    Field("iterations", 1, "-", "iterations (slosh_ctrl_info.iterations)"),
-    Field("ns", 1, "ns", "time per solve: the mean of REPEAT solves, the best of 5 blocks"),
-))
+    inp = Layout("in", "", "the inputs of one step, flushed, in one array (slosh_ctrl.c's data())", (
+        Field("q", n, "rad", "joint positions"),
+        Field("qd", n, "rad/s", "joint speeds"),
+        Field("dp", NP, "rad, rad/s", "pendulum deviation dtheta, dtheta_dot, dphi, dphi_dot"),
+        Field("xref", NA, "m, rad", "reference of x, y, z, oz0 at the next sample"),
+        Field("xdref", NA, "m/s, rad/s", "reference speed at the next sample"),
+    ))
 
-LAYOUTS = (CFG, PRM, QP, INFO, IN, BENCH_IN, BENCH_OUT)
+    bench_in = Layout("bench_in", "", "one instance of the C-loop benchmark slosh_ctrl_bench", (
+        Field("qp", qp.size, "-", "the problem data (layout QP)"),
+        Field("qd", n, "rad/s", "joint speeds (braking command)"),
+        Field("qdd_max", n, "rad/s^2", "joint acceleration limits (braking command)"),
+    ))
+
+    bench_out = Layout("bench_out", "", "one result of the C-loop benchmark slosh_ctrl_bench", (
+        Field("a", NA, "m/s^2, rad/s^2", "task acceleration"),
+        Field("u", n, "rad/s^2", "joint acceleration command"),
+        Field("status", 1, "-", "status"),
+        Field("path", 1, "-", "solution path"),
+        Field("iterations", 1, "-", "iterations (slosh_ctrl_info.iterations)"),
+        Field("ns", 1, "ns", "time per solve: the mean of REPEAT solves, the best of 5 blocks"),
+    ))
+    return cfg, qp, inp, bench_in, bench_out
+
+
 
 # The structs of the plain-C OTG (codegen/runtime/slosh_otg.h, a standalone library): declared
 # there, mirrored here for the ctypes Structures, and checked against the C by a compiled probe.
@@ -332,21 +336,65 @@ WIRE_HEADER = Wire("hdr", "the header of every packet", 0, (
 ))
 _PAYLOAD = WIRE_HEADER.bytes
 
-WIRE_STATE = Wire("state", "a state packet's payload (plant -> target)", _PAYLOAD, (
-    WireField("t_ns", 1, "u64", "ns", "plant time of the state"),
-    WireField("q", NQ, "f64", "rad", "joint positions"),
-    WireField("qd", NQ, "f64", "rad/s", "joint velocities"),
-    WireField("liquid", NP, "f64", "rad, rad/s", "pendulum deviation, or measured angles (per flags)"),
-))
+def _wire_tables(n: int) -> tuple[Wire, Wire]:
+    """WIRE_STATE and WIRE_COMMAND for a robot with ``n`` joints."""
+    state = Wire("state", "a state packet's payload (plant -> target)", _PAYLOAD, (
+        WireField("t_ns", 1, "u64", "ns", "plant time of the state"),
+        WireField("q", n, "f64", "rad", "joint positions"),
+        WireField("qd", n, "f64", "rad/s", "joint velocities"),
+        WireField("liquid", NP, "f64", "rad, rad/s", "pendulum deviation, or measured angles (per flags)"),
+    ))
 
-WIRE_COMMAND = Wire("command", "a command packet's payload (target -> plant)", _PAYLOAD, (
-    WireField("t_ns", 1, "u64", "ns", "t_ns of the state it answers"),
-    WireField("q_ref", NQ, "f64", "rad", "joint position at the next sample"),
-    WireField("qd_ref", NQ, "f64", "rad/s", "joint velocity at the next sample"),
-    WireField("u", NQ, "f64", "rad/s^2", "joint acceleration over the cycle"),
-    WireField("status", 1, "i32", "-", "slosh_ctrl status of the step"),
-    WireField("info", 1, "u32", "-", "solution path (bits 0-7) and iterations (bits 8-15)"),
-    WireField("compute_ns", 1, "u64", "ns", "target time from receipt to reply"),
-))
+    command = Wire("command", "a command packet's payload (target -> plant)", _PAYLOAD, (
+        WireField("t_ns", 1, "u64", "ns", "t_ns of the state it answers"),
+        WireField("q_ref", n, "f64", "rad", "joint position at the next sample"),
+        WireField("qd_ref", n, "f64", "rad/s", "joint velocity at the next sample"),
+        WireField("u", n, "f64", "rad/s^2", "joint acceleration over the cycle"),
+        WireField("status", 1, "i32", "-", "slosh_ctrl status of the step"),
+        WireField("info", 1, "u32", "-", "solution path (bits 0-7) and iterations (bits 8-15)"),
+        WireField("compute_ns", 1, "u64", "ns", "target time from receipt to reply"),
+    ))
+    return state, command
 
-WIRES = (WIRE_HEADER, WIRE_STATE, WIRE_COMMAND)
+
+@dataclass(frozen=True)
+class JointLayouts:
+    """Every layout whose sizes depend on the robot's number of joints ``n`` (:func:`for_joints`)."""
+
+    n: int
+    CFG: Layout
+    QP: Layout
+    IN: Layout
+    BENCH_IN: Layout
+    BENCH_OUT: Layout
+    WIRE_STATE: Wire
+    WIRE_COMMAND: Wire
+
+    @property
+    def NCON(self) -> int:
+        """Inequality constraints: box rows, joint rows, the spill ellipse."""
+        return 2 * NA + 2 * self.n + 1
+
+    @property
+    def LAYOUTS(self) -> tuple[Layout, ...]:
+        return (self.CFG, PRM, self.QP, INFO, self.IN, self.BENCH_IN, self.BENCH_OUT)
+
+    @property
+    def WIRES(self) -> tuple[Wire, ...]:
+        return (WIRE_HEADER, self.WIRE_STATE, self.WIRE_COMMAND)
+
+
+@functools.lru_cache(maxsize=8)
+def for_joints(n: int) -> JointLayouts:
+    """The layouts of a robot with ``n`` joints (``n`` >= 6: the QCQP has 4 task accelerations and
+    the two orientation rows; 6 is the IRB 140's and the module-level tables')."""
+    if not isinstance(n, int) or n < 6:
+        raise ParameterError(f"the controller needs a robot with at least 6 joints, got {n!r}")
+    return JointLayouts(n, *_joint_tables(n), *_wire_tables(n))
+
+
+_DEFAULT = for_joints(NQ)
+CFG, QP, IN, BENCH_IN, BENCH_OUT = _DEFAULT.CFG, _DEFAULT.QP, _DEFAULT.IN, _DEFAULT.BENCH_IN, _DEFAULT.BENCH_OUT
+WIRE_STATE, WIRE_COMMAND = _DEFAULT.WIRE_STATE, _DEFAULT.WIRE_COMMAND
+LAYOUTS = _DEFAULT.LAYOUTS
+WIRES = _DEFAULT.WIRES

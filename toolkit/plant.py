@@ -25,10 +25,11 @@ __all__ = ["plant_function", "integrate_joints"]
 
 @functools.lru_cache(maxsize=4)
 def _plant(robot_key: int, robot: IRB140, substeps: int) -> ca.Function:
+    n = getattr(robot, "n_joints", 6)
     p = ca.SX.sym("p", 4)
-    q = ca.SX.sym("q", 6)
-    qd = ca.SX.sym("qd", 6)
-    u = ca.SX.sym("u", 6)
+    q = ca.SX.sym("q", n)
+    qd = ca.SX.sym("qd", n)
+    u = ca.SX.sym("u", n)
     prm = ca.SX.sym("prm", 3)
     Ts = ca.SX.sym("Ts")
     f = pendulum_rhs()
@@ -55,7 +56,7 @@ def _plant(robot_key: int, robot: IRB140, substeps: int) -> ca.Function:
 
 
 def plant_function(robot: IRB140, substeps: int = 4) -> ca.Function:
-    """``plant_step(p[4], q[6], qd[6], u[6], prm[3], Ts) -> p_next[4], xdd[6]``: the pendulum
+    """``plant_step(p[4], q[n], qd[n], u[n], prm[3], Ts) -> p_next[4], xdd[6]``: the pendulum
     state after one step (RK4 with ``substeps`` sub-steps) and the task acceleration at its
     start."""
     return _plant(id(robot), robot, substeps)

@@ -51,7 +51,7 @@ import numpy as np
 
 from slosh_toolkit.constraint import coefficients_function
 from slosh_toolkit.errors import ParameterError, check_positive
-from slosh_toolkit.layouts import CFG, IN, NA, NCOEFF, NPRM, NQ, NX, QP
+from slosh_toolkit.layouts import CFG, NA, NCOEFF, NPRM, NQ, NX, QP, for_joints
 from slosh_toolkit.robot import IRB140, JointLimits
 
 __all__ = ["QCQPConfig", "QCQPData", "data_function", "OUTPUTS", "N_CFG", "joint_bounds"]
@@ -104,7 +104,7 @@ class QCQPConfig:
 
         check("Ts", self.Ts, name="QCQP period Ts")
         check_positive("alpha_lim", self.alpha_lim, "rad", allow_inf=True)
-        for name, n in (("xd_max", NA), ("xdd_max", NA), ("qdd_max", NQ), ("wp", NA), ("wv", NA)):
+        for name, n in (("xd_max", NA), ("xdd_max", NA), ("qdd_max", self.limits.n), ("wp", NA), ("wv", NA)):
             v = getattr(self, name)
             if len(v) != n:
                 raise ParameterError(f"{name} must have {n} entries, got {len(v)}")
@@ -123,7 +123,7 @@ class QCQPConfig:
         """The ``cfg`` input of :func:`data_function` (see the module notes)."""
         kp, kd = self.orientation_gains()
         lim = self.limits
-        return CFG.pack({"Ts": self.Ts, "alpha_lim": self.alpha_lim, "xd_max": self.xd_max, "xdd_max": self.xdd_max,
+        return for_joints(lim.n).CFG.pack({"Ts": self.Ts, "alpha_lim": self.alpha_lim, "xd_max": self.xd_max, "xdd_max": self.xdd_max,
                          "qdd_max": self.qdd_max, "q_min": lim.q_min, "q_max": lim.q_max, "qd_max": lim.qd_max,
                          "wp": self.wp, "wv": self.wv, "kp_o": kp, "kd_o": kd})
 
@@ -158,12 +158,31 @@ def joint_bounds(q, qd, qmin, qmax, qdmax, umax, Ts):
     return u_inf, u_sup
 
 
-@functools.lru_cache(maxsize=4)
+# Redundant arms (n > 6 joints): the null-space motion that resolves the redundancy, a PD law
+# towards the middle of the joint ranges, projected into the Jacobian's null space (module notes)
+NULL_KP = 4.0  # [1/s^2]
+NULL_KD = 4.0  # [1/s]
+
+
+def _joint_map(J, c, a_dw, q, qd, q_min, q_max, n: int):
+    """``M`` (n, 4) and ``u0`` (n,) of ``u = M a + u0`` (module notes)."""
+    if n == 6:
+        Jinv = ca.solve(J, ca.SX.eye(6))
+        return Jinv[:, 0:4], ca.mtimes(Jinv[:, 4:6], a_dw) - ca.mtimes(Jinv, c)
+    Jp = ca.mtimes(J.T, ca.solve(ca.mtimes(J, J.T), ca.SX.eye(6)))  # minimum-norm inverse (n, 6)
+    N = ca.SX.eye(n) - ca.mtimes(Jp, J)
+    u_null = ca.mtimes(N, NULL_KP * (0.5 * (q_min + q_max) - q) - NULL_KD * qd)
+    return Jp[:, 0:4], ca.mtimes(Jp[:, 4:6], a_dw) - ca.mtimes(Jp, c) + u_null
+
+
+@functools.lru_cache(maxsize=8)
 def _data_function(robot_key: int, robot: IRB140) -> ca.Function:
-    q, qd, dp, xref, xdref = (ca.SX.sym(f.name, f.length) for f in IN.fields)
+    n = getattr(robot, "n_joints", NQ)
+    lay = for_joints(n)
+    q, qd, dp, xref, xdref = (ca.SX.sym(f.name, f.length) for f in lay.IN.fields)
     prm = ca.SX.sym("prm", NPRM)
-    cfg = ca.SX.sym("cfg", N_CFG)
-    f = {n.name: cfg[CFG.slice(n.name)] for n in CFG.fields}
+    cfg = ca.SX.sym("cfg", lay.CFG.size)
+    f = {e.name: cfg[lay.CFG.slice(e.name)] for e in lay.CFG.fields}
     Ts, alpha_lim = f["Ts"], f["alpha_lim"]
     xd_max, xdd_max, qdd_max = f["xd_max"], f["xdd_max"], f["qdd_max"]
     q_min, q_max, qd_max = f["q_min"], f["q_max"], f["qd_max"]
@@ -172,7 +191,6 @@ def _data_function(robot_key: int, robot: IRB140) -> ca.Function:
 
     x, J, c = robot.kinematics(q, qd)
     v = ca.mtimes(J, qd)
-    Jinv = ca.solve(J, ca.SX.eye(6))
     # tracking cost (diagonal)
     err = xref - x[0:4]
     err[3] = ca.atan2(ca.sin(err[3]), ca.cos(err[3]))
@@ -189,8 +207,7 @@ def _data_function(robot_key: int, robot: IRB140) -> ca.Function:
     a_dw = -kp_o * e_o - kd_o * v[4:6]
     # joint bounds, mapped to a: u = M a + u0
     u_inf, u_sup = joint_bounds(q, qd, q_min, q_max, qd_max, qdd_max, Ts)
-    M = Jinv[:, 0:4]
-    u0 = ca.mtimes(Jinv[:, 4:6], a_dw) - ca.mtimes(Jinv, c)
+    M, u0 = _joint_map(J, c, a_dw, q, qd, q_min, q_max, n)
     # spill ellipse p2 (X - xc)^2 + t2 (Y - yc)^2 <= r2
     k = coefficients_function()(dp, prm, Ts)
     t0, t1, t2, p0, p1, p2 = (k[i] for i in range(6))
@@ -238,22 +255,25 @@ class QCQPData:
     def from_outputs(cls, outs) -> "QCQPData":
         vals = [np.asarray(o, dtype=float).ravel() for o in outs]
         d = dict(zip(OUTPUTS, vals))
-        d["M"] = d["M"].reshape(NA, NQ).T
+        d["M"] = d["M"].reshape(NA, d["u0"].size).T
         return cls(**d)
 
     def flat(self) -> np.ndarray:
         """The :data:`slosh_toolkit.layouts.QP` numbers of the solver's input, in the layout of the
         generated C struct ``slosh_ctrl_qp`` (M column-major)."""
-        return QP.pack({f.name: (self.M.T if f.name == "M" else getattr(self, f.name)) for f in QP.fields})
+        qp = for_joints(self.u0.size).QP
+        return qp.pack({f.name: (self.M.T if f.name == "M" else getattr(self, f.name)) for f in qp.fields})
 
     @classmethod
     def from_flat(cls, v: np.ndarray, x=None, vel=None, coeffs=None) -> "QCQPData":
         """Inverse of :meth:`flat` (pose, velocity and coefficients NaN unless given)."""
         v = np.asarray(v, dtype=float)
-        if v.shape != (QP.size,):
-            raise ParameterError(f"a flat QCQP has {QP.size} numbers, got shape {v.shape}")
-        parts = QP.unpack(v)
-        parts["M"] = parts["M"].reshape(NA, NQ).T
+        n = (v.size - (QP.size - 7 * NQ)) // 7  # 21 + 7 n numbers for n joints
+        if v.ndim != 1 or n < NQ or v.size != QP.size - 7 * NQ + 7 * n:
+            raise ParameterError(f"a flat QCQP has {QP.size} numbers for 6 joints (21 + 7 n for n >= 6), got shape "
+                                 f"{v.shape}")
+        parts = for_joints(n).QP.unpack(v)
+        parts["M"] = parts["M"].reshape(NA, n).T
         nan6 = np.full(NX, np.nan)
         nanc = np.full(NCOEFF, np.nan)
         return cls(x=nan6 if x is None else np.asarray(x, float), v=nan6 if vel is None else np.asarray(vel, float),

@@ -100,7 +100,7 @@ def _active_rows(d: QCQPData, a: np.ndarray, active_tol: float) -> tuple[list, l
                 rows.append(e)
                 rhs.append(bound)
     Ma = d.M @ a
-    for r in range(6):
+    for r in range(d.M.shape[0]):
         nrm = float(np.linalg.norm(d.M[r]))
         if nrm == 0:
             continue
@@ -177,18 +177,26 @@ class IpoptSolver:
     name = "casadi"
 
     def __init__(self, tol: float = TOL) -> None:
-        import casadi as ca
+        self.tol = tol
+        self._nlps: dict = {}
+        self._nlp = self._nlp_for(6)
 
-        a = ca.SX.sym("a", 4)
-        p = ca.SX.sym("p", 4 + 4 + 24 + 4)  # h, g, M, ell[0:4]
-        h, g, M = p[0:4], p[4:8], ca.reshape(p[8:32], 6, 4)
-        p2, t2, xc, yc = p[32], p[33], p[34], p[35]
-        f = 0.5 * ca.dot(h * a, a) + ca.dot(g, a)
-        con = ca.vertcat(ca.mtimes(M, a), p2 * (a[0] - xc) ** 2 + t2 * (a[1] - yc) ** 2)
-        opts = {"ipopt.tol": tol, "ipopt.constr_viol_tol": tol * 1e-2, "ipopt.print_level": 0,
-                "ipopt.sb": "yes", "print_time": False, "ipopt.max_iter": 200,
-                "ipopt.mu_strategy": "adaptive"}
-        self._nlp = ca.nlpsol("qcqp_ref", "ipopt", {"x": a, "p": p, "f": f, "g": con}, opts)
+    def _nlp_for(self, n: int):
+        """The ipopt problem for ``n`` joint rows (built once per n)."""
+        if n not in self._nlps:
+            import casadi as ca
+
+            a = ca.SX.sym("a", 4)
+            p = ca.SX.sym("p", 4 + 4 + 4 * n + 4)  # h, g, M, ell[0:4]
+            h, g, M = p[0:4], p[4:8], ca.reshape(p[8:8 + 4 * n], n, 4)
+            p2, t2, xc, yc = p[8 + 4 * n], p[9 + 4 * n], p[10 + 4 * n], p[11 + 4 * n]
+            f = 0.5 * ca.dot(h * a, a) + ca.dot(g, a)
+            con = ca.vertcat(ca.mtimes(M, a), p2 * (a[0] - xc) ** 2 + t2 * (a[1] - yc) ** 2)
+            opts = {"ipopt.tol": self.tol, "ipopt.constr_viol_tol": self.tol * 1e-2, "ipopt.print_level": 0,
+                    "ipopt.sb": "yes", "print_time": False, "ipopt.max_iter": 200,
+                    "ipopt.mu_strategy": "adaptive"}
+            self._nlps[n] = ca.nlpsol("qcqp_ref", "ipopt", {"x": a, "p": p, "f": f, "g": con}, opts)
+        return self._nlps[n]
 
     def solve(self, d: QCQPData) -> Solution:
         a0 = np.clip(d.unconstrained(), d.lb, d.ub)
@@ -198,14 +206,15 @@ class IpoptSolver:
         lbg, ubg = np.r_[d.ulo, -np.inf], np.r_[d.uhi, r2]
         t0 = time.perf_counter()
         if np.any(d.lb > d.ub) or np.any(lbg > ubg):  # ipopt refuses crossed bounds: infeasible
-            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.FALLBACK,
+            return Solution(np.full(4, np.nan), np.full(d.u0.size, np.nan), Status.FALLBACK,
                             (time.perf_counter() - t0) * 1e6, {"success": False, "return_status": "crossed bounds"})
         try:
-            res = self._nlp(x0=a0, p=p, lbx=d.lb, ubx=d.ub, lbg=lbg, ubg=ubg)
+            nlp = self._nlp_for(d.u0.size)
+            res = nlp(x0=a0, p=p, lbx=d.lb, ubx=d.ub, lbg=lbg, ubg=ubg)
         except RuntimeError as e:
-            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.FALLBACK,
+            return Solution(np.full(4, np.nan), np.full(d.u0.size, np.nan), Status.FALLBACK,
                             (time.perf_counter() - t0) * 1e6, {"success": False, "return_status": str(e)[:200]})
-        stats = self._nlp.stats()
+        stats = nlp.stats()
         a = np.asarray(res["x"]).ravel()
         ok = bool(stats["success"]) and np.all(np.isfinite(a))
         polished = False
@@ -282,7 +291,7 @@ class PolygonSolver:
         G, hl, hu = d.M, d.ulo, d.uhi
         if d.spill_active:
             if not d.ell[4] > 0:
-                return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.SPILL_INFEASIBLE)
+                return Solution(np.full(4, np.nan), np.full(d.u0.size, np.nan), Status.SPILL_INFEASIBLE)
             Gp, bp = polygon_halfspaces(d.ell, self.sides, toward=d.unconstrained()[:2])
             Gp4 = np.zeros((self.sides, 4))
             Gp4[:, :2] = Gp
@@ -291,7 +300,7 @@ class PolygonSolver:
             hu = np.r_[hu, bp]
         a, us, it = self._qp(P, d.g / sc, G, hl, hu, d.lb, d.ub)
         if a is None:
-            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.INFEASIBLE, us, {"iterations": it})
+            return Solution(np.full(4, np.nan), np.full(d.u0.size, np.nan), Status.INFEASIBLE, us, {"iterations": it})
         return Solution(a, d.u_of(a), Status.SOLVED, us, {"iterations": it})
 
     def calmest(self, d: QCQPData, joint_only: bool = False) -> Solution:
@@ -317,7 +326,7 @@ class PolygonSolver:
         lb, ub = (np.full(4, -big), np.full(4, big)) if joint_only else (d.lb, d.ub)
         a, us, it = self._qp(P, c, d.M, d.ulo, d.uhi, lb, ub)
         if a is None:
-            return Solution(np.full(4, np.nan), np.full(6, np.nan), Status.INFEASIBLE, us, {"iterations": it})
+            return Solution(np.full(4, np.nan), np.full(d.u0.size, np.nan), Status.INFEASIBLE, us, {"iterations": it})
         return Solution(a, d.u_of(a), Status.SOLVED, us, {"iterations": it})
 
     @staticmethod
