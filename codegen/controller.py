@@ -93,7 +93,7 @@ def emit_data(out: Path, robot) -> tuple[Path, Path, tuple[EmittedFunction, ...]
     return c, h, tuple(emitted)
 
 
-def layout_context() -> dict:
+def layout_context(n_joints: int = 6) -> dict:
     """The layouts of :mod:`slosh_toolkit.layouts` as the header template wants them: ``dims``
     (the dimensions), ``arrays`` (layouts of doubles: size macro, offset macros) and ``structs``
     (the C structs, members from the tables)."""
@@ -108,13 +108,16 @@ def layout_context() -> dict:
         return {"name": lay.name, "struct": lay.struct, "meaning": lay.meaning, "size": lay.size,
                 "size_macro": f"SLOSH_CTRL_N{lay.name.upper()}", "fields": fields(lay)}
 
-    dims = {k: getattr(L, k) for k in ("NQ", "NA", "NX", "NP", "NPRM", "NELL", "NCOEFF", "NCON")}
-    arrays = [table(lay) for lay in L.LAYOUTS if all(f.ctype == "double" for f in lay.fields)]
-    structs = [table(lay) for lay in L.LAYOUTS if lay.struct]
+    J = L.for_joints(n_joints)
+    dims = {k: getattr(L, k) for k in ("NA", "NX", "NP", "NPRM", "NELL", "NCOEFF")}
+    dims.update({"NQ": J.n, "NCON": J.NCON})
+    arrays = [table(lay) for lay in J.LAYOUTS if all(f.ctype == "double" for f in lay.fields)]
+    structs = [table(lay) for lay in J.LAYOUTS if lay.struct]
     return {"dims": dims, "arrays": arrays, "structs": structs}
 
 
-def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverOptions) -> tuple[Path, Path]:
+def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverOptions,
+                 n_joints: int = 6) -> tuple[Path, Path]:
     """Stage 2: the API header and the solver's constants from the templates, the solver itself
     (plain C, ``codegen/runtime/slosh_ctrl.c``) copied beside them."""
     from slosh_toolkit import __version__
@@ -123,7 +126,7 @@ def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverO
            "tol": opts.tol, "feas_tol": opts.feas_tol, "m_limit": opts.m_limit, "calm_eps": opts.calm_eps,
            "polish_iterations": opts.polish_iterations,
            "sz_arg": max(data.sz_arg, 1), "sz_res": max(data.sz_res, 1), "sz_iw": max(data.sz_iw, 1),
-           "sz_w": max(data.sz_w, 1), **layout_context()}
+           "sz_w": max(data.sz_w, 1), **layout_context(n_joints)}
     h = out / f"{BASENAME}.h"
     h.write_text(render("slosh_ctrl.h.j2", **ctx))
     (out / f"{BASENAME}_solver.h").write_text(render("slosh_ctrl_solver.h.j2", **ctx))
@@ -180,6 +183,19 @@ def build_bench(gen: GeneratedController, sanitize: bool = False) -> Path:
                               extra_flags=flags)
 
 
+def default_qcqp_config(robot):
+    """The QCQP configuration a generation for ``robot`` records as its default: the thesis's
+    task limits, the robot's joint limits and default acceleration limits
+    (:data:`slosh_toolkit.robots.ACCEL_DEFAULTS`; 10 rad/s^2 for a robot not built in)."""
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.robots import ACCEL_DEFAULTS
+
+    n = getattr(robot, "n_joints", 6)
+    if getattr(robot, "name", "irb140") == "irb140" and n == 6:
+        return QCQPConfig()
+    return QCQPConfig(limits=robot.limits, qdd_max=ACCEL_DEFAULTS.get(getattr(robot, "name", ""), (10.0,) * n))
+
+
 def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=None,
                         opts: SolverOptions = SolverOptions(), compile_: bool = True,
                         controller: str = "reactive") -> GeneratedController:
@@ -191,12 +207,12 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     from slosh_toolkit.slosh import SloshParams
 
     robot = robot or IRB140()
-    qcqp_cfg = qcqp_cfg or QCQPConfig()
+    qcqp_cfg = qcqp_cfg or default_qcqp_config(robot)
     params = params or SloshParams(22.65, 0.012)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     c_cg, h_cg, emitted = emit_data(out, robot)
-    c_api, h_api = write_solver(out, emitted[0], h_cg.name, opts)
+    c_api, h_api = write_solver(out, emitted[0], h_cg.name, opts, getattr(robot, "n_joints", 6))
     # the reference generators (reactive and shaped) ship in the library beside the step
     ref = [f for f in copy_runtime(out, REFERENCE_SOURCES) if f.suffix == ".c"]
     sources = [c_api, c_cg, *ref]

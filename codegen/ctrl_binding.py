@@ -8,13 +8,14 @@ once, so a call costs about a microsecond of Python on top of the C time.
 from __future__ import annotations
 
 import ctypes
+import functools
 from pathlib import Path
 
 import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.errors import ParameterError
-from slosh_toolkit.layouts import CFG, IN, INFO, NA, NQ, QP
+from slosh_toolkit.layouts import CFG, INFO, NA, QP, for_joints
 
 __all__ = ["QPStruct", "InfoStruct", "CController", "QP_FIELDS", "structure_fields"]
 
@@ -35,6 +36,24 @@ class QPStruct(ctypes.Structure):
     """``slosh_ctrl_qp``, from :data:`slosh_toolkit.layouts.QP`."""
 
     _fields_ = structure_fields(QP)
+
+
+@functools.lru_cache(maxsize=8)
+def qp_struct(n: int) -> type:
+    """``slosh_ctrl_qp`` of a controller generated for ``n`` joints (:data:`QPStruct` for 6)."""
+    if n == 6:
+        return QPStruct
+    return type(f"QPStruct{n}", (ctypes.Structure,), {"_fields_": structure_fields(for_joints(n).QP)})
+
+
+def joints_of_cfg(cfg) -> int:
+    """The number of joints of a configuration vector (:data:`slosh_toolkit.layouts.CFG`:
+    20 + 4 n doubles)."""
+    size = int(np.size(cfg))
+    n = (size - (CFG.size - 4 * 6)) // 4
+    if n < 6 or for_joints(n).CFG.size != size:
+        raise ParameterError(f"a configuration vector has 20 + 4 n numbers for n >= 6 joints, got {size}")
+    return n
 
 
 class InfoStruct(ctypes.Structure):
@@ -75,17 +94,20 @@ class CController:
         st = lib.slosh_ctrl_init(self._mem, self._cfg.ctypes.data_as(_DP), self._prm.ctypes.data_as(_DP))
         if st != 0:
             raise ParameterError(f"slosh_ctrl_init rejected the configuration (status {st})")
-        self.qdd_max = self._cfg[CFG.slice("qdd_max")].copy()
-        self.Ts = float(self._cfg[CFG.offset("Ts")])
+        self.n_joints = joints_of_cfg(self._cfg)
+        lay = for_joints(self.n_joints)
+        self.qdd_max = self._cfg[lay.CFG.slice("qdd_max")].copy()
+        self.Ts = float(self._cfg[lay.CFG.offset("Ts")])
         # prebuilt buffers and pointers
-        self._qp = QPStruct()
+        self._qp_type = qp_struct(self.n_joints)
+        self._qp = self._qp_type()
         self._qpv = np.frombuffer(self._qp, dtype=np.float64)
         self._info = InfoStruct()
         self._a = np.zeros(NA)
-        self._u = np.zeros(NQ)
-        self._qd = np.zeros(NQ)
+        self._u = np.zeros(self.n_joints)
+        self._qd = np.zeros(self.n_joints)
         self._qdd = np.ascontiguousarray(self.qdd_max)
-        self._in = {f.name: np.zeros(f.length) for f in IN.fields}
+        self._in = {f.name: np.zeros(f.length) for f in lay.IN.fields}
         p = {k: v.ctypes.data_as(_DP) for k, v in self._in.items()}
         self._solve = lib.slosh_ctrl_solve
         self._solve.restype = ctypes.c_int
@@ -150,7 +172,7 @@ class CController:
         from slosh_toolkit.layouts import NCOEFF, NX
 
         x, v, k = np.zeros(NX), np.zeros(NX), np.zeros(NCOEFF)
-        qp = QPStruct()
+        qp = self._qp_type()
         self._last(self._mem, ctypes.byref(qp), x.ctypes.data_as(_DP), v.ctypes.data_as(_DP), k.ctypes.data_as(_DP))
         return self.to_qcqp_data(np.frombuffer(qp, dtype=np.float64).copy(), x, v, k)
 

@@ -644,6 +644,7 @@ static double joint_violation(const slosh_ctrl_qp *qp, const double *a)
  * or rows of rank < 4). */
 #define JOINT_PIVOT 1e-6
 
+#if SLOSH_CTRL_NQ == SLOSH_CTRL_NA + 2 /* the zonotope test below is for a 2-D complement */
 static int null_basis(double T[NA][NJ], double N[2][NJ])
 {
     int piv[NA], used[NJ] = {0}, fr[NJ], nf = 0, r, k, i, j;
@@ -720,6 +721,14 @@ SLOSH_COLD static int joint_rows_infeasible(const slosh_ctrl_qp *qp)
             return 1;
     return 0;
 }
+#else
+/* more joints (a redundant arm): undecided, the dual active set decides exactly */
+SLOSH_COLD static int joint_rows_infeasible(const slosh_ctrl_qp *qp)
+{
+    (void)qp;
+    return 0;
+}
+#endif
 
 static void braking(const double *qd, const double *qdd_max, double Ts, double *u)
 {
