@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slosh_toolkit.layouts import BENCH_IN, BENCH_OUT, NQ, QP
+from slosh_toolkit.layouts import BENCH_IN, BENCH_OUT, QP, for_joints
 
 __all__ = ["write_instances", "read_results", "run_bench"]
 
@@ -16,23 +16,30 @@ REC, OUT = BENCH_IN.size, BENCH_OUT.size
 
 
 def write_instances(path: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: np.ndarray) -> None:
-    """Write N instances (layout :data:`slosh_toolkit.layouts.BENCH_IN`): ``qp`` (N, 63), ``qd`` (N, 6),
-    ``qdd_max`` (6,) or (N, 6)."""
-    qp = np.asarray(qp, dtype="<f8").reshape(-1, QP.size)
+    """Write N instances (layout :data:`slosh_toolkit.layouts.BENCH_IN` of n joints): ``qp`` (N, 21 + 7 n),
+    ``qd`` (N, n), ``qdd_max`` (n,) or (N, n); n = 6 for the thesis cell."""
+    qp = np.atleast_2d(np.asarray(qp, dtype="<f8"))
+    lay = for_joints(_joints(qp.shape[1]))
     n = qp.shape[0]
-    qd = np.broadcast_to(np.asarray(qd, dtype="<f8"), (n, NQ))
-    qm = np.broadcast_to(np.asarray(qdd_max, dtype="<f8"), (n, NQ))
+    qd = np.broadcast_to(np.asarray(qd, dtype="<f8"), (n, lay.n))
+    qm = np.broadcast_to(np.asarray(qdd_max, dtype="<f8"), (n, lay.n))
     with open(path, "wb") as f:
-        f.write(b"SLQP" + struct.pack("<III", 1, n, REC))
+        f.write(b"SLQP" + struct.pack("<III", 1, n, lay.BENCH_IN.size))
         cols = {"qp": qp, "qd": qd, "qdd_max": qm}
-        f.write(np.ascontiguousarray(np.hstack([cols[c.name] for c in BENCH_IN.fields]), dtype="<f8").tobytes())
+        f.write(np.ascontiguousarray(np.hstack([cols[c.name] for c in lay.BENCH_IN.fields]), dtype="<f8").tobytes())
 
 
-def read_results(path: str | Path, n: int) -> dict:
-    """Results of ``slosh_ctrl_bench``: a (N, 4), u (N, 6), status, path, iterations, ns (N,)."""
-    r = np.fromfile(path, dtype="<f8").reshape(n, OUT)
-    cols = {f.name: r[:, BENCH_OUT.slice(f.name)] for f in BENCH_OUT.fields}
-    out = {k: (v if BENCH_OUT.field(k).length > 1 else v[:, 0]) for k, v in cols.items()}
+def _joints(qp_size: int) -> int:
+    """n of a flat QCQP of ``qp_size`` = 21 + 7 n numbers."""
+    return (qp_size - (QP.size - 7 * 6)) // 7
+
+
+def read_results(path: str | Path, n: int, n_joints: int = 6) -> dict:
+    """Results of ``slosh_ctrl_bench``: a (N, 4), u (N, n_joints), status, path, iterations, ns (N,)."""
+    lay = for_joints(n_joints).BENCH_OUT
+    r = np.fromfile(path, dtype="<f8").reshape(n, lay.size)
+    cols = {f.name: r[:, lay.slice(f.name)] for f in lay.fields}
+    out = {k: (v if lay.field(k).length > 1 else v[:, 0]) for k, v in cols.items()}
     for k in ("status", "path", "iterations"):
         out[k] = out[k].astype(int)
     return out
@@ -47,4 +54,5 @@ def run_bench(exe: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: np.ndarr
     p = subprocess.run([str(exe), str(inp), str(out), str(repeat)], capture_output=True, text=True, timeout=timeout)
     if p.returncode != 0:
         raise RuntimeError(f"{exe} failed ({p.returncode}): {p.stderr.strip()[:2000]}")
-    return read_results(out, np.asarray(qp).reshape(-1, QP.size).shape[0]), p
+    qp = np.atleast_2d(np.asarray(qp))
+    return read_results(out, qp.shape[0], _joints(qp.shape[1])), p

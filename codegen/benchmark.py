@@ -56,6 +56,7 @@ class BenchConfig:
     repeat: int = 20
     peers: tuple[str, ...] = ("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen")
     seed: int = 2017
+    task: str | None = None  # a task file: its robot and container, recorded at limits_deg (docs/tasks.md)
 
 
 def record_instances(cfg: BenchConfig, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -69,9 +70,12 @@ def record_instances(cfg: BenchConfig, progress: bool = False) -> tuple[np.ndarr
     qps, qds, total = [], [], 0
     factory = c_controller_factory()
     bar = tqdm(total=cfg.instances, desc="recording instances", disable=not progress, leave=False)
+    if cfg.task is not None:  # the task once at each limit: at most cfg.instances of its steps
+        specs = [(None, d, None) for d in cfg.limits_deg]
     for sc, d, t_max in specs:
-        r = simulate(SimConfig(scenario=sc, alpha_lim=math.radians(d), solver="c", t_max=t_max), record_qp=True,
-                     controller_factory=factory)
+        sim = (SimConfig.for_task(cfg.task, alpha_lim=math.radians(d), solver="c") if cfg.task is not None else
+               SimConfig(scenario=sc, alpha_lim=math.radians(d), solver="c", t_max=t_max))
+        r = simulate(sim, record_qp=True, controller_factory=factory)
         qps.append(r.attrs["qp"])
         qds.append(r.attrs["qp_qd"])
         total += r.attrs["qp"].shape[0]
@@ -83,6 +87,10 @@ def record_instances(cfg: BenchConfig, progress: bool = False) -> tuple[np.ndarr
     if qp.shape[0] > cfg.instances:
         keep = np.sort(np.random.default_rng(cfg.seed).choice(qp.shape[0], cfg.instances, replace=False))
         qp, qd = qp[keep], qd[keep]
+    if qp.shape[0] < cfg.instances and cfg.task is None:
+        from slosh_toolkit.errors import InputError
+
+        raise InputError(f"the recorded runs gave {qp.shape[0]} instances, fewer than --instances {cfg.instances}")
     return qp, qd
 
 
@@ -115,7 +123,7 @@ def _clarabel(d: QCQPData) -> tuple[np.ndarray | None, float]:
     q = d.g / sc
     rows = [np.eye(4), -np.eye(4), d.M, -d.M]
     b = [d.ub, -d.lb, d.uhi, -d.ulo]
-    cones = [clarabel.NonnegativeConeT(20)]
+    cones = [clarabel.NonnegativeConeT(8 + 2 * d.u0.size)]
     if d.spill_active:
         p2, t2, xc, yc, r2 = d.ell
         S = np.zeros((3, 4))
@@ -144,7 +152,7 @@ def _reference(datas: list[QCQPData], progress: bool) -> dict:
 
     n = len(datas)
     ref = IpoptSolver()
-    out = {"u": np.zeros((n, 6)), "ok": np.zeros(n, bool), "us": np.zeros(n), "active": np.zeros(n, bool)}
+    out = {"u": np.zeros((n, datas[0].u0.size)), "ok": np.zeros(n, bool), "us": np.zeros(n), "active": np.zeros(n, bool)}
     for i, d in enumerate(tqdm(datas, desc="reference (ipopt + exact active set)", disable=not progress, leave=False)):
         t0 = time.perf_counter()
         r = ref.solve(d)
@@ -173,7 +181,7 @@ def _python_binding(shared: Path, qcfg, params, qp: np.ndarray, qd: np.ndarray, 
 
     n = qp.shape[0]
     cc = CController(shared, qcfg.vector(), params.vector())
-    us, uu, ok = np.zeros(n), np.zeros((n, 6)), np.zeros(n, bool)
+    us, uu, ok = np.zeros(n), np.zeros((n, qd.shape[1])), np.zeros(n, bool)
     for i in range(n):
         t0 = time.perf_counter()
         _, uu[i], st = cc.solve_vector(qp[i], qd[i])
@@ -190,7 +198,7 @@ def _python_peer(name: str, datas: list[QCQPData], ref: dict, progress: bool) ->
 
     n = len(datas)
     ps = PolygonSolver(16)
-    us, uu, ok = np.zeros(n), np.zeros((n, 6)), np.zeros(n, bool)
+    us, uu, ok = np.zeros(n), np.zeros((n, datas[0].u0.size)), np.zeros(n, bool)
     desc = "clarabel" if name == "clarabel" else "piqp polygon"
     for i, d in enumerate(tqdm(datas, desc=desc, disable=not progress, leave=False)):
         if name == "clarabel":
@@ -224,6 +232,24 @@ def _qocogen(qp: np.ndarray, datas: list[QCQPData], work: Path, repeat: int, ref
         return {"error": f"{e.__class__.__name__}: {str(e)[:300]}"}
 
 
+def _cell(cfg: BenchConfig):
+    """The robot, QCQP configuration and liquid the instances come from (the thesis cell, or the
+    task's)."""
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.scenarios import get_container
+
+    if cfg.task is None:
+        return IRB140(), QCQPConfig(), get_container("mug").params()
+    from slosh_toolkit.simulate import SimConfig
+    from slosh_toolkit.task import load_task
+    from slosh_toolkit.task_run import task_controller_config
+
+    task = load_task(cfg.task)
+    robot = task.robot_model()
+    return robot, task_controller_config(task, robot, SimConfig.for_task(cfg.task)).qcqp, task.params()
+
+
 def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = None) -> dict:
     """Record the instances, solve them with the reference and time every peer of ``cfg.peers``.
 
@@ -235,8 +261,6 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
     """
     from slosh_toolkit.codegen.bench_io import run_bench
     from slosh_toolkit.codegen.controller import build_bench, generate_controller
-    from slosh_toolkit.qcqp import QCQPConfig
-    from slosh_toolkit.scenarios import get_container
 
     if workdir is None:  # a private folder that goes with the run, also on success
         with tempfile.TemporaryDirectory(prefix="slosh-bench-") as tmp:
@@ -244,15 +268,14 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
     work = Path(workdir)
     qp, qd = record_instances(cfg, progress)
     n = qp.shape[0]
-    qcfg = QCQPConfig()
+    robot, qcfg, params = _cell(cfg)
     datas = [QCQPData.from_flat(v) for v in qp]
     ref = _reference(datas, progress)
-    gen = generate_controller(work / "ctrl", qcqp_cfg=qcfg, params=get_container("mug").params())
+    gen = generate_controller(work / "ctrl", robot, qcfg, params, hil_target=False)
     res, _ = run_bench(build_bench(gen), qp, qd, np.array(qcfg.qdd_max), work, repeat=cfg.repeat)
     solvers = {"generated_c": _generated_c(res, ref)}
     if "python_binding" in cfg.peers:
-        solvers["python_binding"] = _python_binding(gen.libraries.shared, qcfg, get_container("mug").params(),
-                                                    qp, qd, ref)
+        solvers["python_binding"] = _python_binding(gen.libraries.shared, qcfg, params, qp, qd, ref)
     if "ipopt" in cfg.peers:
         nok = int(np.sum(~ref["ok"]))
         solvers["ipopt"] = {**_stats(ref["us"]), "failures": nok, "unsolved": nok,
@@ -263,7 +286,8 @@ def run(cfg: BenchConfig, progress: bool = False, workdir: str | Path | None = N
         if name in cfg.peers:
             solvers[name] = _python_peer(name, datas, ref, progress)
     if "qocogen" in cfg.peers:
-        solvers["qocogen"] = _qocogen(qp, datas, work, cfg.repeat, ref)
+        solvers["qocogen"] = (_qocogen(qp, datas, work, cfg.repeat, ref) if datas[0].u0.size == 6 else
+                              {"error": "the QOCOGEN peer is written for 6 joints"})
     c_med = solvers["generated_c"]["median_us"]
     for k, v in solvers.items():
         if "median_us" in v and k != "generated_c":

@@ -198,7 +198,7 @@ def default_qcqp_config(robot):
 
 def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=None,
                         opts: SolverOptions = SolverOptions(), compile_: bool = True,
-                        controller: str = "reactive") -> GeneratedController:
+                        controller: str = "reactive", hil_target: bool = True) -> GeneratedController:
     """Run the pipeline into ``out_dir``; returns the generated (and built) controller.
     ``controller`` (``reactive`` or ``shaped``) is recorded in ``slosh_ctrl_config.h`` as the
     default of the reference generator ``slosh_ref`` (the step itself is the same)."""
@@ -217,10 +217,10 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     ref = [f for f in copy_runtime(out, REFERENCE_SOURCES) if f.suffix == ".c"]
     sources = [c_api, c_cg, *ref]
     copy_runtime(out, ("slosh_ctrl_bench.c",))
-    write_project(out, sources, qcqp_cfg.vector(), params.vector(),
-                  executables=[{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]},
-                               {"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]}],
-                  controller=controller)
+    exes = [{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]}]
+    if hil_target:  # its sources are added beside by slosh_toolkit.codegen.hil.target.add_target
+        exes.append({"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]})
+    write_project(out, sources, qcqp_cfg.vector(), params.vector(), executables=exes, controller=controller)
     gen = GeneratedController(out, tuple(sources), h_api, functions=emitted)
     return build(gen) if compile_ else gen
 

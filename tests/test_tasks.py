@@ -115,3 +115,43 @@ def test_simulate_task_cli(capsys, tmp_path):
     r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--task", UR5, "--alpha-lim", "10",
               "--out", tmp_path / "o3.h5")
     assert r.code == 2
+
+
+def test_codegen_task_builds_the_panda_controller(capsys, tmp_path):
+    """The 7-joint Panda's generated C: dimensions from the robot, and its step equals the Python
+    controller's closed loop to 1e-6 rad (slosh simulate --solver c)."""
+    r = slosh(capsys, "codegen", "--task", shipped_task("panda_pick_place"), "--out", tmp_path / "c", "--no-build",
+              "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["robot"] == "panda" and d["n_joints"] == 7
+    assert "#define SLOSH_CTRL_NQ 7" in (tmp_path / "c" / "slosh_ctrl.h").read_text()
+    assert "slosh-hil-target" not in (tmp_path / "c" / "CMakeLists.txt").read_text()
+
+
+@pytest.mark.parametrize("name", ["ur5_pick_place", "panda_pick_place"])
+def test_c_solver_gives_the_python_joints(name):
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+
+    a = simulate(SimConfig.for_task(shipped_task(name)))
+    b = simulate(SimConfig.for_task(shipped_task(name), solver="c"), controller_factory=c_controller_factory())
+    assert a.q.shape == b.q.shape
+    assert float(np.max(np.abs(a.q - b.q))) <= 1e-6
+
+
+def test_panda_task_stops_at_every_waypoint_within_the_limit():
+    res = simulate(SimConfig.for_task(shipped_task("panda_pick_place")))
+    assert res.q.shape[1] == 7
+    for tk, p in zip(res.attrs["waypoint_times"], res.attrs["waypoint_positions"]):
+        i = int(np.searchsorted(res.t, tk - 1e-9))
+        assert np.linalg.norm(res.x[i, :3] - p) <= 1e-3
+    assert np.degrees(np.max(res.alpha)) <= 7 + 0.25 and res.summary()["stopped"]
+
+
+def test_bench_task(capsys):
+    r = slosh(capsys, "bench", "--task", UR5, "--instances", "300", "--skip", "ipopt", "clarabel", "piqp_fallback",
+              "qocogen", "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["instances"] == 300 and d["solvers"]["generated_c"]["failures"] == 0
+    assert "step" not in d

@@ -18,7 +18,9 @@ def add_parser(sub) -> None:
                     "in microseconds per solve (median, p99, max); failures; max |u - u_ref| [rad/s^2].",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--instances", type=arg_int("instances"), default=10000, help="number of instances, 100..1e6")
+    p.add_argument("--instances", type=arg_int("instances"), default=10000,
+                   help="number of instances, 100..1e6 (with --task at most this many: the task's runs give what "
+                        "they give)")
     p.add_argument("--repeat", type=arg_int("repeat"), default=20, help="solves per instance in the C loops, 1..10000")
     p.add_argument("--skip", nargs="*", default=[], metavar="PEER",
                    choices=("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen"),
@@ -28,9 +30,13 @@ def add_parser(sub) -> None:
                         "controller, replaying recorded runs (thesis-sim 15/10/7/5 deg, thesis-exp 7 deg)")
     p.add_argument("--step-repeat", type=arg_int("step_repeat"), default=50, metavar="N",
                    help="replays per run in the step benchmark, 0..100000 (0: skip it)")
+    p.add_argument("--task", metavar="FILE.toml",
+                   help="record the instances from a task file's closed loop (its robot and container, at "
+                        "alpha_lim 15, 10, 7 deg; docs/tasks.md) instead of the thesis scenarios; the step "
+                        "benchmark then is skipped (it replays the thesis cell)")
     p.add_argument("--plot", metavar="PNG", help="write the distribution figure")
     add_json_flag(p)
-    declare_io(p, files=("plot",))
+    declare_io(p, inputs=("task",), files=("plot",))
     p.set_defaults(run=run)
 
 
@@ -41,12 +47,16 @@ def run(args) -> CommandResult:
     from slosh_toolkit.codegen.benchmark import run as run_bench
 
     peers = tuple(p for p in BenchConfig.peers if p not in args.skip)
-    res = run_bench(BenchConfig(instances=args.instances, repeat=args.repeat, peers=peers),
+    if args.task is not None:
+        from slosh_toolkit.task import load_task
+
+        load_task(args.task).joint_waypoints()  # a bad task file exits 2 before anything runs
+    res = run_bench(BenchConfig(instances=args.instances, repeat=args.repeat, peers=peers, task=args.task),
                     progress=sys.stderr.isatty())
     data = public(res)
     if args.plot:
         data["plot"] = str(plot(res, args.plot))
-    if args.step_repeat > 0:
+    if args.step_repeat > 0 and args.task is None:
         from slosh_toolkit.codegen.benchmark import StepBenchConfig, run_steps
 
         steps = run_steps(StepBenchConfig(controllers=(args.controller,), repeat=args.step_repeat),
