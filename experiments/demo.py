@@ -17,7 +17,9 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
    nominal and with dropped and delayed packets;
 10. hostile input: how the command line answers outputs over inputs, special files, absurd
    numbers and broken files (``docs/inputs.md``);
-11. validation on the real Bologna recordings with their identified parameters, and the
+11. your robot: the shipped UR5 and Panda task files (URDF robots, waypoints) with the generated
+    C step for each (``experiments/your_robot.py``);
+12. validation on the real Bologna recordings with their identified parameters, and the
    identification of wn and xi from each of their motions (``experiments/identify_forced_real.py``),
    when their folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
@@ -33,7 +35,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 11
+STEPS = 12
 
 
 @dataclass(frozen=True)
@@ -187,8 +189,18 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(hostile_demo.section(xres))
     summary["hostile"] = xres
 
+    _log(11, "your robot: UR5 and Panda task files with the generated C step")
+    from experiments import your_robot
+
+    ycfg = your_robot.YourRobotConfig()
+    save_config(out, "your_robot", ycfg)
+    yres = your_robot.run(ycfg)
+    yfig = your_robot.plot(yres, out / "your_robot.png")
+    report.add(your_robot.section(yres, yfig.name))
+    summary["your_robot"] = yres["rows"]
+
     if real:
-        _log(11, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
+        _log(12, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -207,7 +219,7 @@ def run_demo(cfg: DemoConfig) -> dict:
             report.add(ifr.section(fres, fcfg, fig.name))
             summary["identify_forced_real"] = fres["pooled"]
     else:
-        _log(11, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(12, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

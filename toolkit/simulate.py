@@ -296,7 +296,7 @@ def residual_slosh_time(res: SimResult, threshold: float = math.radians(1.0), ex
         if res.p is None:
             return math.inf
         p = np.asarray(res.p[-1], float)
-        q, z = res.q[-1], np.zeros(6)
+        q, z = res.q[-1], np.zeros(res.q.shape[1])
         for j in range(int(round(extra / Ts))):
             p = np.asarray(plant(p, q, z, z, prm, Ts)[0]).ravel()
             if sloshing_angle(p[0], p[2]) <= threshold:
