@@ -74,7 +74,7 @@ def record_instances(cfg: BenchConfig, progress: bool = False) -> tuple[np.ndarr
         specs = [(None, d, None) for d in cfg.limits_deg]
     for sc, d, t_max in specs:
         sim = (SimConfig.for_task(cfg.task, alpha_lim=math.radians(d), solver="c") if cfg.task is not None else
-               SimConfig(scenario=sc, alpha_lim=math.radians(d), solver="c", t_max=t_max))
+               SimConfig(scenario=sc, alpha_lim=math.radians(d), solver="c", t_max=t_max, controller="reactive"))
         r = simulate(sim, record_qp=True, controller_factory=factory)
         qps.append(r.attrs["qp"])
         qds.append(r.attrs["qp_qd"])

@@ -135,7 +135,7 @@ def write_solver(out: Path, data: EmittedFunction, cg_header: str, opts: SolverO
 
 
 def write_project(out: Path, sources: list[Path], cfg_vector, prm, executables: list[dict] | None = None,
-                  controller: str = "reactive", shaping=None) -> None:
+                  controller: str = "shaped", shaping=None) -> None:
     """Stage 3: CMakeLists.txt and the configuration header."""
     from slosh_toolkit.shaping import ShapingConfig
 
@@ -198,7 +198,7 @@ def default_qcqp_config(robot):
 
 def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=None,
                         opts: SolverOptions = SolverOptions(), compile_: bool = True,
-                        controller: str = "reactive", hil_target: bool = True) -> GeneratedController:
+                        controller: str = "shaped", hil_target: bool = True) -> GeneratedController:
     """Run the pipeline into ``out_dir``; returns the generated (and built) controller.
     ``controller`` (``reactive`` or ``shaped``) is recorded in ``slosh_ctrl_config.h`` as the
     default of the reference generator ``slosh_ref`` (the step itself is the same)."""

@@ -61,11 +61,12 @@ def run(cfg: ThesisSimConfig, out_dir: str | Path, progress: bool = False) -> di
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(f"{cfg.solver}_{_label(d)}", SimConfig(cfg.scenario, _rad(d), cfg.solver, t_max=cfg.t_max,
-                                                     polygon_sides=cfg.sides)) for d in cfg.limits_deg]
+                                                     polygon_sides=cfg.sides, controller="reactive")) for d in cfg.limits_deg]
     jobs.append((f"{cfg.solver}_{_label(cfg.multirate_limit_deg)}_12ms",
                  SimConfig(cfg.scenario, _rad(cfg.multirate_limit_deg), cfg.solver, qcqp_period=cfg.multirate_period,
-                           t_max=cfg.t_max, polygon_sides=cfg.sides)))
-    jobs += [(f"piqp_{_label(d)}", SimConfig(cfg.scenario, _rad(d), "piqp", t_max=cfg.t_max, polygon_sides=cfg.sides))
+                           t_max=cfg.t_max, polygon_sides=cfg.sides, controller="reactive")))
+    jobs += [(f"piqp_{_label(d)}", SimConfig(cfg.scenario, _rad(d), "piqp", t_max=cfg.t_max, polygon_sides=cfg.sides,
+                                              controller="reactive"))
              for d in cfg.piqp_limits_deg]
     runs: dict[str, SimResult] = {}
     from slosh_toolkit.codegen.c_solver import c_controller_factory, solver_factory

@@ -20,7 +20,7 @@ def test_codegen_writes_sources_without_building(capsys, tmp_path):
         assert defs == ["slosh_ctrl_data.c"], (fn, defs)
     assert not [n for n, t in c_files.items() if "casadi_real" in t and n != "slosh_ctrl_data.c"]
     assert "add_executable(slosh-hil-target" in (tmp_path / "c" / "CMakeLists.txt").read_text()
-    assert "#define SLOSH_CTRL_DEFAULT_CONTROLLER 0" in (tmp_path / "c" / "slosh_ctrl_config.h").read_text()
+    assert "#define SLOSH_CTRL_DEFAULT_CONTROLLER 1" in (tmp_path / "c" / "slosh_ctrl_config.h").read_text()  # shaped
 
 
 def test_codegen_shaped_controller_default(capsys, tmp_path):

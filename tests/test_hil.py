@@ -500,7 +500,7 @@ def test_codegen_target_serves_target_conf_standalone(capsys, tmp_path):
     assert r.code == 0, r.err
     assert "target.conf" in r.json()["files"]
     want = write_config(tmp_path / "want.conf", scenario_config("thesis-sim", QCQPConfig(),
-                                                                get_container("mug").params(), "reactive"))
+                                                                get_container("mug").params(), "shaped"))
     assert (out / "target.conf").read_text() == want.read_text()
     p = subprocess.Popen([str(out / "slosh-hil-target"), "--config", str(out / "target.conf"), "--port", "0"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

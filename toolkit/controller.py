@@ -60,7 +60,7 @@ class ControllerConfig:
     solver: str = "casadi"
     polygon_sides: int = 16
     phase_sync: bool = True
-    controller: str = "reactive"
+    controller: str = "shaped"
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
 
     def __post_init__(self) -> None:

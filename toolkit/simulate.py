@@ -63,7 +63,8 @@ class SimConfig:
     orientation : str
         ``deadbeat`` or ``thesis`` orientation law.
     controller : str
-        ``reactive`` (the thesis's) or ``shaped`` (:mod:`slosh_toolkit.shaping`).
+        ``shaped`` (the default, :mod:`slosh_toolkit.shaping`: the reactive controller whenever the
+        limit is not tight) or ``reactive`` (the thesis's, which reproduces its figures).
     task : str or None
         A task file (:mod:`slosh_toolkit.task`): its robot, container, limit and waypoints replace
         the scenario's (``alpha_lim`` and ``controller`` then come from the file unless
@@ -81,7 +82,7 @@ class SimConfig:
     t_max: float = 20.0
     polygon_sides: int = 16
     orientation: str = "deadbeat"
-    controller: str = "reactive"
+    controller: str = "shaped"
     task: str | None = None
 
     def __post_init__(self) -> None:

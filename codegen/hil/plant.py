@@ -101,7 +101,7 @@ class HILConfig:
     grace_us: float = 1000.0
     seed: int = 0
     orientation: str = "deadbeat"
-    controller: str = "reactive"
+    controller: str = "shaped"
     peer: str | None = None
 
     def __post_init__(self) -> None:

@@ -129,7 +129,7 @@ class TargetConfig:
     stop_after: int = 25
     grace_us: float = 1000.0
     max_cycles: int = 0
-    controller: str = "reactive"
+    controller: str = "shaped"
     shaping: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -149,7 +149,7 @@ class TargetConfig:
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
 
 
-def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "reactive", robot=None, stop_after: int = 25,
+def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "shaped", robot=None, stop_after: int = 25,
                     grace_us: float = 1000.0) -> TargetConfig:
     """The target's configuration for a scenario: ``qcqp_cfg`` (:class:`slosh_toolkit.qcqp.QCQPConfig`),
     the liquid ``params`` (:class:`slosh_toolkit.slosh.SloshParams`), the scenario's target pose, the

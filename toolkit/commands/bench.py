@@ -25,7 +25,7 @@ def add_parser(sub) -> None:
     p.add_argument("--skip", nargs="*", default=[], metavar="PEER",
                    choices=("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen"),
                    help="peers to leave out")
-    p.add_argument("--controller", choices=("reactive", "shaped"), default="reactive",
+    p.add_argument("--controller", choices=("reactive", "shaped"), default="shaped",
                    help="also time the whole controller step in C (task state, reference, QCQP step) for this "
                         "controller, replaying recorded runs (thesis-sim 15/10/7/5 deg, thesis-exp 7 deg)")
     p.add_argument("--step-repeat", type=arg_int("step_repeat"), default=50, metavar="N",

@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
                         "file's)")
     p.add_argument("--Ts", type=arg_float("Ts"), default=0.004, metavar="S", help="QCQP period [s], in [1e-4, 0.1]")
     p.add_argument("--controller", choices=("reactive", "shaped"), default=None,
-                   help="(default: reactive, or the task file's) default reference of the generated code (slosh_ctrl_config.h) and of slosh-hil-target: "
+                   help="(default: shaped, or the task file's) default reference of the generated code (slosh_ctrl_config.h) and of slosh-hil-target: "
                         "the thesis's reactive one, or the shaped one for tight limits (docs/controller.md)")
     p.add_argument("--scenario", default="thesis-sim",
                    help="scenario of DIR/target.conf, the configuration slosh-hil-target serves standalone "
@@ -49,7 +49,7 @@ def run(args) -> CommandResult:
     if args.alpha_lim is None:
         args.alpha_lim = math.radians(15.0)
     if args.controller is None:
-        args.controller = "reactive"
+        args.controller = "shaped"
     return _run_thesis_cell(args)
 
 

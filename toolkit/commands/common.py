@@ -143,8 +143,8 @@ def add_run_options(p: argparse.ArgumentParser, tasks: bool = False) -> None:
 
 def add_controller_option(p: argparse.ArgumentParser, what: str = "the controller", tasks: bool = False) -> None:
     """``--controller reactive|shaped`` (with ``tasks``: a task file's ``controller`` by default)."""
-    p.add_argument("--controller", choices=("reactive", "shaped"), default=None if tasks else "reactive",
+    p.add_argument("--controller", choices=("reactive", "shaped"), default=None if tasks else "shaped",
                    help=f"{what}: reactive, the thesis's (trajectory generation from the actual state each cycle); "
                         "shaped, a ZV-shaped reference when the limit is tight (stops at 7 and 5 deg with calm "
                         "liquid; docs/controller.md), else the reactive one"
-                        + (" (default: reactive with --scenario, the task file's with --task)" if tasks else ""))
+                        + (" (default: shaped with --scenario, the task file's with --task)" if tasks else ""))

@@ -72,7 +72,7 @@ def run(args) -> CommandResult:
         cfg = SimConfig.for_task(args.task, **common, **given)
     else:
         cfg = SimConfig(scenario=args.scenario, container=args.container,
-                        **{"controller": "reactive", "t_max": 20.0, **common, **given})
+                        **{"controller": "shaped", "t_max": 20.0, **common, **given})
     cfg.controller_config()  # validates the periods before the run
     res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory)
     res.write(args.out)
