@@ -46,6 +46,7 @@ def _write(tmp_path, text, name="t.toml"):
      "either q_deg or position"),
     (lambda s: s.replace("[container]", "[cup]"), "unknown field 'cup'"),
     (lambda s: "robot = ", "not TOML"),
+    (lambda s: s.replace("q_deg = [0, -90, 90, -90, -90, 0]", "q_deg = [0, -90, 0, -90, -90, 0]"), "singular"),
 ])
 def test_bad_task_files_name_the_field(tmp_path, edit, match):
     p = _write(tmp_path, edit(GOOD))

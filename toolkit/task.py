@@ -55,6 +55,7 @@ TASK_KEYS = {"robot", "base_link", "tip_link", "tool_xyz", "tool_rpy_deg", "alph
              "limits", "waypoints", "name", "t_max"}
 _CONTROLLERS = ("shaped", "reactive")
 UPRIGHT_TOL_DEG = 1.0  # a waypoint's container axis within this of the vertical [deg]
+SINGULAR_SV = 1e-3  # a waypoint whose task Jacobian has a smaller singular value is refused [m, rad]
 
 
 @dataclass(frozen=True)
@@ -287,6 +288,10 @@ def solve_waypoints(robot, waypoints, label: str = "task") -> list[np.ndarray]:
                 raise InputError(f"{here}: q_deg has {q.size} entries, the robot has {lim.n} joints")
         else:
             q = _ik(robot, np.asarray(w.position, float), w.yaw, out[-1], here)
+        sv = np.linalg.svd(robot.jac_np(q), compute_uv=False)
+        if not np.all(np.isfinite(sv)) or sv[-1] < SINGULAR_SV:
+            raise InputError(f"{here}: the configuration is singular (the task Jacobian's smallest singular value is "
+                             f"{sv[-1]:.2g}): move the waypoint away from it")
         tilt = _tilt_deg(robot, q)
         if tilt > UPRIGHT_TOL_DEG:
             raise InputError(f"{here}: the container is not upright there (its axis is {tilt:.1f} deg from the "
