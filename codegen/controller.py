@@ -74,6 +74,7 @@ class GeneratedController:
     header: Path
     libraries: Libraries | None = None
     functions: tuple[EmittedFunction, ...] = ()  # the CasADi Functions in the data file: data, task, plant
+    n_joints: int = 6  # the robot's
 
 
 CG_FUNCTIONS = ("slosh_ctrl_cg_data", "slosh_ctrl_cg_task", "slosh_ctrl_cg_plant")
@@ -221,7 +222,7 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     if hil_target:  # its sources are added beside by slosh_toolkit.codegen.hil.target.add_target
         exes.append({"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]})
     write_project(out, sources, qcqp_cfg.vector(), params.vector(), executables=exes, controller=controller)
-    gen = GeneratedController(out, tuple(sources), h_api, functions=emitted)
+    gen = GeneratedController(out, tuple(sources), h_api, functions=emitted, n_joints=getattr(robot, "n_joints", 6))
     return build(gen) if compile_ else gen
 
 

@@ -156,3 +156,41 @@ def test_bench_task(capsys):
     d = r.json()
     assert d["instances"] == 300 and d["solvers"]["generated_c"]["failures"] == 0
     assert "step" not in d
+
+
+@pytest.mark.parametrize("name", ["ur5_pick_place", pytest.param("panda_pick_place", marks=pytest.mark.slow)])
+def test_hil_task_stops_at_every_waypoint(capsys, tmp_path, name):
+    """slosh hil --task: the target (generated for the robot) switches to each next waypoint
+    itself; the plant stops within 1 mm of each, the liquid within the limit, no deadline miss."""
+    out = tmp_path / "hil.h5"
+    r = slosh(capsys, "hil", "--task", shipped_task(name), "--out", out, "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["stopped"] and d["within_limit"] and d["lost_packets"] == 0
+    with h5py.File(out) as f:
+        times, pos, x, t = f.attrs["waypoint_times"], f.attrs["waypoint_positions"], f["x"][:], f["t"][:]
+        assert f["q"].shape[1] == load_task(shipped_task(name)).robot_model().n_joints
+    assert np.all(np.isfinite(times))
+    for tk, p in zip(times, pos):
+        assert np.linalg.norm(x[int(np.searchsorted(t, tk - 1e-9)), :3] - p) <= 1e-3
+
+
+def test_hil_target_refuses_bad_waypoint_lines(tmp_path):
+    from slosh_toolkit.codegen.hil.target import TargetConfig, cached_target
+    import subprocess
+
+    exe = cached_target()
+    good = (tmp_path / "ok.conf")
+    from slosh_toolkit.codegen.hil.target import scenario_config, write_config
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.scenarios import get_container
+
+    write_config(good, scenario_config("thesis-sim", QCQPConfig(), get_container("mug").params()))
+    bad = tmp_path / "bad.conf"
+    bad.write_text(good.read_text() + "waypoint 0.4 0.1 0.3 0.0\n")  # four numbers: the wait is missing
+    p = subprocess.run([str(exe), "--config", str(bad), "--port", "0"], capture_output=True,
+                       text=True, timeout=30)
+    assert p.returncode == 2 and "bad value of waypoint" in p.stderr
+    with pytest.raises(InputError, match="waypoints"):
+        TargetConfig(cfg=QCQPConfig().vector(), prm=np.array([22.65, 0.012, 9.81]), target=np.zeros(4),
+                     waypoints=np.zeros((2, 4)))

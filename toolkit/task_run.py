@@ -20,7 +20,21 @@ from slosh_toolkit.closed_loop import FREE_AFTER, Plant, Recorder, progress_bar,
 from slosh_toolkit.controller import ControllerConfig, make_controller
 from slosh_toolkit.qcqp import QCQPConfig
 
-__all__ = ["task_controller_config", "simulate_task"]
+__all__ = ["task_controller_config", "simulate_task", "arrival_times"]
+
+
+def arrival_times(t: np.ndarray, x: np.ndarray, positions: np.ndarray, tol: float = 1e-3) -> np.ndarray:
+    """When a run reached each waypoint (K,) [s]: the start, then for each next waypoint the first
+    time after the previous arrival that the container is within ``tol`` [m] of it (NaN if never)."""
+    out, i0 = [float(t[0])], 0
+    for p in np.asarray(positions, float)[1:]:
+        near = np.flatnonzero(np.linalg.norm(x[i0:, :3] - p, axis=1) <= tol)
+        if near.size == 0:
+            out += [math.nan] * (len(positions) - len(out))
+            break
+        i0 += int(near[0])
+        out.append(float(t[i0]))
+    return np.asarray(out)
 
 
 def task_controller_config(task, robot, cfg) -> ControllerConfig:

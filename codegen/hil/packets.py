@@ -18,6 +18,7 @@ version, type, keying, length, checksum, tag (``auth``), finite numbers and know
 
 from __future__ import annotations
 
+import functools
 import hmac
 import math
 import struct
@@ -27,12 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from slosh_toolkit.layouts import NQ, WIRE_COMMAND, WIRE_HEADER, WIRE_STATE
+from slosh_toolkit.layouts import NQ, WIRE_COMMAND, WIRE_HEADER, WIRE_STATE, for_joints
 
 __all__ = ["VERSION", "STATE", "COMMAND", "STATE_BYTES", "COMMAND_BYTES", "TAG_BYTES", "KEYED", "LIQUID_STATE",
            "LIQUID_ANGLE", "EXTRAPOLATED", "STOPPING", "BOUNDS", "Q_MAX", "QD_MAX", "ANGLE_MAX", "RATE_MAX",
            "T_NS_MAX", "State", "Command", "encode_state", "encode_command", "decode_state", "decode_command",
-           "state_in_range", "load_key", "KEY_MIN_BYTES", "KEY_MAX_BYTES", "DecodeError", "REASONS"]
+           "state_in_range", "load_key", "KEY_MIN_BYTES", "KEY_MAX_BYTES", "DecodeError", "REASONS", "state_bytes",
+           "command_bytes"]
 
 VERSION = 1
 STATE, COMMAND = 1, 2
@@ -62,6 +64,25 @@ STATE_BYTES = _HEADER.size + _STATE.size + _CRC.size
 COMMAND_BYTES = _HEADER.size + _COMMAND.size + _CRC.size
 _N_STATE = sum(f.length for f in WIRE_STATE.fields if f.kind == "f64")  # the doubles of a state
 _N_COMMAND = sum(f.length for f in WIRE_COMMAND.fields if f.kind == "f64")
+
+
+@functools.lru_cache(maxsize=8)
+def _wire(n: int) -> tuple:
+    """(state struct, command struct, state bytes, command bytes) of a robot with ``n`` joints
+    (the module's constants are n = 6)."""
+    lay = for_joints(n)
+    st, cm = struct.Struct(lay.WIRE_STATE.format), struct.Struct(lay.WIRE_COMMAND.format)
+    return st, cm, _HEADER.size + st.size + _CRC.size, _HEADER.size + cm.size + _CRC.size
+
+
+def state_bytes(n_joints: int = NQ) -> int:
+    """Bytes of an unkeyed state packet of ``n_joints`` joints (156 for 6)."""
+    return _wire(n_joints)[2]
+
+
+def command_bytes(n_joints: int = NQ) -> int:
+    """Bytes of an unkeyed command packet of ``n_joints`` joints (188 for 6)."""
+    return _wire(n_joints)[3]
 
 # the decode results of slosh_hil_packet.h
 REASONS = {0: "ok", 1: "length", 2: "magic", 3: "version", 4: "type", 5: "checksum", 6: "value", 7: "range",
@@ -144,15 +165,17 @@ def _header(kind: int, base: int, flags: int, seq: int, key: bytes | None) -> by
 
 
 def encode_state(s: State, key: bytes | None = None) -> bytes:
-    """The 156 bytes of a state packet (188 keyed, with ``key``). The numbers are not checked:
+    """The 156 bytes of a state packet (188 keyed, with ``key``) of a 6-joint robot; with n
+    joints in ``q`` and ``qd``, the packet of n joints (docs/hil.md). The numbers are not checked:
     the target does that (a plant may send what it measures)."""
-    vals = np.concatenate([np.asarray(s.q, float).ravel(), np.asarray(s.qd, float).ravel(),
-                           np.asarray(s.liquid, float).ravel()])
-    if vals.size != _N_STATE:
+    q, qd, liquid = (np.asarray(v, float).ravel() for v in (s.q, s.qd, s.liquid))
+    n = q.size
+    if n < NQ or qd.size != n or liquid.size != _N_STATE - 2 * NQ:
         raise ValueError(f"state packet needs q ({NQ}), qd ({NQ}) and liquid ({_N_STATE - 2 * NQ}), "
-                         f"got {vals.size} numbers")
-    body = _header(STATE, STATE_BYTES, s.flags, s.seq, key)
-    body += _STATE.pack(int(s.t_ns), *vals.tolist())
+                         f"got {q.size}, {qd.size} and {liquid.size} numbers")
+    st, _, size, _ = _wire(n)
+    body = _header(STATE, size, s.flags, s.seq, key)
+    body += st.pack(int(s.t_ns), *np.concatenate([q, qd, liquid]).tolist())
     return _seal(body, key)
 
 
@@ -160,12 +183,14 @@ def encode_command(c: Command, key: bytes | None = None) -> bytes:
     """The 188 bytes of a command packet (220 keyed; the target's side, used by tests). Like the C
     encoder it refuses a command with a number that is not finite (``ValueError``)."""
     vals = np.concatenate([np.asarray(c.q_ref, float), np.asarray(c.qd_ref, float), np.asarray(c.u, float)])
-    if vals.size != _N_COMMAND:
+    n = np.asarray(c.q_ref).size
+    if vals.size != 3 * n or n < NQ:
         raise ValueError(f"command packet needs q_ref, qd_ref and u ({NQ} each), got {vals.size} numbers")
     if not np.all(np.isfinite(vals)):
         raise ValueError("a command packet's numbers must be finite")
-    body = _header(COMMAND, COMMAND_BYTES, c.flags, c.seq, key)
-    body += _COMMAND.pack(int(c.t_ns), *vals.tolist(), int(c.status), int(c.info), int(c.compute_ns))
+    _, cm, _, size = _wire(n)
+    body = _header(COMMAND, size, c.flags, c.seq, key)
+    body += cm.pack(int(c.t_ns), *vals.tolist(), int(c.status), int(c.info), int(c.compute_ns))
     return _seal(body, key)
 
 
@@ -199,33 +224,40 @@ def state_in_range(s: State) -> bool:
                 and np.all(np.abs(liquid[[0, 2]]) <= ANGLE_MAX) and np.all(np.abs(liquid[[1, 3]]) <= RATE_MAX))
 
 
-def decode_state(buf: bytes, key: bytes | None = None) -> tuple[State | None, int]:
-    """``(State, 0)`` or ``(None, code)`` with a code of :data:`REASONS`."""
-    e = _check(buf, STATE, STATE_BYTES, key)
+def decode_state(buf: bytes, key: bytes | None = None, n_joints: int = NQ) -> tuple[State | None, int]:
+    """``(State, 0)`` or ``(None, code)`` with a code of :data:`REASONS` (a packet of
+    ``n_joints`` joints)."""
+    st, _, size, _ = _wire(n_joints)
+    e = _check(buf, STATE, size, key)
     if e:
         return None, e
     _, _, _, _, flags, seq = _HEADER.unpack_from(buf)
     flags &= ~KEYED
-    t_ns, *v = _STATE.unpack_from(buf, _HEADER.size)
+    t_ns, *v = st.unpack_from(buf, _HEADER.size)
     if not all(math.isfinite(x) for x in v) or flags not in (LIQUID_STATE, LIQUID_ANGLE):
         return None, 6
     a = np.array(v)
-    s = State(seq, t_ns, a[:NQ], a[NQ:2 * NQ], a[2 * NQ:], flags)
+    n = n_joints
+    s = State(seq, t_ns, a[:n], a[n:2 * n], a[2 * n:], flags)
     if not state_in_range(s):
         return None, 7
     return s, 0
 
 
-def decode_command(buf: bytes, key: bytes | None = None) -> tuple[Command | None, int]:
-    """``(Command, 0)`` or ``(None, code)`` with a code of :data:`REASONS`."""
-    e = _check(buf, COMMAND, COMMAND_BYTES, key)
+def decode_command(buf: bytes, key: bytes | None = None, n_joints: int = NQ) -> tuple[Command | None, int]:
+    """``(Command, 0)`` or ``(None, code)`` with a code of :data:`REASONS` (a packet of
+    ``n_joints`` joints)."""
+    _, cm, _, size = _wire(n_joints)
+    e = _check(buf, COMMAND, size, key)
     if e:
         return None, e
     _, _, _, _, flags, seq = _HEADER.unpack_from(buf)
     flags &= ~KEYED
-    t_ns, *rest = _COMMAND.unpack_from(buf, _HEADER.size)
-    v, (status, info, compute_ns) = rest[:_N_COMMAND], rest[_N_COMMAND:]
+    t_ns, *rest = cm.unpack_from(buf, _HEADER.size)
+    m = 3 * n_joints
+    v, (status, info, compute_ns) = rest[:m], rest[m:]
     if not all(math.isfinite(x) for x in v) or flags & ~(EXTRAPOLATED | STOPPING):
         return None, 6
     a = np.array(v)
-    return Command(seq, t_ns, a[:NQ], a[NQ:2 * NQ], a[2 * NQ:], status, info, compute_ns, flags), 0
+    n = n_joints
+    return Command(seq, t_ns, a[:n], a[n:2 * n], a[2 * n:], status, info, compute_ns, flags), 0

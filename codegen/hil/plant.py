@@ -80,7 +80,11 @@ class HILConfig:
     orientation : str
         ``deadbeat`` or ``thesis`` orientation law.
     controller : str
-        ``reactive`` or ``shaped`` (the target's reference, :mod:`slosh_toolkit.shaping`).
+        ``shaped`` or ``reactive`` (the target's reference, :mod:`slosh_toolkit.shaping`).
+    task : str or None
+        A task file (docs/tasks.md): its robot, container and waypoints replace the scenario's
+        (the target switches to each next waypoint itself); ``alpha_lim`` and ``controller`` as
+        given (:meth:`for_task` takes them from the file).
     peer : str or None
         The plant's UDP address ``ADDR:PORT``: the plant binds it and the target accepts
         packets from it only (None: an ephemeral loopback port, the target binds to the first
@@ -103,6 +107,7 @@ class HILConfig:
     orientation: str = "deadbeat"
     controller: str = "shaped"
     peer: str | None = None
+    task: str | None = None
 
     def __post_init__(self) -> None:
         check_names(self.scenario, self.container)
@@ -126,13 +131,25 @@ class HILConfig:
         """The configuration with ``alpha_lim_deg`` (:func:`slosh_toolkit.closed_loop.config_dict`)."""
         return config_dict(self)
 
+    @classmethod
+    def for_task(cls, path, **overrides) -> "HILConfig":
+        """The HIL run of the task file ``path``: its limit and controller unless ``overrides`` say
+        otherwise; ``t_max`` covers every leg (the file's ``t_max`` per leg)."""
+        from slosh_toolkit.task import load_task
+
+        task = load_task(path)
+        kw = {"alpha_lim": task.alpha_lim, "controller": task.controller,
+              "t_max": min(task.t_max * (len(task.waypoints) - 1), 3600.0), **overrides}
+        return cls(task=str(path), **kw)
+
     def sim_config(self):
         """The :class:`slosh_toolkit.simulate.SimConfig` of the same run (for the log and the summary)."""
         from slosh_toolkit.simulate import SimConfig
 
         return SimConfig(scenario=self.scenario, alpha_lim=self.alpha_lim, solver="c", qcqp_period=self.Ts,
-                         Ts=self.Ts, container=self.container, param_set=self.param_set, t_max=self.t_max,
-                         orientation=self.orientation, controller=self.controller)
+                         Ts=self.Ts, container=self.container, param_set=self.param_set,
+                         t_max=min(self.t_max, 600.0), orientation=self.orientation, controller=self.controller,
+                         task=self.task)
 
 
 @dataclass
@@ -186,8 +203,9 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     plant = Plant(robot, params.vector(), cfg.Ts, q0)
     plant.warm_up()
-    rec = Recorder(n_max, _HIL_FIELDS)
-    link = Link(cfg, address, n_max, key)
+    n_q = plant.q.size
+    rec = Recorder(n_max, _HIL_FIELDS, n_q)
+    link = Link(cfg, address, n_max, key, n_q)
     bar = progress_bar(cfg.t_max, progress, "s", "real time ")
     gc_was = gc.isenabled()
     gc.disable()
@@ -214,7 +232,7 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
     Ts = cfg.Ts
     beta = math.exp(-Ts / cfg.lag) if cfg.lag > 0 else 0.0
     flags = pk.LIQUID_STATE if cfg.feedback == "state" else pk.LIQUID_ANGLE
-    u = {"act": np.zeros(6), "last": np.zeros(6)}
+    u = {"act": np.zeros(plant.q.size), "last": np.zeros(plant.q.size)}
 
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
         liquid = liquid_deviation(plant.p)

@@ -42,7 +42,7 @@ class HILResult:
         return SimResult(t=r.t, q=r.q, qd=r.qd, qdd=r.qdd, x=r.x, alpha=sloshing_angle(r.p[:, 0], r.p[:, 2]),
                          theta=r.p[:, 0], phi=r.p[:, 2], p=r.p, solve_us=r.compute_us, status=r.status,
                          xref=np.full((r.t.size, 4), np.nan), config=self.config.sim_config(), params=self.params,
-                         x_target=self.x_target)
+                         x_target=self.x_target, attrs=dict(self.attrs))
 
     def lost_packets(self) -> int:
         """States that never reached the target plus commands that never reached the plant
@@ -80,8 +80,29 @@ class HILResult:
         r, c = self.run, self.config
         extra = {"roundtrip_us": r.roundtrip_us, "compute_us": r.compute_us, "deadline_miss": r.deadline_miss,
                  "source": r.source, "send_lateness_us": r.send_lateness_us}
+        from slosh_toolkit.simulate import TASK_ATTRS
+
         write_log(path, self.sim_result(), extra, solver="hil-c",
-                  config={**c.to_dict(), "target_counters": self.target_counters, "plant_counters": r.counters})
+                  config={**c.to_dict(), "target_counters": self.target_counters, "plant_counters": r.counters},
+                  more_attrs={k: self.attrs[k] for k in TASK_ATTRS if k in self.attrs})
+
+
+def _task_session(cfg: HILConfig, params):
+    """A task's robot, liquid, start, target configuration (with its waypoints) and last goal."""
+    from slosh_toolkit.codegen.hil.target import task_config
+    from slosh_toolkit.simulate import SimConfig
+    from slosh_toolkit.task import load_task
+    from slosh_toolkit.task_run import task_controller_config
+
+    task = load_task(cfg.task)
+    robot = task.robot_model()
+    params = params if params is not None else task.params()
+    sim = SimConfig.for_task(cfg.task, alpha_lim=cfg.alpha_lim, controller=cfg.controller, qcqp_period=cfg.Ts,
+                             Ts=cfg.Ts, orientation=cfg.orientation)
+    qc = task_controller_config(task, robot, sim).qcqp
+    tcfg = task_config(task, qc, params, cfg.controller, cfg.stop_after, cfg.grace_us)
+    Q = task.joint_waypoints()
+    return robot, params, Q[0], tcfg, np.asarray(robot.fk_np(Q[-1])[:4], float)
 
 
 def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
@@ -114,18 +135,23 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     from slosh_toolkit.robot import IRB140
     from slosh_toolkit.scenarios import scenario_liquid
 
-    robot = robot or IRB140()
-    sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
+    attrs = {}
+    if cfg.task is not None:
+        robot, params, q0, tcfg, x_target = _task_session(cfg, params)
+        attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool)}
+    else:
+        robot = robot or IRB140()
+        sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
+        qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
+        tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
+        q0, x_target = sc.q0_array(), tcfg.target
     key = load_key(key_file) if key_file is not None else None
     exe = Path(exe) if exe is not None else cached_target(robot)
-    qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
-    tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
-    x_target = tcfg.target
     with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:
         conf = write_config(Path(tmp) / "target.conf", tcfg)
         proc = TargetProcess(exe, conf, peer=cfg.peer, key_file=key_file, die_with_parent=True)
         with proc:
-            run = run_plant(cfg, proc.address, params, robot, x_target, sc.q0_array(), progress=progress, key=key,
+            run = run_plant(cfg, proc.address, params, robot, x_target, q0, progress=progress, key=key,
                             stall=stall)
             if not proc.alive():
                 raise TargetError(f"slosh-hil-target died during the run (exit {proc.proc.returncode}): "
@@ -133,4 +159,11 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
         counters = proc.counters
         if counters is None:
             raise TargetError(f"slosh-hil-target printed no counters (exit {proc.returncode}): {proc.stderr.strip()}")
-    return HILResult(config=cfg, run=run, target_counters=counters, params=params, x_target=x_target)
+    res = HILResult(config=cfg, run=run, target_counters=counters, params=params, x_target=x_target, attrs=attrs)
+    if cfg.task is not None:
+        from slosh_toolkit.task import load_task
+        from slosh_toolkit.task_run import arrival_times
+
+        pos = np.array([robot.fk_np(q)[:3] for q in load_task(cfg.task).joint_waypoints()])
+        res.attrs.update({"waypoint_positions": pos, "waypoint_times": arrival_times(run.t, run.x, pos)})
+    return res

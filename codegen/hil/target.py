@@ -30,7 +30,7 @@ from slosh_toolkit.codegen.hil.wire import CODEC_SOURCES, codec_sources
 from slosh_toolkit.codegen.render import c_number, render
 from slosh_toolkit.errors import SloshError
 
-__all__ = ["TARGET", "RUNTIME_SOURCES", "write_target", "build_target", "add_target", "generate_target",
+__all__ = ["TARGET", "RUNTIME_SOURCES", "write_target", "task_config", "build_target", "add_target", "generate_target",
            "cached_target", "TargetConfig", "scenario_config", "write_config", "TargetProcess", "TargetError"]
 
 TARGET = "slosh-hil-target"
@@ -42,7 +42,7 @@ class TargetError(SloshError):
     """The target process failed to start, or died."""
 
 
-def write_target(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str) -> list[Path]:
+def write_target(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str, n_joints: int = 6) -> list[Path]:
     """Stage 1: the main program and the runtime sources; returns the C files to compile.
     ``emitted``: the controller generation's Functions (data, task, plant), ``cg_header`` their
     header."""
@@ -55,7 +55,7 @@ def write_target(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str
                                                        cg_header=cg_header, task_fn=task.name, plant_fn=plant.name,
                                                        **sz))
     (main,) = copy_runtime(out, ("slosh_hil_target.c",))
-    return [main, *codec_sources(out)]
+    return [main, *codec_sources(out, n_joints)]
 
 
 def build_target(out: Path, sources: list[Path]) -> Path:
@@ -71,7 +71,7 @@ def add_target(out: str | Path, gen, compile_: bool = True) -> tuple[list[Path],
     from slosh_toolkit.codegen.controller import CG_BASENAME
 
     out = Path(out)
-    sources = [*write_target(out, gen.functions, f"{CG_BASENAME}.h"), *gen.sources]
+    sources = [*write_target(out, gen.functions, f"{CG_BASENAME}.h", gen.n_joints), *gen.sources]
     return sources, (build_target(out, sources) if compile_ else None)
 
 
@@ -121,6 +121,9 @@ class TargetConfig:
         ``reactive`` or ``shaped`` (the reference, :mod:`slosh_toolkit.shaping`).
     shaping : (4,) array
         :meth:`slosh_toolkit.shaping.ShapingConfig.vector`.
+    waypoints : (K, 5) array, optional
+        A task's further goals ``(x, y, z, oz0, wait)`` [m, rad, s]: after ``wait`` s at rest at the
+        current target (within 1 mm, slower than 1 mm/s), the target becomes the next one.
     """
 
     cfg: np.ndarray
@@ -131,14 +134,21 @@ class TargetConfig:
     max_cycles: int = 0
     controller: str = "shaped"
     shaping: np.ndarray | None = None
+    waypoints: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        from slosh_toolkit.codegen.ctrl_binding import joints_of_cfg
         from slosh_toolkit.errors import ParameterError
-        from slosh_toolkit.qcqp import N_CFG
 
-        for name, v, n in (("cfg", self.cfg, N_CFG), ("prm", self.prm, 3), ("target", self.target, 4)):
+        joints_of_cfg(self.cfg)  # 20 + 4 n numbers
+        for name, v, n in (("prm", self.prm, 3), ("target", self.target, 4)):
             if np.shape(v) != (n,):
                 raise ParameterError(f"target configuration {name} must have {n} numbers, got shape {np.shape(v)}")
+        if self.waypoints is not None:
+            w = np.asarray(self.waypoints, float)
+            if w.ndim != 2 or w.shape[1] != 5 or not 1 <= w.shape[0] <= 64 or not np.all(np.isfinite(w)):
+                raise ParameterError(f"target waypoints must be 1..64 finite rows (x, y, z, oz0, wait), got shape "
+                                     f"{w.shape}")
         if not np.all(np.isfinite(self.target)):
             raise ParameterError(f"target position must be finite, got {self.target}")
         if not 1 <= self.stop_after <= 10**6:
@@ -147,6 +157,20 @@ class TargetConfig:
             raise ParameterError(f"target controller must be 'reactive' or 'shaped', got {self.controller!r}")
         if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
+
+
+def task_config(task, qcqp_cfg, params, controller: str, stop_after: int = 25, grace_us: float = 1000.0) -> TargetConfig:
+    """The target's configuration for a task (:class:`slosh_toolkit.task.Task`): the first goal as
+    the target, the others as its waypoints with the dwell at the goal before each."""
+    from slosh_toolkit.shaping import ShapingConfig
+
+    robot = task.robot_model()
+    goals = [np.asarray(robot.fk_np(q)[:4], float) for q in task.joint_waypoints()[1:]]
+    dwells = [w.dwell for w in task.waypoints[1:]]
+    rows = [np.r_[g, dwells[k]] for k, g in enumerate(goals[1:])]  # go there after the dwell at goal k
+    return TargetConfig(cfg=qcqp_cfg.vector(), prm=params.vector(), target=goals[0], stop_after=stop_after,
+                        grace_us=grace_us, controller=controller, shaping=ShapingConfig().vector(),
+                        waypoints=np.array(rows) if rows else None)
 
 
 def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "shaped", robot=None, stop_after: int = 25,
@@ -178,6 +202,8 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
             f"controller {1 if c.controller == 'shaped' else 0}\n")
     if c.shaping is not None:
         text += f"shaping {nums(c.shaping)}\n"
+    for w in ([] if c.waypoints is None else np.asarray(c.waypoints, float)):
+        text += f"waypoint {nums(w)}\n"
     path = Path(path)
     path.write_text(text)
     return path

@@ -78,6 +78,10 @@ static void on_signal(int sig)
     g_quit = 1;
 }
 
+#define HIL_MAX_WAYPOINTS 64 /* a task's goals after the first (config lines "waypoint") */
+#define WP_TOL 1e-3            /* m: a waypoint is reached within this (slosh_toolkit.closed_loop.STOP_TOL) */
+#define WP_SPEED 1e-3          /* m/s: at rest below this (STOP_SPEED) */
+
 typedef struct {
     double cfg[SLOSH_CTRL_NCFG];
     double prm[SLOSH_CTRL_NPRM];
@@ -88,6 +92,9 @@ typedef struct {
     int controller;      /* SLOSH_REF_REACTIVE or SLOSH_REF_SHAPED */
     double shaping[4];   /* rho, k_s, k_tail, max_delay (slosh_toolkit.shaping.ShapingConfig) */
     int have[3];
+    /* a task's further goals: after wait s at rest at the current target, go to (x, y, z, oz0) */
+    double waypoints[HIL_MAX_WAYPOINTS][5];
+    int n_waypoints;
 } hil_config;
 
 typedef struct {
@@ -115,6 +122,9 @@ typedef struct {
     long missed;                  /* extrapolated cycles in a row */
     int stopping;
     double stop_goal[4];
+    /* a task's waypoints: the next one to go to, and the cycles at rest at the current target */
+    int wp_next;
+    long settled_cycles;
     /* the run of rejected packets with consecutive cycle numbers (sequence resynchronisation) */
     int run_len;
     uint32_t run_seq;
@@ -202,6 +212,10 @@ static int load_config(const char *path, hil_config *c)
             c->controller = (int)v;
         } else if (strcmp(key, "shaping") == 0) {
             ok = read_numbers(line + used, c->shaping, 4);
+        } else if (strcmp(key, "waypoint") == 0) {
+            ok = c->n_waypoints < HIL_MAX_WAYPOINTS && read_numbers(line + used, c->waypoints[c->n_waypoints], 5) &&
+                 c->waypoints[c->n_waypoints][4] >= 0 && c->waypoints[c->n_waypoints][4] <= 3600;
+            c->n_waypoints += ok;
         } else if (strcmp(key, "max_cycles") == 0) {
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 1e12;
             c->max_cycles = (long long)v;
@@ -292,6 +306,41 @@ static void set_stop_goal(hil_target *h)
     h->stop_goal[3] = h->cfg.target[3] + remainder(h->stop_goal[3] - h->cfg.target[3], 2 * PI);
 }
 
+/* The reference generator towards h->cfg.target (slosh_ref.h); 0 or SLOSH_REF_* of the init. */
+static int init_reference(hil_target *h)
+{
+    const double *c = h->cfg.cfg, *p = h->cfg.prm;
+    return slosh_ref_init(&h->ref, h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
+                          c[SLOSH_CTRL_CFG_ALPHA_LIM], p[SLOSH_CTRL_PRM_WN], p[SLOSH_CTRL_PRM_XI], p[SLOSH_CTRL_PRM_G],
+                          h->cfg.target, h->cfg.shaping, 1);
+}
+
+/* A task's waypoints: within WP_TOL of the target and slower than WP_SPEED for the next
+ * waypoint's wait (at least one cycle more), the target becomes that waypoint. */
+static void next_waypoint(hil_target *h, const double *x4, const double *v)
+{
+    double err = 0.0, speed = 0.0, wait;
+    int i;
+    if (h->stopping || h->wp_next >= h->cfg.n_waypoints)
+        return;
+    for (i = 0; i < 3; i++) {
+        err += (x4[i] - h->cfg.target[i]) * (x4[i] - h->cfg.target[i]);
+        speed += v[i] * v[i];
+    }
+    if (!(sqrt(err) <= WP_TOL && sqrt(speed) <= WP_SPEED)) {
+        h->settled_cycles = -1;
+        return;
+    }
+    h->settled_cycles++;
+    wait = h->cfg.waypoints[h->wp_next][4];
+    if ((double)h->settled_cycles * h->Ts < (wait > h->Ts ? wait : h->Ts) - 1e-9)
+        return;
+    memcpy(h->cfg.target, h->cfg.waypoints[h->wp_next], 4 * sizeof(double));
+    h->wp_next++;
+    h->settled_cycles = -1;
+    (void)init_reference(h); /* the same settings were accepted at start-up */
+}
+
 /* One step from (h->q, h->qd, h->dp): fills the command's references, u and status. */
 static void control(hil_target *h, slosh_hil_command *cmd)
 {
@@ -307,6 +356,10 @@ static void control(hil_target *h, slosh_hil_command *cmd)
         finite = finite && isfinite(x[i]) && isfinite(v[i]);
     }
     x4[3] = h->cfg.target[3] + remainder(x4[3] - h->cfg.target[3], 2 * PI);
+    if (finite) {
+        next_waypoint(h, x4, v);
+        x4[3] = h->cfg.target[3] + remainder(x4[3] - h->cfg.target[3], 2 * PI);
+    }
     if (finite && !h->stopping) {
         slosh_ref_update(&h->ref, x4, v, xref, xdref); /* finite: the target at rest on bad input */
     } else if (finite && slosh_otg_update(&h->otg_stop, x4, v, goal, &ref) != SLOSH_OTG_BAD_INPUT) {
@@ -623,15 +676,14 @@ int main(int argc, char **argv)
                                                                             : h->cfg.cfg[SLOSH_CTRL_CFG_XDD_MAX + i];
         if (slosh_ctrl_init(&h->ctrl, h->cfg.cfg, h->cfg.prm) != SLOSH_CTRL_SOLVED ||
             slosh_otg_init(&h->otg_stop, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX, a_stop, 1) != 0 ||
-            slosh_ref_init(&h->ref, h->cfg.controller, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX,
-                           h->cfg.cfg + SLOSH_CTRL_CFG_XDD_MAX, lim, h->cfg.prm[SLOSH_CTRL_PRM_WN], h->cfg.prm[SLOSH_CTRL_PRM_XI], h->cfg.prm[SLOSH_CTRL_PRM_G],
-                           h->cfg.target, h->cfg.shaping, 1) != SLOSH_REF_OK) {
+            init_reference(h) != SLOSH_REF_OK) {
             fprintf(stderr, "slosh-hil-target: %s: the configuration or the parameters are not valid\n", config);
             return 2;
         }
     }
     h->last_rx_seq = -1;
     h->prev_angle_seq = -1;
+    h->settled_cycles = -1;
 
     memset(&addr, 0, sizeof addr);
     addr.sin_family = AF_INET;

@@ -25,8 +25,8 @@ def add_parser(sub) -> None:
                     "target compute time [us], deadline flags and command sources.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    add_run_options(p)
-    add_controller_option(p, "the target's reference")
+    add_run_options(p, tasks=True)
+    add_controller_option(p, "the target's reference", tasks=True)
     p.add_argument("--drop-rate", type=arg_float("drop_rate"), default=0.0, metavar="P",
                    help="probability of dropping each packet, in both directions [0, 1)")
     p.add_argument("--delay-ms", type=arg_float("delay_ms"), default=0.0, metavar="D",
@@ -40,8 +40,8 @@ def add_parser(sub) -> None:
     p.add_argument("--grace-us", type=arg_float("grace_us"), default=1000.0, metavar="US",
                    help="target's wait past a state's expected arrival before it extrapolates [us]")
     p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the packet drops")
-    p.add_argument("--t-max", type=arg_float("t_max"), default=20.0, metavar="S",
-                   help="longest run [s] (real time), at most 600")
+    p.add_argument("--t-max", type=arg_float("t_max"), default=None, metavar="S",
+                   help="longest run [s] (real time), at most 600 (default 20; with --task the file's t_max per leg)")
     p.add_argument("--target", metavar="EXE", help="a slosh-hil-target built by 'slosh codegen' "
                                                    "(default: build once into the cache)")
     p.add_argument("--peer", metavar="ADDR:PORT",
@@ -53,7 +53,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write the latency figure and the run's figures")
     add_json_flag(p)
-    declare_io(p, inputs=("params", "target"), files=("out",), dirs=("plot",))
+    declare_io(p, inputs=("params", "target", "task"), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 
@@ -74,10 +74,19 @@ def run(args) -> CommandResult:
         from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
-    cfg = HILConfig(scenario=args.scenario, alpha_lim=args.alpha_lim, container=args.container,
-                    t_max=args.t_max, drop_rate=args.drop_rate, delay_ms=args.delay_ms, lag=args.lag,
-                    feedback=args.feedback, controller=args.controller, stop_after=args.stop_after,
-                    grace_us=args.grace_us, seed=args.seed, peer=args.peer)
+    if args.scenario is not None and args.alpha_lim is None:
+        raise InputError("--alpha-lim is required with --scenario")
+    if args.task is not None and args.container:
+        raise InputError("--container goes with --scenario; a task file names its container")
+    common = {"drop_rate": args.drop_rate, "delay_ms": args.delay_ms, "lag": args.lag, "feedback": args.feedback,
+              "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer}
+    given = {k: v for k, v in (("alpha_lim", args.alpha_lim), ("controller", args.controller),
+                               ("t_max", args.t_max)) if v is not None}
+    if args.task is not None:
+        cfg = HILConfig.for_task(args.task, **common, **given)
+    else:
+        cfg = HILConfig(scenario=args.scenario, container=args.container,
+                        **{"controller": "shaped", "t_max": 20.0, **common, **given})
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
     data = res.summary()
@@ -89,9 +98,10 @@ def run(args) -> CommandResult:
         figs = [plot_latency(res, Path(args.plot) / "hil_latency.png")]
         figs += plot_simulation(res.sim_result(), args.plot)
         data["figures"] = [str(f) for f in figs]
-    lim = "no limit" if not math.isfinite(args.alpha_lim) else f"alpha_lim {math.degrees(args.alpha_lim):g} deg"
+    lim = "no limit" if not math.isfinite(cfg.alpha_lim) else f"alpha_lim {math.degrees(cfg.alpha_lim):g} deg"
     mt = data["motion_time"]
-    text = (f"{args.scenario}, {lim}, HIL: {data['cycles']} cycles, {data['deadline_misses']} deadline misses, "
+    what = args.scenario if args.task is None else f"task {Path(args.task).stem}"
+    text = (f"{what}, {lim}, HIL: {data['cycles']} cycles, {data['deadline_misses']} deadline misses, "
             f"{data['lost_packets']} lost packets; compute {data['compute_us']['median']:.1f} us median "
             f"(max {data['compute_us']['max']:.1f}), round trip {data['roundtrip_us']['median']:.0f} us median "
             f"(p99 {data['roundtrip_us']['p99']:.0f}, max {data['roundtrip_us']['max']:.0f}); "
