@@ -194,3 +194,21 @@ def test_hil_target_refuses_bad_waypoint_lines(tmp_path):
     with pytest.raises(InputError, match="waypoints"):
         TargetConfig(cfg=QCQPConfig().vector(), prm=np.array([22.65, 0.012, 9.81]), target=np.zeros(4),
                      waypoints=np.zeros((2, 4)))
+
+
+def test_urdf_path_and_ur10_tasks(tmp_path):
+    """A task whose robot is a URDF path (with base_link, tip_link and its own accelerations), and
+    the built-in UR10: both run, stop at every waypoint and give the C solver's joints."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.robots import BUILTIN, example_robot_data
+
+    urdf = example_robot_data() / BUILTIN["ur5"].urdf
+    path_task = _write(tmp_path, GOOD.replace('robot = "ur5"', f'robot = "{urdf}"\nbase_link = "base_link"\n'
+                                              'tip_link = "tool0"'), "path.toml")
+    ur10 = _write(tmp_path, GOOD.replace('robot = "ur5"', 'robot = "ur10"'), "ur10.toml")
+    for p in (path_task, ur10):
+        a = simulate(SimConfig.for_task(p))
+        b = simulate(SimConfig.for_task(p, solver="c"), controller_factory=c_controller_factory())
+        assert a.summary()["stopped"] and np.all(np.isfinite(a.attrs["waypoint_times"]))
+        assert a.q.shape == b.q.shape and float(np.max(np.abs(a.q - b.q))) <= 1e-6
+    assert load_task(path_task).robot_model().n_joints == 6
