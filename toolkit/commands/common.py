@@ -20,6 +20,7 @@ __all__ = [
     "add_params_options",
     "params_from_args",
     "add_run_options",
+    "run_config",
     "add_controller_option",
 ]
 
@@ -139,6 +140,24 @@ def add_run_options(p: argparse.ArgumentParser, tasks: bool = False) -> None:
     p.add_argument("--params", metavar="FILE", help="liquid params file (default: the scenario container's "
                                                     "identified values of Sec. 5.2.1)")
     p.add_argument("--container", help="mug or glass (default: the scenario's)")
+
+
+def run_config(cls, args, common: dict):
+    """The run configuration (``SimConfig`` or ``HILConfig``) of the options of
+    :func:`add_run_options` with ``tasks``: ``cls.for_task`` for ``--task`` (the options given
+    replace the file's), else the scenario's with the defaults (shaped controller, 20 s)."""
+    from slosh_toolkit.errors import InputError
+
+    if args.scenario is not None and args.alpha_lim is None:
+        raise InputError("--alpha-lim is required with --scenario")
+    if args.task is not None and args.container:
+        raise InputError("--container goes with --scenario; a task file names its container")
+    given = {k: v for k, v in (("alpha_lim", args.alpha_lim), ("controller", args.controller),
+                               ("t_max", args.t_max)) if v is not None}
+    if args.task is not None:
+        return cls.for_task(args.task, **common, **given)
+    return cls(scenario=args.scenario, container=args.container,
+               **{"controller": "shaped", "t_max": 20.0, **common, **given})
 
 
 def add_controller_option(p: argparse.ArgumentParser, what: str = "the controller", tasks: bool = False) -> None:

@@ -6,8 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
-                                     arg_int, declare_io)
+from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options,
+                                           arg_float, arg_int, declare_io, run_config)
 
 
 def add_parser(sub) -> None:
@@ -74,19 +74,9 @@ def run(args) -> CommandResult:
         from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
-    if args.scenario is not None and args.alpha_lim is None:
-        raise InputError("--alpha-lim is required with --scenario")
-    if args.task is not None and args.container:
-        raise InputError("--container goes with --scenario; a task file names its container")
     common = {"drop_rate": args.drop_rate, "delay_ms": args.delay_ms, "lag": args.lag, "feedback": args.feedback,
               "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer}
-    given = {k: v for k, v in (("alpha_lim", args.alpha_lim), ("controller", args.controller),
-                               ("t_max", args.t_max)) if v is not None}
-    if args.task is not None:
-        cfg = HILConfig.for_task(args.task, **common, **given)
-    else:
-        cfg = HILConfig(scenario=args.scenario, container=args.container,
-                        **{"controller": "shaped", "t_max": 20.0, **common, **given})
+    cfg = run_config(HILConfig, args, common)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
     data = res.summary()

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options, arg_float,
-                                     arg_int, declare_io)
+from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options,
+                                           arg_float, arg_int, declare_io, run_config)
 
 
 def add_parser(sub) -> None:
@@ -47,10 +47,6 @@ def run(args) -> CommandResult:
 
     if args.scenario is not None:
         get_scenario(args.scenario)
-        if args.alpha_lim is None:
-            raise InputError("--alpha-lim is required with --scenario")
-    elif args.container:
-        raise InputError("--container goes with --scenario; a task file names its container")
     if args.container:
         get_container(args.container)
     if args.polygon_sides < 3:
@@ -66,13 +62,7 @@ def run(args) -> CommandResult:
 
         params, _ = load_params(args.params)
     common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides}
-    given = {k: v for k, v in (("alpha_lim", args.alpha_lim), ("controller", args.controller),
-                               ("t_max", args.t_max)) if v is not None}
-    if args.task is not None:
-        cfg = SimConfig.for_task(args.task, **common, **given)
-    else:
-        cfg = SimConfig(scenario=args.scenario, container=args.container,
-                        **{"controller": "shaped", "t_max": 20.0, **common, **given})
+    cfg = run_config(SimConfig, args, common)
     cfg.controller_config()  # validates the periods before the run
     res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory)
     res.write(args.out)
