@@ -119,3 +119,54 @@ def test_urdf_path_with_links(tmp_path):
     pin.framesForwardKinematics(model, d, np.r_[0.0, q[1:]])
     Ts = d.oMf[model.getFrameId("shoulder_link")].homogeneous
     np.testing.assert_allclose(Ts @ np.asarray(r.tip_pose(q[1:])), Tb, atol=1e-12)
+
+
+def _irb140_urdf(path):
+    """The IRB 140's DH table (Table 5.1) written as a URDF: joint k's origin is the previous
+    link's ``Tz(d) Tx(a) Rx(alpha)``; the tool frame is the last one's."""
+    from slosh_toolkit.robot import DHParams
+
+    a, alpha, d, _ = DHParams().table()
+    links = "".join(f'<link name="l{k}"/>' for k in range(8))
+    joints = []
+    for k in range(6):
+        xyz, rpy = ("0 0 0", "0 0 0") if k == 0 else (f"{a[k - 1]!r} 0 {d[k - 1]!r}", f"{alpha[k - 1]!r} 0 0")
+        joints.append(f'<joint name="j{k + 1}" type="revolute"><parent link="l{k}"/><child link="l{k + 1}"/>'
+                      f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="0 0 1"/>'
+                      '<limit lower="-7" upper="7" velocity="3" effort="1"/></joint>')
+    joints.append(f'<joint name="tool" type="fixed"><parent link="l6"/><child link="l7"/>'
+                  f'<origin xyz="{a[5]!r} 0 {d[5]!r}" rpy="{alpha[5]!r} 0 0"/></joint>')
+    path.write_text(f'<robot name="irb140">{links}{"".join(joints)}</robot>')
+    return path
+
+
+def test_irb140_equals_pinocchio_on_its_dh_table(tmp_path):
+    """The IRB 140's DH chain (its own model, not a URDF) against Pinocchio on the same table:
+    the tool pose, and the geometric Jacobian from the pose's derivative, to 1e-12."""
+    import casadi as ca
+
+    from slosh_toolkit.robot import IRB140, DHParams
+
+    robot = IRB140()
+    model = pin.buildModelFromUrdf(str(_irb140_urdf(tmp_path / "irb140.urdf")))
+    data = model.createData()
+    fid = model.getFrameId("l7")
+    offset = np.asarray(DHParams().table()[3])
+    q = ca.SX.sym("q", 6)
+    T = robot.pose(q)
+    R = T[0:3, 0:3]
+    cols = []
+    for i in range(6):
+        S = ca.mtimes(ca.jacobian(ca.vec(R), q[i]).reshape((3, 3)), R.T)
+        cols.append(ca.vertcat(S[2, 1], S[0, 2], S[1, 0]))
+    Jg = ca.Function("jg", [q], [ca.vertcat(ca.jacobian(T[0:3, 3], q), ca.horzcat(*cols))])
+    rng = np.random.default_rng(140)
+    worst_T = worst_J = 0.0
+    for qv in rng.uniform(-math.pi, math.pi, (N_CONFIGS, 6)):
+        qp = qv + offset
+        pin.computeJointJacobians(model, data, qp)
+        pin.framesForwardKinematics(model, data, qp)
+        worst_T = max(worst_T, float(np.max(np.abs(robot.pose_np(qv) - data.oMf[fid].homogeneous))))
+        Jp = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        worst_J = max(worst_J, float(np.max(np.abs(np.asarray(Jg(qv)) - Jp))))
+    assert worst_T <= TOL and worst_J <= TOL, (worst_T, worst_J)
