@@ -69,9 +69,10 @@ def test_config_errors():
 @pytest.mark.slow
 @pytest.mark.parametrize("deg", [15.0, 10.0])
 def test_thesis_limits_reached_within_the_limit(deg):
-    """Issue 5: within the limit (+0.25 deg), at the target (1 mm), upright, overhead <= 5 %."""
-    ref = simulate(SimConfig(alpha_lim=math.inf, solver="casadi", t_max=8.0)).summary()
-    res = simulate(SimConfig(alpha_lim=math.radians(deg), solver="casadi", t_max=8.0))
+    """Issue 5 (the thesis's reactive controller): within the limit (+0.25 deg), at the target (1 mm),
+    upright, overhead <= 5 %."""
+    ref = simulate(SimConfig(alpha_lim=math.inf, solver="casadi", t_max=8.0, controller="reactive")).summary()
+    res = simulate(SimConfig(alpha_lim=math.radians(deg), solver="casadi", t_max=8.0, controller="reactive"))
     s = res.summary()
     assert s["peak_alpha_deg"] <= deg + 0.25
     assert s["stopped"] and s["final_error"] <= 1e-3
@@ -84,6 +85,6 @@ def test_thesis_limits_reached_within_the_limit(deg):
 @pytest.mark.slow
 def test_seven_degrees_keeps_the_limit_but_does_not_stop():
     """The thesis's Fig. 5.19: the liquid stays within 7 deg, the robot oscillates at the goal."""
-    s = simulate(SimConfig(alpha_lim=math.radians(7), solver="casadi", t_max=8.0)).summary()
+    s = simulate(SimConfig(alpha_lim=math.radians(7), solver="casadi", t_max=8.0, controller="reactive")).summary()
     assert s["peak_alpha_deg"] <= 7.25
     assert not s["stopped"]
