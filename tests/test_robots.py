@@ -97,7 +97,7 @@ def test_limits_come_from_the_urdf():
 @pytest.mark.parametrize("kw, match", [
     ({"name": "kuka"}, "not a built-in robot"),
     ({"name": "x.urdf"}, "needs base_link and tip_link"),
-    ({"name": "x.urdf", "base_link": "a", "tip_link": "b"}, "cannot read"),
+    ({"name": "x.urdf", "base_link": "a", "tip_link": "b"}, "does not exist"),
 ])
 def test_bad_robots_name_the_problem(kw, match):
     with pytest.raises(InputError, match=match):

@@ -212,3 +212,23 @@ def test_urdf_path_and_ur10_tasks(tmp_path):
         assert a.summary()["stopped"] and np.all(np.isfinite(a.attrs["waypoint_times"]))
         assert a.q.shape == b.q.shape and float(np.max(np.abs(a.q - b.q))) <= 1e-6
     assert load_task(path_task).robot_model().n_joints == 6
+
+
+def test_special_files_as_task_exit_2_without_reading(capsys, tmp_path):
+    """A device, a FIFO, a directory or a huge file given as the task (or the URDF) is refused
+    before it is read: exit 2 with a reason, never a hang."""
+    import os
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (2 << 20))
+    for p, why in (("/dev/zero", "not a regular file"), (fifo, "not a regular file"), (tmp_path, "directory"),
+                   (big, "too large")):
+        r = slosh(capsys, "simulate", "--task", p, "--out", tmp_path / "o.h5")
+        assert_bad_input(r, why)
+    urdf_fifo = tmp_path / "arm.urdf"
+    os.mkfifo(urdf_fifo)
+    t = _write(tmp_path, GOOD.replace('robot = "ur5"', f'robot = "{urdf_fifo}"\nbase_link = "a"\ntip_link = "b"'))
+    r = slosh(capsys, "simulate", "--task", t, "--out", tmp_path / "o.h5")
+    assert_bad_input(r, "URDF")

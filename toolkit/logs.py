@@ -422,16 +422,23 @@ def read_container_path(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
 
 
 # --------------------------------------------------------------------------- JSON and params files
+def read_text(path: str | os.PathLike, what: str, max_bytes: int = MAX_JSON_BYTES, kind: str = "text") -> str:
+    """The UTF-8 text (a BOM allowed) of a small file given by the user: a regular, non-empty file
+    of at most ``max_bytes`` (a device, a FIFO or a directory is refused before it is opened);
+    :class:`DataError` naming the file and the problem otherwise (``kind``: what it should be)."""
+    p = _existing(path, what)
+    try:
+        return _read_bytes(p, what, max_bytes).decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise DataError(f"{what} {str(p)!r} is not valid {kind} (byte {e.start} is not UTF-8)") from None
+
+
 def read_json(path: str | os.PathLike, what: str = "JSON file", max_bytes: int = MAX_JSON_BYTES):
     """Read a JSON file given by the user. Refused: larger than ``max_bytes``, not UTF-8 (a BOM is
     allowed), invalid JSON, nesting too deep, integers of more than 4300 digits. ``NaN`` and
     ``Infinity`` (which Python writes) are accepted: the caller checks the values."""
-    p = _existing(path, what)
-    try:
-        text = _read_bytes(p, what, max_bytes).decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise DataError(f"{what} {str(p)!r} is not valid JSON (byte {e.start} is not UTF-8)") from None
-    return parse_json_text(text, f"{what} {str(p)!r}")
+    text = read_text(path, what, max_bytes, "JSON")
+    return parse_json_text(text, f"{what} {str(Path(path))!r}")
 
 
 def parse_json_text(text: str, label: str):

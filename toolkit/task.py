@@ -54,6 +54,7 @@ def shipped_task(name: str) -> Path:
 TASK_KEYS = {"robot", "base_link", "tip_link", "tool_xyz", "tool_rpy_deg", "alpha_lim_deg", "controller", "container",
              "limits", "waypoints", "name", "t_max"}
 _CONTROLLERS = ("shaped", "reactive")
+MAX_TASK_BYTES = 1 << 20  # a task file is a few hundred bytes
 UPRIGHT_TOL_DEG = 1.0  # a waypoint's container axis within this of the vertical [deg]
 SINGULAR_SV = 1e-3  # a waypoint whose task Jacobian has a smaller singular value is refused [m, rad]
 
@@ -234,13 +235,14 @@ def _waypoint(w, k: int, where: str) -> Waypoint:
 
 def load_task(path: str | Path) -> Task:
     """Read and check the task file ``path`` (module docstring); InputError naming the bad field."""
+    from slosh_toolkit.logs import read_text
+
     p = Path(path)
     where = f"task file {str(p)!r}"
+    text = read_text(p, "task file", MAX_TASK_BYTES, "TOML")
     try:
-        d = tomllib.loads(p.read_text())
-    except OSError as e:
-        raise InputError(f"{where}: cannot read it ({e.strerror or e})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        d = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as e:
         raise InputError(f"{where}: not TOML ({e})") from None
     unknown = set(d) - TASK_KEYS
     if unknown:

@@ -40,6 +40,7 @@ __all__ = ["SerialRobot", "UrdfChain", "read_chain", "tool_transform", "R_FIX", 
 #: Columns: the task frame's axes in the container frame (task x = container z).
 R_FIX = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 _MOVING = ("revolute", "continuous", "prismatic")
+MAX_URDF_BYTES = 64 << 20  # a URDF (meshes are separate files) [bytes]
 
 
 def tool_transform(xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -167,11 +168,10 @@ class SerialRobot(KinematicsMixin):
 
     def __init__(self, urdf: str | Path, base_link: str, tip_link: str, tool=None, name: str | None = None,
                  limits: JointLimits | None = None) -> None:
+        from slosh_toolkit.logs import read_text
+
         path = Path(urdf)
-        try:
-            text = path.read_text()
-        except OSError as e:
-            raise InputError(f"URDF {str(path)!r}: cannot read it ({e.strerror or e})") from None
+        text = read_text(path, "URDF", MAX_URDF_BYTES, "URDF")
         chain = read_chain(text, base_link, tip_link, label=f"URDF {path.name}")
         self.urdf, self.base_link, self.tip_link = path, base_link, tip_link
         self.joint_names = chain.joints
