@@ -12,8 +12,9 @@ from slosh_toolkit.commands.common import (CommandResult, add_controller_option,
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "simulate",
-        help="closed-loop simulation of the reactive controller carrying the liquid (thesis Sec. 5.2)",
-        description="Simulate the reactive controller (trajectory generation -> QCQP -> joint accelerations) "
+        help="closed-loop simulation of the controller carrying the liquid (thesis Sec. 5.2, or your task)",
+        description="Simulate the controller (trajectory generation or the shaped reference -> QCQP -> joint "
+                    "accelerations; the shaped controller by default, --controller reactive for the thesis's) "
                     "moving the container of a thesis scenario, or of a task file (your robot, container and "
                     "waypoints: docs/tasks.md), with the nonlinear liquid as the plant. Writes the trajectory "
                     "log (HDF5, docs/formats.md): joint state, commands, task pose, sloshing angle [rad], solve "
