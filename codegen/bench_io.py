@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slosh_toolkit.layouts import BENCH_IN, BENCH_OUT, QP, for_joints
+from slosh_toolkit.layouts import BENCH_IN, BENCH_OUT, for_joints, joints_of
 
 __all__ = ["write_instances", "read_results", "run_bench"]
 
@@ -19,7 +19,7 @@ def write_instances(path: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: n
     """Write N instances (layout :data:`slosh_toolkit.layouts.BENCH_IN` of n joints): ``qp`` (N, 21 + 7 n),
     ``qd`` (N, n), ``qdd_max`` (n,) or (N, n); n = 6 for the thesis cell."""
     qp = np.atleast_2d(np.asarray(qp, dtype="<f8"))
-    lay = for_joints(_joints(qp.shape[1]))
+    lay = for_joints(joints_of("QP", qp.shape[1], "a benchmark instance's QCQP"))
     n = qp.shape[0]
     qd = np.broadcast_to(np.asarray(qd, dtype="<f8"), (n, lay.n))
     qm = np.broadcast_to(np.asarray(qdd_max, dtype="<f8"), (n, lay.n))
@@ -28,10 +28,6 @@ def write_instances(path: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: n
         cols = {"qp": qp, "qd": qd, "qdd_max": qm}
         f.write(np.ascontiguousarray(np.hstack([cols[c.name] for c in lay.BENCH_IN.fields]), dtype="<f8").tobytes())
 
-
-def _joints(qp_size: int) -> int:
-    """n of a flat QCQP of ``qp_size`` = 21 + 7 n numbers."""
-    return (qp_size - (QP.size - 7 * 6)) // 7
 
 
 def read_results(path: str | Path, n: int, n_joints: int = 6) -> dict:
@@ -55,4 +51,4 @@ def run_bench(exe: str | Path, qp: np.ndarray, qd: np.ndarray, qdd_max: np.ndarr
     if p.returncode != 0:
         raise RuntimeError(f"{exe} failed ({p.returncode}): {p.stderr.strip()[:2000]}")
     qp = np.atleast_2d(np.asarray(qp))
-    return read_results(out, qp.shape[0], _joints(qp.shape[1])), p
+    return read_results(out, qp.shape[0], joints_of("QP", qp.shape[1], "a benchmark instance's QCQP")), p

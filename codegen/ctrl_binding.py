@@ -15,7 +15,7 @@ import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.errors import ParameterError
-from slosh_toolkit.layouts import CFG, INFO, NA, QP, for_joints
+from slosh_toolkit.layouts import INFO, NA, QP, for_joints, joints_of
 
 __all__ = ["QPStruct", "InfoStruct", "CController", "QP_FIELDS", "structure_fields"]
 
@@ -47,13 +47,8 @@ def qp_struct(n: int) -> type:
 
 
 def joints_of_cfg(cfg) -> int:
-    """The number of joints of a configuration vector (:data:`slosh_toolkit.layouts.CFG`:
-    20 + 4 n doubles)."""
-    size = int(np.size(cfg))
-    n = (size - (CFG.size - 4 * 6)) // 4
-    if n < 6 or for_joints(n).CFG.size != size:
-        raise ParameterError(f"a configuration vector has 20 + 4 n numbers for n >= 6 joints, got {size}")
-    return n
+    """The number of joints of a configuration vector (:data:`slosh_toolkit.layouts.CFG`)."""
+    return joints_of("CFG", int(np.size(cfg)), "a configuration vector")
 
 
 class InfoStruct(ctypes.Structure):

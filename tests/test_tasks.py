@@ -232,3 +232,11 @@ def test_special_files_as_task_exit_2_without_reading(capsys, tmp_path):
     t = _write(tmp_path, GOOD.replace('robot = "ur5"', f'robot = "{urdf_fifo}"\nbase_link = "a"\ntip_link = "b"'))
     r = slosh(capsys, "simulate", "--task", t, "--out", tmp_path / "o.h5")
     assert_bad_input(r, "URDF")
+
+
+def test_t_max_limits_each_leg():
+    """SimConfig's t_max (slosh simulate --t-max) bounds each leg: a leg cut short leaves its
+    waypoint and the later ones unreached (NaN)."""
+    res = simulate(SimConfig.for_task(UR5, t_max=0.3))
+    assert res.t[-1] <= 0.3 + 1e-9 and not res.summary()["stopped"]
+    assert np.isnan(res.attrs["waypoint_times"][1:]).all()

@@ -47,7 +47,7 @@ from slosh_toolkit.robot import JointLimits
 
 __all__ = ["Field", "Layout", "NQ", "NA", "NX", "NP", "NPRM", "NELL", "NCOEFF", "NCON", "CFG", "PRM", "QP", "INFO", "IN",
            "BENCH_IN", "BENCH_OUT", "LAYOUTS", "OTG", "OTG_OUT", "STATIC_STRUCTS", "WireField", "Wire", "WIRE_HEADER", "WIRE_STATE", "WIRE_COMMAND",
-           "WIRE_CRC_BYTES", "WIRES", "JointLayouts", "for_joints"]
+           "WIRE_CRC_BYTES", "WIRES", "JointLayouts", "for_joints", "joints_of"]
 
 NQ = len(JointLimits().q_min)  # joints of the robot model
 NA = 4  # decision variables: task accelerations of x, y, z, oz0
@@ -394,6 +394,18 @@ def for_joints(n: int) -> JointLayouts:
 
 
 _DEFAULT = for_joints(NQ)
+
+
+def joints_of(name: str, size: int, what: str) -> int:
+    """The number of joints n whose layout ``name`` (``"CFG"``, ``"QP"``, ...; :class:`JointLayouts`)
+    has ``size`` elements, from the tables themselves; :class:`ParameterError` naming ``what``
+    otherwise."""
+    base = getattr(_DEFAULT, name).size
+    per = getattr(for_joints(NQ + 1), name).size - base  # elements per joint
+    n = NQ + (int(size) - base) // per
+    if n < NQ or getattr(for_joints(n), name).size != size:
+        raise ParameterError(f"{what} has {base} numbers for {NQ} joints ({per} more per joint), got {size}")
+    return n
 CFG, QP, IN, BENCH_IN, BENCH_OUT = _DEFAULT.CFG, _DEFAULT.QP, _DEFAULT.IN, _DEFAULT.BENCH_IN, _DEFAULT.BENCH_OUT
 WIRE_STATE, WIRE_COMMAND = _DEFAULT.WIRE_STATE, _DEFAULT.WIRE_COMMAND
 LAYOUTS = _DEFAULT.LAYOUTS

@@ -51,7 +51,7 @@ import numpy as np
 
 from slosh_toolkit.constraint import coefficients_function
 from slosh_toolkit.errors import ParameterError, check_positive
-from slosh_toolkit.layouts import CFG, NA, NCOEFF, NPRM, NQ, NX, QP, for_joints
+from slosh_toolkit.layouts import CFG, NA, NCOEFF, NPRM, NQ, NX, QP, for_joints, joints_of
 from slosh_toolkit.robot import IRB140, JointLimits
 
 __all__ = ["QCQPConfig", "QCQPData", "data_function", "OUTPUTS", "N_CFG", "joint_bounds"]
@@ -268,10 +268,9 @@ class QCQPData:
     def from_flat(cls, v: np.ndarray, x=None, vel=None, coeffs=None) -> "QCQPData":
         """Inverse of :meth:`flat` (pose, velocity and coefficients NaN unless given)."""
         v = np.asarray(v, dtype=float)
-        n = (v.size - (QP.size - 7 * NQ)) // 7  # 21 + 7 n numbers for n joints
-        if v.ndim != 1 or n < NQ or v.size != QP.size - 7 * NQ + 7 * n:
-            raise ParameterError(f"a flat QCQP has {QP.size} numbers for 6 joints (21 + 7 n for n >= 6), got shape "
-                                 f"{v.shape}")
+        if v.ndim != 1:
+            raise ParameterError(f"a flat QCQP has {QP.size} numbers for {NQ} joints, got shape {v.shape}")
+        n = joints_of("QP", v.size, "a flat QCQP")
         parts = for_joints(n).QP.unpack(v)
         parts["M"] = parts["M"].reshape(NA, n).T
         nan6 = np.full(NX, np.nan)

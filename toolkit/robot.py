@@ -137,6 +137,12 @@ class JointLimits:
         """Number of joints."""
         return len(self.q_min)
 
+    def scaled(self, velocity_scale: float) -> "JointLimits":
+        """The same ranges with the speed limits times ``velocity_scale`` (in (0, 1])."""
+        if not 0 < velocity_scale <= 1:
+            raise ParameterError(f"velocity_scale must be in (0, 1], got {velocity_scale!r}")
+        return JointLimits(self.q_min, self.q_max, tuple(v * velocity_scale for v in self.qd_max))
+
     def contains(self, q: np.ndarray) -> bool:
         """True when every joint of ``q`` (n,) [rad] lies inside its range."""
         q = np.asarray(q, dtype=float)

@@ -68,15 +68,17 @@ def example_robot_data() -> Path:
     return root
 
 
-def get_robot(name: str, tool=None, base_link: str | None = None, tip_link: str | None = None):
+def get_robot(name: str, tool=None, base_link: str | None = None, tip_link: str | None = None,
+              velocity_scale: float = 1.0):
     """The robot called ``name`` (a built-in name, or a URDF path with ``base_link`` and
-    ``tip_link``), with the container frame ``tool`` (4, 4) in its flange frame.
+    ``tip_link``), with the container frame ``tool`` (4, 4) in its flange frame and its joint speed
+    limits times ``velocity_scale``.
 
     The IRB 140 keeps the thesis's DH model (its tool centre point, Table 5.1); a ``tool`` other
     than the identity is refused for it (its container frame is that point). Raises
     :class:`slosh_toolkit.errors.InputError` naming what is wrong (an unknown name, a missing file
     or link)."""
-    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.robot import IRB140, JointLimits
     from slosh_toolkit.urdf_robot import SerialRobot
 
     key = str(name).lower()
@@ -86,12 +88,12 @@ def get_robot(name: str, tool=None, base_link: str | None = None, tip_link: str 
             if tool is not None and not np.allclose(np.asarray(tool, float), np.eye(4)):
                 raise InputError("robot irb140: the container frame is the thesis's tool centre point; "
                                  "tool_xyz and tool_rpy_deg must be zero")
-            return IRB140()
+            return IRB140(limits=JointLimits().scaled(velocity_scale))
         return SerialRobot(example_robot_data() / spec.urdf, base_link or spec.base_link, tip_link or spec.tip_link,
-                           tool=tool, name=key)
+                           tool=tool, name=key, velocity_scale=velocity_scale)
     path = Path(name)
     if path.suffix.lower() != ".urdf" and not path.exists():
         raise InputError(f"robot {name!r}: not a built-in robot ({', '.join(BUILTIN)}) and not a URDF file")
     if not base_link or not tip_link:
         raise InputError(f"robot {name!r}: a URDF path needs base_link and tip_link")
-    return SerialRobot(path, base_link, tip_link, tool=tool)
+    return SerialRobot(path, base_link, tip_link, tool=tool, velocity_scale=velocity_scale)

@@ -121,14 +121,11 @@ class Task:
     def robot_model(self):
         """The robot (built once per task), with the task's tool and limits."""
         if "robot" not in self._cache:
-            from dataclasses import replace as dc_replace
-
             from slosh_toolkit.robots import get_robot
 
             tool = None if np.allclose(self.tool(), np.eye(4)) else self.tool()
-            r = get_robot(self.robot, tool=tool, base_link=self.base_link, tip_link=self.tip_link)
-            if self.velocity_scale != 1.0:
-                r.limits = dc_replace(r.limits, qd_max=tuple(v * self.velocity_scale for v in r.limits.qd_max))
+            r = get_robot(self.robot, tool=tool, base_link=self.base_link, tip_link=self.tip_link,
+                          velocity_scale=self.velocity_scale)
             if self.acceleration is not None and len(self.acceleration) != r.limits.n:
                 raise InputError(f"task {self.name}: limits.acceleration has {len(self.acceleration)} entries, "
                                  f"the robot {getattr(r, 'name', self.robot)} has {r.limits.n} joints")

@@ -52,16 +52,16 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
     (:class:`slosh_toolkit.simulate.SimConfig`, made by :meth:`~slosh_toolkit.simulate.SimConfig.for_task`:
     limit, controller, solver, periods); returns the :class:`slosh_toolkit.simulate.SimResult` of
     all legs."""
-    from slosh_toolkit.simulate import _SIM_FIELDS, _result, controller_cycle
+    from slosh_toolkit.simulate import _SIM_FIELDS, _result, controller_cycle, motion_time
 
     robot = task.robot_model()
     Q = task.joint_waypoints()
     params = params if params is not None else task.params()
     ccfg = task_controller_config(task, robot, cfg)
     plant = Plant(robot, params.vector(), cfg.Ts, Q[0])
-    n_max = int(math.ceil(task.t_max / cfg.Ts)) + 1
+    n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1  # per leg (SimConfig.for_task: the file's t_max)
     parts, arrivals, t0, qps, qp_qd = [], [0.0], 0.0, [], []
-    bar = progress_bar(task.t_max * (len(Q) - 1), progress, "s sim")
+    bar = progress_bar(cfg.t_max * (len(Q) - 1), progress, "s sim")
     t_wall = time.perf_counter()
     try:
         for k in range(1, len(Q)):
@@ -73,10 +73,8 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
             hold = FREE_AFTER if last else max(task.waypoints[k].dwell, cfg.Ts)
             n = run_loop(plant, x_target, n_max, cycle, rec, bar, hold=hold, t0=t0)
             r = rec.arrays(n)
-            err = np.linalg.norm(r["x"][:, :3] - x_target[:3], axis=1)
-            inside = np.flatnonzero(err > 1e-3)
             reached = n < n_max
-            arrivals.append(float(r["t"][inside[-1] + 1]) if reached and inside.size else (t0 if reached else math.nan))
+            arrivals.append(motion_time(r["t"], r["x"], x_target) if reached else math.nan)
             if not last and reached:  # the leg's last record is the next leg's first
                 r = {key: v[:-1] for key, v in r.items()}
             parts.append(r)

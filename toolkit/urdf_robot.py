@@ -156,6 +156,8 @@ class SerialRobot(KinematicsMixin):
         The robot's name in logs (default: the URDF's ``<robot name>``).
     limits : JointLimits, optional
         Replaces the URDF's joint limits.
+    velocity_scale : float
+        The joint speed limits (the URDF's, or ``limits``') times this, in (0, 1].
 
     Attributes
     ----------
@@ -167,7 +169,7 @@ class SerialRobot(KinematicsMixin):
     """
 
     def __init__(self, urdf: str | Path, base_link: str, tip_link: str, tool=None, name: str | None = None,
-                 limits: JointLimits | None = None) -> None:
+                 limits: JointLimits | None = None, velocity_scale: float = 1.0) -> None:
         from slosh_toolkit.logs import read_text
 
         path = Path(urdf)
@@ -176,7 +178,7 @@ class SerialRobot(KinematicsMixin):
         self.urdf, self.base_link, self.tip_link = path, base_link, tip_link
         self.joint_names = chain.joints
         self.n_joints = len(chain.joints)
-        self.limits = limits if limits is not None else chain.limits
+        self.limits = (limits if limits is not None else chain.limits).scaled(velocity_scale)
         if self.limits.n != self.n_joints:
             raise ParameterError(f"limits have {self.limits.n} joints, the chain {self.n_joints}")
         self.tool = np.eye(4) if tool is None else np.asarray(tool, dtype=float)

@@ -88,7 +88,8 @@ class HILResult:
 
 
 def _task_session(cfg: HILConfig, params):
-    """A task's robot, liquid, start, target configuration (with its waypoints) and last goal."""
+    """A task's robot, liquid, start, target configuration (with its waypoints), last goal and
+    waypoint positions (K, 3)."""
     from slosh_toolkit.codegen.hil.target import task_config
     from slosh_toolkit.simulate import SimConfig
     from slosh_toolkit.task import load_task
@@ -102,7 +103,8 @@ def _task_session(cfg: HILConfig, params):
     qc = task_controller_config(task, robot, sim).qcqp
     tcfg = task_config(task, qc, params, cfg.controller, cfg.stop_after, cfg.grace_us)
     Q = task.joint_waypoints()
-    return robot, params, Q[0], tcfg, np.asarray(robot.fk_np(Q[-1])[:4], float)
+    return (robot, params, Q[0], tcfg, np.asarray(robot.fk_np(Q[-1])[:4], float),
+            np.array([robot.fk_np(q)[:3] for q in Q]))
 
 
 def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
@@ -137,8 +139,9 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
 
     attrs = {}
     if cfg.task is not None:
-        robot, params, q0, tcfg, x_target = _task_session(cfg, params)
-        attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool)}
+        robot, params, q0, tcfg, x_target, waypoints = _task_session(cfg, params)
+        attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool),
+                 "waypoint_positions": waypoints}
     else:
         robot = robot or IRB140()
         sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
@@ -161,9 +164,7 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
             raise TargetError(f"slosh-hil-target printed no counters (exit {proc.returncode}): {proc.stderr.strip()}")
     res = HILResult(config=cfg, run=run, target_counters=counters, params=params, x_target=x_target, attrs=attrs)
     if cfg.task is not None:
-        from slosh_toolkit.task import load_task
         from slosh_toolkit.task_run import arrival_times
 
-        pos = np.array([robot.fk_np(q)[:3] for q in load_task(cfg.task).joint_waypoints()])
-        res.attrs.update({"waypoint_positions": pos, "waypoint_times": arrival_times(run.t, run.x, pos)})
+        res.attrs["waypoint_times"] = arrival_times(run.t, run.x, attrs["waypoint_positions"])
     return res
