@@ -46,6 +46,10 @@ def _write(tmp_path, text, name="t.toml"):
      "either q_deg or position"),
     (lambda s: s.replace("[container]", "[cup]"), "unknown field 'cup'"),
     (lambda s: "robot = ", "not TOML"),
+    (lambda s: s.replace("tool_xyz = [0.0, 0.0, 0.10]", "tool_xyz = [0.0, 0.0, 1e300]"), "tool_xyz must lie within"),
+    (lambda s: s.replace("acceleration = [5, 5, 5, 5, 5, 5]", "acceleration = [5, 5, 5, 5, 5, 1e308]"),
+     "acceleration must lie within"),
+    (lambda s: s.replace("position = [0.30, -0.35, 0.25]", "position = [1e300, 0, 0]"), "position must lie within"),
     (lambda s: s.replace("q_deg = [0, -90, 90, -90, -90, 0]", "q_deg = [0, -90, 0, -90, -90, 0]"), "singular"),
 ])
 def test_bad_task_files_name_the_field(tmp_path, edit, match):

@@ -183,7 +183,8 @@ def _num(d: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.
     return float(v)
 
 
-def _vector(d: dict, key: str, where: str, n: int | None = None, default=None, positive: bool = False):
+def _vector(d: dict, key: str, where: str, n: int | None = None, default=None, positive: bool = False,
+            bound: float = math.inf):
     if key not in d:
         if default is None:
             raise InputError(f"{where}: missing {key}")
@@ -195,6 +196,8 @@ def _vector(d: dict, key: str, where: str, n: int | None = None, default=None, p
         raise InputError(f"{where}: {key} must have {n} entries, got {len(v)}")
     if not all(math.isfinite(e) for e in v) or (positive and not all(e > 0 for e in v)):
         raise InputError(f"{where}: {key} must be finite{' and > 0' if positive else ''}, got {v!r}")
+    if not all(abs(e) <= bound for e in v):
+        raise InputError(f"{where}: {key} must lie within +-{bound:g}, got {v!r}")
     return tuple(float(e) for e in v)
 
 
@@ -224,8 +227,8 @@ def _waypoint(w, k: int, where: str) -> Waypoint:
     if ("q_deg" in w) == ("position" in w):
         raise InputError(f"{here}: give either q_deg or position")
     if "q_deg" in w:
-        return Waypoint(q=tuple(math.radians(e) for e in _vector(w, "q_deg", here)), dwell=dwell)
-    pos = _vector(w, "position", here, 3)
+        return Waypoint(q=tuple(math.radians(e) for e in _vector(w, "q_deg", here, bound=3600.0)), dwell=dwell)
+    pos = _vector(w, "position", here, 3, bound=10.0)
     yaw = math.radians(_num(w, "yaw_deg", here, -360.0, 360.0)) if "yaw_deg" in w else None
     return Waypoint(position=pos, yaw=yaw, dwell=dwell)
 
@@ -264,11 +267,13 @@ def load_task(path: str | Path) -> Task:
         raise InputError(f"{where} waypoint 1: the start must be given as q_deg (joint positions)")
     alpha = _num(d, "alpha_lim_deg", where, 0.1, 90.0, allow_inf=True)
     return Task(name=str(d.get("name", p.stem)), robot=robot, base_link=d.get("base_link"), tip_link=d.get("tip_link"),
-                tool_xyz=_vector(d, "tool_xyz", where, 3, default=(0.0, 0.0, 0.0)),
-                tool_rpy=tuple(math.radians(e) for e in _vector(d, "tool_rpy_deg", where, 3, default=(0.0, 0.0, 0.0))),
+                tool_xyz=_vector(d, "tool_xyz", where, 3, default=(0.0, 0.0, 0.0), bound=2.0),
+                tool_rpy=tuple(math.radians(e) for e in _vector(d, "tool_rpy_deg", where, 3, default=(0.0, 0.0, 0.0),
+                                                            bound=360.0)),
                 alpha_lim=math.radians(alpha) if math.isfinite(alpha) else math.inf, controller=controller,
                 container=_container(d.get("container"), where, p.parent),
-                acceleration=_vector(lim, "acceleration", f"{where} [limits]", default=None, positive=True)
+                acceleration=_vector(lim, "acceleration", f"{where} [limits]", default=None, positive=True,
+                                     bound=1000.0)
                 if "acceleration" in lim else None,
                 velocity_scale=_num(lim, "velocity_scale", f"{where} [limits]", 1e-3, 1.0, default=1.0),
                 waypoints=waypoints, t_max=_num(d, "t_max", where, 1.0, 600.0, default=20.0), source=str(p))
