@@ -19,7 +19,10 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
    numbers and broken files (``docs/inputs.md``);
 11. your robot: the shipped UR5 and Panda task files (URDF robots, waypoints) with the generated
     C step for each (``experiments/your_robot.py``);
-12. validation on the real Bologna recordings with their identified parameters, and the
+12. offline minimum-time plans (``slosh plan``) on thesis-sim at inf, 15, 10, 7 and 5 deg against
+    TOPP-RA with the rule of thumb and the on-line controllers (``experiments/offline_frontier.py``;
+    the script alone also runs thesis-exp and a UR5 task);
+13. validation on the real Bologna recordings with their identified parameters, and the
    identification of wn and xi from each of their motions (``experiments/identify_forced_real.py``),
    when their folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
@@ -35,7 +38,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 12
+STEPS = 13
 
 
 @dataclass(frozen=True)
@@ -199,8 +202,18 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(your_robot.section(yres, yfig.name))
     summary["your_robot"] = yres["rows"]
 
+    _log(12, "offline minimum-time plans against TOPP-RA and the on-line controllers (thesis-sim)")
+    from experiments import offline_frontier
+
+    fcfg_ = offline_frontier.FrontierConfig(cases=("thesis-sim",))
+    save_config(out, "offline_frontier", fcfg_)
+    ores = offline_frontier.run(fcfg_, progress=lambda m: _log(12, m))
+    ofig = offline_frontier.plot(ores, out / "offline_frontier.png")
+    report.add(offline_frontier.section(ores, ofig.name))
+    summary["offline_frontier"] = ores["rows"]
+
     if real:
-        _log(12, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
+        _log(13, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -219,7 +232,7 @@ def run_demo(cfg: DemoConfig) -> dict:
             report.add(ifr.section(fres, fcfg, fig.name))
             summary["identify_forced_real"] = fres["pooled"]
     else:
-        _log(12, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(13, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

@@ -105,6 +105,11 @@ LIMITS: dict[str, Limit] = {
     "polygon_sides": _L("polygon sides", 3, 1024, integer=True),
     "stop_after": _L("cycles without data before the stop", 1, 1_000_000, integer=True),
     "seed": _L("seed", 0, 2**32 - 1, integer=True),
+    "intervals": _L("shooting intervals per leg", 8, 400, integer=True),
+    # the offline planner
+    "residual_deg": _L("calm-arrival residual", 0.0, 90.0, "deg", lo_open=True, hi_open=True),
+    "robust_wn": _L("robust wn spread", 0.0, 0.5),
+    "export_period": _L("export period", 1e-4, 1.0, "s"),
     # files
     "path_time": _L("path time", -1e6, 1e6, "s"),
     "path_position": _L("path position", -1e3, 1e3, "m"),
@@ -201,7 +206,8 @@ WHERE: dict[str, str] = {
     "angle0_deg": "`constraint coeffs --theta0/--phi0`", "rate0_deg": "`constraint coeffs --dtheta0/--dphi0`",
     "instances": "`bench --instances`", "repeat": "`bench --repeat`", "step_repeat": "`bench --step-repeat`",
     "samples": "`constraint compare --samples`", "polygon_sides": "`simulate --polygon-sides`",
-    "stop_after": "`hil --stop-after`", "seed": "`--seed`", "path_time": "path file `t`",
+    "stop_after": "`hil --stop-after`", "seed": "`--seed`", "intervals": "`plan --intervals`",
+    "residual_deg": "`plan --residual-deg`", "robust_wn": "`plan --robust-wn`", "export_period": "`plan --export-period`", "path_time": "path file `t`",
     "path_position": "path file `x, y, z`", "path_samples": "path file rows",
 }
 

@@ -106,3 +106,31 @@ def plot_simulation(res, folder: str | os.PathLike, tag: str = "") -> list:
     save_figure(fig, f)
     files.append(f)
     return files
+
+
+def plot_plan(mp, folder: str | os.PathLike) -> list:
+    """An offline plan (:class:`slosh_toolkit.plan_run.MotionPlan`): the replayed sloshing angle
+    against the limit, with the arrivals, and the joint accelerations."""
+    from pathlib import Path
+
+    lim = mp.cfg.alpha_lim
+    name = f"plan_{mp.source.get('scenario') or mp.source.get('task')}_{'inf' if not math.isfinite(lim) else f'{math.degrees(lim):g}'}"
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
+    axes[0].plot(mp.t, np.degrees(mp.alpha), label="alpha (replayed plan)")
+    if math.isfinite(lim):
+        axes[0].axhline(math.degrees(lim), color="C3", ls="--", lw=1, label="limit")
+    for k, a in enumerate(mp.arrivals):
+        for ax in axes:
+            ax.axvline(a, color="0.6", ls=":", lw=0.8, label="arrival" if (k == 0 and ax is axes[0]) else None)
+    axes[0].set_ylabel("alpha [deg]")
+    axes[0].legend(fontsize=8)
+    for j in range(mp.qdd.shape[1]):
+        axes[1].step(mp.t, mp.qdd[:, j], where="post", lw=0.9, label=f"q{j + 1}")
+    axes[1].set_ylabel("joint acceleration [rad/s^2]")
+    axes[1].set_xlabel("t [s]")
+    axes[1].legend(fontsize=8, ncol=4)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    f = Path(folder) / f"{name}.png"
+    save_figure(fig, f)
+    return [f]

@@ -5,7 +5,8 @@ that may import :mod:`identification` or :mod:`codegen` (lazily); they hand the 
 needs explicitly (e.g. the generated C solver to the controller, ``slosh simulate --solver c``).
 Only ``slosh demo`` uses :mod:`experiments`, which exists in a checkout of the repository only."""
 
-from slosh_toolkit.commands import bench, codegen, constraint, demo, hil, identify, measure, params, predict, simulate
+from slosh_toolkit.commands import (bench, codegen, constraint, demo, hil, identify, measure, params, plan, predict,
+                                    simulate)
 
 COMMANDS = {
     "params": params,
@@ -13,6 +14,7 @@ COMMANDS = {
     "identify": identify,
     "constraint": constraint,
     "simulate": simulate,
+    "plan": plan,
     "codegen": codegen,
     "bench": bench,
     "hil": hil,

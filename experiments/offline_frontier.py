@@ -1,0 +1,185 @@
+"""The offline frontier: for each sloshing limit, the motion time and the replayed peak angle of
+the offline minimum-time plan (``slosh plan``), of TOPP-RA along the straight task-space path with
+the rule of thumb ``|a_h| <= g tan(alpha_lim)`` (toolkit/topp_baseline.py), and of the on-line
+shaped and reactive controllers, on the thesis scenarios and a UR5 task's first leg. Every
+trajectory is replayed through the same nonlinear plant; the plan's planning time is measured.
+
+    python -m experiments.offline_frontier --out out/offline_frontier [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FrontierConfig", "run", "section", "plot"]
+
+
+@dataclass(frozen=True)
+class FrontierConfig:
+    """Attributes: ``cases``: scenario names or shipped task names (a task: its first leg);
+    ``limits_deg`` [deg] (inf: none); ``warm``: the planner's warm start."""
+
+    cases: tuple = ("thesis-sim", "thesis-exp", "ur5_pick_place")
+    limits_deg: tuple = (math.inf, 15.0, 10.0, 7.0, 5.0)
+    warm: str = "shaped"
+
+
+def _case(name: str):
+    """(robot, q0, qT, params, qdd_max, scenario or task path) of a case's first leg."""
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.scenarios import SCENARIOS, scenario_liquid
+
+    if name in SCENARIOS:
+        sc, params = scenario_liquid(name)
+        return IRB140(), sc.q0_array(), sc.qT_array(), params, np.asarray(QCQPConfig().qdd_max), None
+    from slosh_toolkit.task import load_task, shipped_task
+
+    path = shipped_task(name)
+    task = load_task(path)
+    Q = task.joint_waypoints()
+    return task.robot_model(), Q[0], Q[1], task.params(), np.asarray(task.qdd_max(), float), path
+
+
+def _controller(name, robot, q0, qT, params, lim, controller, task_path):
+    """Motion time and peak of an on-line controller's run of the first leg."""
+    from slosh_toolkit.simulate import SimConfig, simulate
+
+    if task_path is None:
+        res = simulate(SimConfig(scenario=name, alpha_lim=lim, controller=controller, solver="piqp"), params=params)
+        return res.motion_time(), float(np.max(res.alpha))
+    res = simulate(SimConfig.for_task(task_path, alpha_lim=lim, controller=controller, solver="piqp"), params=params)
+    t1 = res.attrs["waypoint_times"][1]
+    k = int(np.searchsorted(res.t, t1 - 1e-9)) if np.isfinite(t1) else res.t.size - 1
+    return float(t1), float(np.max(res.alpha[:k + 1]))
+
+
+def run(cfg: FrontierConfig, progress=print) -> dict:
+    """One row per case and limit; the plans' replays for the figure (``_alpha``)."""
+    from slosh_toolkit.plan import PlanConfig, PlanError, plan_leg, replay, warm_from_run
+    from slosh_toolkit.simulate import SimConfig, simulate
+    from slosh_toolkit.slosh import rest_state, sloshing_angle
+    from slosh_toolkit.topp_baseline import toppra_leg
+
+    rows, curves = [], {}
+    for name in cfg.cases:
+        robot, q0, qT, params, qdd_max, task_path = _case(name)
+        for deg in cfg.limits_deg:
+            lim = math.radians(deg)
+            pcfg = PlanConfig(alpha_lim=lim)
+            row = {"case": name, "robot": getattr(robot, "name", "robot"), "alpha_lim_deg": deg}
+            sh_t, sh_peak = _controller(name, robot, q0, qT, params, lim, "shaped", task_path)
+            re_t, re_peak = _controller(name, robot, q0, qT, params, lim, "reactive", task_path)
+            warm = None
+            if cfg.warm == "shaped" and math.isfinite(sh_t):
+                sc = (SimConfig(scenario=name, alpha_lim=lim, controller="shaped", solver="piqp") if task_path is None
+                      else SimConfig.for_task(task_path, alpha_lim=lim, controller="shaped", solver="piqp"))
+                warm = warm_from_run(simulate(sc, params=params), 0.0, sh_t, pcfg.intervals)
+            try:
+                lp = plan_leg(robot, q0, qT, rest_state(), params, qdd_max, pcfg, warm)
+                row.update(plan_T=lp.T, plan_peak_deg=math.degrees(lp.peak), plan_s=lp.wall_s,
+                           plan_iterations=lp.iterations)
+                curves[(name, deg)] = (np.arange(lp.p.shape[0]) * pcfg.Ts, np.degrees(sloshing_angle(lp.p[:, 0], lp.p[:, 2])))
+            except PlanError as e:
+                row.update(plan_T=math.nan, plan_peak_deg=math.nan, plan_s=math.nan, plan_error=str(e))
+            tp = toppra_leg(robot, q0, qT, qdd_max, lim, params.g, pcfg.Ts)
+            _, _, P = replay(robot, q0, rest_state(), tp.u, params, pcfg.Ts)
+            row.update(topp_T=tp.T, topp_peak_deg=math.degrees(float(np.max(sloshing_angle(P[:, 0], P[:, 2])))),
+                       shaped_T=sh_t, shaped_peak_deg=math.degrees(sh_peak),
+                       reactive_T=re_t, reactive_peak_deg=math.degrees(re_peak))
+            rows.append(row)
+            progress(f"[frontier] {name} {deg:g} deg: plan {row['plan_T']:.3f} s ({row['plan_peak_deg']:.2f} deg, "
+                     f"{row['plan_s']:.1f} s to plan), TOPP-RA {row['topp_T']:.3f} s ({row['topp_peak_deg']:.1f} deg), "
+                     f"shaped {sh_t:.3f} s, reactive {re_t:.3f} s")
+    return {"config": asdict(cfg), "rows": rows, "_alpha": curves}
+
+
+def plot(res: dict, path) -> Path:
+    """Motion time against the limit for each method and case (left); the plans' replayed angle
+    at each limit for the first case (right)."""
+    from slosh_toolkit.plotting import plt, save_figure
+
+    rows = res["rows"]
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    fig, axes = plt.subplots(1, len(cases) + 1, figsize=(4.2 * (len(cases) + 1), 3.6), layout="constrained")
+    for ax, case in zip(axes, cases):
+        rs = [r for r in rows if r["case"] == case and math.isfinite(r["alpha_lim_deg"])]
+        x = [r["alpha_lim_deg"] for r in rs]
+        for key, lab, st in (("plan_T", "offline plan", "o-"), ("shaped_T", "shaped (on-line)", "s--"),
+                             ("reactive_T", "reactive (on-line)", "^:"), ("topp_T", "TOPP-RA, g tan(alpha)", "x-.")):
+            ax.plot(x, [r[key] for r in rs], st, label=lab, ms=4)
+        ax.set_yscale("log")  # the reactive controller's hunting takes many times longer
+        ax.set_xlabel("alpha_lim [deg]")
+        ax.set_ylabel("motion time [s] (log)")
+        ax.set_title(case, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    ax = axes[-1]
+    for (case, deg), (t, a) in res["_alpha"].items():
+        if case == cases[0] and math.isfinite(deg):
+            ax.plot(t, a, lw=1, label=f"{deg:g} deg")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("alpha [deg] (replayed plan)")
+    ax.set_title(f"{cases[0]}: the plans ride the limit", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    out = Path(path)
+    save_figure(fig, out)
+    return out
+
+
+def section(res: dict, figure: str):
+    from experiments.report import Section
+
+    s = Section("Offline minimum-time plans against TOPP-RA and the on-line controllers")
+    s.text("`slosh plan` solves the minimum-time motion with the nonlinear pendulum, the limit throughout and a "
+           "calm arrival (1 deg), warm-started from the shaped controller's run, and replays it through the "
+           "simulator's plant. TOPP-RA (the `toppra` package) gives the time-optimal motion along the straight "
+           "task-space path with the engineers' rule of thumb, the container's horizontal acceleration at most "
+           "g tan(alpha_lim): it ignores the liquid's dynamics, so its replay overshoots the limit (a step of "
+           "acceleration tilts the pendulum up to twice the quasi-static angle, and the oscillation at the stop is "
+           "free). The on-line controllers react to the liquid but plan one cycle ahead. Peaks are the nonlinear "
+           "plant's; time of the first leg for the task.")
+    rows = []
+    for r in res["rows"]:
+        lim = "none" if not math.isfinite(r["alpha_lim_deg"]) else f"{r['alpha_lim_deg']:g}"
+        pct = (lambda v: f"{100 * (v / r['plan_T'] - 1):+.0f} %" if math.isfinite(v) and math.isfinite(r["plan_T"])
+               else "-")
+        rows.append([r["case"], lim, f"{r['plan_T']:.3f} ({r['plan_peak_deg']:.2f})", f"{r['plan_s']:.1f}",
+                     f"{r['topp_T']:.3f} ({r['topp_peak_deg']:.1f}) {pct(r['topp_T'])}",
+                     f"{r['shaped_T']:.3f} ({r['shaped_peak_deg']:.2f}) {pct(r['shaped_T'])}",
+                     f"{r['reactive_T']:.3f} ({r['reactive_peak_deg']:.2f}) {pct(r['reactive_T'])}"])
+    s.table(["case", "alpha_lim [deg]", "plan: time [s] (peak [deg])", "planning [s]", "TOPP-RA rule of thumb",
+             "shaped (on-line)", "reactive (on-line)"], rows,
+            "Motion time [s], replayed peak angle [deg] in parentheses, and the time against the plan's")
+    s.figure(figure, "Motion time against the limit (left panels); the plans' replayed angle (right)")
+    return s
+
+
+def main(argv=None) -> int:
+    import json
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--quick", action="store_true", help="thesis-sim only")
+    args = ap.parse_args(argv)
+    from experiments.report import save_config
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = FrontierConfig(cases=("thesis-sim",)) if args.quick else FrontierConfig()
+    save_config(out, "offline_frontier", cfg)
+    res = run(cfg)
+    plot(res, out / "offline_frontier.png")
+    (out / "offline_frontier.json").write_text(json.dumps({"config": res["config"], "rows": res["rows"]}, indent=2,
+                                                          default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

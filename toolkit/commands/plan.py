@@ -1,0 +1,104 @@
+"""``slosh plan``: the offline minimum-time trajectory of a scenario or a task file with the spill
+constraint, written as a trajectory log a robot can replay (and a CSV of joint positions)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, add_run_options, declare_io
+from slosh_toolkit.limits import arg_float, arg_int
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="offline minimum-time plan with the spill constraint (a trajectory any robot can replay)",
+        description="Plan offline the fastest joint trajectory of a thesis scenario or of a task file (through "
+                    "its waypoints, at rest at each) that keeps the nonlinear liquid's sloshing angle below "
+                    "--alpha-lim and arrives calm (|alpha| <= --residual-deg from the arrival on), within the "
+                    "joint position, speed and acceleration limits and with the container upright. ipopt on a "
+                    "multiple-shooting problem of the plant's pendulum (docs/plan.md), warm-started from the "
+                    "shaped controller's run. The plan is replayed through the simulator's plant and accepted "
+                    "only if the replay holds the limit within 0.05 deg. Writes the trajectory log (HDF5, "
+                    "docs/formats.md: piecewise-constant joint accelerations at the command period) and, with "
+                    "--export, the joint positions at the robot's period (CSV).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_run_options(p, tasks=True)
+    p.add_argument("--residual-deg", type=arg_float("residual_deg"), default=1.0, metavar="DEG",
+                   help="calm arrival: the sloshing left at each arrival [deg], in (0, 90)")
+    p.add_argument("--robust-wn", type=arg_float("robust_wn"), default=0.0, metavar="FRAC",
+                   help="robust plan: the limit held for the liquid's wn at (1 - FRAC, 1, 1 + FRAC) times the "
+                        "model's at once, FRAC in [0, 0.5] (0: the nominal plan)")
+    p.add_argument("--intervals", type=arg_int("intervals"), default=40, metavar="N",
+                   help="shooting intervals per leg, 8..400 (more: closer to the continuous optimum, slower)")
+    p.add_argument("--warm", choices=("shaped", "guess"), default="shaped",
+                   help="warm start: the shaped controller's run (also reported as the on-line baseline) or a "
+                        "smooth joint-space guess")
+    p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log of the plan")
+    p.add_argument("--export", metavar="FILE.csv", help="joint positions for upload: t [s], q1..qn")
+    p.add_argument("--export-period", type=arg_float("export_period"), default=None, metavar="S",
+                   help="period of the exported positions [s] in [1e-4, 1] (default: the 4 ms command period)")
+    p.add_argument("--export-deg", action="store_true", help="export the joint positions in degrees (default rad)")
+    p.add_argument("--plot", metavar="DIR", help="write a figure of the plan (angle, joint accelerations)")
+    add_json_flag(p)
+    declare_io(p, inputs=("params", "task"), files=("out", "export"), dirs=("plot",))
+    p.set_defaults(run=run)
+
+
+def run(args) -> CommandResult:
+    import sys
+
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.plan import PlanConfig
+    from slosh_toolkit.plan_run import export_csv, plan_motion
+    from slosh_toolkit.scenarios import get_scenario
+
+    if args.scenario is not None:
+        get_scenario(args.scenario)
+        if args.alpha_lim is None:
+            raise InputError("--alpha-lim is required with --scenario")
+    if args.container:
+        raise InputError("slosh plan takes the scenario's container (or the task file's); --container is not used")
+    task = None
+    if args.task is not None:
+        from slosh_toolkit.task import load_task
+
+        task = load_task(args.task)
+    alpha_lim = args.alpha_lim if args.alpha_lim is not None else task.alpha_lim
+    scales = (1.0,) if args.robust_wn == 0 else (1.0 - args.robust_wn, 1.0, 1.0 + args.robust_wn)
+    cfg = PlanConfig(alpha_lim=alpha_lim, residual=math.radians(args.residual_deg), intervals=args.intervals,
+                     wn_scales=scales)
+    params = None
+    if args.params:
+        from slosh_toolkit.logs import load_params
+
+        params, _ = load_params(args.params)
+
+    def progress(msg: str) -> None:
+        print(f"slosh plan: {msg}", file=sys.stderr, flush=True)
+
+    mp = plan_motion(scenario=args.scenario, task=task, task_path=args.task, cfg=cfg, params=params, warm=args.warm,
+                     progress=progress)
+    mp.attrs["model_error_peak_deg"] = {f"{s:g}": math.degrees(v) for s, v in mp.model_error_peaks().items()}
+    mp.write(args.out)
+    data = mp.summary()
+    data["out"] = args.out
+    if args.export:
+        data["export_rows"] = export_csv(mp, args.export, args.export_period, args.export_deg)
+        data["export"] = args.export
+    if args.plot:
+        from slosh_toolkit.plotting import plot_plan
+
+        data["figures"] = [str(f) for f in plot_plan(mp, args.plot)]
+    what = args.scenario if task is None else f"task {task.name}"
+    lim = "no limit" if not math.isfinite(alpha_lim) else f"alpha_lim {math.degrees(alpha_lim):g} deg"
+    text = (f"{what}, {lim}: motion time {data['motion_time']:.3f} s, replayed peak {data['peak_alpha_deg']:.3f} deg "
+            f"(wn x0.9: {data['model_error_peak_deg']['0.9']:.2f} deg, x1.1: {data['model_error_peak_deg']['1.1']:.2f} "
+            f"deg), planned in {data['planning_s']:.1f} s")
+    if math.isfinite(data["shaped_moving_time"]):
+        text += (f"; moving {data['moving_time']:.3f} s where the shaped controller moves "
+                 f"{data['shaped_moving_time']:.3f} s")
+    text += f"\nwritten {args.out}" + (f", {args.export}" if args.export else "")
+    return CommandResult(data, text)
