@@ -45,6 +45,17 @@ def test_a_leg_from_the_smooth_guess_holds_the_limit_at_15_deg():
     assert lp.T < 1.1  # the unconstrained motion takes about 0.9 s, the shaped controller 1.44 s
 
 
+def test_without_a_limit_the_plan_stays_in_the_model_domain():
+    from slosh_toolkit.plan import MODEL_MAX
+
+    robot = IRB140()
+    sc, params = scenario_liquid("thesis-exp")
+    cfg = PlanConfig(alpha_lim=math.inf)
+    lp = plan_leg(robot, sc.q0_array(), sc.qT_array(), rest_state(), params, QCQPConfig().qdd_max, cfg)
+    assert lp.peak <= MODEL_MAX + math.radians(ACCEPT_DEG) and lp.T < 0.6  # the controllers: 1.02 s
+    assert lp.residual <= cfg.residual
+
+
 @pytest.mark.slow  # about 10 s
 def test_thesis_sim_plan_holds_the_limit_and_beats_the_shaped_controller(tmp_path):
     out, csv = tmp_path / "p.h5", tmp_path / "p.csv"
@@ -110,3 +121,22 @@ def test_a_task_plan_carries_the_liquid_and_dwells(tmp_path):
     mp.write(tmp_path / "t.h5")
     with h5py.File(tmp_path / "t.h5") as f:
         assert json.loads(f.attrs["config"])["task"] == task.name
+
+
+def test_toppra_baseline_arrives_exactly_and_breaks_the_rule_of_thumb_limit():
+    from slosh_toolkit.topp_baseline import straight_path, toppra_leg
+
+    robot = IRB140()
+    sc, params = scenario_liquid("thesis-sim")
+    q0, qT = sc.q0_array(), sc.qT_array()
+    Qp = straight_path(robot, q0, qT)
+    X = robot.fk_batch(Qp)
+    d = (X[:, :3] - X[0, :3]) @ (X[-1, :3] - X[0, :3]) / np.linalg.norm(X[-1, :3] - X[0, :3]) ** 2
+    line = X[0, :3] + d[:, None] * (X[-1, :3] - X[0, :3])
+    assert np.max(np.linalg.norm(X[:, :3] - line, axis=1)) < 1e-9  # a straight line, upright
+    assert np.max(np.abs(np.cos(X[:, 4]))) < 1e-9
+    tp = toppra_leg(robot, q0, qT, QCQPConfig().qdd_max, math.radians(10.0), params.g, 0.004)
+    Q, QD, P = replay(robot, q0, rest_state(), tp.u, params, 0.004)
+    assert np.linalg.norm(robot.fk_np(Q[-1])[:3] - robot.fk_np(qT)[:3]) <= 1e-9 and np.max(np.abs(QD[-1])) <= 1e-9
+    assert 0 <= tp.T - tp.T_topp < 0.004
+    assert np.degrees(np.max(sloshing_angle(P[:, 0], P[:, 2]))) > 15.0  # the quasi-static bound ignores the overshoot

@@ -52,7 +52,8 @@ __all__ = ["PlanConfig", "LegPlan", "PlanError", "PlanInfeasible", "plan_leg", "
            "grid_accelerations", "ACCEPT_DEG"]
 
 ACCEPT_DEG = 0.05  # a plan's replay may exceed the limit by at most this [deg]
-UPRIGHT_TOL = 1e-3  # |cos(oy)|, |sin(oz1)| mid-interval and on the command grid [-] (0.06 deg)
+UPRIGHT_TOL = 1e-3  # |cos(oy)|, |sin(oz1)| along the plan [-] (0.06 deg), or the ends' own tilt if larger
+MAX_END_TILT = math.sin(math.radians(1.0))  # an end may be tilted this much (task files: 1 deg) [-]
 HEADROOM = 1e-3  # stage 1 plans within (1 - HEADROOM) of the speed and acceleration limits [-]
 MODEL_MAX = math.radians(60.0)  # with no limit, alpha stays in the pendulum model's domain [rad]
 ABS_A = 1e3  # bound of the lifted container accelerations [m/s^2] (never active)
@@ -256,8 +257,8 @@ class _Problem:
             ub.append(np.full(len(cs), self.limit_bound(0.0)))
             labels += ["limit"] * len(cs)
         rows += [up(q), up(q + 0.5 * h * qd + 0.125 * h * h * u)]
-        lb += [np.full(2, -node_tol), np.full(2, -UPRIGHT_TOL)]
-        ub += [np.full(2, node_tol), np.full(2, UPRIGHT_TOL)]
+        lb += [np.full(2, -node_tol), np.full(2, -node_tol)]
+        ub += [np.full(2, node_tol), np.full(2, node_tol)]
         labels += ["upright"] * 4
         fn = ca.Function(f"interval{steps}", [w, zn, T], [ca.vertcat(*rows), self.reg * ca.sumsqr(u) / self.N])
         return fn, np.concatenate(lb), np.concatenate(ub), tuple(labels)
@@ -312,7 +313,9 @@ def _unpack(pb: _Problem, x, N):
 
 
 def _check_leg(robot, q0, qT, qmin, qmax, label):
-    """Reasons a leg cannot be planned before any work: an end outside the joint range or not upright."""
+    """Reasons a leg cannot be planned before any work: an end outside the joint range or not upright.
+    Returns the leg's upright tolerance: ``UPRIGHT_TOL``, or an end's own tilt if larger."""
+    tol = UPRIGHT_TOL
     for name, q in (("start", q0), ("end", qT)):
         if not np.all(np.isfinite(q)):
             raise InputError(f"{label}: the {name} joint position is not finite: {q.tolist()}")
@@ -323,9 +326,11 @@ def _check_leg(robot, q0, qT, qmin, qmax, label):
                              f"{math.degrees(q[j]):.3f} deg not in [{math.degrees(qmin[j]):.3f}, "
                              f"{math.degrees(qmax[j]):.3f}] deg")
         up = np.abs(np.asarray(_upright(id(robot), robot)(q)).ravel())
-        if up.max() > UPRIGHT_TOL:
+        if up.max() > MAX_END_TILT:
             raise InputError(f"{label}: the container is not upright at the {name}: |cos(oy)|, |sin(oz1)| = "
-                             f"{up[0]:.3g}, {up[1]:.3g} > {UPRIGHT_TOL:g}")
+                             f"{up[0]:.3g}, {up[1]:.3g} > {MAX_END_TILT:.3g} (1 deg)")
+        tol = max(tol, 1.01 * float(up.max()))
+    return tol
 
 
 def _failure(nlp: BlockNLP, x, status: str, label: str, cfg: PlanConfig) -> Exception:
@@ -378,7 +383,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
     lim = robot.limits
     qmin, qmax, qdmax = np.asarray(lim.q_min), np.asarray(lim.q_max), np.asarray(lim.qd_max)
     amax = np.asarray(qdd_max, float)
-    _check_leg(robot, q0, qT, qmin, qmax, label)
+    up_tol = _check_leg(robot, q0, qT, qmin, qmax, label)
     limited = math.isfinite(cfg.alpha_lim)
     a0 = float(_alpha(np.asarray(p0, float)[None, :])[0])
     if limited and a0 > cfg.alpha_lim:
@@ -390,8 +395,8 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
     Z, U, T = _initial_guess(warm, q0, qT, z0, pb, N)
     steps = max(1, int(math.ceil(T / N / cfg.step - 1e-9)))
     checks = max(1, int(math.ceil(T / N / steps / cfg.check - 1e-9)))
-    fn, lbc, ubc, labels = pb.interval(steps, checks, 1.0 / N, UPRIGHT_TOL)
-    ff, lbf, ubf, flabels = pb.final(params.wn, 0.9 * cfg.residual, UPRIGHT_TOL)  # 0.9: room for stage 2
+    fn, lbc, ubc, labels = pb.interval(steps, checks, 1.0 / N, up_tol)
+    ff, lbf, ubf, flabels = pb.final(params.wn, 0.9 * cfg.residual, up_tol)  # 0.9: room for stage 2
     nlp = BlockNLP([Block(N, fn, lbc, ubc, labels)], ff, lbf, ubf, pb.nz, pb.nw, final_labels=flabels)
     head = 1.0 - HEADROOM  # room for the command grid's arrival correction
     lbx, ubx = _var_bounds(pb, N, z0, qT, qmin, qmax, head * qdmax, head * amax)

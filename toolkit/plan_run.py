@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -173,6 +174,9 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
             t0 = wt[k] + (dwells[k - 1] if k else 0.0)
             w = warm_from_run(shaped, t0, t0 + shaped_times[k], cfg.intervals)
         lp = plan_leg(robot, Q[k], Q[k + 1], p, params, qdd_max, cfg, w, label, progress)
+        if np.isfinite(shaped_times[k]) and lp.T > shaped_times[k] + cfg.Ts / 2:
+            warnings.warn(f"{label}: the plan ({lp.T:.3f} s) is slower than the shaped controller "
+                          f"({shaped_times[k]:.3f} s): ipopt stopped in a worse local optimum", stacklevel=2)
         legs.append(lp)
         starts.append(t)
         arrivals.append(t + lp.T)
