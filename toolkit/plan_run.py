@@ -123,10 +123,10 @@ def _shaped_run(source, alpha_lim, robot, params, Ts):
 
     if source["kind"] == "task":
         cfg = SimConfig.for_task(source["path"], alpha_lim=alpha_lim, controller="shaped", solver="piqp", Ts=Ts,
-                                 qcqp_period=Ts)
+                                 qcqp_period=Ts, free_after=0.0)
     else:
         cfg = SimConfig(scenario=source["scenario"], alpha_lim=alpha_lim, controller="shaped", solver="piqp",
-                        Ts=Ts, qcqp_period=Ts, t_max=20.0)
+                        Ts=Ts, qcqp_period=Ts, t_max=20.0, free_after=0.0)
     return simulate(cfg, params=params)
 
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slosh_toolkit.closed_loop import (STOP_TOL, Plant, Recorder, config_dict, liquid_deviation, progress_bar,
-                                       run_loop, stats, write_log)
+from slosh_toolkit.closed_loop import (FREE_AFTER, STOP_TOL, Plant, Recorder, config_dict, liquid_deviation,
+                                       progress_bar, run_loop, stats, write_log)
 from slosh_toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
 from slosh_toolkit.errors import ParameterError
 from slosh_toolkit.plant import plant_function
@@ -70,6 +70,9 @@ class SimConfig:
         the scenario's (``alpha_lim`` and ``controller`` then come from the file unless
         :func:`simulate` is told otherwise by the caller, as ``slosh simulate`` does for options
         given on its command line).
+    free_after : float
+        The free sloshing logged after the stop [s] (2 s: the log's contract; the offline
+        planner's warm start needs none).
     """
 
     scenario: str = "thesis-sim"
@@ -84,9 +87,12 @@ class SimConfig:
     orientation: str = "deadbeat"
     controller: str = "shaped"
     task: str | None = None
+    free_after: float = FREE_AFTER
 
     def __post_init__(self) -> None:
         check_names(self.scenario, self.container)
+        if not (0.0 <= self.free_after <= 60.0):
+            raise ParameterError(f"free_after must be in [0, 60] s, got {self.free_after!r}")
         if self.controller not in CONTROLLERS:
             raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         from slosh_toolkit.limits import check
@@ -237,7 +243,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     bar = progress_bar(cfg.t_max, progress, "s sim")
     t_wall = time.perf_counter()
     try:
-        n = run_loop(plant, x_target, n_max, cycle, rec, bar)
+        n = run_loop(plant, x_target, n_max, cycle, rec, bar, hold=max(cfg.free_after, cfg.Ts))
     finally:
         bar.close()
     res = _result(cfg, rec.arrays(n), params, x_target)

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from slosh_toolkit.closed_loop import FREE_AFTER, Plant, Recorder, progress_bar, run_loop
+from slosh_toolkit.closed_loop import Plant, Recorder, progress_bar, run_loop
 from slosh_toolkit.controller import ControllerConfig, make_controller
 from slosh_toolkit.qcqp import QCQPConfig
 
@@ -70,7 +70,7 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
             ctrl = (controller_factory or make_controller)(robot, params, ccfg, x_target)
             rec = Recorder(n_max, _SIM_FIELDS, robot.n_joints)
             cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd)
-            hold = FREE_AFTER if last else max(task.waypoints[k].dwell, cfg.Ts)
+            hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
             n = run_loop(plant, x_target, n_max, cycle, rec, bar, hold=hold, t0=t0)
             r = rec.arrays(n)
             reached = n < n_max
