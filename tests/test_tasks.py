@@ -95,6 +95,33 @@ def test_ur5_task_stops_at_every_waypoint_within_the_limit(ur5_run):
     assert res.summary()["stopped"] and res.summary()["final_error"] <= 1e-3
 
 
+def test_one_arrival_rule_for_the_simulator_and_the_hil_session(ur5_run):
+    """arrival_times (what `slosh hil --task` reports) on the simulator's own log gives the
+    simulator's arrivals: the start of the stay within 1 mm that lasts the dwell."""
+    from slosh_toolkit.task import load_task
+    from slosh_toolkit.task_run import arrival_times
+
+    res = ur5_run
+    dwells = [w.dwell for w in load_task(UR5).waypoints]
+    got = arrival_times(res.t, res.x, res.attrs["waypoint_positions"], dwells)
+    np.testing.assert_allclose(got, res.attrs["waypoint_times"], atol=1e-9)
+
+
+def test_arrival_is_the_start_of_the_stay_not_the_first_touch():
+    from slosh_toolkit.task_run import arrival_times
+
+    t = np.arange(10) * 0.1
+    x = np.zeros((10, 6))
+    x[:, 0] = [0, 1, 1, 0.5, 1, 1, 1, 1, 1, 1]  # touches 1 at 0.1 s, leaves, stays from 0.4 s
+    got = arrival_times(t, x, np.array([[0, 0, 0], [1, 0, 0]]))
+    assert got.tolist() == [0.0, pytest.approx(0.4)]
+    x[-1, 0] = 0.0  # it leaves at the end: not reached
+    assert np.isnan(arrival_times(t, x, np.array([[0, 0, 0], [1, 0, 0]]))[1])
+    x[:, 0] = [0, 1, 1, 0.5, 1, 1, 1, 0.2, 2, 2]  # a middle waypoint with a 0.3 s dwell, then another
+    got = arrival_times(t, x, np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]]), dwells=[0, 0.3, 0])
+    assert got.tolist() == [0.0, pytest.approx(0.4), pytest.approx(0.8)]
+
+
 def test_task_log_attributes(ur5_run, tmp_path):
     path = tmp_path / "ur5.h5"
     ur5_run.write(path)

@@ -23,16 +23,33 @@ from slosh_toolkit.qcqp import QCQPConfig
 __all__ = ["task_controller_config", "simulate_task", "arrival_times"]
 
 
-def arrival_times(t: np.ndarray, x: np.ndarray, positions: np.ndarray, tol: float = 1e-3) -> np.ndarray:
-    """When a run reached each waypoint (K,) [s]: the start, then for each next waypoint the first
-    time after the previous arrival that the container is within ``tol`` [m] of it (NaN if never)."""
+def arrival_times(t: np.ndarray, x: np.ndarray, positions: np.ndarray, dwells=None, tol: float = 1e-3) -> np.ndarray:
+    """When a run reached each waypoint (K,) [s]: the start, then for each next waypoint, after the
+    previous arrival, the start of the first stay within ``tol`` [m] of it that lasts the waypoint's
+    dwell (``dwells`` (K,) [s], at least one sample; the last waypoint's stay lasts to the end of
+    the run): the simulator's rule (:func:`slosh_toolkit.simulate.motion_time` of each leg). NaN
+    for a waypoint not reached."""
+    positions = np.asarray(positions, float)
+    K = len(positions)
+    dwells = np.zeros(K) if dwells is None else np.asarray(dwells, float)
+    Ts = float(t[1] - t[0]) if t.size > 1 else 1.0
     out, i0 = [float(t[0])], 0
-    for p in np.asarray(positions, float)[1:]:
-        near = np.flatnonzero(np.linalg.norm(x[i0:, :3] - p, axis=1) <= tol)
-        if near.size == 0:
-            out += [math.nan] * (len(positions) - len(out))
+    for k in range(1, K):
+        inside = np.linalg.norm(x[i0:, :3] - positions[k], axis=1) <= tol
+        if k == K - 1:
+            outside = np.flatnonzero(~inside)
+            j = 0 if outside.size == 0 else int(outside[-1]) + 1
+            found = j < inside.size
+        else:
+            need = max(1, int(round(dwells[k] / Ts)))
+            run = np.convolve(inside.astype(int), np.ones(need, int), mode="valid")  # samples inside per window
+            hits = np.flatnonzero(run == need)
+            found = hits.size > 0
+            j = int(hits[0]) if found else 0
+        if not found:
+            out += [math.nan] * (K - len(out))
             break
-        i0 += int(near[0])
+        i0 += j
         out.append(float(t[i0]))
     return np.asarray(out)
 

@@ -88,8 +88,8 @@ class HILResult:
 
 
 def _task_session(cfg: HILConfig, params):
-    """A task's robot, liquid, start, target configuration (with its waypoints), last goal and
-    waypoint positions (K, 3)."""
+    """A task's robot, liquid, start, target configuration (with its waypoints), last goal,
+    waypoint positions (K, 3) and dwells (K,) [s]."""
     from slosh_toolkit.codegen.hil.target import task_config
     from slosh_toolkit.simulate import SimConfig
     from slosh_toolkit.task import load_task
@@ -104,7 +104,7 @@ def _task_session(cfg: HILConfig, params):
     tcfg = task_config(task, qc, params, cfg.controller, cfg.stop_after, cfg.grace_us)
     Q = task.joint_waypoints()
     return (robot, params, Q[0], tcfg, np.asarray(robot.fk_np(Q[-1])[:4], float),
-            np.array([robot.fk_np(q)[:3] for q in Q]))
+            np.array([robot.fk_np(q)[:3] for q in Q]), np.array([w.dwell for w in task.waypoints]))
 
 
 def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
@@ -137,9 +137,9 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     from slosh_toolkit.robot import IRB140
     from slosh_toolkit.scenarios import scenario_liquid
 
-    attrs = {}
+    attrs, dwells = {}, None
     if cfg.task is not None:
-        robot, params, q0, tcfg, x_target, waypoints = _task_session(cfg, params)
+        robot, params, q0, tcfg, x_target, waypoints, dwells = _task_session(cfg, params)
         attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool),
                  "waypoint_positions": waypoints}
     else:
@@ -166,5 +166,5 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     if cfg.task is not None:
         from slosh_toolkit.task_run import arrival_times
 
-        res.attrs["waypoint_times"] = arrival_times(run.t, run.x, attrs["waypoint_positions"])
+        res.attrs["waypoint_times"] = arrival_times(run.t, run.x, attrs["waypoint_positions"], dwells)
     return res
