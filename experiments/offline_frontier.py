@@ -22,11 +22,15 @@ __all__ = ["FrontierConfig", "run", "section", "plot"]
 @dataclass(frozen=True)
 class FrontierConfig:
     """Attributes: ``cases``: scenario names or shipped task names (a task: its first leg);
-    ``limits_deg`` [deg] (inf: none); ``warm``: the planner's warm start."""
+    ``limits_deg`` [deg] (inf: none); ``warm``: the planner's warm start; ``wn_error``: the
+    plant's wn off the model's by this fraction in the model-error replays [-]; ``robust``:
+    (case, limit [deg]) also planned robustly for wn within +-``wn_error``."""
 
     cases: tuple = ("thesis-sim", "thesis-exp", "ur5_pick_place")
     limits_deg: tuple = (math.inf, 15.0, 10.0, 7.0, 5.0)
     warm: str = "shaped"
+    wn_error: float = 0.1
+    robust: tuple = (("thesis-sim", 10.0), ("thesis-sim", 5.0))
 
 
 def _case(name: str):
@@ -59,6 +63,19 @@ def _controller(name, robot, q0, qT, params, lim, controller, task_path):
     return float(t1), float(np.max(res.alpha[:k + 1]))
 
 
+def _model_error(robot, q0, u, params, Ts, e, key) -> dict:
+    """The replayed peaks [deg] with the plant's wn at (1 - e) and (1 + e) times the model's."""
+    from slosh_toolkit.plan import replay
+    from slosh_toolkit.slosh import SloshParams, rest_state, sloshing_angle
+
+    out = {}
+    for tag, s in (("lo", 1 - e), ("hi", 1 + e)):
+        prm = SloshParams(wn=params.wn * s, xi=params.xi, g=params.g)
+        _, _, P = replay(robot, q0, rest_state(), np.vstack([u, np.zeros((250, u.shape[1]))]), prm, Ts)
+        out[f"{key}_peak_wn_{tag}_deg"] = math.degrees(float(np.max(sloshing_angle(P[:, 0], P[:, 2]))))
+    return out
+
+
 def run(cfg: FrontierConfig, progress=print) -> dict:
     """One row per case and limit; the plans' replays for the figure (``_alpha``)."""
     from slosh_toolkit.plan import PlanConfig, PlanError, plan_leg, replay, warm_from_run
@@ -84,6 +101,13 @@ def run(cfg: FrontierConfig, progress=print) -> dict:
                 lp = plan_leg(robot, q0, qT, rest_state(), params, qdd_max, pcfg, warm)
                 row.update(plan_T=lp.T, plan_peak_deg=math.degrees(lp.peak), plan_s=lp.wall_s,
                            plan_iterations=lp.iterations)
+                row.update(_model_error(robot, q0, lp.u, params, pcfg.Ts, cfg.wn_error, "plan"))
+                if (name, deg) in cfg.robust:
+                    e = cfg.wn_error
+                    rp = plan_leg(robot, q0, qT, rest_state(), params, qdd_max,
+                                  PlanConfig(alpha_lim=lim, wn_scales=(1 - e, 1.0, 1 + e)), warm)
+                    row.update(robust_T=rp.T, robust_peak_deg=math.degrees(rp.peak), robust_s=rp.wall_s)
+                    row.update(_model_error(robot, q0, rp.u, params, pcfg.Ts, e, "robust"))
                 curves[(name, deg)] = (np.arange(lp.p.shape[0]) * pcfg.Ts, np.degrees(sloshing_angle(lp.p[:, 0], lp.p[:, 2])))
             except PlanError as e:
                 row.update(plan_T=math.nan, plan_peak_deg=math.nan, plan_s=math.nan, plan_error=str(e))
@@ -148,15 +172,35 @@ def section(res: dict, figure: str):
     rows = []
     for r in res["rows"]:
         lim = "none" if not math.isfinite(r["alpha_lim_deg"]) else f"{r['alpha_lim_deg']:g}"
-        pct = (lambda v: f"{100 * (v / r['plan_T'] - 1):+.0f} %" if math.isfinite(v) and math.isfinite(r["plan_T"])
-               else "-")
-        rows.append([r["case"], lim, f"{r['plan_T']:.3f} ({r['plan_peak_deg']:.2f})", f"{r['plan_s']:.1f}",
-                     f"{r['topp_T']:.3f} ({r['topp_peak_deg']:.1f}) {pct(r['topp_T'])}",
-                     f"{r['shaped_T']:.3f} ({r['shaped_peak_deg']:.2f}) {pct(r['shaped_T'])}",
-                     f"{r['reactive_T']:.3f} ({r['reactive_peak_deg']:.2f}) {pct(r['reactive_T'])}"])
+
+        def cell(key, digits=2):
+            v, peak = r[key + "_T"], r[key + "_peak_deg"]
+            if math.isnan(v):
+                return "no plan" if key == "plan" else "-"
+            if math.isinf(v):
+                return f"never stops ({peak:.{digits}f})"
+            pct = f" {100 * (v / r['plan_T'] - 1):+.0f} %" if key != "plan" and math.isfinite(r["plan_T"]) else ""
+            return f"{v:.3f} ({peak:.{digits}f}){pct}"
+
+        rows.append([r["case"], lim, cell("plan"), f"{r['plan_s']:.1f}", cell("topp", 1), cell("shaped"),
+                     cell("reactive")])
     s.table(["case", "alpha_lim [deg]", "plan: time [s] (peak [deg])", "planning [s]", "TOPP-RA rule of thumb",
              "shaped (on-line)", "reactive (on-line)"], rows,
             "Motion time [s], replayed peak angle [deg] in parentheses, and the time against the plan's")
+    e = res["config"]["wn_error"]
+    mrows = []
+    for r in res["rows"]:
+        if "plan_peak_wn_lo_deg" not in r or not math.isfinite(r["alpha_lim_deg"]):
+            continue
+        rob = (f"{r['robust_T']:.3f} s ({100 * (r['robust_T'] / r['plan_T'] - 1):+.1f} %): "
+               f"{r['robust_peak_wn_lo_deg']:.2f} / {r['robust_peak_deg']:.2f} / {r['robust_peak_wn_hi_deg']:.2f}"
+               if "robust_T" in r else "-")
+        mrows.append([r["case"], f"{r['alpha_lim_deg']:g}", f"{r['plan_T']:.3f}",
+                      f"{r['plan_peak_wn_lo_deg']:.2f} / {r['plan_peak_deg']:.2f} / {r['plan_peak_wn_hi_deg']:.2f}", rob])
+    s.table(["case", "alpha_lim [deg]", "plan time [s]", f"plan's peak [deg], plant wn x{1 - e:g} / x1 / x{1 + e:g}",
+             "robust plan (--robust-wn): time (vs plan), peaks [deg]"], mrows,
+            "Model error: the same joint motion replayed with the plant's natural frequency off the model's, and the "
+            "robust plan that imposes the limit for the three liquids at once")
     s.figure(figure, "Motion time against the limit (left panels); the plans' replayed angle (right)")
     return s
 
