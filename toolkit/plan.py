@@ -209,6 +209,10 @@ def _pendulum_steps(p, A, h, prm, steps: int, checks: int):
 
 @dataclass(frozen=True)
 class _Problem:
+    """One leg's NLP blocks. An interval's variables ``w = (q (n), qd (n), p (4 nl), u (n),
+    A (9))`` [rad, rad/s, pendulum states of the ``nl`` liquids, rad/s^2, m/s^2]; a node's state
+    ``z = (q, qd, p)``."""
+
     robot: object
     prms: tuple  # ((wn, xi, g), ...) one per liquid [rad/s, -, m/s^2]
     n: int
