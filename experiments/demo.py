@@ -19,9 +19,9 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
    numbers and broken files (``docs/inputs.md``);
 11. your robot: the shipped UR5 and Panda task files (URDF robots, waypoints) with the generated
     C step for each (``experiments/your_robot.py``);
-12. offline minimum-time plans (``slosh plan``) on thesis-sim at inf, 15, 10, 7 and 5 deg against
-    TOPP-RA with the rule of thumb and the on-line controllers (``experiments/offline_frontier.py``;
-    the script alone also runs thesis-exp and a UR5 task);
+12. offline minimum-time plans (``slosh plan``) on thesis-sim, thesis-exp and the UR5 task at inf,
+    15, 10, 7 and 5 deg against TOPP-RA with the rule of thumb and the on-line controllers, with
+    model-error replays and robust plans (``experiments/offline_frontier.py``);
 13. validation on the real Bologna recordings with their identified parameters, and the
    identification of wn and xi from each of their motions (``experiments/identify_forced_real.py``),
    when their folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
@@ -202,10 +202,10 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(your_robot.section(yres, yfig.name))
     summary["your_robot"] = yres["rows"]
 
-    _log(12, "offline minimum-time plans against TOPP-RA and the on-line controllers (thesis-sim)")
+    _log(12, "offline minimum-time plans against TOPP-RA and the on-line controllers (about 8 min)")
     from experiments import offline_frontier
 
-    fcfg_ = offline_frontier.FrontierConfig(cases=("thesis-sim",))
+    fcfg_ = offline_frontier.FrontierConfig()
     save_config(out, "offline_frontier", fcfg_)
     ores = offline_frontier.run(fcfg_, progress=lambda m: _log(12, m))
     ofig = offline_frontier.plot(ores, out / "offline_frontier.png")

@@ -50,17 +50,17 @@ def _case(name: str):
     return task.robot_model(), Q[0], Q[1], task.params(), np.asarray(task.qdd_max(), float), path
 
 
-def _controller(name, robot, q0, qT, params, lim, controller, task_path):
-    """Motion time and peak of an on-line controller's run of the first leg."""
+def _controller(name, params, lim, controller, task_path):
+    """Motion time and peak of an on-line controller's run of the first leg, and the run."""
     from slosh_toolkit.simulate import SimConfig, simulate
 
     if task_path is None:
         res = simulate(SimConfig(scenario=name, alpha_lim=lim, controller=controller, solver="piqp"), params=params)
-        return res.motion_time(), float(np.max(res.alpha))
+        return res.motion_time(), float(np.max(res.alpha)), res
     res = simulate(SimConfig.for_task(task_path, alpha_lim=lim, controller=controller, solver="piqp"), params=params)
     t1 = res.attrs["waypoint_times"][1]
     k = int(np.searchsorted(res.t, t1 - 1e-9)) if np.isfinite(t1) else res.t.size - 1
-    return float(t1), float(np.max(res.alpha[:k + 1]))
+    return float(t1), float(np.max(res.alpha[:k + 1])), res
 
 
 def _model_error(robot, q0, u, params, Ts, e, key) -> dict:
@@ -78,8 +78,7 @@ def _model_error(robot, q0, u, params, Ts, e, key) -> dict:
 
 def run(cfg: FrontierConfig, progress=print) -> dict:
     """One row per case and limit; the plans' replays for the figure (``_alpha``)."""
-    from slosh_toolkit.plan import PlanConfig, PlanError, plan_leg, replay, warm_from_run
-    from slosh_toolkit.simulate import SimConfig, simulate
+    from slosh_toolkit.plan import PlanConfig, PlanError, PlanInfeasible, plan_leg, replay, warm_from_run
     from slosh_toolkit.slosh import rest_state, sloshing_angle
     from slosh_toolkit.topp_baseline import toppra_leg
 
@@ -90,13 +89,11 @@ def run(cfg: FrontierConfig, progress=print) -> dict:
             lim = math.radians(deg)
             pcfg = PlanConfig(alpha_lim=lim)
             row = {"case": name, "robot": getattr(robot, "name", "robot"), "alpha_lim_deg": deg}
-            sh_t, sh_peak = _controller(name, robot, q0, qT, params, lim, "shaped", task_path)
-            re_t, re_peak = _controller(name, robot, q0, qT, params, lim, "reactive", task_path)
+            sh_t, sh_peak, sh_run = _controller(name, params, lim, "shaped", task_path)
+            re_t, re_peak, _ = _controller(name, params, lim, "reactive", task_path)
             warm = None
             if cfg.warm == "shaped" and math.isfinite(sh_t):
-                sc = (SimConfig(scenario=name, alpha_lim=lim, controller="shaped", solver="piqp") if task_path is None
-                      else SimConfig.for_task(task_path, alpha_lim=lim, controller="shaped", solver="piqp"))
-                warm = warm_from_run(simulate(sc, params=params), 0.0, sh_t, pcfg.intervals)
+                warm = warm_from_run(sh_run, 0.0, sh_t, pcfg.intervals)
             try:
                 lp = plan_leg(robot, q0, qT, rest_state(), params, qdd_max, pcfg, warm)
                 row.update(plan_T=lp.T, plan_peak_deg=math.degrees(lp.peak), plan_s=lp.wall_s,
@@ -109,7 +106,7 @@ def run(cfg: FrontierConfig, progress=print) -> dict:
                     row.update(robust_T=rp.T, robust_peak_deg=math.degrees(rp.peak), robust_s=rp.wall_s)
                     row.update(_model_error(robot, q0, rp.u, params, pcfg.Ts, e, "robust"))
                 curves[(name, deg)] = (np.arange(lp.p.shape[0]) * pcfg.Ts, np.degrees(sloshing_angle(lp.p[:, 0], lp.p[:, 2])))
-            except PlanError as e:
+            except (PlanError, PlanInfeasible) as e:
                 row.update(plan_T=math.nan, plan_peak_deg=math.nan, plan_s=math.nan, plan_error=str(e))
             tp = toppra_leg(robot, q0, qT, qdd_max, lim, params.g, pcfg.Ts)
             _, _, P = replay(robot, q0, rest_state(), tp.u, params, pcfg.Ts)
