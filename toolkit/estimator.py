@@ -1,0 +1,191 @@
+"""The liquid's state estimated from camera angles (issue 17, section 2): an extended Kalman
+filter on the nonlinear pendulum (eq. 4.9, the plant's model) driven by the known container
+acceleration, fusing late, noisy and missing measurements of the sloshing angles.
+
+State: the controller's liquid deviation ``x = (dtheta, dtheta_dot, dphi, dphi_dot)`` [rad,
+rad/s] (:func:`slosh_toolkit.closed_loop.liquid_deviation`); input: the container's horizontal
+acceleration ``(a_x, a_y)`` [m/s^2] over each command period, known from the commanded joints;
+measurement: ``(dtheta, dphi)`` [rad] of a camera frame (``slosh measure``: the liquid plane's
+tilt), taken at a known time and delivered ``latency`` later.
+
+Each period the filter predicts with two RK4 steps of eq. 4.9 (the acceleration held over the
+period) and its Jacobian ``F_k``,
+
+.. math::
+    x_{k+1} = f(x_k, a_k) + w_k, \\quad P_{k+1} = F_k P_k F_k^T + Q,
+
+with the process noise ``Q`` of a white acceleration error of density ``accel_std`` through the
+linearised model (eq. 4.10, Van Loan's integral): the model error.
+
+A frame taken at ``t_m < t_now`` is applied where it belongs: the filter
+goes back to the period of ``t_m`` in its history (the posterior, inputs and frames of the last
+``horizon`` seconds), applies the frame there and re-runs the periods since with their inputs and
+the frames already applied (the same result as had the frame come in time). A frame whose innovation exceeds ``gate`` standard deviations (Mahalanobis) is refused
+as an outlier.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.slosh import SloshParams, linear_matrices, rk4_step
+
+__all__ = ["EstimatorConfig", "SloshEstimator"]
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Attributes: ``Ts`` [s] the period of the prediction (the command period); ``meas_std``
+    [rad] the camera's standard deviation per angle; ``accel_std`` [m/s^2/sqrt(Hz)] the process
+    noise, a white acceleration error of this density; ``init_std`` [rad] the initial uncertainty of each angle (the
+    rates: ``wn`` times it); ``horizon`` [s] the oldest frame that is still used; ``gate`` [-]
+    the outlier gate in standard deviations."""
+
+    Ts: float = 0.004
+    meas_std: float = math.radians(0.7)
+    accel_std: float = 0.01
+    init_std: float = math.radians(10.0)
+    horizon: float = 0.2
+    gate: float = 4.0
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("Ts", 1e-4, 0.1), ("meas_std", 1e-6, 0.5), ("accel_std", 0.0, 100.0),
+                             ("init_std", 1e-6, 1.5), ("horizon", 0.0, 10.0), ("gate", 1.0, 1e3)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and lo <= v <= hi):
+                raise ParameterError(f"estimator {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+
+
+@functools.lru_cache(maxsize=1)
+def _step_function() -> ca.Function:
+    """``(x (4), a_xy (2), prm (3), Ts) -> (x_next, F = dx_next/dx)`` in deviation coordinates:
+    two RK4 steps of the nonlinear pendulum (:func:`slosh_toolkit.slosh.rk4_step`)."""
+    x, a, prm, Ts = ca.SX.sym("x", 4), ca.SX.sym("a", 2), ca.SX.sym("prm", 3), ca.SX.sym("Ts")
+    off = ca.DM([math.pi / 2, 0.0, 0.0, 0.0])
+    a3 = ca.vertcat(a, 0.0)
+    xn = rk4_step(2)(x + off, a3, a3, prm, Ts) - off
+    return ca.Function("ekf_step", [x, a, prm, Ts], [xn, ca.jacobian(xn, x)])
+
+
+class SloshEstimator:
+    """The filter of the module docstring.
+
+    Parameters
+    ----------
+    params : SloshParams
+        The model's liquid.
+    cfg : EstimatorConfig
+    x0 : array (4,), optional
+        The initial estimate (rest by default).
+
+    Attributes
+    ----------
+    x : ndarray (4,)
+        The current estimate [rad, rad/s, rad, rad/s].
+    P : ndarray (4, 4)
+        Its covariance.
+    k : int
+        Periods predicted so far (the estimate is at ``t = k Ts``).
+    accepted, refused, stale : int
+        Frames applied, refused by the gate, and too old for the history.
+    """
+
+    def __init__(self, params: SloshParams, cfg: EstimatorConfig | None = None, x0=None) -> None:
+        self.cfg = cfg or EstimatorConfig()
+        A, B, C, _ = linear_matrices(params)
+        Ts = self.cfg.Ts
+        self.H = C
+        self._f = _step_function()
+        self._prm = params.vector()
+        # process noise: the acceleration error through the linear model, integrated (Van Loan)
+        q = self.cfg.accel_std ** 2
+        V = np.zeros((8, 8))
+        V[:4, :4], V[:4, 4:], V[4:, 4:] = -A, B @ B.T * q, A.T
+        EV = scipy.linalg.expm(V * Ts)
+        self.Q = EV[4:, 4:].T @ EV[:4, 4:]
+        self.Q = 0.5 * (self.Q + self.Q.T)
+        self.R = np.eye(2) * self.cfg.meas_std ** 2
+        s = self.cfg.init_std
+        self.x = np.zeros(4) if x0 is None else np.asarray(x0, float).copy()
+        self.P = np.diag([s * s, (params.wn * s) ** 2, s * s, (params.wn * s) ** 2])
+        self.k = 0
+        self.accepted = self.refused = self.stale = 0
+        n_hist = max(1, int(math.ceil(self.cfg.horizon / Ts)) + 1)
+        # history: (k, x posterior at k, P posterior at k, input applied over [k, k+1), frames at k)
+        self._hist: deque = deque(maxlen=n_hist)
+        self._hist.append([0, self.x.copy(), self.P.copy(), np.zeros(2), []])
+
+    @property
+    def t(self) -> float:
+        """The time of the current estimate [s]."""
+        return self.k * self.cfg.Ts
+
+    def predict(self, a_xy) -> None:
+        """One period with the container's horizontal acceleration ``a_xy`` (2,) [m/s^2]."""
+        a = np.asarray(a_xy, float)
+        if not np.all(np.isfinite(a)):
+            a = np.zeros(2)  # an unknown input: the prediction without it, the noise grows as usual
+        self._hist[-1][3] = a.copy()
+        self.x, self.P = self._predict(self.x, self.P, a)
+        self.k += 1
+        self._hist.append([self.k, self.x.copy(), self.P.copy(), np.zeros(2), []])
+
+    def _predict(self, x, P, a):
+        xn, F = self._f(x, a, self._prm, self.cfg.Ts)
+        F = np.asarray(F)
+        return np.asarray(xn).ravel(), F @ P @ F.T + self.Q
+
+    def _update(self, x, P, z):
+        """One measurement update; returns (x, P, accepted)."""
+        y = z - self.H @ x
+        S = self.H @ P @ self.H.T + self.R
+        d2 = float(y @ np.linalg.solve(S, y))
+        if not (d2 <= self.cfg.gate ** 2):
+            return x, P, False
+        K = np.linalg.solve(S, self.H @ P).T
+        I_KH = np.eye(4) - K @ self.H
+        return x + K @ y, I_KH @ P @ I_KH.T + K @ self.R @ K.T, True  # Joseph form
+
+    def measure(self, t_frame: float, z) -> bool:
+        """Fuse a frame taken at ``t_frame`` [s] (at most the current time) with angles ``z`` (2,)
+        [rad] ``(dtheta, dphi)``; NaN angles are a missing frame. Returns whether it was applied."""
+        z = np.asarray(z, float)
+        if z.shape != (2,) or not np.all(np.isfinite(z)) or not math.isfinite(t_frame):
+            return False
+        j = int(round(t_frame / self.cfg.Ts))
+        if j > self.k:
+            j = self.k  # a frame stamped in the future (clock jitter): now
+        first = self._hist[0][0]
+        if j < first:
+            self.stale += 1
+            return False
+        i = j - first
+        entry = self._hist[i]
+        x, P, ok = self._update(entry[1], entry[2], z)
+        if not ok:
+            self.refused += 1
+            return False
+        self.accepted += 1
+        entry[1], entry[2] = x, P
+        entry[4].append(z.copy())
+        for e in list(self._hist)[i + 1:]:  # re-run the periods since, with their inputs and frames
+            prev = self._hist[i]
+            x, P = self._predict(prev[1], prev[2], prev[3])
+            for zz in e[4]:
+                x, P, _ = self._update(x, P, zz)
+            e[1], e[2] = x, P
+            i += 1
+        self.x, self.P = self._hist[-1][1].copy(), self._hist[-1][2].copy()
+        return True
+
+    def std(self) -> np.ndarray:
+        """Standard deviations of the estimate (4,)."""
+        return np.sqrt(np.maximum(np.diag(self.P), 0.0))
