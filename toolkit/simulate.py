@@ -25,6 +25,7 @@ from slosh_toolkit.closed_loop import (FREE_AFTER, STOP_TOL, Plant, Recorder, co
                                        progress_bar, run_loop, stats, write_log)
 from slosh_toolkit.controller import CONTROLLERS, ControllerConfig, make_controller
 from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.feedback import FEEDBACKS, CameraConfig, LiquidFeedback
 from slosh_toolkit.plant import plant_function
 from slosh_toolkit.qcqp import QCQPConfig
 from slosh_toolkit.robot import IRB140
@@ -73,6 +74,13 @@ class SimConfig:
     free_after : float
         The free sloshing logged after the stop [s] (2 s: the log's contract; the offline
         planner's warm start needs none).
+    feedback : str
+        What the controller knows of the liquid (:mod:`slosh_toolkit.feedback`): ``model``, its
+        model's open-loop prediction, or ``camera``, the estimate from a simulated camera.
+    initial_alpha_deg : float
+        The plant's liquid starts at ``dtheta`` = this [deg], at rest (unknown to the model).
+    camera : CameraConfig
+        The simulated camera of ``feedback = "camera"``.
     """
 
     scenario: str = "thesis-sim"
@@ -88,8 +96,15 @@ class SimConfig:
     controller: str = "shaped"
     task: str | None = None
     free_after: float = FREE_AFTER
+    feedback: str = "model"
+    initial_alpha_deg: float = 0.0
+    camera: CameraConfig = field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:
+        if self.feedback not in FEEDBACKS:
+            raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
+        if not (-45.0 <= self.initial_alpha_deg <= 45.0):
+            raise ParameterError(f"initial_alpha_deg must be in [-45, 45] deg, got {self.initial_alpha_deg!r}")
         check_names(self.scenario, self.container)
         if not (0.0 <= self.free_after <= 60.0):
             raise ParameterError(f"free_after must be in [0, 60] s, got {self.free_after!r}")
@@ -142,6 +157,7 @@ class SimResult:
     a: np.ndarray | None = None  # (N, 4) the task acceleration commanded
     spill: np.ndarray | None = None  # (N,) spill constraint value at the command [rad^2] (0: active)
     p: np.ndarray | None = None  # (N, 4) pendulum state [theta, theta_dot, phi, phi_dot] at t_k
+    liquid_seen: np.ndarray | None = None  # (N, 4) the liquid deviation the controller used at t_k
     attrs: dict = field(default_factory=dict)
 
     @property
@@ -183,6 +199,8 @@ class SimResult:
         extra = {"xref": self.xref}
         if self.a is not None:
             extra.update({"a_demand": self.a_demand, "a": self.a, "spill": self.spill})
+        if self.liquid_seen is not None:
+            extra["liquid_seen"] = self.liquid_seen
         task = {k: self.attrs[k] for k in TASK_ATTRS if k in self.attrs}
         write_log(path, self, extra, more_attrs=task)
 
@@ -199,7 +217,20 @@ def motion_time(t: np.ndarray, x: np.ndarray, target: np.ndarray, tol: float = S
 
 
 _SIM_FIELDS = {"solve_us": (0, float, math.nan), "status": (0, int, 0), "xref": (4, float, math.nan),
-               "a_demand": (4, float, math.nan), "a": (4, float, math.nan), "spill": (0, float, math.nan)}
+               "a_demand": (4, float, math.nan), "a": (4, float, math.nan), "spill": (0, float, math.nan),
+               "liquid_seen": (4, float, math.nan)}
+
+
+def make_feedback(cfg: SimConfig, robot, params: SloshParams, plant_params, plant: Plant) -> LiquidFeedback:
+    """The run's :class:`slosh_toolkit.feedback.LiquidFeedback`; puts the initial sloshing into
+    ``plant``. ``model`` feedback while the plant is the model and starts at rest is the plant's
+    own state (the model's prediction is exactly that)."""
+    if cfg.initial_alpha_deg:
+        plant.p = plant.p + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
+    mode = cfg.feedback
+    if mode == "model" and plant_params is None and not cfg.initial_alpha_deg:
+        mode = "truth"
+    return LiquidFeedback(mode, robot, params, cfg.Ts, cfg.camera)
 
 
 def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
@@ -229,7 +260,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
         from slosh_toolkit.task import load_task
         from slosh_toolkit.task_run import simulate_task
 
-        return simulate_task(cfg, load_task(cfg.task), params, progress, controller_factory, record_qp)
+        return simulate_task(cfg, load_task(cfg.task), params, progress, controller_factory, record_qp, plant_params)
     robot = robot or IRB140()
     sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
     x_target = sc.target_pose(robot)
@@ -238,7 +269,8 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     rec = Recorder(n_max, _SIM_FIELDS)
     qps, qp_qd = [], []
-    cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd)
+    fb = make_feedback(cfg, robot, params, plant_params, plant)
+    cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd, fb)
 
     bar = progress_bar(cfg.t_max, progress, "s sim")
     t_wall = time.perf_counter()
@@ -255,13 +287,18 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     return res
 
 
-def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd: list):
+def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd: list,
+                     feedback: LiquidFeedback | None = None):
     """The simulator's ``cycle`` of :func:`slosh_toolkit.closed_loop.run_loop`: the controller's
-    step on the plant's state, recorded in ``rec`` (and each solved QCQP in ``qps`` with its joint
-    velocity in ``qp_qd``, unless ``qps`` is None)."""
+    step on the plant's joints and the liquid ``feedback`` gives (the plant's own by default),
+    recorded in ``rec`` (and each solved QCQP in ``qps`` with its joint velocity in ``qp_qd``,
+    unless ``qps`` is None)."""
 
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
-        out = ctrl.step(plant.q, plant.qd, liquid_deviation(plant.p))
+        seen = feedback.seen(plant) if feedback is not None else liquid_deviation(plant.p)
+        out = ctrl.step(plant.q, plant.qd, seen)
+        if feedback is not None:
+            feedback.advance(plant.q, plant.qd, out.u)
         d, sol = out.data, out.solution
         if qps is not None and out.solved and d is not None:
             qps.append(d.flat())
@@ -269,7 +306,7 @@ def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd:
         ok = d is not None and sol is not None and np.all(np.isfinite(sol.a))
         rec.put(k, solve_us=out.solve_us, status=out.status, xref=out.xref,
                 a_demand=d.unconstrained() if d is not None else None, a=sol.a if ok else None,
-                spill=d.spill_value(sol.a) if ok and d.spill_active else None)
+                spill=d.spill_value(sol.a) if ok and d.spill_active else None, liquid_seen=seen)
         return out.u
 
     return cycle
@@ -281,7 +318,7 @@ def _result(cfg: SimConfig, r: dict, params: SloshParams, x_target: np.ndarray) 
     return SimResult(t=r["t"], q=r["q"], qd=r["qd"], qdd=r["qdd"], x=r["x"], alpha=sloshing_angle(P[:, 0], P[:, 2]),
                      theta=P[:, 0], phi=P[:, 2], solve_us=r["solve_us"], status=r["status"], xref=r["xref"],
                      config=cfg, params=params, x_target=x_target, a_demand=r["a_demand"], a=r["a"],
-                     spill=r["spill"], p=P)
+                     spill=r["spill"], p=P, liquid_seen=r.get("liquid_seen"))
 
 
 def residual_slosh_time(res: SimResult, threshold: float = math.radians(1.0), extra: float = 20.0,

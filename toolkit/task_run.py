@@ -64,18 +64,20 @@ def task_controller_config(task, robot, cfg) -> ControllerConfig:
                             polygon_sides=cfg.polygon_sides, controller=cfg.controller)
 
 
-def simulate_task(cfg, task, params=None, progress: bool = False, controller_factory=None, record_qp: bool = False):
+def simulate_task(cfg, task, params=None, progress: bool = False, controller_factory=None, record_qp: bool = False,
+                  plant_params=None):
     """Run ``task`` (:class:`slosh_toolkit.task.Task`) in closed loop with the settings of ``cfg``
     (:class:`slosh_toolkit.simulate.SimConfig`, made by :meth:`~slosh_toolkit.simulate.SimConfig.for_task`:
     limit, controller, solver, periods); returns the :class:`slosh_toolkit.simulate.SimResult` of
     all legs."""
-    from slosh_toolkit.simulate import _SIM_FIELDS, _result, controller_cycle, motion_time
+    from slosh_toolkit.simulate import _SIM_FIELDS, _result, controller_cycle, make_feedback, motion_time
 
     robot = task.robot_model()
     Q = task.joint_waypoints()
     params = params if params is not None else task.params()
     ccfg = task_controller_config(task, robot, cfg)
-    plant = Plant(robot, params.vector(), cfg.Ts, Q[0])
+    plant = Plant(robot, (plant_params or params).vector(), cfg.Ts, Q[0])
+    fb = make_feedback(cfg, robot, params, plant_params, plant)
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1  # per leg (SimConfig.for_task: the file's t_max)
     parts, arrivals, t0, qps, qp_qd = [], [0.0], 0.0, [], []
     bar = progress_bar(cfg.t_max * (len(Q) - 1), progress, "s sim")
@@ -86,7 +88,7 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
             x_target = robot.fk_np(Q[k])[:4]
             ctrl = (controller_factory or make_controller)(robot, params, ccfg, x_target)
             rec = Recorder(n_max, _SIM_FIELDS, robot.n_joints)
-            cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd)
+            cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd, fb)
             hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
             n = run_loop(plant, x_target, n_max, cycle, rec, bar, hold=hold, t0=t0)
             r = rec.arrays(n)

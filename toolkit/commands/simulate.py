@@ -32,10 +32,26 @@ def add_parser(sub) -> None:
                    help="sides of the PIQP fallback's polygon, 3..1024")
     p.add_argument("--t-max", type=arg_float("t_max"), default=None, metavar="S",
                    help="longest run [s], at most 600 (per leg with --task; default 20, or the task file's t_max)")
+    g = p.add_argument_group("the liquid the controller sees (docs/controller.md)")
+    g.add_argument("--plant-params", metavar="FILE",
+                   help="the plant's true liquid (params file), when it differs from the model's --params")
+    g.add_argument("--initial-alpha-deg", type=arg_float("initial_alpha_deg"), default=0.0, metavar="DEG",
+                   help="the liquid starts at dtheta = DEG, at rest, unknown to the model, in [-45, 45]")
+    g.add_argument("--feedback", choices=("model", "camera"), default="model",
+                   help="model: the model's open-loop prediction; camera: a Kalman filter on frames of a "
+                        "simulated camera (the options below)")
+    g.add_argument("--camera-rate", type=arg_float("camera_rate"), default=30.0, metavar="HZ", help="frame rate [Hz]")
+    g.add_argument("--camera-latency", type=arg_float("camera_latency"), default=0.05, metavar="S",
+                   help="delay from a frame to its angles [s], at most 0.2")
+    g.add_argument("--camera-noise-deg", type=arg_float("camera_noise_deg"), default=0.7, metavar="DEG",
+                   help="noise of each measured angle [deg] (standard deviation)")
+    g.add_argument("--camera-drop", type=arg_float("camera_drop"), default=0.03, metavar="P",
+                   help="probability that a frame is lost, in [0, 0.9]")
+    g.add_argument("--camera-seed", type=arg_int("seed"), default=0, metavar="N", help="seed of the camera's noise")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
     add_json_flag(p)
-    declare_io(p, inputs=("params", "task"), files=("out",), dirs=("plot",))
+    declare_io(p, inputs=("params", "task", "plant_params"), files=("out",), dirs=("plot",))
     p.set_defaults(run=run)
 
 
@@ -62,10 +78,21 @@ def run(args) -> CommandResult:
         from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
-    common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides}
+    plant_params = None
+    if args.plant_params:
+        from slosh_toolkit.logs import load_params
+
+        plant_params, _ = load_params(args.plant_params)
+    from slosh_toolkit.feedback import CameraConfig
+
+    camera = CameraConfig(rate=args.camera_rate, latency=args.camera_latency, noise_deg=args.camera_noise_deg,
+                          drop=args.camera_drop, seed=args.camera_seed)
+    common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides,
+              "feedback": args.feedback, "initial_alpha_deg": args.initial_alpha_deg, "camera": camera}
     cfg = run_config(SimConfig, args, common)
     cfg.controller_config()  # validates the periods before the run
-    res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory)
+    res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory,
+                   plant_params=plant_params)
     res.write(args.out)
     data = res.summary()
     data["out"] = args.out

@@ -1,0 +1,65 @@
+"""The liquid the controller sees in the simulated closed loop (toolkit/feedback.py; issue 17
+section 3): the model's open-loop prediction, or the estimate from a simulated camera."""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from slosh_toolkit.cli import main
+from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.feedback import CameraConfig
+from slosh_toolkit.scenarios import scenario_liquid
+from slosh_toolkit.simulate import SimConfig, simulate
+from slosh_toolkit.slosh import SloshParams
+
+
+def _run(**kw):
+    return simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(10.0), solver="piqp", **kw))
+
+
+def test_model_feedback_of_a_plant_that_is_the_model_is_the_plants_state():
+    res = _run()
+    p = res.p
+    np.testing.assert_array_equal(res.liquid_seen, np.column_stack([p[:, 0] - math.pi / 2, p[:, 1], p[:, 2], p[:, 3]]))
+
+
+def test_model_feedback_is_blind_to_an_initial_sloshing_and_the_camera_sees_it(tmp_path):
+    out = tmp_path / "c.h5"
+    assert main(["simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--solver", "piqp",
+                 "--initial-alpha-deg", "6", "--feedback", "camera", "--camera-seed", "3", "--out", str(out)]) == 0
+    with h5py.File(out) as f:
+        seen, theta, phi, t = f["liquid_seen"][()], f["theta"][()], f["phi"][()], f["t"][()]
+    assert abs(math.degrees(theta[0] - math.pi / 2) - 6.0) < 1e-9 and seen[0, 0] == 0.0  # the estimate starts at rest
+    late = t >= 0.5
+    err = np.degrees(np.abs(seen[late][:, [0, 2]] - np.column_stack([theta[late] - math.pi / 2, phi[late]])))
+    assert np.all(np.isfinite(seen)) and err.max() < 1.5 and np.sqrt(np.mean(err ** 2)) < 0.5
+    blind = _run(initial_alpha_deg=6.0)  # model feedback: the prediction from rest
+    assert np.all(blind.liquid_seen[0] == 0.0) and abs(math.degrees(blind.theta[0] - math.pi / 2) - 6.0) < 1e-9
+
+
+def test_a_plant_unlike_the_model_is_simulated_with_its_own_liquid():
+    _, params = scenario_liquid("thesis-sim")
+    plant = SloshParams(wn=0.9 * params.wn, xi=params.xi, g=params.g)
+    res = simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(10.0), solver="piqp"), plant_params=plant)
+    assert res.attrs["plant_prm"][0] == pytest.approx(0.9 * params.wn)
+    assert np.isfinite(res.motion_time())
+
+
+@pytest.mark.parametrize("kw", [{"rate": 0.0}, {"latency": 0.5}, {"noise_deg": -1.0}, {"drop": 1.0}])
+def test_camera_config_rejects_bad_values(kw):
+    with pytest.raises(ParameterError):
+        CameraConfig(**kw)
+
+
+@pytest.mark.parametrize("opt", [["--camera-drop", "2"], ["--camera-latency", "1"], ["--initial-alpha-deg", "60"],
+                                 ["--feedback", "oracle"]])
+def test_simulate_refuses_bad_feedback_options(opt, tmp_path, capsys):
+    try:
+        code = main(["simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", *opt, "--out", str(tmp_path / "x.h5")])
+    except SystemExit as e:
+        code = e.code
+    assert code == 2 and "error" in capsys.readouterr().err

@@ -1,0 +1,115 @@
+"""What the controller knows of the liquid in a simulated closed loop (issue 17, section 3).
+
+- ``truth``: the plant's own state (the simulator's default while the plant is the model and
+  starts at rest: then the model's open-loop prediction is this state exactly);
+- ``model``: the controller's model of the liquid (its ``params``) integrated open loop from rest
+  along the commanded joint motion, blind to a different plant or an initial sloshing;
+- ``camera``: the estimator of :mod:`slosh_toolkit.estimator` driven by the commanded container
+  acceleration and fed with a simulated camera: frames of the plant's angles ``(dtheta, dphi)``
+  every ``1 / rate`` s, each with Gaussian noise of ``noise_deg`` per angle, dropped with
+  probability ``drop``, delivered ``latency`` s after they were taken (seeded).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slosh_toolkit.errors import ParameterError
+
+__all__ = ["FEEDBACKS", "CameraConfig", "LiquidFeedback"]
+
+FEEDBACKS = ("model", "camera")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Attributes: ``rate`` [Hz], ``latency`` [s], ``noise_deg`` [deg] per angle, ``drop`` [-]
+    probability of a lost frame, ``seed`` of the noise and drops."""
+
+    rate: float = 30.0
+    latency: float = 0.05
+    noise_deg: float = 0.7
+    drop: float = 0.03
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("rate", 1.0, 1000.0), ("latency", 0.0, 0.2), ("noise_deg", 0.0, 10.0),
+                             ("drop", 0.0, 0.9)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and lo <= v <= hi):
+                raise ParameterError(f"camera {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+
+
+class LiquidFeedback:
+    """The controller's liquid input each cycle (:meth:`seen`), advanced with the applied command
+    (:meth:`advance`).
+
+    Parameters
+    ----------
+    mode : str
+        ``truth``, ``model`` or ``camera`` (module docstring).
+    robot, params
+        The robot and the controller's model of the liquid.
+    Ts : float
+        Command period [s].
+    camera : CameraConfig, optional
+        The simulated camera of ``camera``.
+    """
+
+    def __init__(self, mode: str, robot, params, Ts: float, camera: CameraConfig | None = None) -> None:
+        if mode not in FEEDBACKS + ("truth",):
+            raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {mode!r}")
+        self.mode, self.robot, self.Ts = mode, robot, Ts
+        self.camera = camera or CameraConfig()
+        self.k = 0
+        if mode == "model":
+            from slosh_toolkit.plant import plant_function
+            from slosh_toolkit.slosh import rest_state
+
+            self._f, self._prm, self._p = plant_function(robot), params.vector(), rest_state()
+        elif mode == "camera":
+            from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
+
+            self.est = SloshEstimator(params, EstimatorConfig(Ts=Ts, meas_std=max(math.radians(self.camera.noise_deg),
+                                                                                  math.radians(0.05))))
+            self._rng = np.random.default_rng(self.camera.seed)
+            self._pending: list = []  # (due step, frame time [s], angles)
+            self._next_frame = 0.0
+            self.frames = self.dropped = 0
+
+    def seen(self, plant) -> np.ndarray:
+        """The liquid deviation ``(dtheta, dtheta_dot, dphi, dphi_dot)`` the controller uses at
+        this cycle (the plant: :class:`slosh_toolkit.closed_loop.Plant`)."""
+        from slosh_toolkit.closed_loop import liquid_deviation
+
+        if self.mode == "truth":
+            return liquid_deviation(plant.p)
+        if self.mode == "model":
+            return liquid_deviation(self._p)
+        t = self.k * self.Ts
+        cam = self.camera
+        while self._next_frame <= t + 1e-12:  # a frame is taken now (the plant's angles at this cycle)
+            self.frames += 1
+            if self._rng.uniform() < cam.drop:
+                self.dropped += 1
+            else:
+                z = np.array([plant.p[0] - math.pi / 2, plant.p[2]]) + self._rng.normal(0, math.radians(cam.noise_deg), 2)
+                self._pending.append((self.k + int(round(cam.latency / self.Ts)), t, z))
+            self._next_frame += 1.0 / cam.rate
+        due = [f for f in self._pending if f[0] <= self.k]
+        self._pending = [f for f in self._pending if f[0] > self.k]
+        for _, tf, z in due:
+            self.est.measure(tf, z)
+        return self.est.x.copy()
+
+    def advance(self, q, qd, u) -> None:
+        """The command ``u`` (n,) [rad/s^2] applied from the joint state ``(q, qd)`` over one period."""
+        if self.mode == "model":
+            self._p = np.asarray(self._f(self._p, q, qd, u, self._prm, self.Ts)[0]).ravel()
+        elif self.mode == "camera":
+            a = self.robot.jac_np(q) @ np.asarray(u, float) + self.robot.jdot_qd_np(q, qd)
+            self.est.predict(a[:2])
+        self.k += 1
