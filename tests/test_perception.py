@@ -115,9 +115,27 @@ def test_oblique_view_never_silently_wrong():
             answered += 1
             assert abs(r.alpha - a) <= math.radians(3.0), (elev, r)
         else:
-            assert math.isnan(r.alpha) and math.isnan(r.azimuth) and r.reason in ("occluded", "few points")
-            assert r.visible_fraction < MeasureConfig().min_visible or r.surface_points < MeasureConfig().min_points
+            assert math.isnan(r.alpha) and math.isnan(r.azimuth) and r.reason in ("occluded", "few points", "uncertain")
+            if r.reason == "uncertain":  # the fit's own deviation is too large to answer
+                assert r.alpha_std > MeasureConfig().max_std
+            else:
+                assert r.visible_fraction < MeasureConfig().min_visible or r.surface_points < MeasureConfig().min_points
     assert answered >= 3
+
+
+def test_every_answer_carries_a_standard_deviation_that_covers_its_error():
+    """65 deg elevation, the oblique case of issue 17: the error within 3 standard deviations."""
+    rng = np.random.default_rng(65)
+    z = []
+    for k in range(40):
+        a, az = math.radians(rng.uniform(0, 15)), rng.uniform(-math.pi, math.pi)
+        sc = Scene(cup=Cup(radius=0.033, height=0.095), fill=0.05, alpha=a, azimuth=az, elevation=math.radians(65),
+                   distance=0.75, fingers=True)
+        depth, T = _frame(sc, 300 + k)
+        r = measure_frame(depth, K, T, sc.cup.radius, container_pose(sc), sc.cup.height, rng=np.random.default_rng(k))
+        assert r.ok and 0 < r.alpha_std <= MeasureConfig().max_std
+        z.append(abs(r.alpha - a) / r.alpha_std)
+    assert np.mean(np.array(z) <= 3.0) >= 0.95 and np.median(z) < 1.2
 
 
 def test_unreliable_frames_give_nan_with_reason():

@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("depth", metavar="DEPTH.h5", help="depth log (HDF5)")
     p.add_argument("--out", metavar="OUT.h5",
-                   help="write t, alpha, azimuth, inliers, residual, visible_fraction to this HDF5 file")
+                   help="write t, alpha, alpha_std, azimuth, inliers, residual, visible_fraction, partial, reason to this HDF5 file")
     p.add_argument("--plot", metavar="DIR", help="draw the fitted cloud of one frame and the angle over time here")
     p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the MSAC samples")
     add_json_flag(p)
@@ -53,6 +53,8 @@ def run(args) -> CommandResult:
         "inliers": [int(r.inliers) for r in res.frames],
         "residual": [_finite_or_none(r.residual) for r in res.frames],
         "visible_fraction": [_finite_or_none(r.visible_fraction) for r in res.frames],
+        "alpha_std": [_finite_or_none(r.alpha_std) if r.ok else None for r in res.frames],
+        "partial": [bool(r.partial) for r in res.frames],
         "reasons": res.reasons,
         "ms_per_frame": float(res.ms_per_frame),
         "frames": len(res.frames),
@@ -70,7 +72,9 @@ def run(args) -> CommandResult:
     lines = [f"{k} of {n} frames measured ({res.ms_per_frame:.1f} ms per frame)"]
     if k:
         a = np.degrees(alpha[np.isfinite(alpha)])
-        lines.append(f"sloshing angle {a.min():.2f} .. {a.max():.2f} deg (median {np.median(a):.2f} deg)")
+        sd = np.degrees([r.alpha_std for r in res.frames if r.ok])
+        lines.append(f"sloshing angle {a.min():.2f} .. {a.max():.2f} deg (median {np.median(a):.2f} deg), "
+                     f"standard deviation {np.median(sd):.2f} deg median")
     bad = {r for r in data["reasons"] if r != "ok"}
     if bad:
         lines.append("no answer: " + ", ".join(f"{data['reasons'].count(r)} x {r}" for r in sorted(bad)))
@@ -90,9 +94,11 @@ def _write(path, res) -> None:
             f.create_dataset("t", data=np.asarray(res.t, dtype=float))
             for name in ("alpha", "azimuth", "residual", "visible_fraction"):
                 f.create_dataset(name, data=res.array(name))
+            f.create_dataset("alpha_std", data=np.array([r.alpha_std if r.ok else np.nan for r in res.frames]))
+            f.create_dataset("partial", data=np.array([r.partial for r in res.frames], dtype=bool))
             f.create_dataset("inliers", data=np.array([r.inliers for r in res.frames], dtype=np.int64))
             f.create_dataset("reason", data=np.array(res.reasons, dtype=h5py.string_dtype()))
-            f.attrs["units"] = "t [s], alpha, azimuth [rad], residual [m], visible_fraction [-]"
+            f.attrs["units"] = "t [s], alpha, azimuth, alpha_std [rad], residual [m], visible_fraction [-]"
             f.attrs["ms_per_frame"] = float(res.ms_per_frame)
 
 

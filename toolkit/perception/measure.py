@@ -11,7 +11,15 @@ Reasons: ``"ok"``, ``"no container"`` (no cylinder of the right radius), ``"few 
 few surface points), ``"no plane"`` (no plane fit), ``"occluded"`` (the visible fraction of the
 surface is below ``min_visible``, e.g. the rim hides it), ``"residual"`` (the plane's RMS residual
 or inlier ratio is out of bounds), ``"implausible"`` (the plane lies above the rim or is tilted
-beyond ``max_alpha``).
+beyond ``max_alpha``), ``"uncertain"`` (the angle's standard deviation exceeds ``max_std``).
+
+Oblique views: from a low camera the near wall hides the near part of the surface and the central
+disc holds too few points. The measurement then fits the part the camera sees past the rim, the
+points up to ``edge_margin`` from the wall (``partial``), and answers when the fit's own
+uncertainty allows. Every answer carries ``alpha_std``, the standard deviation of the angle from
+the least-squares plane on the inliers (the slopes' covariance ``s^2 (X^T X)^-1`` of the inliers'
+horizontal spread ``X`` and residual ``s``, projected on the tilt's direction, or its largest
+direction when the tilt is not resolved).
 """
 
 from __future__ import annotations
@@ -61,6 +69,12 @@ class MeasureConfig:
         Smallest fraction of surface points that are plane inliers [-].
     max_alpha : float
         Angles above this are implausible [rad].
+    max_std : float
+        Largest standard deviation of the angle for an answer [rad].
+    edge_margin : float
+        A partial view (oblique camera): surface points are those up to this distance from the wall [m].
+    min_points_partial : int
+        Fewest surface points and plane inliers of a partial view.
     seed : int
         Seed of the MSAC samples (frame ``i`` uses ``default_rng([seed, i])``).
     """
@@ -79,6 +93,9 @@ class MeasureConfig:
     max_residual: float = 0.003
     min_inlier_ratio: float = 0.7
     max_alpha: float = math.radians(45.0)
+    max_std: float = math.radians(1.0)
+    edge_margin: float = 0.004
+    min_points_partial: int = 30
     seed: int = 0
 
 
@@ -112,6 +129,10 @@ class FrameResult:
         Height of the plane on the axis [m].
     rim_height : float
         Top of the rim band [m].
+    alpha_std : float
+        Standard deviation of ``alpha`` from the plane fit [rad] (NaN without a plane).
+    partial : bool
+        The answer comes from the part of the surface an oblique camera sees past the rim.
     """
 
     alpha: float
@@ -126,6 +147,8 @@ class FrameResult:
     normal: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     plane_height: float = math.nan
     rim_height: float = math.nan
+    alpha_std: float = math.nan
+    partial: bool = False
 
     @property
     def ok(self) -> bool:
@@ -200,30 +223,78 @@ def _measure_cloud(cloud: Cloud, intr: Intrinsics, T_world_camera, R: float, cfg
     rr = np.hypot(p[:, 0] - c[0], p[:, 1] - c[1])
     surf = (rr < cfg.surface_fraction * R) & (z < z_top - cfg.cylinder_threshold)
     extra["surface"] = surf
+    res, q = _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg, rng, extra, partial=False)
+    if res is not None and (res.ok or res.reason not in ("few points", "occluded")):
+        return res, extra
+    # an oblique view: the part of the surface seen past the rim, out to the wall
+    wide = (rr < R - cfg.edge_margin) & (z < z_top - cfg.cylinder_threshold)
+    res2, _ = _plane_answer(p, wide, c, z_top, geo, intr, T_world_camera, R, cfg, rng, extra, partial=True)
+    if res2 is not None and res2.ok:
+        extra["surface"] = wide
+        return res2, extra
+    return (res if res is not None else res2), extra
+
+
+def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureConfig, rng, extra, partial: bool):
+    """The answer of a plane fit to the points ``surf``; ``partial``: the oblique view's rules (fewer
+    points, no visible-fraction check, the uncertainty decides)."""
     n_surf = int(surf.sum())
-    if n_surf < cfg.min_points:
+    z = p[:, 2]
+    need = cfg.min_points_partial if partial else cfg.min_points
+    if n_surf < need:
         vis = _visible(n_surf, c, cfg.surface_fraction * R, np.array([0.0, 0.0, 1.0]),
                        float(np.median(z[surf])) if n_surf else z_top, T_world_camera, intr)
-        return _fail("few points", surface_points=n_surf, visible_fraction=vis, **geo), extra
-    plane = fit_plane(p[surf], rng, cfg.plane_threshold, cfg.plane_iterations, min_inliers=cfg.min_points)
+        return _fail("few points", surface_points=n_surf, visible_fraction=vis, partial=partial, **geo), None
+    plane = fit_plane(p[surf], rng, cfg.plane_threshold, cfg.plane_iterations, min_inliers=need)
     if plane is None:
-        return _fail("no plane", surface_points=n_surf, **geo), extra
+        return _fail("no plane", surface_points=n_surf, partial=partial, **geo), None
     n = plane.normal
     # height of the plane on the axis: n . ((c, h) - point) = 0
     h = float(plane.point[2] - (n[0] * (c[0] - plane.point[0]) + n[1] * (c[1] - plane.point[1])) / n[2])
     vis = _visible(n_surf, c, cfg.surface_fraction * R, n, h, T_world_camera, intr)
     alpha, az = slosh_angle(n)
+    std = _alpha_std(p[surf][plane.inliers], n, plane.rms)
     ninl = int(plane.inliers.sum())
     q = dict(inliers=ninl, residual=plane.rms, visible_fraction=vis, surface_points=n_surf,
-             normal=tuple(float(x) for x in n), plane_height=h, **geo)
+             normal=tuple(float(x) for x in n), plane_height=h, alpha_std=std, partial=partial, **geo)
+    extra["surface"] = surf
     extra["plane_inliers"] = plane.inliers
-    if not (vis >= cfg.min_visible):
-        return _fail("occluded", **q), extra
+    if not partial and not (vis >= cfg.min_visible):
+        return _fail("occluded", **q), q
     if plane.rms > cfg.max_residual or ninl < cfg.min_inlier_ratio * n_surf:
-        return _fail("residual", **q), extra
+        return _fail("residual", **q), q
     if alpha > cfg.max_alpha or h > z_top:
-        return _fail("implausible", **q), extra
-    return FrameResult(alpha=alpha, azimuth=az, reason="ok", **q), extra
+        return _fail("implausible", **q), q
+    if not (std <= cfg.max_std):
+        return _fail("uncertain", **q), q
+    return FrameResult(alpha=alpha, azimuth=az, reason="ok", **q), q
+
+
+#: The fit's standard deviation understates the error by about this factor on the synthetic
+#: Kinect frames (the depth noise is not independent along the rays near the rim, mixed pixels):
+#: measured at 65 deg elevation, the median |error| / std is 0.95 without it, 0.67 for a Gaussian.
+STD_INFLATION = 1.5
+
+
+def _alpha_std(pts: np.ndarray, normal: np.ndarray, rms: float) -> float:
+    """Standard deviation of the sloshing angle [rad] of a plane fitted to ``pts`` (module docstring)."""
+    if len(pts) < 4 or not math.isfinite(rms):
+        return math.nan
+    X = pts[:, :2] - pts[:, :2].mean(axis=0)
+    G = X.T @ X
+    if not (np.linalg.cond(G) < 1e12):
+        return math.inf
+    C = max(rms, 1e-4) ** 2 * np.linalg.inv(G)  # the slopes' covariance; 0.1 mm: the depth's own floor
+    nz = normal[2] if normal[2] != 0 else 1e-12
+    slope = -np.asarray(normal[:2]) / nz  # z = slope . (x, y) + c
+    g = float(np.hypot(*slope))
+    lam = float(np.max(np.linalg.eigvalsh(C)))
+    if g > 2.0 * math.sqrt(lam):
+        u = slope / g
+        var = float(u @ C @ u)
+    else:
+        var = lam
+    return STD_INFLATION * math.sqrt(var) / (1.0 + g * g)
 
 
 def _visible(n_found: int, c, radius: float, normal, z0: float, T_world_camera, intr: Intrinsics) -> float:
