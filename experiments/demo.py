@@ -22,7 +22,10 @@ Steps (each adds a section to the report; later steps use what earlier ones prod
 12. offline minimum-time plans (``slosh plan``) on thesis-sim, thesis-exp and the UR5 task at inf,
     15, 10, 7 and 5 deg against TOPP-RA with the rule of thumb and the on-line controllers, with
     model-error replays and robust plans (``experiments/offline_frontier.py``);
-13. validation on the real Bologna recordings with their identified parameters, and the
+13. the measured liquid in the loop: the shaped controller with its model's prediction against the
+    camera estimate, with initial sloshing and a plant wn off the model's
+    (``experiments/closed_loop_camera.py``);
+14. validation on the real Bologna recordings with their identified parameters, and the
    identification of wn and xi from each of their motions (``experiments/identify_forced_real.py``),
    when their folder is given (``--real-data DIR`` or the environment variable ``SLOSH_REAL_DATA``).
 """
@@ -38,7 +41,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 13
+STEPS = 14
 
 
 @dataclass(frozen=True)
@@ -212,8 +215,18 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(offline_frontier.section(ores, ofig.name))
     summary["offline_frontier"] = ores["rows"]
 
+    _log(13, "the measured liquid in the loop: model-only against camera feedback (about 3 min)")
+    from experiments import closed_loop_camera
+
+    ccfg_ = closed_loop_camera.CameraLoopConfig()
+    save_config(out, "closed_loop_camera", ccfg_)
+    cres = closed_loop_camera.run(ccfg_, progress=lambda m: _log(13, m))
+    cfig = closed_loop_camera.plot(cres, out / "closed_loop_camera.png")
+    report.add(closed_loop_camera.section(cres, cfig.name))
+    summary["closed_loop_camera"] = {k: v for k, v in cres.items() if k != "config"}
+
     if real:
-        _log(13, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
+        _log(14, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -232,7 +245,7 @@ def run_demo(cfg: DemoConfig) -> dict:
             report.add(ifr.section(fres, fcfg, fig.name))
             summary["identify_forced_real"] = fres["pooled"]
     else:
-        _log(13, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(14, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

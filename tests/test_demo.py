@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from experiments.demo import DemoConfig, run_demo
 
 
-@pytest.mark.slow  # about 6 minutes: the whole demo (CI runs the slow tests too)
+@pytest.mark.slow  # about 18 minutes: the whole demo (CI runs the slow tests too)
 def test_demo_writes_report_with_figures(tmp_path):
     summary = run_demo(DemoConfig(out=str(tmp_path), accuracy_runs=2, bench_instances=200, real_forced=False))
     report = (tmp_path / "report.md").read_text()
@@ -24,3 +25,9 @@ def test_demo_writes_report_with_figures(tmp_path):
     assert summary["predict"]["predictions"]["identified"]["peak_alpha_deg"] > 15
     assert "{{" not in report and "{%" not in report
     assert all(r["code"] == 2 and r["intact"] for r in summary["hostile"]) and "Hostile input" in report
+    for r in summary["offline_frontier"]:  # every plan found holds its limit and beats the shaped controller
+        lim = r["alpha_lim_deg"]
+        if math.isfinite(lim) and math.isfinite(r["plan_T"]):
+            assert r["plan_peak_deg"] <= lim + 0.05 and r["plan_T"] <= r["shaped_T"]
+    assert "Offline minimum-time plans" in report and "The measured liquid in the loop" in report
+    assert summary["closed_loop_camera"]["camera_holds"] >= summary["closed_loop_camera"]["model_holds"]

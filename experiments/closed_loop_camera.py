@@ -1,0 +1,147 @@
+"""The measured liquid in the loop (issue 17, section 4): the shaped controller with the model's
+open-loop prediction against the camera estimate (toolkit/feedback.py), when the liquid starts
+sloshing and when the plant's natural frequency is off the model's.
+
+For each case, limit, initial sloshing and wn factor: the plant's true peak angle, the motion
+time and whether the robot stopped, with ``--feedback model`` and ``--feedback camera`` (30 Hz,
+50 ms latency, 0.7 deg noise, 3 % dropped frames). PIQP solves the QCQP (the exact solver gives
+the same peaks to 0.01 deg and takes longer).
+
+    python -m experiments.closed_loop_camera --out out/closed_loop_camera
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CameraLoopConfig", "run", "section", "plot"]
+
+
+@dataclass(frozen=True)
+class CameraLoopConfig:
+    """Attributes: ``cases`` (scenario or shipped task names); ``limits_deg`` [deg];
+    ``initial_deg`` [deg] of sloshing at the start; ``wn_factors`` [-] of the plant's wn;
+    ``margin_deg`` [deg] the target's tolerance above the limit; ``t_max`` [s] per run (leg)."""
+
+    cases: tuple = ("thesis-sim", "ur5_pick_place")
+    limits_deg: tuple = (10.0, 7.0)
+    initial_deg: tuple = (0.0, 3.0, 6.0)
+    wn_factors: tuple = (0.9, 1.0, 1.1)
+    margin_deg: float = 0.25
+    t_max: float = 10.0
+
+
+def _sim(case, lim, a0, s, feedback, t_max):
+    from slosh_toolkit.scenarios import SCENARIOS, scenario_liquid
+    from slosh_toolkit.simulate import SimConfig, simulate
+    from slosh_toolkit.slosh import SloshParams
+
+    if case in SCENARIOS:
+        _, params = scenario_liquid(case)
+        cfg = SimConfig(scenario=case, alpha_lim=math.radians(lim), solver="piqp", feedback=feedback,
+                        initial_alpha_deg=a0, t_max=t_max)
+    else:
+        from slosh_toolkit.task import load_task, shipped_task
+
+        path = shipped_task(case)
+        params = load_task(path).params()
+        cfg = SimConfig.for_task(path, alpha_lim=math.radians(lim), solver="piqp", feedback=feedback,
+                                 initial_alpha_deg=a0, t_max=t_max)
+    plant = None if s == 1.0 else SloshParams(wn=params.wn * s, xi=params.xi, g=params.g)
+    return simulate(cfg, params=params, plant_params=plant)
+
+
+def run(cfg: CameraLoopConfig, progress=print) -> dict:
+    rows = []
+    for case, lim, a0, s in itertools.product(cfg.cases, cfg.limits_deg, cfg.initial_deg, cfg.wn_factors):
+        row = {"case": case, "alpha_lim_deg": lim, "initial_deg": a0, "wn_factor": s}
+        for fb in ("model", "camera"):
+            res = _sim(case, lim, a0, s, fb, cfg.t_max)
+            sm = res.summary()
+            row.update({f"{fb}_peak_deg": math.degrees(float(np.max(res.alpha))), f"{fb}_T": res.motion_time(),
+                        f"{fb}_stopped": bool(sm["stopped"])})
+        row["camera_holds"] = row["camera_peak_deg"] <= lim + cfg.margin_deg
+        row["model_holds"] = row["model_peak_deg"] <= lim + cfg.margin_deg
+        rows.append(row)
+        progress(f"[camera loop] {case} {lim:g} deg, initial {a0:g} deg, wn x{s:g}: model {row['model_peak_deg']:.2f} "
+                 f"deg {row['model_T']:.3f} s, camera {row['camera_peak_deg']:.2f} deg {row['camera_T']:.3f} s")
+    held = [r for r in rows if r["camera_holds"]]
+    return {"config": asdict(cfg), "rows": rows, "camera_holds": len(held), "cases": len(rows),
+            "model_holds": sum(r["model_holds"] for r in rows)}
+
+
+def plot(res: dict, path) -> Path:
+    """The true peak against the limit for each case: model-only (open) and camera (filled)."""
+    from slosh_toolkit.plotting import plt, save_figure
+
+    rows = res["rows"]
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    fig, axes = plt.subplots(1, len(cases), figsize=(5.5 * len(cases), 3.8), layout="constrained", squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        rs = [r for r in rows if r["case"] == case]
+        x = np.arange(len(rs))
+        ax.plot(x, [r["model_peak_deg"] - r["alpha_lim_deg"] for r in rs], "o", mfc="none", label="model only")
+        ax.plot(x, [r["camera_peak_deg"] - r["alpha_lim_deg"] for r in rs], "o", label="camera feedback")
+        ax.axhline(res["config"]["margin_deg"], color="C3", ls="--", lw=0.8, label="target: limit + 0.25 deg")
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_xticks(x, [f"{r['alpha_lim_deg']:g}/{r['initial_deg']:g}/{r['wn_factor']:g}" for r in rs], rotation=90,
+                      fontsize=6)
+        ax.set_xlabel("limit [deg] / initial sloshing [deg] / plant wn factor")
+        ax.set_ylabel("true peak - limit [deg]")
+        ax.set_title(case, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    out = Path(path)
+    save_figure(fig, out)
+    return out
+
+
+def section(res: dict, figure: str):
+    from experiments.report import Section
+
+    s = Section("The measured liquid in the loop: model-only against camera feedback")
+    s.text("The shaped controller's spill constraint uses either its model's open-loop prediction of the liquid "
+           "or the estimate of an extended Kalman filter (toolkit/estimator.py) fed by a simulated camera at 30 Hz "
+           "(50 ms latency, 0.7 deg noise, 3 % lost frames). The plant's liquid starts with some sloshing and may "
+           "have another natural frequency than the model. "
+           f"With camera feedback {res['camera_holds']} of {res['cases']} cases keep the true peak within the limit "
+           f"plus {res['config']['margin_deg']:g} deg, against {res['model_holds']} with the model only. The camera "
+           "removes most of an initial sloshing's excess; a wrong natural frequency is not corrected (the shaped "
+           "reference is tuned to the model's wn, and the filter does not adapt it yet): issue 17's open part.")
+    rows = [[r["case"], f"{r['alpha_lim_deg']:g}", f"{r['initial_deg']:g}", f"{r['wn_factor']:g}",
+             f"{r['model_peak_deg']:.2f}", f"{r['model_T']:.3f}", f"{r['camera_peak_deg']:.2f}", f"{r['camera_T']:.3f}",
+             "yes" if r["camera_holds"] else "no"] for r in res["rows"]]
+    s.table(["case", "alpha_lim [deg]", "initial [deg]", "plant wn factor", "model: peak [deg]", "model: time [s]",
+             "camera: peak [deg]", "camera: time [s]", "camera within limit + 0.25"], rows,
+            "True peak angle of the plant's liquid over the whole run and the motion time (for the task: the arrival "
+            "at its last waypoint)")
+    s.figure(figure, "The true peak above the limit, model-only (open) and camera feedback (filled)")
+    return s
+
+
+def main(argv=None) -> int:
+    import json
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="output folder")
+    args = ap.parse_args(argv)
+    from experiments.report import save_config
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = CameraLoopConfig()
+    save_config(out, "closed_loop_camera", cfg)
+    res = run(cfg)
+    plot(res, out / "closed_loop_camera.png")
+    (out / "closed_loop_camera.json").write_text(json.dumps(res, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
