@@ -41,3 +41,16 @@ def test_measure_bad_input(capsys, tmp_path):
     q = tmp_path / "text.h5"
     q.write_text("not hdf5")
     assert_bad_input(slosh(capsys, "measure", q), "")
+
+
+def test_measure_writes_the_standard_deviation_and_refuses_what_exceeds_max_std(capsys, tmp_path):
+    _log(tmp_path / "d.h5")
+    r = slosh(capsys, "measure", tmp_path / "d.h5", "--out", tmp_path / "a.h5", "--json")
+    d = r.json()
+    assert r.code == 0 and all(s is not None and 0 < s < math.radians(1.0) for s in d["alpha_std"])
+    with h5py.File(tmp_path / "a.h5") as f:
+        assert np.all(np.isfinite(f["alpha_std"][()])) and f["partial"].shape == (3,)
+    r = slosh(capsys, "measure", tmp_path / "d.h5", "--max-std-deg", "0.001", "--json")
+    d = r.json()
+    assert r.code == 0 and d["answered"] == 0 and set(d["reasons"]) == {"uncertain"}
+    assert_bad_input(slosh(capsys, "measure", tmp_path / "d.h5", "--max-std-deg", "0"), "max")

@@ -106,6 +106,7 @@ LIMITS: dict[str, Limit] = {
     "stop_after": _L("cycles without data before the stop", 1, 1_000_000, integer=True),
     "seed": _L("seed", 0, 2**32 - 1, integer=True),
     "intervals": _L("shooting intervals per leg", 8, 400, integer=True),
+    "max_std_deg": _L("largest angle deviation of a frame", 0.0, 45.0, "deg", lo_open=True),
     # the liquid feedback of the simulated closed loop
     "initial_alpha_deg": _L("initial sloshing", -45.0, 45.0, "deg"),
     "camera_rate": _L("camera rate", 1.0, 1000.0, "Hz"),
@@ -213,7 +214,7 @@ WHERE: dict[str, str] = {
     "instances": "`bench --instances`", "repeat": "`bench --repeat`", "step_repeat": "`bench --step-repeat`",
     "samples": "`constraint compare --samples`", "polygon_sides": "`simulate --polygon-sides`",
     "stop_after": "`hil --stop-after`", "seed": "`--seed`", "intervals": "`plan --intervals`",
-    "initial_alpha_deg": "`simulate --initial-alpha-deg`", "camera_rate": "`simulate --camera-rate`",
+    "max_std_deg": "`measure --max-std-deg`", "initial_alpha_deg": "`simulate --initial-alpha-deg`", "camera_rate": "`simulate --camera-rate`",
     "camera_latency": "`simulate --camera-latency`", "camera_noise_deg": "`simulate --camera-noise-deg`",
     "camera_drop": "`simulate --camera-drop`",
     "residual_deg": "`plan --residual-deg`", "robust_wn": "`plan --robust-wn`", "export_period": "`plan --export-period`", "path_time": "path file `t`",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_int, declare_io
+from slosh_toolkit.commands.common import CommandResult, add_json_flag, arg_float, arg_int, declare_io
 
 
 def add_parser(sub) -> None:
@@ -16,14 +16,19 @@ def add_parser(sub) -> None:
                     "projected cylinder when T_world_container is logged), fit the container as a vertical "
                     "cylinder and the liquid surface as a plane by MSAC, and report the sloshing angle alpha "
                     "and its azimuth [rad] per frame. Unreliable frames (container not found, too few surface "
-                    "points, surface hidden by the rim, high residual) get NaN (null in JSON) and a reason. "
+                    "points, surface hidden by the rim, high residual, an angle's standard deviation above "
+                    "--max-std-deg) get NaN (null in JSON) and a reason; every answer carries alpha_std [rad]. "
                     "DEPTH is an HDF5 file with 'depth' (N, H, W) uint16 mm, 't', 'T_world_camera' and the "
                     "attributes fx, fy, cx, cy, container_radius.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("depth", metavar="DEPTH.h5", help="depth log (HDF5)")
     p.add_argument("--out", metavar="OUT.h5",
-                   help="write t, alpha, alpha_std, azimuth, inliers, residual, visible_fraction, partial, reason to this HDF5 file")
+                   help="write t, alpha, alpha_std, azimuth, inliers, residual, visible_fraction, partial, reason "
+                        "to this HDF5 file")
+    p.add_argument("--max-std-deg", type=arg_float("max_std_deg"), default=1.0, metavar="DEG",
+                   help="refuse a frame (NaN, reason 'uncertain') whose angle's standard deviation from the plane "
+                        "fit exceeds this [deg], in (0, 45]")
     p.add_argument("--plot", metavar="DIR", help="draw the fitted cloud of one frame and the angle over time here")
     p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the MSAC samples")
     add_json_flag(p)
@@ -40,7 +45,7 @@ def run(args) -> CommandResult:
 
     from slosh_toolkit.perception.measure import MeasureConfig, measure_log
 
-    cfg = MeasureConfig(seed=getattr(args, "seed", 0) or 0)
+    cfg = MeasureConfig(seed=getattr(args, "seed", 0) or 0, max_std=math.radians(getattr(args, "max_std_deg", 1.0)))
     res = measure_log(args.depth, cfg, keep_frame=0 if getattr(args, "plot", None) else None)
     if getattr(args, "plot", None):
         ok = [i for i, r in enumerate(res.frames) if r.ok]
