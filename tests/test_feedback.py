@@ -21,8 +21,9 @@ def _run(**kw):
     return simulate(SimConfig(scenario="thesis-sim", alpha_lim=math.radians(10.0), solver="piqp", **kw))
 
 
-def test_model_feedback_of_a_plant_that_is_the_model_is_the_plants_state():
+def test_the_default_feedback_is_the_plants_state_and_so_is_the_model_of_an_equal_plant():
     res = _run()
+    np.testing.assert_array_equal(_run(feedback="model").q, res.q)
     p = res.p
     np.testing.assert_array_equal(res.liquid_seen, np.column_stack([p[:, 0] - math.pi / 2, p[:, 1], p[:, 2], p[:, 3]]))
 
@@ -37,7 +38,7 @@ def test_model_feedback_is_blind_to_an_initial_sloshing_and_the_camera_sees_it(t
     late = t >= 0.5
     err = np.degrees(np.abs(seen[late][:, [0, 2]] - np.column_stack([theta[late] - math.pi / 2, phi[late]])))
     assert np.all(np.isfinite(seen)) and err.max() < 1.5 and np.sqrt(np.mean(err ** 2)) < 0.5
-    blind = _run(initial_alpha_deg=6.0)  # model feedback: the prediction from rest
+    blind = _run(initial_alpha_deg=6.0, feedback="model")  # the prediction from rest
     assert np.all(blind.liquid_seen[0] == 0.0) and abs(math.degrees(blind.theta[0] - math.pi / 2) - 6.0) < 1e-9
 
 
@@ -53,6 +54,11 @@ def test_a_plant_unlike_the_model_is_simulated_with_its_own_liquid():
 def test_camera_config_rejects_bad_values(kw):
     with pytest.raises(ParameterError):
         CameraConfig(**kw)
+
+
+def test_the_plant_feedback_sees_an_initial_sloshing():
+    res = _run(initial_alpha_deg=6.0)
+    assert abs(math.degrees(res.liquid_seen[0, 0]) - 6.0) < 1e-9
 
 
 @pytest.mark.parametrize("opt", [["--camera-drop", "2"], ["--camera-latency", "1"], ["--initial-alpha-deg", "60"],

@@ -1,7 +1,7 @@
 """What the controller knows of the liquid in a simulated closed loop (issue 17, section 3).
 
-- ``truth``: the plant's own state (the simulator's default while the plant is the model and
-  starts at rest: then the model's open-loop prediction is this state exactly);
+- ``plant`` (the simulator's default, the thesis's virtual loop): the plant's own state, as a
+  perfect sensor would give it (with a plant unlike the model, an oracle);
 - ``model``: the controller's model of the liquid (its ``params``) integrated open loop from rest
   along the commanded joint motion, blind to a different plant or an initial sloshing;
 - ``camera``: the estimator of :mod:`slosh_toolkit.estimator` driven by the commanded container
@@ -21,7 +21,7 @@ from slosh_toolkit.errors import ParameterError
 
 __all__ = ["FEEDBACKS", "CameraConfig", "LiquidFeedback"]
 
-FEEDBACKS = ("model", "camera")
+FEEDBACKS = ("plant", "model", "camera")
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class LiquidFeedback:
     Parameters
     ----------
     mode : str
-        ``truth``, ``model`` or ``camera`` (module docstring).
+        ``plant``, ``model`` or ``camera`` (module docstring).
     robot, params
         The robot and the controller's model of the liquid.
     Ts : float
@@ -60,7 +60,7 @@ class LiquidFeedback:
     """
 
     def __init__(self, mode: str, robot, params, Ts: float, camera: CameraConfig | None = None) -> None:
-        if mode not in FEEDBACKS + ("truth",):
+        if mode not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {mode!r}")
         self.mode, self.robot, self.Ts = mode, robot, Ts
         self.camera = camera or CameraConfig()
@@ -85,7 +85,7 @@ class LiquidFeedback:
         this cycle (the plant: :class:`slosh_toolkit.closed_loop.Plant`)."""
         from slosh_toolkit.closed_loop import liquid_deviation
 
-        if self.mode == "truth":
+        if self.mode == "plant":
             return liquid_deviation(plant.p)
         if self.mode == "model":
             return liquid_deviation(self._p)

@@ -75,8 +75,9 @@ class SimConfig:
         The free sloshing logged after the stop [s] (2 s: the log's contract; the offline
         planner's warm start needs none).
     feedback : str
-        What the controller knows of the liquid (:mod:`slosh_toolkit.feedback`): ``model``, its
-        model's open-loop prediction, or ``camera``, the estimate from a simulated camera.
+        What the controller knows of the liquid (:mod:`slosh_toolkit.feedback`): ``plant``, the
+        plant's state (the thesis's virtual loop), ``model``, its model's open-loop prediction, or
+        ``camera``, the estimate from a simulated camera.
     initial_alpha_deg : float
         The plant's liquid starts at ``dtheta`` = this [deg], at rest (unknown to the model).
     camera : CameraConfig
@@ -96,7 +97,7 @@ class SimConfig:
     controller: str = "shaped"
     task: str | None = None
     free_after: float = FREE_AFTER
-    feedback: str = "model"
+    feedback: str = "plant"
     initial_alpha_deg: float = 0.0
     camera: CameraConfig = field(default_factory=CameraConfig)
 
@@ -224,12 +225,12 @@ _SIM_FIELDS = {"solve_us": (0, float, math.nan), "status": (0, int, 0), "xref": 
 def make_feedback(cfg: SimConfig, robot, params: SloshParams, plant_params, plant: Plant) -> LiquidFeedback:
     """The run's :class:`slosh_toolkit.feedback.LiquidFeedback`; puts the initial sloshing into
     ``plant``. ``model`` feedback while the plant is the model and starts at rest is the plant's
-    own state (the model's prediction is exactly that)."""
+    own state (the model's prediction is exactly that), computed once."""
     if cfg.initial_alpha_deg:
         plant.p = plant.p + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
     mode = cfg.feedback
     if mode == "model" and plant_params is None and not cfg.initial_alpha_deg:
-        mode = "truth"
+        mode = "plant"
     return LiquidFeedback(mode, robot, params, cfg.Ts, cfg.camera)
 
 

@@ -37,9 +37,10 @@ def add_parser(sub) -> None:
                    help="the plant's true liquid (params file), when it differs from the model's --params")
     g.add_argument("--initial-alpha-deg", type=arg_float("initial_alpha_deg"), default=0.0, metavar="DEG",
                    help="the liquid starts at dtheta = DEG, at rest, unknown to the model, in [-45, 45]")
-    g.add_argument("--feedback", choices=("model", "camera"), default="model",
-                   help="model: the model's open-loop prediction; camera: a Kalman filter on frames of a "
-                        "simulated camera (the options below)")
+    g.add_argument("--feedback", choices=("plant", "model", "camera"), default="plant",
+                   help="plant: the plant's own state, a perfect sensor (the thesis's virtual loop); model: the "
+                        "model's open-loop prediction, blind to --plant-params and --initial-alpha-deg; camera: a "
+                        "Kalman filter on frames of a simulated camera (the options below)")
     g.add_argument("--camera-rate", type=arg_float("camera_rate"), default=30.0, metavar="HZ", help="frame rate [Hz]")
     g.add_argument("--camera-latency", type=arg_float("camera_latency"), default=0.05, metavar="S",
                    help="delay from a frame to its angles [s], at most 0.2")
