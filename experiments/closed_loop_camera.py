@@ -112,17 +112,16 @@ def section(res: dict, figure: str):
            "have another natural frequency than the model. "
            f"With camera feedback {res['camera_holds']} of {res['cases']} cases keep the true peak within the limit "
            f"plus {res['config']['margin_deg']:g} deg, against {res['model_holds']} with the model only. The camera "
-           "removes most of an initial sloshing's excess; a wrong natural frequency is not corrected (the shaped "
-           "reference is tuned to the model's wn, and the filter does not adapt it yet): issue 17's open part.")
+           "removes most of an initial sloshing's excess, and its filter learns the liquid's natural frequency from "
+           "the sloshing it sees; a wrong natural frequency with a liquid at rest at the start is not corrected "
+           "(the shaped reference is tuned to the model's wn before anything moves): issue 17's open part.")
     worse = [r for r in res["rows"] if r["camera_peak_deg"] > r["model_peak_deg"] + 1.0]
     if worse:
         s.text(f"In {len(worse)} case(s) camera feedback is worse than the model alone ("
                + "; ".join(f"{r['case']} at {r['alpha_lim_deg']:g} deg, {r['initial_deg']:g} deg initial, wn x"
                            f"{r['wn_factor']:g}: {r['camera_peak_deg']:.1f} deg"
                            + ("" if math.isfinite(r["camera_T"]) else ", the robot did not stop") for r in worse)
-               + "): the filter's model has the wrong wn, its estimate drives the spill constraint to the calmest "
-                 "commands and the robot hunts. Do not use `--feedback camera` with a liquid whose wn is uncertain "
-                 "until the filter adapts it.")
+               + ").")
     rows = [[r["case"], f"{r['alpha_lim_deg']:g}", f"{r['initial_deg']:g}", f"{r['wn_factor']:g}",
              f"{r['model_peak_deg']:.2f}", f"{r['model_T']:.3f}", f"{r['camera_peak_deg']:.2f}", f"{r['camera_T']:.3f}",
              "yes" if r["camera_holds"] else "no"] for r in res["rows"]]

@@ -110,3 +110,33 @@ def test_missing_outlying_and_stale_frames_are_refused_and_nothing_becomes_nan()
 def test_estimator_config_rejects_bad_values(kw):
     with pytest.raises(ParameterError):
         EstimatorConfig(**kw)
+
+
+@pytest.mark.parametrize("factor", [0.9, 1.1])
+def test_the_adaptive_filter_learns_the_liquids_natural_frequency(factor):
+    """The plant's wn 10 % off the model's: the fifth state finds it from the sloshing."""
+    from dataclasses import replace
+
+    params, t, dev, a = _truth(2)
+    true = replace(params, wn=factor * params.wn)
+    _, _, dev_true, _ = _truth_with(true, a)
+    rng = np.random.default_rng(9)
+    est = SloshEstimator(params, EstimatorConfig(Ts=TS, adapt_wn=True))
+    for k in range(a.shape[0]):
+        if k % 8 == 0:
+            est.measure(est.t, dev_true[k, [0, 2]] + rng.normal(0, math.radians(0.7), 2))
+        est.predict(a[k])
+    assert abs(est.wn / true.wn - 1) < 0.02 and est.std()[4] < 0.02 * true.wn
+    assert np.all(np.isfinite(est.x)) and est.x.shape == (5,)
+
+
+def _truth_with(params, a, alpha0_deg: float = 6.0):
+    step = rk4_step(4)
+    p = np.array([math.pi / 2 - math.radians(alpha0_deg), 0.0, 0.0, 0.0])
+    X = [p.copy()]
+    for k in range(a.shape[0]):
+        ak = np.array([a[k, 0], a[k, 1], 0.0])
+        p = np.asarray(step(p, ak, ak, params.vector(), TS)).ravel()
+        X.append(p.copy())
+    X = np.array(X)
+    return params, None, np.column_stack([X[:, 0] - math.pi / 2, X[:, 1], X[:, 2], X[:, 3]]), a

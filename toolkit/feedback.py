@@ -7,7 +7,8 @@
 - ``camera``: the estimator of :mod:`slosh_toolkit.estimator` driven by the commanded container
   acceleration and fed with a simulated camera: frames of the plant's angles ``(dtheta, dphi)``
   every ``1 / rate`` s, each with Gaussian noise of ``noise_deg`` per angle, dropped with
-  probability ``drop``, delivered ``latency`` s after they were taken (seeded).
+  probability ``drop``, delivered ``latency`` s after they were taken (seeded); the filter also
+  estimates the liquid's natural frequency unless ``adapt_wn`` is off.
 """
 
 from __future__ import annotations
@@ -27,13 +28,16 @@ FEEDBACKS = ("plant", "model", "camera")
 @dataclass(frozen=True)
 class CameraConfig:
     """Attributes: ``rate`` [Hz], ``latency`` [s], ``noise_deg`` [deg] per angle, ``drop`` [-]
-    probability of a lost frame, ``seed`` of the noise and drops."""
+    probability of a lost frame, ``seed`` of the noise and drops; ``adapt_wn``: the filter also
+    estimates the liquid's natural frequency (:class:`slosh_toolkit.estimator.EstimatorConfig`;
+    without it, a plant whose wn is 10 % off the model's can make the loop hunt)."""
 
     rate: float = 30.0
     latency: float = 0.05
     noise_deg: float = 0.7
     drop: float = 0.03
     seed: int = 0
+    adapt_wn: bool = True
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("rate", 1.0, 1000.0), ("latency", 0.0, 0.2), ("noise_deg", 0.0, 10.0),
@@ -73,8 +77,9 @@ class LiquidFeedback:
         elif mode == "camera":
             from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
 
-            self.est = SloshEstimator(params, EstimatorConfig(Ts=Ts, meas_std=max(math.radians(self.camera.noise_deg),
-                                                                                  math.radians(0.05))))
+            ecfg = EstimatorConfig(Ts=Ts, meas_std=max(math.radians(self.camera.noise_deg), math.radians(0.05)),
+                                   adapt_wn=self.camera.adapt_wn)
+            self.est = SloshEstimator(params, ecfg)
             self._rng = np.random.default_rng(self.camera.seed)
             self._pending: list = []  # (due step, frame time [s], angles)
             self._next_frame = 0.0
@@ -103,7 +108,7 @@ class LiquidFeedback:
         self._pending = [f for f in self._pending if f[0] > self.k]
         for _, tf, z in due:
             self.est.measure(tf, z)
-        return self.est.x.copy()
+        return self.est.x[:4].copy()
 
     def advance(self, q, qd, u) -> None:
         """The command ``u`` (n,) [rad/s^2] applied from the joint state ``(q, qd)`` over one period."""

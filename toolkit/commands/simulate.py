@@ -49,6 +49,9 @@ def add_parser(sub) -> None:
     g.add_argument("--camera-drop", type=arg_float("camera_drop"), default=0.03, metavar="P",
                    help="probability that a frame is lost, in [0, 0.9]")
     g.add_argument("--camera-seed", type=arg_int("seed"), default=0, metavar="N", help="seed of the camera's noise")
+    g.add_argument("--camera-fixed-wn", action="store_true",
+                   help="the filter keeps the model's natural frequency (by default it estimates it too, starting "
+                        "at the model's)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
     add_json_flag(p)
@@ -87,7 +90,7 @@ def run(args) -> CommandResult:
     from slosh_toolkit.feedback import CameraConfig
 
     camera = CameraConfig(rate=args.camera_rate, latency=args.camera_latency, noise_deg=args.camera_noise_deg,
-                          drop=args.camera_drop, seed=args.camera_seed)
+                          drop=args.camera_drop, seed=args.camera_seed, adapt_wn=not args.camera_fixed_wn)
     common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides,
               "feedback": args.feedback, "initial_alpha_deg": args.initial_alpha_deg, "camera": camera}
     cfg = run_config(SimConfig, args, common)
