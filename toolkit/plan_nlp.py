@@ -7,7 +7,8 @@ whole graph and sweep every interval once per colour (about 30 colours here); th
 differentiates one block symbolically (its dense Jacobian and the upper triangle of its
 Lagrangian's Hessian, SX) and maps that over the intervals, then scatters the block values into
 the global sparse matrices with one constant sparse product. Same numbers (a test compares
-them with CasADi's AD), about ten times less work per ipopt iteration.
+them with CasADi's AD), about three times less time in the Hessian per ipopt iteration
+(measured: 36 against 119 ms on thesis-sim, 40 intervals).
 
 Layout of the decision vector: ``[T] (free time only), w_0, ..., w_{N-1}, z_N``, with
 ``w_k = (z_k, v_k)``: the first ``nz`` entries of each ``w_k`` are the node state ``z_k``, so the
