@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.errors import check_range
 from slosh_toolkit.slosh import SloshParams, linear_matrices, rk4_step
 
 __all__ = ["EstimatorConfig", "SloshEstimator"]
@@ -69,9 +69,7 @@ class EstimatorConfig:
         for name, lo, hi in (("Ts", 1e-4, 0.1), ("meas_std", 1e-6, 0.5), ("accel_std", 0.0, 100.0),
                              ("init_std", 1e-6, 1.5), ("horizon", 0.0, 10.0), ("gate", 1.0, 1e3),
                              ("wn_std", 0.0, 0.5), ("wn_drift", 0.0, 1.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and lo <= v <= hi):
-                raise ParameterError(f"estimator {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+            check_range(f"estimator {name}", getattr(self, name), lo, hi)
 
 
 @functools.lru_cache(maxsize=2)

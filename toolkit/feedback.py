@@ -40,11 +40,10 @@ class CameraConfig:
     adapt_wn: bool = True
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("rate", 1.0, 1000.0), ("latency", 0.0, 0.2), ("noise_deg", 0.0, 10.0),
-                             ("drop", 0.0, 0.9)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and lo <= v <= hi):
-                raise ParameterError(f"camera {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+        from slosh_toolkit.limits import check
+
+        for name in ("rate", "latency", "noise_deg", "drop"):  # the bounds of the CLI's --camera-* (one table)
+            check(f"camera_{name}", getattr(self, name), name=f"camera {name}")
 
 
 class LiquidFeedback:

@@ -104,8 +104,6 @@ class SimConfig:
     def __post_init__(self) -> None:
         if self.feedback not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
-        if not (-45.0 <= self.initial_alpha_deg <= 45.0):
-            raise ParameterError(f"initial_alpha_deg must be in [-45, 45] deg, got {self.initial_alpha_deg!r}")
         check_names(self.scenario, self.container)
         if not (0.0 <= self.free_after <= 60.0):
             raise ParameterError(f"free_after must be in [0, 60] s, got {self.free_after!r}")
@@ -114,6 +112,7 @@ class SimConfig:
         from slosh_toolkit.limits import check
 
         check("t_max", self.t_max, name="t_max")
+        check("initial_alpha_deg", self.initial_alpha_deg, name="initial_alpha_deg")  # the CLI's bound
 
     @classmethod
     def for_task(cls, path, **overrides) -> "SimConfig":
