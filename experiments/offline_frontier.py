@@ -65,20 +65,15 @@ def _controller(name, params, lim, controller, task_path):
 
 def _model_error(robot, q0, u, params, Ts, e, key) -> dict:
     """The replayed peaks [deg] with the plant's wn at (1 - e) and (1 + e) times the model's."""
-    from slosh_toolkit.plan import replay
-    from slosh_toolkit.slosh import SloshParams, rest_state, sloshing_angle
+    from slosh_toolkit.plan import replay_peak
 
-    out = {}
-    for tag, s in (("lo", 1 - e), ("hi", 1 + e)):
-        prm = SloshParams(wn=params.wn * s, xi=params.xi, g=params.g)
-        _, _, P = replay(robot, q0, rest_state(), np.vstack([u, np.zeros((250, u.shape[1]))]), prm, Ts)
-        out[f"{key}_peak_wn_{tag}_deg"] = math.degrees(float(np.max(sloshing_angle(P[:, 0], P[:, 2]))))
-    return out
+    return {f"{key}_peak_wn_{tag}_deg": math.degrees(replay_peak(robot, q0, u, params, Ts, s, rest=250))
+            for tag, s in (("lo", 1 - e), ("hi", 1 + e))}
 
 
 def run(cfg: FrontierConfig, progress=print) -> dict:
     """One row per case and limit; the plans' replays for the figure (``_alpha``)."""
-    from slosh_toolkit.plan import PlanConfig, PlanError, PlanInfeasible, plan_leg, replay, warm_from_run
+    from slosh_toolkit.plan import PlanConfig, PlanError, PlanInfeasible, plan_leg, replay_peak, warm_from_run
     from slosh_toolkit.slosh import rest_state, sloshing_angle
     from slosh_toolkit.topp_baseline import toppra_leg
 
@@ -109,8 +104,7 @@ def run(cfg: FrontierConfig, progress=print) -> dict:
             except (PlanError, PlanInfeasible) as e:
                 row.update(plan_T=math.nan, plan_peak_deg=math.nan, plan_s=math.nan, plan_error=str(e))
             tp = toppra_leg(robot, q0, qT, qdd_max, lim, params.g, pcfg.Ts)
-            _, _, P = replay(robot, q0, rest_state(), tp.u, params, pcfg.Ts)
-            row.update(topp_T=tp.T, topp_peak_deg=math.degrees(float(np.max(sloshing_angle(P[:, 0], P[:, 2])))),
+            row.update(topp_T=tp.T, topp_peak_deg=math.degrees(replay_peak(robot, q0, tp.u, params, pcfg.Ts)),
                        shaped_T=sh_t, shaped_peak_deg=math.degrees(sh_peak),
                        reactive_T=re_t, reactive_peak_deg=math.degrees(re_peak))
             rows.append(row)

@@ -48,8 +48,8 @@ from slosh_toolkit.errors import InputError, ParameterError, RuntimeFailure
 from slosh_toolkit.plan_nlp import Block, BlockNLP
 from slosh_toolkit.slosh import pendulum_rhs
 
-__all__ = ["PlanConfig", "LegPlan", "PlanError", "PlanInfeasible", "plan_leg", "replay", "warm_from_run",
-           "grid_accelerations", "ACCEPT_DEG"]
+__all__ = ["PlanConfig", "LegPlan", "PlanError", "PlanInfeasible", "plan_leg", "replay", "replay_peak",
+           "warm_from_run", "grid_accelerations", "ACCEPT_DEG"]
 
 ACCEPT_DEG = 0.05  # a plan's replay may exceed the limit by at most this [deg]
 UPRIGHT_TOL = 1e-3  # |cos(oy)|, |sin(oz1)| along the plan [-] (0.06 deg), or the ends' own tilt if larger
@@ -524,6 +524,20 @@ def replay(robot, q0, p0, u, params, Ts: float):
         QD.append(plant.qd.copy())
         P.append(plant.p.copy())
     return np.array(Q), np.array(QD), np.array(P)
+
+
+def replay_peak(robot, q0, u, params, Ts: float, wn_scale: float = 1.0, rest: int = 0) -> float:
+    """The peak sloshing angle [rad] of :func:`replay` from rest with the liquid at rest, the
+    plant's ``wn`` at ``wn_scale`` times ``params``' (model error) and ``rest`` periods at rest
+    after ``u``."""
+    from slosh_toolkit.slosh import SloshParams, rest_state
+
+    u = np.asarray(u, float)
+    if rest:
+        u = np.vstack([u, np.zeros((int(rest), u.shape[1]))])
+    prm = params if wn_scale == 1.0 else SloshParams(wn=params.wn * wn_scale, xi=params.xi, g=params.g)
+    _, _, P = replay(robot, q0, rest_state(), u, prm, Ts)
+    return float(np.max(_alpha(P)))
 
 
 def warm_from_run(res, t0: float, t1: float, N: int):

@@ -20,7 +20,7 @@ import numpy as np
 
 from slosh_toolkit.closed_loop import FREE_AFTER
 from slosh_toolkit.errors import InputError
-from slosh_toolkit.plan import PlanConfig, plan_leg, replay, warm_from_run
+from slosh_toolkit.plan import PlanConfig, plan_leg, replay, replay_peak, warm_from_run
 from slosh_toolkit.slosh import SloshParams, rest_state, sloshing_angle
 
 __all__ = ["MotionPlan", "plan_motion", "export_csv", "WARM_STARTS"]
@@ -66,12 +66,8 @@ class MotionPlan:
     def model_error_peaks(self, scales=(0.9, 1.1)) -> dict:
         """The replayed peak angle [rad] with the plant's ``wn`` at each of ``scales`` times the
         model's (the same joint motion)."""
-        out = {}
-        for s in scales:
-            prm = SloshParams(wn=self.params.wn * s, xi=self.params.xi, g=self.params.g)
-            _, _, P = replay(self.robot, self.q[0], rest_state(), self.qdd[:-1], prm, self.cfg.Ts)
-            out[float(s)] = float(np.max(sloshing_angle(P[:, 0], P[:, 2])))
-        return out
+        return {float(s): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, s)
+                for s in scales}
 
     def summary(self) -> dict:
         lim = self.cfg.alpha_lim
@@ -165,7 +161,8 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         shaped = _shaped_run(source, cfg.alpha_lim, robot, params, cfg.Ts)
         wt = shaped.attrs.get("waypoint_times", np.array([0.0, shaped.motion_time()]))
         shaped_times = np.array([wt[k + 1] - (wt[k] + (dwells[k - 1] if k else 0.0)) for k in range(len(Q) - 1)])
-    parts_u, legs, starts, arrivals = [], [], [], []
+    legs, starts, arrivals = [], [], []
+    pieces = []  # (q, qd, qdd, p) of each leg and each stay, their last row dropped (the next one's first)
     p, t = rest_state(), 0.0
     for k in range(len(Q) - 1):
         label = f"leg {k + 1}/{len(Q) - 1}"
@@ -182,14 +179,14 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         arrivals.append(t + lp.T)
         stay = FREE_AFTER if k == len(Q) - 2 else dwells[k]
         n_stay = max(1, int(round(stay / cfg.Ts)))
-        parts_u += [lp.u, np.zeros((n_stay, robot.n_joints))]
-        _, _, P = replay(robot, Q[k + 1], lp.p[-1], np.zeros((n_stay, robot.n_joints)), params, cfg.Ts)
-        p = P[-1]
+        rest = np.zeros((n_stay, robot.n_joints))
+        Qs, QDs, Ps = replay(robot, Q[k + 1], lp.p[-1], rest, params, cfg.Ts)  # the stay, from the leg's replay
+        pieces += [(lp.q[:-1], lp.qd[:-1], lp.u, lp.p[:-1]), (Qs[:-1], QDs[:-1], rest, Ps[:-1])]
+        p = Ps[-1]
         t += lp.T + n_stay * cfg.Ts
-    u = np.vstack(parts_u)
-    q, qd, P = replay(robot, Q[0], rest_state(), u, params, cfg.Ts)
-    K = u.shape[0] + 1
-    qdd = np.vstack([u, np.zeros((1, robot.n_joints))])
+    last = (Qs[-1:], QDs[-1:], np.zeros((1, robot.n_joints)), Ps[-1:])
+    q, qd, qdd, P = (np.vstack([pc[i] for pc in pieces] + [last[i]]) for i in range(4))
+    K = qdd.shape[0]
     mp = MotionPlan(t=np.arange(K) * cfg.Ts, q=q, qd=qd, qdd=qdd, p=P, legs=legs, starts=np.array(starts),
                     arrivals=np.array(arrivals), robot=robot, params=params, cfg=cfg, source=source,
                     shaped_times=shaped_times, wall_s=time.perf_counter() - t_wall)
