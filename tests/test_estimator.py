@@ -140,3 +140,41 @@ def _truth_with(params, a, alpha0_deg: float = 6.0):
         X.append(p.copy())
     X = np.array(X)
     return params, None, np.column_stack([X[:, 0] - math.pi / 2, X[:, 1], X[:, 2], X[:, 3]]), a
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_amplitude_deviation_is_the_worst_direction_and_covers_the_amplitude_error(seed):
+    """``amplitude_std`` is the prior's at the start, shrinks with frames, and the envelope
+    amplitude's error stays within 3 of it once the filter has settled."""
+    params, t, dev, a = _truth(seed)
+    cfg = EstimatorConfig(Ts=TS)
+    est = SloshEstimator(params, cfg)
+    wd = params.wn * math.sqrt(1 - params.xi ** 2)
+    sg, s0 = params.xi * params.wn, cfg.init_std
+    W1 = np.array([[1.0, 0.0], [sg / wd, 1.0 / wd]])
+    prior = W1 @ np.diag([s0 ** 2, (params.wn * s0) ** 2]) @ W1.T  # per axis; both axes alike
+    assert est.amplitude_std() == pytest.approx(math.sqrt(np.linalg.eigvalsh(prior)[-1]), rel=1e-9)
+    est, err = _run(params, dev, a, seed)
+    assert est.amplitude_std() < math.radians(0.7)
+
+    def amp(x):
+        s = params.xi * params.wn
+        return math.hypot(math.hypot(x[0], (x[1] + s * x[0]) / wd), math.hypot(x[2], (x[3] + s * x[2]) / wd))
+
+    truth = dev[-1]
+    assert abs(amp(est.x) - amp(truth)) <= 3 * est.amplitude_std()
+
+
+def test_the_vertical_acceleration_and_its_change_over_a_period_enter_the_prediction():
+    params, t, dev, a = _truth(0)
+    x0 = np.array([math.radians(3.0), 0.0, 0.0, 0.0])
+    runs = {}
+    for name, (a0, a1) in {"flat": ([0.5, 0, 0], None), "2d": ([0.5, 0], None), "up": ([0.5, 0, 3.0], None),
+                           "ramp": ([0.5, 0, 0], [1.5, 0, 0])}.items():
+        est = SloshEstimator(params, EstimatorConfig(Ts=TS), x0=x0)
+        for _ in range(20):
+            est.predict(a0, a1)
+        runs[name] = est.x
+    np.testing.assert_array_equal(runs["flat"], runs["2d"])  # (2,) is horizontal only
+    assert np.max(np.abs(runs["up"] - runs["flat"])) > 1e-4
+    assert np.max(np.abs(runs["ramp"] - runs["flat"])) > 1e-4

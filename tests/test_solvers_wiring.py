@@ -168,3 +168,38 @@ def test_the_command_line_imports_only_the_library():
 def test_nothing_registers_solvers_on_the_commands_behalf():
     for path in sorted((ROOT / "toolkit" / "commands").glob("*.py")):
         assert "slosh_toolkit.codegen.ctrl_binding" not in _imports(path), path.name
+
+
+# A step recorded on the UR5 at 7 deg with camera feedback (issue 17): the spill ellipse
+# (r2 > 0) lies beyond the task box in X, so the QCQP is infeasible, while the joint rows alone
+# are not. It used to go to joint braking (BAD_DATA), which made the loop hunt at 26-34 deg.
+UR5_SPILL_OUTSIDE_BOX = [
+    1.6000063999999998e-05, 1.6000063999999998e-05, 1.6000063999999998e-05, 1.6000063999999998e-05,
+    -4.323124697498609e-06, -1.6172096556323406e-05, -1.4564705397554792e-06, -3.80960191464044e-05,
+    -1.28, -1.28, -1.28, -3.0, 1.28, 1.28, 1.28, 3.0,
+    2.023844609675038, 1.829621073516124, -1.5427554461401563, -0.2868656273756103, 9.903218446446729e-12,
+    2.023844609675038, 1.2579451340154453, -1.7397110870551986, 1.466942413986638, 0.2727686730687825,
+    6.15545105630674e-12, 1.2579451340154457, 1.1220375838028832e-16, -0.46158986401361723, -2.2052697729030104,
+    2.6668596369166275, 2.5365638560816385e-18, 9.157913721064409e-17, 9.602196758629458e-13,
+    2.282670168413935e-13, -1.4917399514655665e-13, -2.5561962463225446e-13, -4.893294135620983e-12,
+    -0.9999999999990399, 0.5252161242068477, 0.4394310561449854, -0.5472104428671986, 0.10777938671730064,
+    2.6930299282134317e-12, 0.5252161242068477, -5.525216124206848, -5.4394310561449855, -4.452789557132801,
+    -5.107779386717301, -5.000000000002693, -5.525216124206848, 4.474783875793152, 4.5605689438550145,
+    5.547210442867199, 4.892220613282699, 4.999999999997307, 4.474783875793152, 9.020876170550997e-05,
+    9.020876170550997e-05, 2.451379716939024, 0.9674989316547953, 0.00010657875964449448]
+
+
+def test_a_spill_ellipse_outside_the_task_box_gives_the_calmest_command_not_braking():
+    d = QCQPData.from_flat(np.array(UR5_SPILL_OUTSIDE_BOX))
+    assert data_ok(d) and d.ell[4] > 0
+    fb = PolygonSolver()
+    qd = np.array([-0.5734, 0.4064, -0.2680, -0.1384, 0.0, 0.1731])
+    sol = solve_step(d, fb, fb, qd, np.full(6, 5.0), 0.004)
+    assert sol.status == Status.SPILL_INFEASIBLE
+    assert np.all(np.isfinite(sol.u)) and np.all(np.isfinite(sol.a))
+    assert np.all(d.lb - 1e-9 <= sol.a) and np.all(sol.a <= d.ub + 1e-9)
+    assert np.all(d.ulo - 1e-6 <= d.M @ sol.a) and np.all(d.M @ sol.a <= d.uhi + 1e-6)
+    # the joint-only calmest command (no task box) is solved too, within the joint rows
+    joint = fb.calmest(d, joint_only=True)
+    assert np.all(np.isfinite(joint.a))
+    assert np.all(d.ulo - 1e-6 <= d.M @ joint.a) and np.all(d.M @ joint.a <= d.uhi + 1e-6)

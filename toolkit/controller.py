@@ -128,6 +128,10 @@ class ReactiveController:
             raise ParameterError(f"the target must have 4 task coordinates, got shape {self.x_target.shape}")
         qc = cfg.qcqp
         self._cfg_vec = qc.vector()
+        from slosh_toolkit.layouts import for_joints
+
+        self._i_lim = for_joints(qc.limits.n).CFG.offset("alpha_lim")
+        self._back_off = 0.0
         self._prm = params.vector()
         self._data = data_function(robot)
         self._qdd_max = np.asarray(qc.qdd_max)
@@ -152,8 +156,21 @@ class ReactiveController:
         self._held = None
 
     def problem(self, q: np.ndarray, qd: np.ndarray, dp: np.ndarray, xref: np.ndarray, xdref: np.ndarray) -> QCQPData:
-        """The QCQP data of a state and a reference."""
-        return QCQPData.from_outputs(self._data(q, qd, dp, xref, xdref, self._prm, self._cfg_vec))
+        """The QCQP data of a state and a reference (the spill limit lowered by :meth:`back_off`)."""
+        cfg = self._cfg_vec
+        if self._back_off > 0.0:
+            cfg = cfg.copy()
+            cfg[self._i_lim] = max(cfg[self._i_lim] - self._back_off, 0.0)
+        return QCQPData.from_outputs(self._data(q, qd, dp, xref, xdref, self._prm, cfg))
+
+    def back_off(self, margin: float) -> None:
+        """Lower the spill constraint's limit by ``margin`` [rad] (>= 0; 0 restores it) from the
+        next step on: the uncertainty of an estimated liquid (:meth:`slosh_toolkit.feedback.
+        LiquidFeedback.margin`). A limit lowered to 0 or below leaves only the calmest command."""
+        m = float(margin)
+        if not m >= 0.0:
+            raise ParameterError(f"the spill limit's back-off must be >= 0 rad, got {margin!r}")
+        self._back_off = m
 
     def _unwrap(self, oz0: float) -> float:
         return self.x_target[3] + math.remainder(oz0 - self.x_target[3], 2 * math.pi)

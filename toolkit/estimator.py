@@ -4,12 +4,13 @@ acceleration, fusing late, noisy and missing measurements of the sloshing angles
 
 State: the controller's liquid deviation ``x = (dtheta, dtheta_dot, dphi, dphi_dot)`` [rad,
 rad/s] (:func:`slosh_toolkit.closed_loop.liquid_deviation`); input: the container's horizontal
-acceleration ``(a_x, a_y)`` [m/s^2] over each command period, known from the commanded joints;
+acceleration ``(a_x, a_y, a_z)`` [m/s^2] at the start and the end of each command period, known
+from the commanded joints (the vertical one changes the liquid's effective gravity);
 measurement: ``(dtheta, dphi)`` [rad] of a camera frame (``slosh measure``: the liquid plane's
 tilt), taken at a known time and delivered ``latency`` later.
 
-Each period the filter predicts with two RK4 steps of eq. 4.9 (the acceleration held over the
-period) and its Jacobian ``F_k``,
+Each period the filter predicts with two RK4 steps of eq. 4.9 (the acceleration linear over the
+period, as the plant's) and its Jacobian ``F_k``,
 
 .. math::
     x_{k+1} = f(x_k, a_k) + w_k, \\quad P_{k+1} = F_k P_k F_k^T + Q,
@@ -74,17 +75,28 @@ class EstimatorConfig:
 
 @functools.lru_cache(maxsize=2)
 def _step_function(adapt: bool) -> ca.Function:
-    """``(x (4 or 5), a_xy (2), prm (3), Ts) -> (x_next, F = dx_next/dx)`` in deviation
-    coordinates: two RK4 steps of the nonlinear pendulum (:func:`slosh_toolkit.slosh.rk4_step`);
-    with ``adapt`` the fifth state is ``wn`` [rad/s] (constant over a step), replacing ``prm[0]``."""
-    x, a, prm, Ts = ca.SX.sym("x", 5 if adapt else 4), ca.SX.sym("a", 2), ca.SX.sym("prm", 3), ca.SX.sym("Ts")
+    """``(x (4 or 5), a0 (3), a1 (3), prm (3), Ts) -> (x_next, F = dx_next/dx)`` in deviation
+    coordinates: two RK4 steps of the nonlinear pendulum (:func:`slosh_toolkit.slosh.rk4_step`)
+    with the container acceleration going linearly from ``a0`` to ``a1`` over the period; with
+    ``adapt`` the fifth state is ``wn`` [rad/s] (constant over a step), replacing ``prm[0]``."""
+    x, a0, a1 = ca.SX.sym("x", 5 if adapt else 4), ca.SX.sym("a0", 3), ca.SX.sym("a1", 3)
+    prm, Ts = ca.SX.sym("prm", 3), ca.SX.sym("Ts")
     off = ca.DM([math.pi / 2, 0.0, 0.0, 0.0])
-    a3 = ca.vertcat(a, 0.0)
     pr = ca.vertcat(x[4], prm[1], prm[2]) if adapt else prm
-    xn = rk4_step(2)(x[:4] + off, a3, a3, pr, Ts) - off
+    xn = rk4_step(2)(x[:4] + off, a0, a1, pr, Ts) - off
     if adapt:
         xn = ca.vertcat(xn, x[4])
-    return ca.Function("ekf_step", [x, a, prm, Ts], [xn, ca.jacobian(xn, x)])
+    return ca.Function("ekf_step", [x, a0, a1, prm, Ts], [xn, ca.jacobian(xn, x)])
+
+
+def _accel(a) -> np.ndarray:
+    """A container acceleration (2,) horizontal or (3,) [m/s^2] as (3,); non-finite: unknown (0)."""
+    a = np.asarray(a, float).ravel()
+    if a.size == 2:
+        a = np.r_[a, 0.0]
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        return np.zeros(3)  # an unknown input: the prediction without it, the noise grows as usual
+    return a
 
 
 class SloshEstimator:
@@ -129,6 +141,9 @@ class SloshEstimator:
         if self.cfg.adapt_wn:
             self.Q[4, 4] = (self.cfg.wn_drift * params.wn) ** 2 * Ts
         self.R = np.eye(2) * self.cfg.meas_std ** 2
+        sg, wd = params.xi * params.wn, params.wn * math.sqrt(1.0 - params.xi ** 2)
+        W1 = np.array([[1.0, 0.0], [sg / wd, 1.0 / wd]])
+        self._W = scipy.linalg.block_diag(W1, W1)
         s = self.cfg.init_std
         self.x = np.zeros(4) if x0 is None else np.asarray(x0, float).copy()
         P = [s * s, (params.wn * s) ** 2, s * s, (params.wn * s) ** 2]
@@ -141,25 +156,26 @@ class SloshEstimator:
         n_hist = max(1, int(math.ceil(self.cfg.horizon / Ts)) + 1)
         # history: (k, x posterior at k, P posterior at k, input applied over [k, k+1), frames at k)
         self._hist: deque = deque(maxlen=n_hist)
-        self._hist.append([0, self.x.copy(), self.P.copy(), np.zeros(2), []])
+        self._hist.append([0, self.x.copy(), self.P.copy(), np.zeros(6), []])
 
     @property
     def t(self) -> float:
         """The time of the current estimate [s]."""
         return self.k * self.cfg.Ts
 
-    def predict(self, a_xy) -> None:
-        """One period with the container's horizontal acceleration ``a_xy`` (2,) [m/s^2]."""
-        a = np.asarray(a_xy, float)
-        if not np.all(np.isfinite(a)):
-            a = np.zeros(2)  # an unknown input: the prediction without it, the noise grows as usual
+    def predict(self, a, a_end=None) -> None:
+        """One period with the container's acceleration [m/s^2]: ``a`` (3,) at its start (or (2,),
+        horizontal only, with no vertical acceleration) going linearly to ``a_end`` at its end
+        (held when None). A non-finite acceleration counts as unknown: the prediction without it."""
+        a0 = _accel(a)
+        a = np.r_[a0, a0 if a_end is None else _accel(a_end)]
         self._hist[-1][3] = a.copy()
         self.x, self.P = self._predict(self.x, self.P, a)
         self.k += 1
-        self._hist.append([self.k, self.x.copy(), self.P.copy(), np.zeros(2), []])
+        self._hist.append([self.k, self.x.copy(), self.P.copy(), np.zeros(6), []])
 
     def _predict(self, x, P, a):
-        xn, F = self._f(x, a, self._prm, self.cfg.Ts)
+        xn, F = self._f(x, a[:3], a[3:], self._prm, self.cfg.Ts)
         F = np.asarray(F)
         return np.asarray(xn).ravel(), F @ P @ F.T + self.Q
 
@@ -210,6 +226,21 @@ class SloshEstimator:
     def wn(self) -> float:
         """The estimated natural frequency [rad/s] (the model's without ``adapt_wn``)."""
         return float(self.x[4]) if self.x.size == 5 else float(self._prm[0])
+
+    def amplitude_std(self) -> float:
+        """The standard deviation of the estimated free-oscillation amplitude [rad]: the spill
+        constraint's ``sqrt(t0 + p0)`` (:mod:`slosh_toolkit.constraint`, eq. 4.18) without a pulse.
+
+        .. math::
+            A = |W x|,\quad W = \mathrm{diag}(W_1, W_1),\ W_1 = \begin{bmatrix}1 & 0\\
+            \sigma/\omega_d & 1/\omega_d\end{bmatrix},\qquad \sigma_A = \sqrt{\lambda_{max}(W P_4 W^T)}
+
+        the largest standard deviation of ``W x`` in any direction, so that it bounds the
+        amplitude's whatever the phase (and is defined at rest, where ``A`` has no gradient).
+        """
+        W = self._W
+        S = W @ self.P[:4, :4] @ W.T
+        return float(math.sqrt(max(float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1]), 0.0)))
 
     def std(self) -> np.ndarray:
         """Standard deviations of the estimate (4,) or (5,)."""

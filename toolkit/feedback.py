@@ -30,7 +30,12 @@ class CameraConfig:
     """Attributes: ``rate`` [Hz], ``latency`` [s], ``noise_deg`` [deg] per angle, ``drop`` [-]
     probability of a lost frame, ``seed`` of the noise and drops; ``adapt_wn``: the filter also
     estimates the liquid's natural frequency (:class:`slosh_toolkit.estimator.EstimatorConfig`;
-    without it, a plant whose wn is 10 % off the model's can make the loop hunt)."""
+    without it a plant whose wn is 10 % off the model's breaks the limit by up to 10 deg);
+    ``kappa`` [-] the spill limit's back-off in standard deviations of the estimated amplitude
+    (:meth:`LiquidFeedback.margin`); ``preroll`` [s] the camera watches the liquid this long
+    before the motion (:meth:`LiquidFeedback.observe_before`); the filter's ``accel_std``
+    [m/s^2/sqrt(Hz)] and ``wn_drift`` [-/sqrt(s)] (:class:`slosh_toolkit.estimator.
+    EstimatorConfig`; a smaller drift lets the filter grow sure of a wrong wn, measured)."""
 
     rate: float = 30.0
     latency: float = 0.05
@@ -38,11 +43,15 @@ class CameraConfig:
     drop: float = 0.03
     seed: int = 0
     adapt_wn: bool = True
+    kappa: float = 2.0
+    preroll: float = 1.0
+    accel_std: float = 0.003
+    wn_drift: float = 0.1
 
     def __post_init__(self) -> None:
         from slosh_toolkit.limits import check
 
-        for name in ("rate", "latency", "noise_deg", "drop"):  # the bounds of the CLI's --camera-* (one table)
+        for name in ("rate", "latency", "noise_deg", "drop", "kappa", "preroll", "accel_std", "wn_drift"):  # the bounds of the CLI's --camera-* (one table)
             check(f"camera_{name}", getattr(self, name), name=f"camera {name}")
 
 
@@ -77,7 +86,8 @@ class LiquidFeedback:
             from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
 
             ecfg = EstimatorConfig(Ts=Ts, meas_std=max(math.radians(self.camera.noise_deg), math.radians(0.05)),
-                                   adapt_wn=self.camera.adapt_wn)
+                                   adapt_wn=self.camera.adapt_wn, accel_std=self.camera.accel_std,
+                                   wn_drift=self.camera.wn_drift)
             self.est = SloshEstimator(params, ecfg)
             self._rng = np.random.default_rng(self.camera.seed)
             self._pending: list = []  # (due step, frame time [s], angles)
@@ -109,11 +119,51 @@ class LiquidFeedback:
             self.est.measure(tf, z)
         return self.est.x[:4].copy()
 
+    def observe_before(self, plant) -> None:
+        """The camera watches the liquid for ``CameraConfig.preroll`` seconds before the motion,
+        the robot at rest: the filter gets the frames of the liquid's free motion that ends in
+        the plant's state at the start (integrated backwards from it), so that the run starts
+        with the liquid the case names and an estimate that has settled."""
+        if self.mode != "camera" or self.camera.preroll <= 0.0:
+            return
+        from slosh_toolkit.plant import plant_function
+
+        f = plant_function(self.robot)
+        n = int(round(self.camera.preroll / self.Ts))
+        zero = np.zeros(plant.q.size)
+        states = [np.asarray(plant.p, float)]
+        for _ in range(n):
+            states.append(np.asarray(f(states[-1], plant.q, zero, zero, plant.prm, -self.Ts)[0]).ravel())
+
+        class _Still:
+            p = None
+
+        still = _Still()
+        for p in states[:0:-1]:  # from -n Ts to -Ts
+            still.p = p
+            self.seen(still)
+            self.est.predict(np.zeros(3))
+            self.k += 1
+
+    def margin(self) -> float:
+        """How much the spill limit is lowered this cycle [rad]: ``kappa`` (``CameraConfig.
+        kappa``) standard deviations of the estimated amplitude
+        (:meth:`slosh_toolkit.estimator.SloshEstimator.amplitude_std`) with ``camera``; 0 otherwise
+        (the plant's state is exact, the model's is what the model knows)."""
+        if self.mode != "camera":
+            return 0.0
+        return self.camera.kappa * self.est.amplitude_std()
+
     def advance(self, q, qd, u) -> None:
         """The command ``u`` (n,) [rad/s^2] applied from the joint state ``(q, qd)`` over one period."""
         if self.mode == "model":
             self._p = np.asarray(self._f(self._p, q, qd, u, self._prm, self.Ts)[0]).ravel()
         elif self.mode == "camera":
-            a = self.robot.jac_np(q) @ np.asarray(u, float) + self.robot.jdot_qd_np(q, qd)
-            self.est.predict(a[:2])
+            from slosh_toolkit.plant import integrate_joints
+
+            u = np.asarray(u, float)
+            q1, qd1 = integrate_joints(q, qd, u, self.Ts)
+            a0 = self.robot.jac_np(q) @ u + self.robot.jdot_qd_np(q, qd)
+            a1 = self.robot.jac_np(q1) @ u + self.robot.jdot_qd_np(q1, qd1)
+            self.est.predict(a0[:3], a1[:3])
         self.k += 1

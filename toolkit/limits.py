@@ -113,6 +113,10 @@ LIMITS: dict[str, Limit] = {
     "camera_latency": _L("camera latency", 0.0, 0.2, "s"),
     "camera_noise_deg": _L("camera noise", 0.0, 10.0, "deg"),
     "camera_drop": _L("camera drop rate", 0.0, 0.9),
+    "camera_kappa": _L("spill limit back-off in standard deviations", 0.0, 10.0),
+    "camera_accel_std": _L("estimator process noise", 0.0, 100.0, "m/s^2/sqrt(Hz)"),
+    "camera_preroll": _L("camera observation before the motion", 0.0, 10.0, "s"),
+    "camera_wn_drift": _L("estimator wn drift", 0.0, 1.0, "1/sqrt(s)"),
     # the offline planner
     "residual_deg": _L("calm-arrival residual", 0.0, 90.0, "deg", lo_open=True, hi_open=True),
     "robust_wn": _L("robust wn spread", 0.0, 0.5),
@@ -216,7 +220,9 @@ WHERE: dict[str, str] = {
     "stop_after": "`hil --stop-after`", "seed": "`--seed`", "intervals": "`plan --intervals`",
     "max_std_deg": "`measure --max-std-deg`", "initial_alpha_deg": "`simulate --initial-alpha-deg`", "camera_rate": "`simulate --camera-rate`",
     "camera_latency": "`simulate --camera-latency`", "camera_noise_deg": "`simulate --camera-noise-deg`",
-    "camera_drop": "`simulate --camera-drop`",
+    "camera_drop": "`simulate --camera-drop`", "camera_kappa": "`simulate --camera-kappa`",
+    "camera_accel_std": "`CameraConfig.accel_std`", "camera_preroll": "`simulate --camera-preroll`",
+    "camera_wn_drift": "`CameraConfig.wn_drift`",
     "residual_deg": "`plan --residual-deg`", "robust_wn": "`plan --robust-wn`", "export_period": "`plan --export-period`", "path_time": "path file `t`",
     "path_position": "path file `x, y, z`", "path_samples": "path file rows",
 }

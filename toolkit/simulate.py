@@ -230,7 +230,9 @@ def make_feedback(cfg: SimConfig, robot, params: SloshParams, plant_params, plan
     mode = cfg.feedback
     if mode == "model" and plant_params is None and not cfg.initial_alpha_deg:
         mode = "plant"
-    return LiquidFeedback(mode, robot, params, cfg.Ts, cfg.camera)
+    fb = LiquidFeedback(mode, robot, params, cfg.Ts, cfg.camera)
+    fb.observe_before(plant)
+    return fb
 
 
 def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | None = None,
@@ -296,6 +298,8 @@ def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd:
 
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
         seen = feedback.seen(plant) if feedback is not None else liquid_deviation(plant.p)
+        if feedback is not None and feedback.mode == "camera":
+            ctrl.back_off(feedback.margin())
         out = ctrl.step(plant.q, plant.qd, seen)
         if feedback is not None:
             feedback.advance(plant.q, plant.qd, out.u)

@@ -57,6 +57,7 @@ TOL = 1e-10  # optimality tolerance: ipopt's here, the interior point's in C (TO
 FEAS_TOL = 1e-12  # relative joint-row feasibility of the C separable path (FEAS_TOL)
 M_LIMIT = 1e6  # |J^-1| beyond this counts as singular (M_LIMIT)
 CALM_EPS = 1e-6  # weight of tracking in the calmest command (CALM_EPS)
+JOINT_ONLY_BOX = 1e4  # [-] PIQP's box of the joint-only calmest command, times the task box
 POLISH_ITERATIONS = 6  # Newton iterations of the active-set polish at most
 
 
@@ -322,7 +323,9 @@ class PolygonSolver:
         a = self._calm_closed_form(d, np.diag(P), c, joint_only)
         if self._joint_violation(d, a) <= FEAS_TOL:
             return Solution(a, d.u_of(a), Status.SOLVED, 0.0, {"iterations": 0})
-        big = 1e9
+        # without the task box, a box far outside it (PIQP does not converge in 200 iterations
+        # with +-1e9 on such an ill-conditioned cost; the joint rows bound the optimum anyway)
+        big = JOINT_ONLY_BOX * max(1.0, float(np.max(np.abs(np.r_[d.lb, d.ub]))))
         lb, ub = (np.full(4, -big), np.full(4, big)) if joint_only else (d.lb, d.ub)
         a, us, it = self._qp(P, c, d.M, d.ulo, d.uhi, lb, ub)
         if a is None:
@@ -386,6 +389,11 @@ def solve_step(d: QCQPData, primary, fallback: PolygonSolver, qd: np.ndarray, qd
         sol.solve_us = (sol.solve_us if math.isfinite(sol.solve_us) else 0.0) + (t_primary if math.isfinite(t_primary) else 0.0)
         if sol.status == Status.SOLVED and np.all(np.isfinite(sol.u)):
             sol.status = Status.FALLBACK
+            return sol
+    if d.spill_active:  # as the C step: no solution with the spill constraint -> the calmest command
+        sol = fallback.calmest(d)
+        if np.all(np.isfinite(sol.u)):
+            sol.status = Status.SPILL_INFEASIBLE
             return sol
     sol = fallback.calmest(d, joint_only=True)
     if np.all(np.isfinite(sol.u)):

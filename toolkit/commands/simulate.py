@@ -52,6 +52,12 @@ def add_parser(sub) -> None:
     g.add_argument("--camera-fixed-wn", action="store_true",
                    help="the filter keeps the model's natural frequency (by default it estimates it too, starting "
                         "at the model's)")
+    g.add_argument("--camera-kappa", type=arg_float("camera_kappa"), default=2.0, metavar="K",
+                   help="the spill limit is lowered by K standard deviations of the estimated sloshing amplitude "
+                        "(0: trust the estimate as exact)")
+    g.add_argument("--camera-preroll", type=arg_float("camera_preroll"), default=1.0, metavar="S",
+                   help="the camera watches the liquid S seconds before the motion, the robot at rest (0: the "
+                        "filter starts with the motion, and the robot waits until its estimate has settled)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
     add_json_flag(p)
@@ -90,7 +96,8 @@ def run(args) -> CommandResult:
     from slosh_toolkit.feedback import CameraConfig
 
     camera = CameraConfig(rate=args.camera_rate, latency=args.camera_latency, noise_deg=args.camera_noise_deg,
-                          drop=args.camera_drop, seed=args.camera_seed, adapt_wn=not args.camera_fixed_wn)
+                          drop=args.camera_drop, seed=args.camera_seed, adapt_wn=not args.camera_fixed_wn,
+                          kappa=args.camera_kappa, preroll=args.camera_preroll)
     common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides,
               "feedback": args.feedback, "initial_alpha_deg": args.initial_alpha_deg, "camera": camera}
     cfg = run_config(SimConfig, args, common)
