@@ -172,6 +172,10 @@ class ReactiveController:
             raise ParameterError(f"the spill limit's back-off must be >= 0 rad, got {margin!r}")
         self._back_off = m
 
+    def plan_for_back_off(self, margin: float) -> None:
+        """Before the first step: plan the reference for the limit lowered by ``margin`` [rad]
+        (the reactive controller's reference does not depend on the limit: nothing to do)."""
+
     def _unwrap(self, oz0: float) -> float:
         return self.x_target[3] + math.remainder(oz0 - self.x_target[3], 2 * math.pi)
 
@@ -224,10 +228,22 @@ class ShapedController(ReactiveController):
         super().__init__(robot, params, cfg, x_target, solver_factory)
         self.shaped = self._new_reference()
 
-    def _new_reference(self) -> ShapedReference:
+    def _new_reference(self, margin: float = 0.0) -> ShapedReference:
         cfg, qc, prm = self.cfg, self.cfg.qcqp, self.params
-        return ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, qc.alpha_lim, prm.wn, prm.xi, prm.g,
+        lim = qc.alpha_lim - margin if margin > 0.0 and qc.alpha_lim - margin > 0.0 else qc.alpha_lim
+        return ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, lim, prm.wn, prm.xi, prm.g,
                                self.x_target, cfg.shaping, phase=cfg.phase_sync)
+
+    def plan_for_back_off(self, margin: float) -> None:
+        """Before the first step: shape the reference for the limit lowered by ``margin`` [rad]
+        (:meth:`back_off`), so that the spill constraint does not cut into a motion planned for
+        the full limit (which leaves the liquid sloshing at the target). Ignored after the first
+        step and where the lowered limit would not be positive."""
+        m = float(margin)
+        if not m >= 0.0:
+            raise ParameterError(f"the reference's back-off must be >= 0 rad, got {margin!r}")
+        if self._k == 0:
+            self.shaped = self._new_reference(m)
 
     def reset(self) -> None:
         super().reset()

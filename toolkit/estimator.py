@@ -233,14 +233,24 @@ class SloshEstimator:
 
         .. math::
             A = |W x|,\quad W = \mathrm{diag}(W_1, W_1),\ W_1 = \begin{bmatrix}1 & 0\\
-            \sigma/\omega_d & 1/\omega_d\end{bmatrix},\qquad \sigma_A = \sqrt{\lambda_{max}(W P_4 W^T)}
+            \sigma/\omega_d & 1/\omega_d\end{bmatrix},\quad \Sigma = W P_4 W^T,\quad
+            \sigma_A^2 = s\,\frac{(Wx)^T \Sigma\, (Wx)}{A^2} + (1 - s)\,\lambda_{max}(\Sigma),
+            \quad s = \min\left(1, \frac{A^2}{9 \lambda_{max}(\Sigma)}\right)
 
-        the largest standard deviation of ``W x`` in any direction, so that it bounds the
-        amplitude's whatever the phase (and is defined at rest, where ``A`` has no gradient).
+        the first-order deviation of ``A`` (along ``W x``: an error of the phase leaves the
+        amplitude alone) where the amplitude is well known (``A >= 3 sqrt(lambda_max)``), and the
+        largest deviation of ``W x`` in any direction near rest, where ``A`` has no gradient.
         """
         W = self._W
         S = W @ self.P[:4, :4] @ W.T
-        return float(math.sqrt(max(float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1]), 0.0)))
+        S = 0.5 * (S + S.T)
+        lam = max(float(np.linalg.eigvalsh(S)[-1]), 0.0)
+        wx = W @ self.x[:4]
+        a2 = float(wx @ wx)
+        if not (lam > 0.0 and a2 > 0.0):
+            return math.sqrt(lam)
+        s = min(1.0, a2 / (9.0 * lam))
+        return float(math.sqrt(max(s * float(wx @ S @ wx) / a2 + (1.0 - s) * lam, 0.0)))
 
     def std(self) -> np.ndarray:
         """Standard deviations of the estimate (4,) or (5,)."""

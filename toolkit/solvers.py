@@ -390,7 +390,8 @@ def solve_step(d: QCQPData, primary, fallback: PolygonSolver, qd: np.ndarray, qd
         if sol.status == Status.SOLVED and np.all(np.isfinite(sol.u)):
             sol.status = Status.FALLBACK
             return sol
-    if d.spill_active:  # as the C step: no solution with the spill constraint -> the calmest command
+    if d.spill_active and bool(np.all(d.lb <= d.ub)):
+        # as the C step: no solution with the spill constraint -> the calmest command in the box
         sol = fallback.calmest(d)
         if np.all(np.isfinite(sol.u)):
             sol.status = Status.SPILL_INFEASIBLE
