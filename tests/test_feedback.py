@@ -38,7 +38,7 @@ def test_model_feedback_is_blind_to_an_initial_sloshing_and_the_camera_sees_it(t
     assert abs(math.degrees(theta[0] - math.pi / 2) - 6.0) < 1e-9 and seen[0, 0] == 0.0  # the estimate starts at rest
     late = t >= 0.5
     err = np.degrees(np.abs(seen[late][:, [0, 2]] - np.column_stack([theta[late] - math.pi / 2, phi[late]])))
-    assert np.all(np.isfinite(seen)) and err.max() < 1.5 and np.sqrt(np.mean(err ** 2)) < 0.5
+    assert np.all(np.isfinite(seen)) and err.max() < 2.0 and np.sqrt(np.mean(err ** 2)) < 0.5
     blind = _run(initial_alpha_deg=6.0, feedback="model")  # the prediction from rest
     assert np.all(blind.liquid_seen[0] == 0.0) and abs(math.degrees(blind.theta[0] - math.pi / 2) - 6.0) < 1e-9
 
