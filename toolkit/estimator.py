@@ -158,6 +158,19 @@ class SloshEstimator:
         self._hist: deque = deque(maxlen=n_hist)
         self._hist.append([0, self.x.copy(), self.P.copy(), np.zeros(6), []])
 
+    def setup_vector(self) -> np.ndarray:
+        """The generated C filter's setup (``slosh_est_init``; layout
+        :data:`slosh_toolkit.codegen.estimator.SETUP`): periods, noise, gate, history length, the
+        model's liquid, and the current estimate and covariance (5 x 5, padded), with ``Q``."""
+        from slosh_toolkit.codegen.estimator import setup_vector
+
+        return setup_vector(self)
+
+    @property
+    def n_hist(self) -> int:
+        """The history's capacity [periods]: the frames up to ``horizon`` old can be applied."""
+        return int(self._hist.maxlen)
+
     @property
     def t(self) -> float:
         """The time of the current estimate [s]."""
@@ -232,10 +245,10 @@ class SloshEstimator:
         constraint's ``sqrt(t0 + p0)`` (:mod:`slosh_toolkit.constraint`, eq. 4.18) without a pulse.
 
         .. math::
-            A = |W x|,\quad W = \mathrm{diag}(W_1, W_1),\ W_1 = \begin{bmatrix}1 & 0\\
-            \sigma/\omega_d & 1/\omega_d\end{bmatrix},\quad \Sigma = W P_4 W^T,\quad
-            \sigma_A^2 = s\,\frac{(Wx)^T \Sigma\, (Wx)}{A^2} + (1 - s)\,\lambda_{max}(\Sigma),
-            \quad s = \min\left(1, \frac{A^2}{9 \lambda_{max}(\Sigma)}\right)
+            A = |W x|,\\quad W = \\mathrm{diag}(W_1, W_1),\\ W_1 = \\begin{bmatrix}1 & 0\\\\
+            \\sigma/\\omega_d & 1/\\omega_d\\end{bmatrix},\\quad \\Sigma = W P_4 W^T,\\quad
+            \\sigma_A^2 = s\\,\\frac{(Wx)^T \\Sigma\\, (Wx)}{A^2} + (1 - s)\\,\\lambda_{max}(\\Sigma),
+            \\quad s = \\min\\left(1, \\frac{A^2}{9 \\lambda_{max}(\\Sigma)}\\right)
 
         the first-order deviation of ``A`` (along ``W x``: an error of the phase leaves the
         amplitude alone) where the amplitude is well known (``A >= 3 sqrt(lambda_max)``), and the

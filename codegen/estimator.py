@@ -1,0 +1,129 @@
+"""The liquid's state estimator as C99 (``slosh_est_*``), the twin of
+:class:`slosh_toolkit.estimator.SloshEstimator` (issue 17, section 2).
+
+Pipeline (one stage per function, as :mod:`slosh_toolkit.codegen.controller`):
+
+1. :func:`emit_model` - the filter's prediction and its Jacobian (the Python filter's own CasADi
+   Function, with 4 states and with the adaptive 5th, ``wn``), through CasADi's CodeGenerator;
+2. :func:`write_header` - the API header ``slosh_est.h`` from its template (sizes, the setup
+   layout :data:`SETUP`, the memory struct); the filter itself is plain C,
+   ``codegen/runtime/slosh_est.c``;
+3. :func:`build` - shared and static libraries with the strict C99 flags.
+
+The filter's settings and the liquid are run-time inputs of ``slosh_est_init`` (the setup vector
+of :func:`setup_vector`), so one library serves every configuration whose history fits
+:data:`HIST` periods.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from slosh_toolkit.codegen.build import Libraries, compile_libraries
+from slosh_toolkit.codegen.emit import EmittedFunction, emit_casadi
+from slosh_toolkit.codegen.render import render
+from slosh_toolkit.errors import ParameterError
+
+__all__ = ["SETUP", "N_SETUP", "HIST", "FRAMES", "GeneratedEstimator", "setup_vector", "emit_model", "write_header",
+           "build", "generate_estimator", "cached_estimator"]
+
+HIST = 128  # history entries at most: 0.5 s of latency at 4 ms
+FRAMES = 4  # frames at one period at most
+NXM = 5
+# the setup vector: (name, length)
+_FIELDS = (("ts", 1), ("meas_std", 1), ("gate", 1), ("n_hist", 1), ("adapt", 1), ("prm", 3), ("x0", NXM),
+           ("p0", NXM * NXM), ("q", NXM * NXM))
+SETUP = tuple((name, int(sum(n for _, n in _FIELDS[:i])), n) for i, (name, n) in enumerate(_FIELDS))
+N_SETUP = int(sum(n for _, n in _FIELDS))
+CG_BASENAME = "slosh_est_cg"
+CG_FUNCTIONS = ("slosh_est_cg_f4", "slosh_est_cg_f5")
+
+
+@dataclass(frozen=True)
+class GeneratedEstimator:
+    """The generated files and, after :func:`build`, the libraries."""
+
+    folder: Path
+    sources: tuple[Path, ...]
+    header: Path
+    libraries: Libraries | None = None
+
+
+def setup_vector(est) -> np.ndarray:
+    """``slosh_est_init``'s setup (N_SETUP,) of a :class:`slosh_toolkit.estimator.SloshEstimator`
+    in its current state (normally just constructed)."""
+    cfg, nx = est.cfg, est.x.size
+    if est.n_hist > HIST:
+        raise ParameterError(f"the estimator's history of {est.n_hist} periods (horizon {cfg.horizon:g} s at "
+                             f"{cfg.Ts:g} s) exceeds the generated filter's {HIST}")
+    v = {"ts": [cfg.Ts], "meas_std": [cfg.meas_std], "gate": [cfg.gate], "n_hist": [est.n_hist],
+         "adapt": [1.0 if nx == 5 else 0.0], "prm": list(est._prm), "x0": np.r_[est.x, np.zeros(NXM - nx)]}
+    for key, M in (("p0", est.P), ("q", est.Q)):
+        pad = np.zeros((NXM, NXM))
+        pad[:nx, :nx] = M
+        v[key] = pad.ravel()
+    return np.concatenate([np.asarray(v[name], float).ravel() for name, _, _ in SETUP])
+
+
+def _dense_step(adapt: bool) -> ca.Function:
+    from slosh_toolkit.estimator import _step_function
+
+    f = _step_function(adapt)
+    args = f.sx_in()
+    xn, F = f.call(args)
+    return ca.Function("f", args, [xn, ca.densify(F)])
+
+
+def emit_model(out: Path) -> tuple[Path, Path, tuple[EmittedFunction, ...]]:
+    """Stage 1: the prediction ``(x, a0, a1, prm, Ts) -> (x_next, F)`` with 4 and 5 states."""
+    fns = {CG_FUNCTIONS[0]: _dense_step(False), CG_FUNCTIONS[1]: _dense_step(True)}
+    c, h, emitted = emit_casadi(fns, out, CG_BASENAME, "slosh_est_cg_")
+    return c, h, tuple(emitted)
+
+
+def write_header(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str) -> tuple[Path, Path]:
+    """Stage 2: ``slosh_est.h`` from its template; ``slosh_est.c`` copied beside it."""
+    from slosh_toolkit import __version__
+    from slosh_toolkit.codegen.controller import copy_runtime
+
+    ctx = {"version": __version__, "cg_header": cg_header, "hist": HIST, "frames": FRAMES,
+           "setup": SETUP, "n_setup": N_SETUP,
+           **{k: max(max(getattr(e, k) for e in emitted), 1) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}}
+    h = out / "slosh_est.h"
+    h.write_text(render("slosh_est.h.j2", **ctx))
+    (c,) = copy_runtime(out, ("slosh_est.c",))
+    return c, h
+
+
+def build(gen: GeneratedEstimator, extra_flags: tuple[str, ...] = ()) -> GeneratedEstimator:
+    """Stage 3: ``libslosh_est.so`` and ``libslosh_est.a``."""
+    return replace(gen, libraries=compile_libraries(list(gen.sources), gen.folder, "slosh_est", opt="-O2",
+                                                    extra_flags=extra_flags))
+
+
+def generate_estimator(out_dir: str | Path, compile_: bool = True) -> GeneratedEstimator:
+    """Run the pipeline into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    c_cg, h_cg, emitted = emit_model(out)
+    c, h = write_header(out, emitted, h_cg.name)
+    gen = GeneratedEstimator(out, (c, c_cg), h)
+    return build(gen) if compile_ else gen
+
+
+def cached_estimator() -> Path:
+    """``libslosh_est.so`` generated and built once per toolkit version and source, in the cache
+    folder (:func:`slosh_toolkit.codegen.build.cached_build`)."""
+    from slosh_toolkit.codegen.build import cached_build
+
+    gens = {}
+
+    def generate(folder):
+        gens[folder] = generate_estimator(folder, compile_=False)
+        return [*gens[folder].sources, *sorted(Path(folder).glob("*.h"))]
+
+    return cached_build("est", generate, lambda folder: build(gens[folder]), "libslosh_est.so")
