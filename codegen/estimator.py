@@ -29,7 +29,7 @@ from slosh_toolkit.codegen.render import render
 from slosh_toolkit.errors import ParameterError
 
 __all__ = ["SETUP", "N_SETUP", "HIST", "FRAMES", "GeneratedEstimator", "setup_vector", "emit_model", "write_header",
-           "build", "generate_estimator", "cached_estimator"]
+           "build", "build_bench", "run_bench", "estimator_figures", "generate_estimator", "cached_estimator"]
 
 HIST = 128  # history entries at most: 0.5 s of latency at 4 ms
 FRAMES = 4  # frames at one period at most
@@ -103,6 +103,46 @@ def build(gen: GeneratedEstimator, extra_flags: tuple[str, ...] = ()) -> Generat
     """Stage 3: ``libslosh_est.so`` and ``libslosh_est.a``."""
     return replace(gen, libraries=compile_libraries(list(gen.sources), gen.folder, "slosh_est", opt="-O2",
                                                     extra_flags=extra_flags))
+
+
+def build_bench(gen: GeneratedEstimator) -> Path:
+    """The benchmark ``slosh_est_bench`` (codegen/runtime/slosh_est_bench.c) beside the sources."""
+    from slosh_toolkit.codegen.build import compile_executable
+    from slosh_toolkit.codegen.controller import copy_runtime
+
+    (src,) = copy_runtime(gen.folder, ("slosh_est_bench.c",))
+    return compile_executable([src, *gen.sources], gen.folder, "slosh_est_bench", opt="-O2")
+
+
+def run_bench(exe: Path, est, periods: int = 50_000) -> dict:
+    """Run ``exe`` (:func:`build_bench`) with the setup of ``est``; its JSON figures as a dict."""
+    import json
+    import subprocess
+
+    setup = " ".join("%.17g" % v for v in setup_vector(est))
+    p = subprocess.run([str(exe), str(periods)], input=setup, capture_output=True, text=True, check=True)
+    return json.loads(p.stdout)
+
+
+def estimator_figures(periods: int = 50_000, params=None) -> dict:
+    """The C estimator's times (:func:`run_bench`) with 4 states (``fixed_wn``) and 5
+    (``adaptive_wn``), the camera loop's filter settings (:class:`slosh_toolkit.feedback.CameraConfig`),
+    built in a temporary folder; ``params`` defaults to the thesis mug."""
+    import tempfile
+
+    from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
+    from slosh_toolkit.feedback import CameraConfig
+    from slosh_toolkit.scenarios import scenario_liquid
+
+    params = params or scenario_liquid("thesis-sim")[1]
+    cam = CameraConfig()
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="slosh-est-bench-") as d:
+        exe = build_bench(generate_estimator(d))
+        for name, adapt in (("fixed_wn", False), ("adaptive_wn", True)):
+            est = SloshEstimator(params, EstimatorConfig(adapt_wn=adapt, accel_std=cam.accel_std, wn_drift=cam.wn_drift))
+            out[name] = run_bench(exe, est, periods)
+    return out
 
 
 def generate_estimator(out_dir: str | Path, compile_: bool = True) -> GeneratedEstimator:

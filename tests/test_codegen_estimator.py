@@ -109,3 +109,15 @@ def test_no_allocation_no_globals_no_placeholders(gen):
     assert not [ln for ln in syms.splitlines() if len(ln.split()) == 3 and ln.split()[1] in "DdBbCc"]
     for p in gen.folder.glob("*.[ch]"):
         check_no_placeholders(p.read_text(), p.name)
+
+
+def test_the_estimator_benchmark_reports_its_figures():
+    from slosh_toolkit.codegen.estimator import estimator_figures
+
+    figs = estimator_figures(2000)
+    assert set(figs) == {"fixed_wn", "adaptive_wn"}
+    for mode, v in figs.items():
+        assert v["nx"] == (5 if mode == "adaptive_wn" else 4)
+        assert v["predict"]["n"] == 2000 and 0 < v["predict"]["median_ns"] <= v["predict"]["max_ns"]
+        assert v["applied"] == v["measure"]["n"] > 200  # every late frame applied, with its replay
+        assert math.isfinite(v["amplitude_std"])

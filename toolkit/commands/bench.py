@@ -34,6 +34,9 @@ def add_parser(sub) -> None:
                    help="record the instances from a task file's closed loop (its robot and container, at "
                         "alpha_lim 15, 10, 7 deg; docs/tasks.md) instead of the thesis scenarios; the step "
                         "benchmark then is skipped (it replays the thesis cell)")
+    p.add_argument("--estimator-periods", type=arg_int("step_repeat"), default=50000, metavar="N",
+                   help="also time the generated C estimator (slosh_est) over N periods of a driven liquid with a "
+                        "frame every 8 periods delivered 12 periods late, 0..100000 (0: skip it)")
     p.add_argument("--plot", metavar="PNG", help="write the distribution figure")
     add_json_flag(p)
     declare_io(p, inputs=("task",), files=("plot",))
@@ -63,6 +66,10 @@ def run(args) -> CommandResult:
                           progress=sys.stderr.isatty())
         data["step"] = {"controller": args.controller, **steps["controllers"][args.controller],
                         "runs": steps["runs"]}
+    if args.estimator_periods > 0:
+        from slosh_toolkit.codegen.estimator import estimator_figures
+
+        data["estimator"] = estimator_figures(max(args.estimator_periods, 100))
     lines = [f"{data['instances']} instances ({data['spill_active']} with the spill constraint active)",
              f"{'solver':16s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'failures':>9s} {'max|du|':>9s}"]
     for k, v in data["solvers"].items():
@@ -76,4 +83,8 @@ def run(args) -> CommandResult:
         lines.append(f"whole step in C, {st['controller']} controller ({st['steps']} steps of "
                      f"{len(st['runs'])} runs): median {st['median']:.2f} us, p99 {st['p99']:.2f} us, "
                      f"max {st['max']:.2f} us")
+    for mode, v in data.get("estimator", {}).items():
+        lines.append(f"estimator in C, {mode}: predict median {v['predict']['median_ns'] / 1000:.2f} us (max "
+                     f"{v['predict']['max_ns'] / 1000:.2f}), a frame 12 periods late median "
+                     f"{v['measure']['median_ns'] / 1000:.2f} us (max {v['measure']['max_ns'] / 1000:.2f})")
     return CommandResult(data, "\n".join(lines))
