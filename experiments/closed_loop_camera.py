@@ -78,6 +78,9 @@ def run(cfg: CameraLoopConfig, progress=print) -> dict:
         rows.append(row)
         progress(f"[camera loop] {case} {lim:g} deg, initial {a0:g} deg, wn x{s:g}: model {row['model_peak_deg']:.2f} "
                  f"deg {row['model_T']:.3f} s, camera {row['camera_peak_deg']:.2f} deg {row['camera_T']:.3f} s")
+    from slosh_toolkit.codegen.estimator import estimator_figures
+
+    est_c = estimator_figures(20_000)  # the same filter in generated C: its time per period
     held = [r for r in rows if r["camera_holds"]]
     ref = [r for r in rows if r["model_holds"]]  # the time target applies where the model-only loop holds
     ratios = [r["time_ratio"] for r in ref]
@@ -85,7 +88,7 @@ def run(cfg: CameraLoopConfig, progress=print) -> dict:
             "model_holds": len(ref), "plant_holds": sum(r["plant_peak_deg"] <= r["alpha_lim_deg"] + cfg.margin_deg
                                                        for r in rows),
             "time_ratio_max": max(ratios) if ratios else math.nan,
-            "camera_stopped": sum(math.isfinite(r["camera_T"]) for r in rows)}
+            "camera_stopped": sum(math.isfinite(r["camera_T"]) for r in rows), "estimator_c": est_c}
 
 
 def plot(res: dict, path) -> Path:
@@ -131,8 +134,20 @@ def section(res: dict, figure: str):
     s.text(f"With camera feedback {res['camera_holds']} of {res['cases']} cases keep the true peak within the limit "
            f"plus {res['config']['margin_deg']:g} deg ({res['model_holds']} with the model only, "
            f"{res['plant_holds']} with a perfect sensor); {res['camera_stopped']} of {res['cases']} camera runs stop. "
-           "Where the model-only loop holds, the camera's motion time is at most "
-           f"{100 * (ratio - 1):+.0f} % of its." if math.isfinite(ratio) else "")
+           + (f"Where the model-only loop holds, the camera loop's motion time is at most {100 * (ratio - 1):.1f} % "
+              "longer than its." if math.isfinite(ratio) else ""))
+    miss = [r for r in res["rows"] if not r["camera_holds"]]
+    if miss:
+        s.text("Beyond the limit plus the tolerance with the camera: "
+               + "; ".join(f"{r['case']} at {r['alpha_lim_deg']:g} deg, {r['initial_deg']:g} deg initial, wn x"
+                           f"{r['wn_factor']:g}: {r['camera_peak_deg']:.2f} deg" for r in miss) + ".")
+    est = res.get("estimator_c")
+    if est:
+        s.text("The same filter as generated C (codegen/estimator.py, equal to the Python filter to 1e-11): a "
+               f"prediction takes {est['fixed_wn']['predict']['median_ns'] / 1000:.2f} us with 4 states and "
+               f"{est['adaptive_wn']['predict']['median_ns'] / 1000:.2f} us with wn, a frame 12 periods late "
+               f"(its replay included) {est['fixed_wn']['measure']['median_ns'] / 1000:.1f} and "
+               f"{est['adaptive_wn']['measure']['median_ns'] / 1000:.1f} us (medians on this machine).")
     late = [r for r in res["rows"] if r["model_holds"] and not r["time_ratio"] <= 1.1]
     if late:
         s.text("Slower than the model-only loop by more than 10 % where that one holds: "

@@ -30,4 +30,6 @@ def test_demo_writes_report_with_figures(tmp_path):
         if math.isfinite(lim) and math.isfinite(r["plan_T"]):
             assert r["plan_peak_deg"] <= lim + 0.05 and r["plan_T"] <= r["shaped_T"]
     assert "Offline minimum-time plans" in report and "The measured liquid in the loop" in report
-    assert summary["closed_loop_camera"]["camera_holds"] >= summary["closed_loop_camera"]["model_holds"]
+    cam = summary["closed_loop_camera"]  # issue 17's cases: 35 of 36 measured (the UR5, 7 deg, 6 initial, wn x0.9)
+    assert cam["plant_holds"] == cam["cases"] and cam["camera_holds"] >= cam["cases"] - 1
+    assert cam["camera_stopped"] == cam["cases"] and cam["time_ratio_max"] <= 1.1
