@@ -9,7 +9,7 @@ import ctypes
 import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
-from slosh_toolkit.codegen.estimator import N_SETUP
+from slosh_toolkit.codegen.estimator import N_SETUP, setup_vector
 from slosh_toolkit.errors import ParameterError
 
 __all__ = ["CEstimator"]
@@ -46,7 +46,7 @@ class CEstimator:
         lib.slosh_est_counter.restype = ctypes.c_long
         self._lib = lib
         self._mem = ctypes.create_string_buffer(lib.slosh_est_mem_size())
-        setup = np.ascontiguousarray(est.setup_vector(), dtype=float)
+        setup = np.ascontiguousarray(setup_vector(est), dtype=float)
         if lib.slosh_est_init(self._mem, setup.ctypes.data_as(_DP), N_SETUP) != 0:
             raise ParameterError("slosh_est_init refused the setup (non-finite values or a history beyond the "
                                  "generated filter's)")

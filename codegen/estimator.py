@@ -27,18 +27,13 @@ from slosh_toolkit.codegen.build import Libraries, compile_libraries
 from slosh_toolkit.codegen.emit import EmittedFunction, emit_casadi
 from slosh_toolkit.codegen.render import render
 from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.estimator import N_SETUP, SETUP
 
 __all__ = ["SETUP", "N_SETUP", "HIST", "FRAMES", "GeneratedEstimator", "setup_vector", "emit_model", "write_header",
            "build", "build_bench", "run_bench", "estimator_figures", "generate_estimator", "cached_estimator"]
 
 HIST = 128  # history entries at most: 0.5 s of latency at 4 ms
 FRAMES = 4  # frames at one period at most
-NXM = 5
-# the setup vector: (name, length)
-_FIELDS = (("ts", 1), ("meas_std", 1), ("gate", 1), ("n_hist", 1), ("adapt", 1), ("prm", 3), ("x0", NXM),
-           ("p0", NXM * NXM), ("q", NXM * NXM))
-SETUP = tuple((name, int(sum(n for _, n in _FIELDS[:i])), n) for i, (name, n) in enumerate(_FIELDS))
-N_SETUP = int(sum(n for _, n in _FIELDS))
 CG_BASENAME = "slosh_est_cg"
 CG_FUNCTIONS = ("slosh_est_cg_f4", "slosh_est_cg_f5")
 
@@ -55,18 +50,12 @@ class GeneratedEstimator:
 
 def setup_vector(est) -> np.ndarray:
     """``slosh_est_init``'s setup (N_SETUP,) of a :class:`slosh_toolkit.estimator.SloshEstimator`
-    in its current state (normally just constructed)."""
-    cfg, nx = est.cfg, est.x.size
+    in its current state (normally just constructed), checked against the generated capacity."""
+    cfg = est.cfg
     if est.n_hist > HIST:
         raise ParameterError(f"the estimator's history of {est.n_hist} periods (horizon {cfg.horizon:g} s at "
                              f"{cfg.Ts:g} s) exceeds the generated filter's {HIST}")
-    v = {"ts": [cfg.Ts], "meas_std": [cfg.meas_std], "gate": [cfg.gate], "n_hist": [est.n_hist],
-         "adapt": [1.0 if nx == 5 else 0.0], "prm": list(est._prm), "x0": np.r_[est.x, np.zeros(NXM - nx)]}
-    for key, M in (("p0", est.P), ("q", est.Q)):
-        pad = np.zeros((NXM, NXM))
-        pad[:nx, :nx] = M
-        v[key] = pad.ravel()
-    return np.concatenate([np.asarray(v[name], float).ravel() for name, _, _ in SETUP])
+    return est.setup_vector()
 
 
 def _dense_step(adapt: bool) -> ca.Function:

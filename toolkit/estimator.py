@@ -43,7 +43,13 @@ import scipy.linalg
 from slosh_toolkit.errors import check_range
 from slosh_toolkit.slosh import SloshParams, linear_matrices, rk4_step
 
-__all__ = ["EstimatorConfig", "SloshEstimator"]
+__all__ = ["EstimatorConfig", "SloshEstimator", "SETUP", "N_SETUP"]
+
+# the setup vector of the generated C filter (slosh_toolkit.codegen.estimator): (name, offset, length)
+_SETUP_FIELDS = (("ts", 1), ("meas_std", 1), ("gate", 1), ("n_hist", 1), ("adapt", 1), ("prm", 3), ("x0", 5),
+                 ("p0", 25), ("q", 25))
+SETUP = tuple((name, int(sum(n for _, n in _SETUP_FIELDS[:i])), n) for i, (name, n) in enumerate(_SETUP_FIELDS))
+N_SETUP = int(sum(n for _, n in _SETUP_FIELDS))
 
 
 @dataclass(frozen=True)
@@ -159,12 +165,17 @@ class SloshEstimator:
         self._hist.append([0, self.x.copy(), self.P.copy(), np.zeros(6), []])
 
     def setup_vector(self) -> np.ndarray:
-        """The generated C filter's setup (``slosh_est_init``; layout
-        :data:`slosh_toolkit.codegen.estimator.SETUP`): periods, noise, gate, history length, the
-        model's liquid, and the current estimate and covariance (5 x 5, padded), with ``Q``."""
-        from slosh_toolkit.codegen.estimator import setup_vector
-
-        return setup_vector(self)
+        """The generated C filter's setup (``slosh_est_init``; layout :data:`SETUP`): the period,
+        the noise, the gate, the history's length, the model's liquid, and the current estimate and
+        covariance (5 x 5, padded), with ``Q``."""
+        nx = self.x.size
+        v = {"ts": [self.cfg.Ts], "meas_std": [self.cfg.meas_std], "gate": [self.cfg.gate], "n_hist": [self.n_hist],
+             "adapt": [1.0 if nx == 5 else 0.0], "prm": list(self._prm), "x0": np.r_[self.x, np.zeros(5 - nx)]}
+        for key, M in (("p0", self.P), ("q", self.Q)):
+            pad = np.zeros((5, 5))
+            pad[:nx, :nx] = M
+            v[key] = pad.ravel()
+        return np.concatenate([np.asarray(v[name], float).ravel() for name, _, _ in SETUP])
 
     @property
     def n_hist(self) -> int:
