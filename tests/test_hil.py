@@ -369,10 +369,38 @@ def test_angle_feedback_is_differentiated(target_exe, tmp_path, scenario):
     assert proc.counters["accepted"] == 3
 
 
+def test_frames_to_a_target_without_a_filter_are_counted_unused_and_hostile_frames_refused(target_exe, tmp_path,
+                                                                                        scenario):
+    from slosh_toolkit.codegen.hil.target import TargetProcess
+    from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
+
+    sc, params, _ = scenario
+    with TargetProcess(target_exe, make_config(tmp_path, scenario, grace_us=1e5)) as proc:
+        h = Harness(proc)
+        for seq in range(3):
+            h.send_state(seq, sc.q0_array(), np.zeros(6), np.array([0.01, 0.05, 0.0, 1.0]), pk.LIQUID_FRAME)
+            assert h.recv() is not None
+        h.close()
+    assert proc.counters["frames_unused"] == 3 and proc.counters["frames_applied"] == 0
+    setup = SloshEstimator(params, EstimatorConfig(Ts=TS)).setup_vector()
+    conf = make_config(tmp_path, scenario, grace_us=1e5, estimator=setup)
+    with TargetProcess(target_exe, conf) as proc:
+        h = Harness(proc)
+        for seq, frame in enumerate(([0.01, 0.0, 0.0, 1.0], [0.5, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0])):
+            h.send_state(seq, sc.q0_array(), np.zeros(6), np.array(frame), pk.LIQUID_FRAME)  # an outlier second
+            c = h.recv()
+            assert c is not None and np.all(np.isfinite(c.u)) and np.allclose(c.u, 0.0, atol=1e-9)  # held at rest
+        h.close()
+    assert proc.counters["frames_applied"] == 1 and proc.counters["frames_refused"] == 1
+    assert proc.counters["est_settled_seq"] == -1
+
+
 @pytest.mark.parametrize("content, fragment", [
     ("prm 22 0.01 9.81\ntarget 0 0 0 0\n", "needs the lines cfg"),
     ("bogus 1\n", "unknown key bogus"),
     ("stop_after 0\n", "bad value of stop_after"),
+    ("estimator 1 2 3\n", "bad value of estimator"),
+    ("kappa 11\n", "bad value of kappa"),
 ])
 def test_bad_configuration_exits_2(target_exe, tmp_path, content, fragment):
     import subprocess
@@ -570,6 +598,21 @@ def test_end_to_end_reaches_the_target_within_the_limit(target_exe, tmp_path):
     data, attrs = read_trajectory_log(tmp_path / "hil.h5")
     assert {"roundtrip_us", "compute_us", "deadline_miss", "source"} <= set(data)
     assert attrs["solver"] == "hil-c" and attrs["config"]["drop_rate"] == 0.0
+
+
+def test_camera_feedback_runs_the_estimator_in_the_target(target_exe):
+    """Issue 17: the plant sends camera frames (30 Hz, 50 ms late, noisy, some lost), the target's
+    filter (slosh_est) fuses them; the liquid starts at 6 deg, unknown to the target's model."""
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+
+    lim = math.radians(7)
+    res = _run_on_time(HILConfig(alpha_lim=lim, t_max=6.0, feedback="camera", initial_alpha_deg=6.0), target_exe,
+                       faults=True)
+    s, c = res.summary(), res.target_counters
+    assert s["stopped"] and s["peak_alpha"] <= lim + math.radians(0.25)
+    assert c["frames_applied"] > 100 and c["frames_unused"] == 0 and c["malformed"] == 0
+    assert 0 < c["est_settled_seq"] < 250  # held at rest until the estimate settled, then moved
+    assert np.all(np.abs(res.run.q[: c["est_settled_seq"]] - res.run.q[0]) < 1e-6)
 
 
 def test_end_to_end_with_dropped_packets(target_exe):

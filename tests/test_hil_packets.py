@@ -257,6 +257,20 @@ def test_random_bytes_never_decode(clib):
                 assert pk.decode_state(data, key) == (None, rc_s) and pk.decode_command(data, key) == (None, rc_c)
 
 
+def test_a_camera_frame_round_trips_and_its_age_and_presence_are_checked(clib):
+    """LIQUID_FRAME (issue 17): liquid = (dtheta, age [s], dphi, present); both codecs agree."""
+    rng = np.random.default_rng(8)
+    s = random_state(rng)
+    for liquid, code in (([0.05, 0.05, -0.02, 1.0], 0), ([0.0, 0.0, 0.0, 0.0], 0), ([0.01, pk.FRAME_AGE_MAX, 0.0, 1.0], 0),
+                         ([0.01, -0.001, 0.0, 1.0], 7), ([0.01, pk.FRAME_AGE_MAX + 0.01, 0.0, 1.0], 7),
+                         ([0.01, 0.05, 0.0, 0.5], 7), ([4.0, 0.05, 0.0, 1.0], 7)):
+        data = pk.encode_state(pk.State(s.seq, s.t_ns, s.q, s.qd, np.array(liquid), pk.LIQUID_FRAME))
+        back, py = pk.decode_state(data)
+        assert c_decode_state(clib, data)[0] == py == code, liquid
+        if code == 0:
+            assert back.flags == pk.LIQUID_FRAME and np.array_equal(back.liquid, liquid)
+
+
 def test_non_finite_values_and_unknown_flags_are_rejected(clib):
     rng = np.random.default_rng(6)
     s = random_state(rng)
@@ -264,8 +278,9 @@ def test_non_finite_values_and_unknown_flags_are_rejected(clib):
     q[2] = np.nan
     nan_state = pk.encode_state(pk.State(s.seq, s.t_ns, q, s.qd, s.liquid, s.flags))
     assert c_decode_state(clib, nan_state)[0] == 6 and pk.decode_state(nan_state) == (None, 6)
-    bad_flags = pk.encode_state(pk.State(s.seq, s.t_ns, s.q, s.qd, s.liquid, 0x4))
-    assert c_decode_state(clib, bad_flags)[0] == 6 and pk.decode_state(bad_flags) == (None, 6)
+    for unknown in (0x8, 0x3, 0x5):
+        bad_flags = pk.encode_state(pk.State(s.seq, s.t_ns, s.q, s.qd, s.liquid, unknown))
+        assert c_decode_state(clib, bad_flags)[0] == 6 and pk.decode_state(bad_flags) == (None, 6)
     c = random_command(rng)
     good = bytearray(pk.encode_command(c))
     good[120:128] = struct.pack("<d", math.inf)  # u[0]

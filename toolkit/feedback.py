@@ -20,7 +20,7 @@ import numpy as np
 
 from slosh_toolkit.errors import ParameterError
 
-__all__ = ["FEEDBACKS", "CameraConfig", "LiquidFeedback"]
+__all__ = ["FEEDBACKS", "CameraConfig", "CameraFrames", "LiquidFeedback", "camera_estimator"]
 
 FEEDBACKS = ("plant", "model", "camera")
 
@@ -55,6 +55,53 @@ class CameraConfig:
             check(f"camera_{name}", getattr(self, name), name=f"camera {name}")
 
 
+def camera_estimator(params, Ts: float, camera: CameraConfig):
+    """The filter of the camera loop (:class:`slosh_toolkit.estimator.SloshEstimator`) for the
+    model's liquid ``params``, the period ``Ts`` [s] and the camera's settings (its noise, at
+    least 0.05 deg; wn estimated unless ``adapt_wn`` is off)."""
+    from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
+
+    ecfg = EstimatorConfig(Ts=Ts, meas_std=max(math.radians(camera.noise_deg), math.radians(0.05)),
+                           adapt_wn=camera.adapt_wn, accel_std=camera.accel_std, wn_drift=camera.wn_drift)
+    return SloshEstimator(params, ecfg)
+
+
+class CameraFrames:
+    """The simulated camera of :class:`CameraConfig`: frames of the plant's angles taken every
+    ``1 / rate`` s from ``t = 0``, each lost with probability ``drop`` or else given Gaussian
+    noise of ``noise_deg`` per angle, and delivered ``latency`` s (rounded to periods) after they
+    were taken (seeded: the same frames for the same seed).
+
+    :meth:`step` is called once per command period ``k`` with the plant's pendulum state and
+    returns the frames delivered at ``k``: a list of ``(t_taken [s], (dtheta, dphi) [rad])``.
+    """
+
+    def __init__(self, camera: CameraConfig, Ts: float) -> None:
+        self.camera, self.Ts = camera, Ts
+        self._rng = np.random.default_rng(camera.seed)
+        self._pending: list = []  # (due period, time taken [s], angles)
+        self._next = 0.0
+        self.k = 0
+        self.frames = self.dropped = 0
+
+    def step(self, p) -> list:
+        """The frames delivered at this period (``p``: the plant's ``[theta, theta_dot, phi,
+        phi_dot]`` now); advances to the next period."""
+        cam, t = self.camera, self.k * self.Ts
+        while self._next <= t + 1e-12:  # a frame is taken now (the plant's angles at this period)
+            self.frames += 1
+            if self._rng.uniform() < cam.drop:
+                self.dropped += 1
+            else:
+                z = np.array([p[0] - math.pi / 2, p[2]]) + self._rng.normal(0, math.radians(cam.noise_deg), 2)
+                self._pending.append((self.k + int(round(cam.latency / self.Ts)), t, z))
+            self._next += 1.0 / cam.rate
+        due = [(tf, z) for d, tf, z in self._pending if d <= self.k]
+        self._pending = [f for f in self._pending if f[0] > self.k]
+        self.k += 1
+        return due
+
+
 class LiquidFeedback:
     """The controller's liquid input each cycle (:meth:`seen`), advanced with the applied command
     (:meth:`advance`).
@@ -83,16 +130,8 @@ class LiquidFeedback:
 
             self._f, self._prm, self._p = plant_function(robot), params.vector(), rest_state()
         elif mode == "camera":
-            from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
-
-            ecfg = EstimatorConfig(Ts=Ts, meas_std=max(math.radians(self.camera.noise_deg), math.radians(0.05)),
-                                   adapt_wn=self.camera.adapt_wn, accel_std=self.camera.accel_std,
-                                   wn_drift=self.camera.wn_drift)
-            self.est = SloshEstimator(params, ecfg)
-            self._rng = np.random.default_rng(self.camera.seed)
-            self._pending: list = []  # (due step, frame time [s], angles)
-            self._next_frame = 0.0
-            self.frames = self.dropped = 0
+            self.est = camera_estimator(params, Ts, self.camera)
+            self.cam = CameraFrames(self.camera, Ts)
 
     def seen(self, plant) -> np.ndarray:
         """The liquid deviation ``(dtheta, dtheta_dot, dphi, dphi_dot)`` the controller uses at
@@ -103,19 +142,7 @@ class LiquidFeedback:
             return liquid_deviation(plant.p)
         if self.mode == "model":
             return liquid_deviation(self._p)
-        t = self.k * self.Ts
-        cam = self.camera
-        while self._next_frame <= t + 1e-12:  # a frame is taken now (the plant's angles at this cycle)
-            self.frames += 1
-            if self._rng.uniform() < cam.drop:
-                self.dropped += 1
-            else:
-                z = np.array([plant.p[0] - math.pi / 2, plant.p[2]]) + self._rng.normal(0, math.radians(cam.noise_deg), 2)
-                self._pending.append((self.k + int(round(cam.latency / self.Ts)), t, z))
-            self._next_frame += 1.0 / cam.rate
-        due = [f for f in self._pending if f[0] <= self.k]
-        self._pending = [f for f in self._pending if f[0] > self.k]
-        for _, tf, z in due:
+        for tf, z in self.cam.step(plant.p):
             self.est.measure(tf, z)
         return self.est.x[:4].copy()
 

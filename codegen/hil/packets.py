@@ -31,7 +31,8 @@ import numpy as np
 from slosh_toolkit.layouts import NQ, WIRE_COMMAND, WIRE_HEADER, WIRE_STATE, for_joints
 
 __all__ = ["VERSION", "STATE", "COMMAND", "STATE_BYTES", "COMMAND_BYTES", "TAG_BYTES", "KEYED", "LIQUID_STATE",
-           "LIQUID_ANGLE", "EXTRAPOLATED", "STOPPING", "BOUNDS", "Q_MAX", "QD_MAX", "ANGLE_MAX", "RATE_MAX",
+           "LIQUID_ANGLE", "LIQUID_FRAME", "FRAME_AGE_MAX", "EXTRAPOLATED", "STOPPING", "BOUNDS", "Q_MAX", "QD_MAX",
+           "ANGLE_MAX", "RATE_MAX",
            "T_NS_MAX", "State", "Command", "encode_state", "encode_command", "decode_state", "decode_command",
            "state_in_range", "load_key", "KEY_MIN_BYTES", "KEY_MAX_BYTES", "DecodeError", "REASONS", "state_bytes",
            "command_bytes"]
@@ -40,6 +41,8 @@ VERSION = 1
 STATE, COMMAND = 1, 2
 MAGIC = b"SLSH"
 LIQUID_STATE, LIQUID_ANGLE = 0x1, 0x2
+LIQUID_FRAME = 0x4  # a camera frame: liquid = (dtheta, age [s], dphi, present 0/1)
+FRAME_AGE_MAX = 1.0  # [s] the oldest frame a state packet may carry
 EXTRAPOLATED, STOPPING = 0x1, 0x2
 KEYED = 0x8000  # header flag of both types: an HMAC-SHA256 tag follows the CRC
 TAG_BYTES = 32
@@ -220,8 +223,11 @@ def _check(buf: bytes, kind: int, base: int, key: bytes | None) -> int:
 def state_in_range(s: State) -> bool:
     """The state's numbers within :data:`BOUNDS` (what the decoder requires, reason ``range``)."""
     liquid = np.asarray(s.liquid, float)
-    return bool(0 <= s.t_ns <= T_NS_MAX and np.all(np.abs(s.q) <= Q_MAX) and np.all(np.abs(s.qd) <= QD_MAX)
-                and np.all(np.abs(liquid[[0, 2]]) <= ANGLE_MAX) and np.all(np.abs(liquid[[1, 3]]) <= RATE_MAX))
+    ok = bool(0 <= s.t_ns <= T_NS_MAX and np.all(np.abs(s.q) <= Q_MAX) and np.all(np.abs(s.qd) <= QD_MAX)
+              and np.all(np.abs(liquid[[0, 2]]) <= ANGLE_MAX) and np.all(np.abs(liquid[[1, 3]]) <= RATE_MAX))
+    if s.flags == LIQUID_FRAME:  # the frame's age and its presence
+        ok = ok and bool(0.0 <= liquid[1] <= FRAME_AGE_MAX and liquid[3] in (0.0, 1.0))
+    return ok
 
 
 def decode_state(buf: bytes, key: bytes | None = None, n_joints: int = NQ) -> tuple[State | None, int]:
@@ -234,7 +240,7 @@ def decode_state(buf: bytes, key: bytes | None = None, n_joints: int = NQ) -> tu
     _, _, _, _, flags, seq = _HEADER.unpack_from(buf)
     flags &= ~KEYED
     t_ns, *v = st.unpack_from(buf, _HEADER.size)
-    if not all(math.isfinite(x) for x in v) or flags not in (LIQUID_STATE, LIQUID_ANGLE):
+    if not all(math.isfinite(x) for x in v) or flags not in (LIQUID_STATE, LIQUID_ANGLE, LIQUID_FRAME):
         return None, 6
     a = np.array(v)
     n = n_joints

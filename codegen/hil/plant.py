@@ -30,7 +30,7 @@ from __future__ import annotations
 import gc
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -39,8 +39,10 @@ from slosh_toolkit.closed_loop import Plant, Recorder, config_dict, liquid_devia
 from slosh_toolkit.codegen.hil import packets as pk
 from slosh_toolkit.codegen.hil.link import Link, parse_peer, sleep_until
 from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.feedback import CameraConfig, CameraFrames
 from slosh_toolkit.scenarios import check_names
 
+FEEDBACKS = ("state", "angle", "camera")  # what the plant's state packets carry of the liquid
 __all__ = ["HILConfig", "HILRun", "run_plant", "parse_peer", "SOURCE_FRESH", "SOURCE_EXTRAPOLATED", "SOURCE_REUSED",
            "STATUS_NO_COMMAND"]
 
@@ -70,7 +72,14 @@ class HILConfig:
     lag : float
         Time constant of the first-order axis lag [s] (0: the robot follows exactly).
     feedback : str
-        ``state`` (the pendulum deviation) or ``angle`` (measured angles only).
+        ``state`` (the pendulum deviation), ``angle`` (measured angles only) or ``camera`` (the
+        frames of a simulated camera, :class:`slosh_toolkit.feedback.CameraFrames`, which the
+        target's filter fuses: ``slosh_est``).
+    camera : CameraConfig
+        The simulated camera and the target filter's settings of ``feedback = "camera"``.
+    initial_alpha_deg : float
+        The plant's liquid starts at ``dtheta`` = this [deg], at rest (unknown to the target's
+        model; its filter sees it with ``feedback = "camera"``).
     stop_after : int
         Target cycles without a state before its spill-safe stop [cycles].
     grace_us : float
@@ -108,8 +117,13 @@ class HILConfig:
     controller: str = "shaped"
     peer: str | None = None
     task: str | None = None
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    initial_alpha_deg: float = 0.0
 
     def __post_init__(self) -> None:
+        from slosh_toolkit.limits import check
+
+        check("initial_alpha_deg", self.initial_alpha_deg, name="initial sloshing")
         check_names(self.scenario, self.container)
         checks = [("Ts", self.Ts, "s", 0 < self.Ts <= 1), ("t_max", self.t_max, "s", 0 < self.t_max <= 3600),
                   ("drop_rate", self.drop_rate, "", 0 <= self.drop_rate < 1),
@@ -122,8 +136,8 @@ class HILConfig:
             raise ParameterError(f"alpha_lim must be positive or inf, got {self.alpha_lim!r} rad")
         if self.controller not in ("reactive", "shaped"):
             raise ParameterError(f"controller must be 'reactive' or 'shaped', got {self.controller!r}")
-        if self.feedback not in ("state", "angle"):
-            raise ParameterError(f"feedback must be 'state' or 'angle', got {self.feedback!r}")
+        if self.feedback not in FEEDBACKS:
+            raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
         if self.peer is not None:
             parse_peer(self.peer)
 
@@ -203,6 +217,8 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     plant = Plant(robot, params.vector(), cfg.Ts, q0)
     plant.warm_up()
+    if cfg.initial_alpha_deg:
+        plant.p = plant.p + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
     n_q = plant.q.size
     rec = Recorder(n_max, _HIL_FIELDS, n_q)
     link = Link(cfg, address, n_max, key, n_q)
@@ -231,13 +247,20 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
     acceleration (the command's, or the last one; through the axis lag)."""
     Ts = cfg.Ts
     beta = math.exp(-Ts / cfg.lag) if cfg.lag > 0 else 0.0
-    flags = pk.LIQUID_STATE if cfg.feedback == "state" else pk.LIQUID_ANGLE
+    flags = {"state": pk.LIQUID_STATE, "angle": pk.LIQUID_ANGLE, "camera": pk.LIQUID_FRAME}[cfg.feedback]
     u = {"act": np.zeros(plant.q.size), "last": np.zeros(plant.q.size)}
+    camera = CameraFrames(cfg.camera, Ts) if flags == pk.LIQUID_FRAME else None
 
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
         liquid = liquid_deviation(plant.p)
         if flags == pk.LIQUID_ANGLE:
             liquid[[1, 3]] = 0.0
+        elif camera is not None:  # the newest frame delivered now, with its age (none: present 0)
+            due = camera.step(plant.p)
+            liquid = np.zeros(4)
+            if due:
+                tf, z = due[-1]
+                liquid = np.array([z[0], min(max(k * Ts - tf, 0.0), pk.FRAME_AGE_MAX), z[1], 1.0])
         pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), plant.q, plant.qd, liquid, flags), key)
         t_k = t0 + k * Ts
         if stall is not None:

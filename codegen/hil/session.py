@@ -148,6 +148,13 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
         qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
         tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
         q0, x_target = sc.q0_array(), tcfg.target
+    if cfg.feedback == "camera":  # the target's filter, set up as the simulator's (its model: params)
+        from dataclasses import replace
+
+        from slosh_toolkit.feedback import camera_estimator
+
+        est = camera_estimator(params, cfg.Ts, cfg.camera)
+        tcfg = replace(tcfg, estimator=est.setup_vector(), kappa=cfg.camera.kappa)
     key = load_key(key_file) if key_file is not None else None
     exe = Path(exe) if exe is not None else cached_target(robot)
     with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:

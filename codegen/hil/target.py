@@ -69,9 +69,11 @@ def add_target(out: str | Path, gen, compile_: bool = True) -> tuple[list[Path],
     (:class:`slosh_toolkit.codegen.controller.GeneratedController`) in ``out``; returns the target's
     own sources followed by the controller's, and the executable."""
     from slosh_toolkit.codegen.controller import CG_BASENAME
+    from slosh_toolkit.codegen.estimator import generate_estimator
 
     out = Path(out)
-    sources = [*write_target(out, gen.functions, f"{CG_BASENAME}.h", gen.n_joints), *gen.sources]
+    est = generate_estimator(out, compile_=False)  # the camera feedback's filter (slosh_est)
+    sources = [*write_target(out, gen.functions, f"{CG_BASENAME}.h", gen.n_joints), *est.sources, *gen.sources]
     return sources, (build_target(out, sources) if compile_ else None)
 
 
@@ -124,6 +126,12 @@ class TargetConfig:
     waypoints : (K, 5) array, optional
         A task's further goals ``(x, y, z, oz0, wait)`` [m, rad, s]: after ``wait`` s at rest at the
         current target (within 1 mm, slower than 1 mm/s), the target becomes the next one.
+    estimator : (N_SETUP,) array, optional
+        Camera feedback: the setup of the target's filter ``slosh_est``
+        (:meth:`slosh_toolkit.estimator.SloshEstimator.setup_vector`); the states then carry frames.
+    kappa : float
+        Camera feedback: the spill limit's back-off in standard deviations of the estimated
+        amplitude [-] (:class:`slosh_toolkit.feedback.CameraConfig`).
     """
 
     cfg: np.ndarray
@@ -135,6 +143,8 @@ class TargetConfig:
     controller: str = "shaped"
     shaping: np.ndarray | None = None
     waypoints: np.ndarray | None = None
+    estimator: np.ndarray | None = None
+    kappa: float = 2.0
 
     def __post_init__(self) -> None:
         from slosh_toolkit.codegen.ctrl_binding import joints_of_cfg
@@ -157,6 +167,15 @@ class TargetConfig:
             raise ParameterError(f"target controller must be 'reactive' or 'shaped', got {self.controller!r}")
         if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
+        if self.estimator is not None:
+            from slosh_toolkit.estimator import N_SETUP
+
+            e = np.asarray(self.estimator, float)
+            if e.shape != (N_SETUP,) or not np.all(np.isfinite(e)):
+                raise ParameterError(f"the target's estimator setup must be {N_SETUP} finite numbers, got shape "
+                                     f"{e.shape}")
+        if not (math.isfinite(self.kappa) and 0 <= self.kappa <= 10):
+            raise ParameterError(f"kappa must be 0..10 standard deviations, got {self.kappa!r}")
 
 
 def task_config(task, qcqp_cfg, params, controller: str, stop_after: int = 25, grace_us: float = 1000.0) -> TargetConfig:
@@ -204,6 +223,8 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
         text += f"shaping {nums(c.shaping)}\n"
     for w in ([] if c.waypoints is None else np.asarray(c.waypoints, float)):
         text += f"waypoint {nums(w)}\n"
+    if c.estimator is not None:
+        text += f"estimator {nums(c.estimator)}\nkappa {c_number(float(c.kappa))}\n"
     path = Path(path)
     path.write_text(text)
     return path

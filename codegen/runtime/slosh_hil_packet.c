@@ -173,7 +173,10 @@ int slosh_hil_state_in_range(const slosh_hil_state *s)
     return s->t_ns <= SLOSH_HIL_T_NS_MAX && within(s->q, SLOSH_HIL_STATE_Q_LEN, 1, SLOSH_HIL_Q_MAX) &&
            within(s->qd, SLOSH_HIL_STATE_QD_LEN, 1, SLOSH_HIL_QD_MAX) &&
            within(s->liquid, SLOSH_HIL_STATE_LIQUID_LEN, 2, SLOSH_HIL_ANGLE_MAX) &&
-           within(s->liquid + 1, SLOSH_HIL_STATE_LIQUID_LEN - 1, 2, SLOSH_HIL_RATE_MAX);
+           within(s->liquid + 1, SLOSH_HIL_STATE_LIQUID_LEN - 1, 2, SLOSH_HIL_RATE_MAX) &&
+           (s->flags != SLOSH_HIL_LIQUID_FRAME || /* a frame: its age and its presence */
+            (s->liquid[1] >= 0.0 && s->liquid[1] <= SLOSH_HIL_FRAME_AGE_MAX &&
+             (s->liquid[3] == 0.0 || s->liquid[3] == 1.0)));
 }
 
 const char *slosh_hil_reason(int code)
@@ -231,7 +234,8 @@ int slosh_hil_decode_state_keyed(const unsigned char *buf, size_t n, const slosh
     ok = get_vec(buf + SLOSH_HIL_STATE_Q, out->q, SLOSH_HIL_STATE_Q_LEN);
     ok = get_vec(buf + SLOSH_HIL_STATE_QD, out->qd, SLOSH_HIL_STATE_QD_LEN) && ok;
     ok = get_vec(buf + SLOSH_HIL_STATE_LIQUID, out->liquid, SLOSH_HIL_STATE_LIQUID_LEN) && ok;
-    if (!ok || (out->flags != SLOSH_HIL_LIQUID_STATE && out->flags != SLOSH_HIL_LIQUID_ANGLE))
+    if (!ok || (out->flags != SLOSH_HIL_LIQUID_STATE && out->flags != SLOSH_HIL_LIQUID_ANGLE &&
+                out->flags != SLOSH_HIL_LIQUID_FRAME))
         return SLOSH_HIL_E_VALUE;
     if (!slosh_hil_state_in_range(out))
         return SLOSH_HIL_E_RANGE;

@@ -44,6 +44,8 @@ extern "C" {
 /* state flags: what the liquid field holds */
 #define SLOSH_HIL_LIQUID_STATE 0x1u /* pendulum deviation [dtheta, dtheta_dot, dphi, dphi_dot] */
 #define SLOSH_HIL_LIQUID_ANGLE 0x2u /* measured angles [dtheta, -, dphi, -]: the target differentiates */
+#define SLOSH_HIL_LIQUID_FRAME 0x4u /* a camera frame [dtheta, age s, dphi, present 0/1]: the target's filter */
+#define SLOSH_HIL_FRAME_AGE_MAX 1.0 /* [s] the oldest frame a state may carry */
 
 /* command flags */
 #define SLOSH_HIL_EXTRAPOLATED 0x1u /* computed from the target's prediction: no state arrived in time */

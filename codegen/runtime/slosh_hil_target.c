@@ -55,6 +55,7 @@
 
 #include "slosh_ctrl.h"
 #include "slosh_ctrl_config.h"
+#include "slosh_est.h"
 #include "slosh_hil_packet.h"
 #include "slosh_hmac.h"
 #include "slosh_otg.h"
@@ -69,6 +70,8 @@
 #define PI 3.14159265358979323846
 #define STOP_MARGIN 2.0 /* the stop decelerates at most at half the liquid's static limit g tan(alpha_lim) */
 #define RESYNC_AFTER 3  /* rejected packets with consecutive cycle numbers that restart the cycle count */
+#define EST_SETTLED 0.0087266462599716478 /* rad (0.5 deg): camera feedback holds the robot until the
+                                            estimated amplitude's deviation is below this */
 
 static volatile sig_atomic_t g_quit = 0;
 
@@ -95,11 +98,16 @@ typedef struct {
     /* a task's further goals: after wait s at rest at the current target, go to (x, y, z, oz0) */
     double waypoints[HIL_MAX_WAYPOINTS][5];
     int n_waypoints;
+    /* camera feedback: the filter's setup (slosh_est_init) and the limit's back-off */
+    int camera;
+    double est_setup[SLOSH_EST_NSETUP];
+    double kappa;
 } hil_config;
 
 typedef struct {
     unsigned long long received, accepted, malformed, stale, out_of_order, lost, extrapolated, stopping,
-        resyncs, sent, send_errors, foreign, seq_resyncs, guarded;
+        resyncs, sent, send_errors, foreign, seq_resyncs, guarded, frames_applied, frames_refused, frames_unused;
+    long long est_settled_seq; /* camera feedback: the cycle the motion started at (-1: not yet) */
     unsigned long long malformed_by[SLOSH_HIL_NREASONS];
     long long compute_max_ns;
 } hil_counters;
@@ -130,6 +138,10 @@ typedef struct {
     uint32_t run_seq;
     double run_angle[2], run_prev_angle[2]; /* measured angles of the run's last two packets */
     int run_angle_ok, run_prev_ok;
+    /* camera feedback: the target's filter, holding still until it has settled, the limit */
+    slosh_est_mem est;
+    int est_on, est_hold;
+    double alpha_lim0, ref_lim;
     /* the shared key (--key-file) */
     int keyed;
     slosh_hmac_key key;
@@ -174,6 +186,7 @@ static int load_config(const char *path, hil_config *c)
     memset(c, 0, sizeof *c);
     c->stop_after = 25;
     c->grace_us = 1000.0;
+    c->kappa = 2.0;
     c->controller = SLOSH_CTRL_DEFAULT_CONTROLLER; /* slosh codegen --controller */
     {
         const double shaping[4] = SLOSH_CTRL_DEFAULT_SHAPING;
@@ -216,6 +229,12 @@ static int load_config(const char *path, hil_config *c)
             ok = c->n_waypoints < HIL_MAX_WAYPOINTS && read_numbers(line + used, c->waypoints[c->n_waypoints], 5) &&
                  c->waypoints[c->n_waypoints][4] >= 0 && c->waypoints[c->n_waypoints][4] <= 3600;
             c->n_waypoints += ok;
+        } else if (strcmp(key, "estimator") == 0) {
+            ok = read_numbers(line + used, c->est_setup, SLOSH_EST_NSETUP);
+            c->camera = ok;
+        } else if (strcmp(key, "kappa") == 0) {
+            ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 10;
+            c->kappa = v;
         } else if (strcmp(key, "max_cycles") == 0) {
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 1e12;
             c->max_cycles = (long long)v;
@@ -258,6 +277,30 @@ static int task_state(hil_target *h, const double q[NQ], const double qd[NQ], do
     return SLOSH_HIL_TASK_FN(h->arg, h->res, h->iw, h->w, 0);
 }
 
+/* Camera feedback: the liquid the step uses is the filter's estimate. */
+static void est_to_dp(hil_target *h)
+{
+    double x[SLOSH_EST_NX];
+    slosh_est_state(&h->est, x, NULL);
+    memcpy(h->dp, x, sizeof h->dp);
+}
+
+/* Camera feedback: the limit lowered by kappa standard deviations of the estimated amplitude
+ * (slosh_toolkit.feedback.LiquidFeedback.margin), at least 0 (then only the calmest command). */
+static double backed_off_limit(const hil_target *h)
+{
+    double lim = h->alpha_lim0 - h->cfg.kappa * slosh_est_amplitude_std(&h->est);
+    return lim > 0.0 ? lim : 0.0;
+}
+
+/* Camera feedback, before each motion: the reference planned for the lowered limit (the full one
+ * where that leaves nothing). */
+static void plan_for_back_off(hil_target *h)
+{
+    double lim = backed_off_limit(h);
+    h->ref_lim = lim > 0.0 ? lim : h->alpha_lim0;
+}
+
 /* Advance the prediction by the command: eq. 4.2 for the joints, plant_step for the liquid. */
 static void predict(hil_target *h, const double u[NQ], const double q_ref[NQ], const double qd_ref[NQ])
 {
@@ -281,6 +324,10 @@ static void predict(hil_target *h, const double u[NQ], const double q_ref[NQ], c
         h->dp[1] = p_next[1];
         h->dp[2] = p_next[2];
         h->dp[3] = p_next[3];
+    }
+    if (h->est_on) { /* the filter's prediction with the container acceleration at the cycle's start */
+        slosh_est_predict(&h->est, xdd, NULL);
+        est_to_dp(h);
     }
     for (i = 0; i < NQ; i++) {
         h->q[i] = q_ref[i];
@@ -311,7 +358,7 @@ static int init_reference(hil_target *h)
 {
     const double *c = h->cfg.cfg, *p = h->cfg.prm;
     return slosh_ref_init(&h->ref, h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
-                          c[SLOSH_CTRL_CFG_ALPHA_LIM], p[SLOSH_CTRL_PRM_WN], p[SLOSH_CTRL_PRM_XI], p[SLOSH_CTRL_PRM_G],
+                          h->ref_lim, p[SLOSH_CTRL_PRM_WN], p[SLOSH_CTRL_PRM_XI], p[SLOSH_CTRL_PRM_G],
                           h->cfg.target, h->cfg.shaping, 1);
 }
 
@@ -338,11 +385,16 @@ static void next_waypoint(hil_target *h, const double *x4, const double *v)
     memcpy(h->cfg.target, h->cfg.waypoints[h->wp_next], 4 * sizeof(double));
     h->wp_next++;
     h->settled_cycles = -1;
-    (void)init_reference(h); /* the same settings were accepted at start-up */
+    if (h->est_on)
+        plan_for_back_off(h);
+    if (init_reference(h) != SLOSH_REF_OK) { /* a lowered limit refused: the start-up's settings */
+        h->ref_lim = h->alpha_lim0;
+        (void)init_reference(h);
+    }
 }
 
 /* One step from (h->q, h->qd, h->dp): fills the command's references, u and status. */
-static void control(hil_target *h, slosh_hil_command *cmd)
+static void control(hil_target *h, slosh_hil_command *cmd, hil_counters *cnt)
 {
     double x[6], v[6], x4[4], xref[4], xdref[4], a[4];
     const double *goal = h->stopping ? h->stop_goal : h->cfg.target;
@@ -360,7 +412,23 @@ static void control(hil_target *h, slosh_hil_command *cmd)
         next_waypoint(h, x4, v);
         x4[3] = h->cfg.target[3] + remainder(x4[3] - h->cfg.target[3], 2 * PI);
     }
-    if (finite && !h->stopping) {
+    if (h->est_on) { /* camera feedback: hold still until the estimate has settled, then back off */
+        if (h->est_hold && slosh_est_amplitude_std(&h->est) <= EST_SETTLED) {
+            h->est_hold = 0;
+            cnt->est_settled_seq = (long long)h->next_seq;
+            plan_for_back_off(h);
+            if (init_reference(h) != SLOSH_REF_OK) {
+                h->ref_lim = h->alpha_lim0;
+                (void)init_reference(h);
+            }
+        }
+        /* the step reads its limit from its configuration each call */
+        h->ctrl.cfg[SLOSH_CTRL_CFG_ALPHA_LIM] = h->est_hold ? h->alpha_lim0 : backed_off_limit(h);
+    }
+    if (finite && h->est_hold && !h->stopping) { /* at rest where it is */
+        memcpy(xref, x4, sizeof xref);
+        memset(xdref, 0, sizeof xdref);
+    } else if (finite && !h->stopping) {
         slosh_ref_update(&h->ref, x4, v, xref, xdref); /* finite: the target at rest on bad input */
     } else if (finite && slosh_otg_update(&h->otg_stop, x4, v, goal, &ref) != SLOSH_OTG_BAD_INPUT) {
         memcpy(xref, ref.position, sizeof xref);
@@ -468,6 +536,18 @@ static int on_state(hil_target *h, const slosh_hil_state *s, hil_counters *cnt)
     }
     if (s->flags == SLOSH_HIL_LIQUID_STATE) {
         memcpy(h->dp, s->liquid, sizeof h->dp);
+    } else if (s->flags == SLOSH_HIL_LIQUID_FRAME) { /* a frame for the filter (taken age s before now) */
+        if (h->est_on && s->liquid[3] == 1.0) {
+            const double z[2] = {s->liquid[0], s->liquid[2]};
+            if (slosh_est_measure(&h->est, (double)h->est.k * h->Ts - s->liquid[1], z))
+                cnt->frames_applied++;
+            else
+                cnt->frames_refused++;
+        } else if (!h->est_on && s->liquid[3] == 1.0) {
+            cnt->frames_unused++; /* no filter configured: the target's own prediction goes on */
+        }
+        if (h->est_on)
+            est_to_dp(h);
     } else { /* measured angles: rates by backward difference (after a resync: to the run's previous packet) */
         const double *prev = resync ? h->run_prev_angle : h->prev_angle;
         double dt = resync ? h->Ts : h->Ts * (double)((long long)s->seq - h->prev_angle_seq);
@@ -503,7 +583,7 @@ static void answer(hil_target *h, int sock, const struct sockaddr_in *peer, uint
     cmd.seq = (uint32_t)h->next_seq;
     cmd.t_ns = h->t_ns;
     cmd.flags = flags;
-    control(h, &cmd);
+    control(h, &cmd, cnt);
     if (!slosh_hil_command_finite(&cmd)) {
         guard(h, &cmd);
         cnt->guarded++;
@@ -526,10 +606,11 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             "{\"received\": %llu, \"accepted\": %llu, \"malformed\": %llu, \"foreign\": %llu, \"stale\": %llu, "
             "\"out_of_order\": %llu, \"lost\": %llu, \"seq_resyncs\": %llu, \"extrapolated\": %llu, "
             "\"stopping\": %llu, \"resyncs\": %llu, \"guarded\": %llu, \"sent\": %llu, \"send_errors\": %llu, "
-            "\"compute_max_ns\": %lld, \"keyed\": %s, \"peer\": ",
+            "\"compute_max_ns\": %lld, \"frames_applied\": %llu, \"frames_refused\": %llu, "
+            "\"frames_unused\": %llu, \"est_settled_seq\": %lld, \"keyed\": %s, \"peer\": ",
             c->received, c->accepted, c->malformed, c->foreign, c->stale, c->out_of_order, c->lost, c->seq_resyncs,
             c->extrapolated, c->stopping, c->resyncs, c->guarded, c->sent, c->send_errors, c->compute_max_ns,
-            h->keyed ? "true" : "false");
+            c->frames_applied, c->frames_refused, c->frames_unused, c->est_settled_seq, h->keyed ? "true" : "false");
     if (have_peer && inet_ntop(AF_INET, &peer->sin_addr, addr, sizeof addr))
         fprintf(out, "\"%s:%u\"", addr, (unsigned)ntohs(peer->sin_port));
     else
@@ -662,6 +743,7 @@ int main(int argc, char **argv)
         h->keyed = 1;
     }
     h->Ts = h->cfg.cfg[SLOSH_CTRL_CFG_TS];
+    h->alpha_lim0 = h->ref_lim = h->cfg.cfg[SLOSH_CTRL_CFG_ALPHA_LIM];
     if (!(h->Ts > 0 && h->Ts <= 1.0)) {
         fprintf(stderr, "slosh-hil-target: %s: the cycle time (the first number of cfg) must be in (0, 1] s\n", config);
         return 2;
@@ -684,6 +766,16 @@ int main(int argc, char **argv)
     h->last_rx_seq = -1;
     h->prev_angle_seq = -1;
     h->settled_cycles = -1;
+    cnt.est_settled_seq = -1;
+    if (h->cfg.camera) {
+        if (slosh_est_init(&h->est, h->cfg.est_setup, SLOSH_EST_NSETUP) != 0) {
+            fprintf(stderr, "slosh-hil-target: %s: the estimator's setup is not valid\n", config);
+            return 2;
+        }
+        h->est_on = 1;
+        h->est_hold = 1;
+        est_to_dp(h);
+    }
 
     memset(&addr, 0, sizeof addr);
     addr.sin_family = AF_INET;

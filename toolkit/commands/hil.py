@@ -6,8 +6,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options,
-                                           arg_float, arg_int, declare_io, run_config)
+from slosh_toolkit.commands.common import (CommandResult, add_camera_options, add_controller_option, add_json_flag,
+                                           add_run_options, arg_float, arg_int, camera_from_args, declare_io,
+                                           run_config)
 
 
 def add_parser(sub) -> None:
@@ -33,8 +34,15 @@ def add_parser(sub) -> None:
                    help="extra one-way delay of every packet [ms], at most 1000")
     p.add_argument("--lag", type=arg_float("lag"), default=0.0, metavar="S",
                    help="first-order axis lag time constant of the simulated robot [s], at most 10 (0: exact tracking)")
-    p.add_argument("--feedback", choices=("state", "angle"), default="state",
-                   help="send the pendulum state, or only the measured angles (the target differentiates)")
+    p.add_argument("--feedback", choices=("state", "angle", "camera"), default="state",
+                   help="send the pendulum state, only the measured angles (the target differentiates), or the "
+                        "frames of a simulated camera (the options below), which the target's Kalman filter fuses "
+                        "(slosh_est; the robot is held at rest until the estimate has settled, and the spill limit "
+                        "is lowered by the estimate's uncertainty)")
+    add_camera_options(p.add_argument_group("camera (--feedback camera)"), preroll=False)
+    p.add_argument("--initial-alpha-deg", type=arg_float("initial_alpha_deg"), default=0.0, metavar="DEG",
+                   help="the plant's liquid starts at dtheta = DEG, at rest, unknown to the target's model, in "
+                        "[-45, 45]")
     p.add_argument("--stop-after", type=arg_int("stop_after"), default=25, metavar="N",
                    help="target cycles without a state before its spill-safe stop")
     p.add_argument("--grace-us", type=arg_float("grace_us"), default=1000.0, metavar="US",
@@ -75,7 +83,8 @@ def run(args) -> CommandResult:
 
         params, _ = load_params(args.params)
     common = {"drop_rate": args.drop_rate, "delay_ms": args.delay_ms, "lag": args.lag, "feedback": args.feedback,
-              "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer}
+              "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer,
+              "camera": camera_from_args(args), "initial_alpha_deg": args.initial_alpha_deg}
     cfg = run_config(HILConfig, args, common)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options,
-                                           arg_float, arg_int, declare_io, run_config)
+from slosh_toolkit.commands.common import (CommandResult, add_camera_options, add_controller_option, add_json_flag,
+                                           add_run_options, arg_float, arg_int, camera_from_args, declare_io,
+                                           run_config)
 
 
 def add_parser(sub) -> None:
@@ -41,23 +42,7 @@ def add_parser(sub) -> None:
                    help="plant: the plant's own state, a perfect sensor (the thesis's virtual loop); model: the "
                         "model's open-loop prediction, blind to --plant-params and --initial-alpha-deg; camera: a "
                         "Kalman filter on frames of a simulated camera (the options below)")
-    g.add_argument("--camera-rate", type=arg_float("camera_rate"), default=30.0, metavar="HZ", help="frame rate [Hz]")
-    g.add_argument("--camera-latency", type=arg_float("camera_latency"), default=0.05, metavar="S",
-                   help="delay from a frame to its angles [s], at most 0.2")
-    g.add_argument("--camera-noise-deg", type=arg_float("camera_noise_deg"), default=0.7, metavar="DEG",
-                   help="noise of each measured angle [deg] (standard deviation)")
-    g.add_argument("--camera-drop", type=arg_float("camera_drop"), default=0.03, metavar="P",
-                   help="probability that a frame is lost, in [0, 0.9]")
-    g.add_argument("--camera-seed", type=arg_int("seed"), default=0, metavar="N", help="seed of the camera's noise")
-    g.add_argument("--camera-fixed-wn", action="store_true",
-                   help="the filter keeps the model's natural frequency (by default it estimates it too, starting "
-                        "at the model's)")
-    g.add_argument("--camera-kappa", type=arg_float("camera_kappa"), default=2.0, metavar="K",
-                   help="the spill limit is lowered by K standard deviations of the estimated sloshing amplitude "
-                        "(0: trust the estimate as exact)")
-    g.add_argument("--camera-preroll", type=arg_float("camera_preroll"), default=1.0, metavar="S",
-                   help="the camera watches the liquid S seconds before the motion, the robot at rest (0: the "
-                        "filter starts with the motion, and the robot waits until its estimate has settled)")
+    add_camera_options(g)
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write figures (task, joints, angles)")
     add_json_flag(p)
@@ -93,11 +78,7 @@ def run(args) -> CommandResult:
         from slosh_toolkit.logs import load_params
 
         plant_params, _ = load_params(args.plant_params)
-    from slosh_toolkit.feedback import CameraConfig
-
-    camera = CameraConfig(rate=args.camera_rate, latency=args.camera_latency, noise_deg=args.camera_noise_deg,
-                          drop=args.camera_drop, seed=args.camera_seed, adapt_wn=not args.camera_fixed_wn,
-                          kappa=args.camera_kappa, preroll=args.camera_preroll)
+    camera = camera_from_args(args)
     common = {"solver": args.solver, "qcqp_period": args.qcqp_period, "polygon_sides": args.polygon_sides,
               "feedback": args.feedback, "initial_alpha_deg": args.initial_alpha_deg, "camera": camera}
     cfg = run_config(SimConfig, args, common)
