@@ -18,14 +18,17 @@ __all__ = ["HILDemoConfig", "run", "section", "public"]
 @dataclass(frozen=True)
 class HILDemoConfig:
     """Attributes: ``scenario``; ``cases``: (name, drop rate [-], delay [ms], axis lag [s],
-    controller, alpha_lim [deg]) of each run; ``t_max`` [s] per run; ``seed`` of the drops."""
+    controller, alpha_lim [deg], liquid feedback, initial sloshing [deg]) of each run (the last two
+    may be left out: ``state``, 0); ``t_max`` [s] per run; ``seed`` of the drops."""
 
     scenario: str = "thesis-sim"
     cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0, "reactive", 15.0),
                                   ("5 % drops", 0.05, 0.0, 0.0, "reactive", 15.0),
                                   ("1 ms delay each way", 0.0, 1.0, 0.0, "reactive", 15.0),
                                   ("4 ms axis lag", 0.0, 0.0, 0.004, "reactive", 15.0),
-                                  ("shaped controller at 5 deg, 5 % drops", 0.05, 0.0, 0.0, "shaped", 5.0)))
+                                  ("shaped controller at 5 deg, 5 % drops", 0.05, 0.0, 0.0, "shaped", 5.0),
+                                  ("camera feedback at 7 deg, 6 deg initial sloshing", 0.0, 0.0, 0.0, "shaped", 7.0,
+                                   "camera", 6.0)))
     t_max: float = 12.0
     seed: int = 0
 
@@ -45,9 +48,12 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name, drop, delay, lag, ctrl, lim in cfg.cases:
+    for name, drop, delay, lag, ctrl, lim, *liquid in cfg.cases:
+        feedback = liquid[0] if liquid else "state"
+        initial = liquid[1] if len(liquid) > 1 else 0.0
         hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(lim), t_max=cfg.t_max, drop_rate=drop,
-                       delay_ms=delay, lag=lag, seed=cfg.seed, controller=ctrl)
+                       delay_ms=delay, lag=lag, seed=cfg.seed, controller=ctrl, feedback=feedback,
+                       initial_alpha_deg=initial)
         res = run_hil(hc, progress=progress)
         slug = _slug(name)
         res.write(out / f"hil_{slug}.h5")
@@ -55,7 +61,8 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
                            title=f"HIL {cfg.scenario}, alpha_lim {lim:g} deg: {name}")
         s = res.summary()
         s.pop("config")
-        rows.append({"case": name, "controller": ctrl, "alpha_lim_deg": lim, "figure": fig.name, **s})
+        rows.append({"case": name, "controller": ctrl, "alpha_lim_deg": lim, "figure": fig.name, "feedback": feedback,
+                     "frames_applied": res.target_counters.get("frames_applied", 0), **s})
     return {"config": asdict(cfg), "cases": rows}
 
 
@@ -94,7 +101,11 @@ def section(res: dict):
     s.text("The round trip includes the injected delay and, for states answered from the prediction, the target's "
            "grace period (1 ms). The controller assumes that the robot executes its commands: with a first-order "
            "axis lag of a few milliseconds it still stops within the limit, at a 10 ms lag it does not (the deadbeat "
-           "orientation law and the one-step spill bound act on a motion the robot no longer follows).")
+           "orientation law and the one-step spill bound act on a motion the robot no longer follows). With camera "
+           "feedback the plant sends camera frames (30 Hz, 50 ms old, 0.7 deg noise, 3 % lost) instead of the "
+           "liquid's state, and the target's generated Kalman filter (slosh_est) estimates the liquid, which starts "
+           "sloshing unknown to its model; the robot waits at rest until the estimate has settled (part of the "
+           "motion time) and the spill limit is lowered by the estimate's uncertainty.")
     for r in res["cases"]:
         s.figure(r["figure"], f"Latency per cycle and the sloshing angle, {r['case']}")
     return s
@@ -112,7 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default=HILDemoConfig.scenario, help="thesis-sim or thesis-exp")
     a = ap.parse_args(argv)
     cases = HILDemoConfig.cases if a.alpha_lim is None else tuple(
-        (*c[:5], a.alpha_lim if c[4] == "reactive" else c[5]) for c in HILDemoConfig.cases)
+        (*c[:5], a.alpha_lim if c[4] == "reactive" else c[5], *c[6:]) for c in HILDemoConfig.cases)
     cfg = HILDemoConfig(scenario=a.scenario, cases=cases)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
