@@ -158,7 +158,8 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 
 RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (slosh_toolkit.codegen.hil.target writes them beside the controller)
-HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c")
+HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c",
+                      "slosh_est.c", "slosh_est_cg.c")  # the camera feedback's filter (codegen/estimator.py)
 # the trajectory generator and the reactive/shaped reference (runtime C, twins of slosh_toolkit.otg and slosh_toolkit.shaping)
 REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 

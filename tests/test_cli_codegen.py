@@ -18,7 +18,10 @@ def test_codegen_writes_sources_without_building(capsys, tmp_path):
     for fn in ("slosh_ctrl_cg_data", "slosh_ctrl_cg_task", "slosh_ctrl_cg_plant"):
         defs = [n for n, t in c_files.items() if f"int {fn}(const casadi_real" in t]
         assert defs == ["slosh_ctrl_data.c"], (fn, defs)
-    assert not [n for n, t in c_files.items() if "casadi_real" in t and n != "slosh_ctrl_data.c"]
+    # and the HIL target's filter is its own library, its own generation context and prefix
+    assert not [n for n, t in c_files.items() if "casadi_real" in t and n not in ("slosh_ctrl_data.c", "slosh_est_cg.c")]
+    assert "slosh_ctrl_cg_" not in c_files["slosh_est_cg.c"] and "int slosh_est_cg_f5(const casadi_real" in c_files[
+        "slosh_est_cg.c"]
     assert "add_executable(slosh-hil-target" in (tmp_path / "c" / "CMakeLists.txt").read_text()
     assert "#define SLOSH_CTRL_DEFAULT_CONTROLLER 1" in (tmp_path / "c" / "slosh_ctrl_config.h").read_text()  # shaped
 
