@@ -215,7 +215,7 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(offline_frontier.section(ores, ofig.name))
     summary["offline_frontier"] = ores["rows"]
 
-    _log(13, "the measured liquid in the loop: model-only against camera feedback (about 3 min)")
+    _log(13, "the measured liquid in the loop: model-only, camera and perfect-sensor feedback (about 4 min)")
     from experiments import closed_loop_camera
 
     ccfg_ = closed_loop_camera.CameraLoopConfig()
