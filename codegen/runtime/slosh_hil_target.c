@@ -325,8 +325,17 @@ static void predict(hil_target *h, const double u[NQ], const double q_ref[NQ], c
         h->dp[2] = p_next[2];
         h->dp[3] = p_next[3];
     }
-    if (h->est_on) { /* the filter's prediction with the container acceleration at the cycle's start */
-        slosh_est_predict(&h->est, xdd, NULL);
+    if (h->est_on) { /* the filter's prediction: the container acceleration from the cycle's start to its end,
+                        * as the simulator's (slosh_toolkit.feedback.LiquidFeedback.advance) */
+        double p_end[4], xdd_end[6];
+        h->arg[1] = q_ref;
+        h->arg[2] = qd_ref;
+        h->res[0] = p_end;
+        h->res[1] = xdd_end;
+        if (SLOSH_HIL_PLANT_FN(h->arg, h->res, h->iw, h->w, 0) == 0)
+            slosh_est_predict(&h->est, xdd, xdd_end);
+        else
+            slosh_est_predict(&h->est, xdd, NULL);
         est_to_dp(h);
     }
     for (i = 0; i < NQ; i++) {
