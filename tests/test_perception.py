@@ -253,3 +253,40 @@ def test_add_parser_registers_measure():
     cmd.add_parser(ap.add_subparsers())
     a = ap.parse_args(["measure", "d.h5", "--out", "o.h5", "--json", "--plot", "figs"])
     assert a.run is cmd.run and a.depth == "d.h5" and a.out == "o.h5" and a.json and a.plot == "figs"
+
+
+def test_the_issue_17_oblique_view_answers_with_the_fill_level_and_never_silently_wrong():
+    """45 deg elevation, the issue's scene (33 mm cup filled 50 mm deep, 45 mm freeboard, 0.75 m,
+    gripper fingers): without the fill level no frame is answered ("uncertain" or "few points");
+    with it (the plane held through the axis at the rest level) at least 70 % are, median error
+    <= 1 deg, none off by more than 3 deg, the error within 3 standard deviations."""
+    rng = np.random.default_rng(45)
+    cup = Cup(radius=0.033, height=0.095)
+    errs, z, plain = [], [], 0
+    n = 30
+    for k in range(n):
+        a, az = math.radians(rng.uniform(0, 15)), rng.uniform(-math.pi, math.pi)
+        sc = Scene(cup=cup, fill=0.05, alpha=a, azimuth=az, elevation=math.radians(45), distance=0.75, fingers=True,
+                   camera_azimuth=float(rng.uniform(-math.pi, math.pi)))
+        depth, T = _frame(sc, 500 + k)
+        args = (depth, K, T, sc.cup.radius, container_pose(sc), sc.cup.height)
+        plain += measure_frame(*args, rng=np.random.default_rng(k)).ok
+        r = measure_frame(*args, MeasureConfig(fill=0.05), rng=np.random.default_rng(k))
+        if r.ok:
+            assert r.partial and r.plane_height == pytest.approx(0.05, abs=1e-3)  # at the fitted axis
+            errs.append(abs(r.alpha - a))
+            z.append(abs(r.alpha - a) / r.alpha_std)
+        else:
+            assert math.isnan(r.alpha) and r.reason in ("few points", "uncertain", "residual", "no plane")
+    e = np.degrees(errs)
+    assert plain == 0
+    assert len(e) >= 0.7 * n and np.median(e) <= 1.0 and e.max() <= 3.0
+    assert np.mean(np.array(z) <= 3.0) >= 0.95
+
+
+def test_a_bad_fill_level_is_refused():
+    from slosh_toolkit.errors import ParameterError
+
+    for bad in (0.0, -0.01, math.nan, math.inf):
+        with pytest.raises(ParameterError, match="fill"):
+            MeasureConfig(fill=bad)

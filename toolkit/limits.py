@@ -208,7 +208,7 @@ def arg_angle_deg(key: str = "alpha_lim_deg") -> Callable[[str], float]:
 #: Where each quantity is given (for the documentation).
 WHERE: dict[str, str] = {
     "wn": "`--wn`; params file `wn`", "xi": "`--xi`; params file `xi`", "mass": "params file `M`",
-    "g": "(Python API)", "radius": "`--radius`; params file `radius`", "fill": "`--fill`; params file `fill`",
+    "g": "(Python API)", "radius": "`--radius`; params file `radius`", "fill": "`--fill` (params, measure); params file `fill`",
     "viscosity": "`params --viscosity`", "density": "`params --density`", "freeboard": "`params --freeboard`",
     "alpha_lim_deg": "`--alpha-lim`", "Ts": "`--Ts` (constraint, codegen)", "qcqp_period": "`simulate --qcqp-period`",
     "t_max": "`--t-max` (simulate, hil)", "settle": "`predict --settle`", "smooth": "`predict --smooth`",

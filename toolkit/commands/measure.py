@@ -29,6 +29,10 @@ def add_parser(sub) -> None:
     p.add_argument("--max-std-deg", type=arg_float("max_std_deg"), default=1.0, metavar="DEG",
                    help="refuse a frame (NaN, reason 'uncertain') whose angle's standard deviation from the plane "
                         "fit exceeds this [deg], in (0, 45]")
+    p.add_argument("--fill", type=arg_float("fill"), default=None, metavar="M",
+                   help="the liquid's depth at rest [m], on the container's axis above its bottom (needs "
+                        "T_world_container in the log): an oblique view's plane is then held through the axis at "
+                        "that height (volume conservation), which lets 45 deg views answer")
     p.add_argument("--plot", metavar="DIR", help="draw the fitted cloud of one frame and the angle over time here")
     p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the MSAC samples")
     add_json_flag(p)
@@ -45,7 +49,8 @@ def run(args) -> CommandResult:
 
     from slosh_toolkit.perception.measure import MeasureConfig, measure_log
 
-    cfg = MeasureConfig(seed=getattr(args, "seed", 0) or 0, max_std=math.radians(getattr(args, "max_std_deg", 1.0)))
+    cfg = MeasureConfig(seed=getattr(args, "seed", 0) or 0, max_std=math.radians(getattr(args, "max_std_deg", 1.0)),
+                        fill=getattr(args, "fill", None))
     res = measure_log(args.depth, cfg, keep_frame=0 if getattr(args, "plot", None) else None)
     if getattr(args, "plot", None):
         ok = [i for i, r in enumerate(res.frames) if r.ok]

@@ -31,9 +31,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slosh_toolkit.errors import DataError
+from slosh_toolkit.errors import DataError, ParameterError
 from slosh_toolkit.perception.cloud import Cloud, Intrinsics, back_project, cylinder_box, expected_disc_pixels
-from slosh_toolkit.perception.msac import fit_plane, fit_vertical_cylinder, slosh_angle
+from slosh_toolkit.perception.msac import fit_plane, fit_plane_through, fit_vertical_cylinder, slosh_angle
 
 __all__ = ["MeasureConfig", "FrameResult", "LogResult", "measure_frame", "measure_log", "read_depth_log",
            "DepthLog"]
@@ -75,6 +75,15 @@ class MeasureConfig:
         A partial view (oblique camera): surface points are those up to this distance from the wall [m].
     min_points_partial : int
         Fewest surface points and plane inliers of a partial view.
+    fill : float or None
+        The liquid's height on the container's axis at rest [m], above its bottom (the origin of
+        ``T_world_container``). With it and a container pose, the partial view's plane is held
+        through the axis at that height (volume conservation: a plane tilted in a cylinder keeps
+        the rest level on the axis while it cuts neither bottom nor rim), which fixes the slope
+        across the narrow band an oblique camera sees.
+    anchored_edge_margin : float
+        The partial view's distance from the wall with ``fill`` [m] (the band along the far wall
+        is all there is to see).
     seed : int
         Seed of the MSAC samples (frame ``i`` uses ``default_rng([seed, i])``).
     """
@@ -96,7 +105,13 @@ class MeasureConfig:
     max_std: float = math.radians(1.0)
     edge_margin: float = 0.004
     min_points_partial: int = 30
+    fill: float | None = None
+    anchored_edge_margin: float = 0.002
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.fill is not None and not (math.isfinite(self.fill) and 0.0 < self.fill < 10.0):
+            raise ParameterError(f"the fill level must be a positive length in metres, got {self.fill!r}")
 
 
 @dataclass(frozen=True)
@@ -197,7 +212,10 @@ def measure_frame(depth: np.ndarray, intr: Intrinsics, T_world_camera: np.ndarra
         box = cylinder_box(T_world_camera, T_world_container, intr, depth.shape, R, container_height,
                            config.roi_margin)
     cloud = back_project(depth, intr, T_world_camera, box)
-    res, extra = _measure_cloud(cloud, intr, T_world_camera, R, config, rng)
+    anchor = None
+    if config.fill is not None and T_world_container is not None:  # the axis at the rest level
+        anchor = (np.asarray(T_world_container, float) @ np.array([0.0, 0.0, config.fill, 1.0]))[:3]
+    res, extra = _measure_cloud(cloud, intr, T_world_camera, R, config, rng, anchor)
     if keep_cloud:
         extra["cloud"] = cloud
         return res, extra
@@ -205,7 +223,7 @@ def measure_frame(depth: np.ndarray, intr: Intrinsics, T_world_camera: np.ndarra
 
 
 def _measure_cloud(cloud: Cloud, intr: Intrinsics, T_world_camera, R: float, cfg: MeasureConfig,
-                   rng: np.random.Generator) -> tuple[FrameResult, dict]:
+                   rng: np.random.Generator, anchor=None) -> tuple[FrameResult, dict]:
     p = cloud.points
     extra: dict = {}
     if len(p) < max(cfg.min_points, cfg.top_rank + 3):
@@ -227,17 +245,21 @@ def _measure_cloud(cloud: Cloud, intr: Intrinsics, T_world_camera, R: float, cfg
     if res is not None and (res.ok or res.reason not in ("few points", "occluded")):
         return res, extra
     # an oblique view: the part of the surface seen past the rim, out to the wall
-    wide = (rr < R - cfg.edge_margin) & (z < z_top - cfg.cylinder_threshold)
-    res2, _ = _plane_answer(p, wide, c, z_top, geo, intr, T_world_camera, R, cfg, rng, extra, partial=True)
+    margin = cfg.edge_margin if anchor is None else cfg.anchored_edge_margin
+    wide = (rr < R - margin) & (z < z_top - cfg.cylinder_threshold)
+    res2, _ = _plane_answer(p, wide, c, z_top, geo, intr, T_world_camera, R, cfg, rng, extra, partial=True,
+                            anchor=anchor)
     if res2 is not None and res2.ok:
         extra["surface"] = wide
         return res2, extra
     return (res if res is not None else res2), extra
 
 
-def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureConfig, rng, extra, partial: bool):
+def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureConfig, rng, extra, partial: bool,
+                  anchor=None):
     """The answer of a plane fit to the points ``surf``; ``partial``: the oblique view's rules (fewer
-    points, no visible-fraction check, the uncertainty decides)."""
+    points, no visible-fraction check, the uncertainty decides); ``anchor``: the plane goes
+    through this point (:func:`slosh_toolkit.perception.msac.fit_plane_through`)."""
     n_surf = int(surf.sum())
     z = p[:, 2]
     need = cfg.min_points_partial if partial else cfg.min_points
@@ -245,7 +267,10 @@ def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureC
         vis = _visible(n_surf, c, cfg.surface_fraction * R, np.array([0.0, 0.0, 1.0]),
                        float(np.median(z[surf])) if n_surf else z_top, T_world_camera, intr)
         return _fail("few points", surface_points=n_surf, visible_fraction=vis, partial=partial, **geo), None
-    plane = fit_plane(p[surf], rng, cfg.plane_threshold, cfg.plane_iterations, min_inliers=need)
+    if anchor is None:
+        plane = fit_plane(p[surf], rng, cfg.plane_threshold, cfg.plane_iterations, min_inliers=need)
+    else:
+        plane = fit_plane_through(p[surf], anchor, rng, cfg.plane_threshold, cfg.plane_iterations, min_inliers=need)
     if plane is None:
         return _fail("no plane", surface_points=n_surf, partial=partial, **geo), None
     n = plane.normal
@@ -253,7 +278,7 @@ def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureC
     h = float(plane.point[2] - (n[0] * (c[0] - plane.point[0]) + n[1] * (c[1] - plane.point[1])) / n[2])
     vis = _visible(n_surf, c, cfg.surface_fraction * R, n, h, T_world_camera, intr)
     alpha, az = slosh_angle(n)
-    std = _alpha_std(p[surf][plane.inliers], n, plane.rms)
+    std = _alpha_std(p[surf][plane.inliers], n, plane.rms, None if anchor is None else np.asarray(anchor)[:2])
     ninl = int(plane.inliers.sum())
     q = dict(inliers=ninl, residual=plane.rms, visible_fraction=vis, surface_points=n_surf,
              normal=tuple(float(x) for x in n), plane_height=h, alpha_std=std, partial=partial, **geo)
@@ -276,11 +301,12 @@ def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureC
 STD_INFLATION = 1.5
 
 
-def _alpha_std(pts: np.ndarray, normal: np.ndarray, rms: float) -> float:
-    """Standard deviation of the sloshing angle [rad] of a plane fitted to ``pts`` (module docstring)."""
+def _alpha_std(pts: np.ndarray, normal: np.ndarray, rms: float, through=None) -> float:
+    """Standard deviation of the sloshing angle [rad] of a plane fitted to ``pts`` (module docstring);
+    ``through``: the plane was held through a point above these x, y [m] (only its slopes were fitted)."""
     if len(pts) < 4 or not math.isfinite(rms):
         return math.nan
-    X = pts[:, :2] - pts[:, :2].mean(axis=0)
+    X = pts[:, :2] - (pts[:, :2].mean(axis=0) if through is None else np.asarray(through, float))
     G = X.T @ X
     if not (np.linalg.cond(G) < 1e12):
         return math.inf

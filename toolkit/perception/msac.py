@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CircleFit", "PlaneFit", "fit_vertical_cylinder", "fit_plane", "slosh_angle", "kasa_circle"]
+__all__ = ["CircleFit", "PlaneFit", "fit_vertical_cylinder", "fit_plane", "fit_plane_through", "slosh_angle", "kasa_circle"]
 
 
 @dataclass(frozen=True)
@@ -214,6 +214,58 @@ def fit_plane(points: np.ndarray, rng: np.random.Generator, threshold: float = 0
     if inl.sum() < min_inliers:
         return None
     return PlaneFit(normal, point, inl, float(np.sqrt(np.mean(res[inl] ** 2))))
+
+
+def fit_plane_through(points: np.ndarray, anchor, rng: np.random.Generator, threshold: float = 0.005,
+                      iterations: int = 150, min_inliers: int = 20) -> PlaneFit | None:
+    """MSAC fit of a plane through the fixed point ``anchor``, refined by least squares of its two
+    slopes on the inliers: for a liquid in a cylinder, whose tilted surface keeps the rest level
+    on the axis (volume conservation), the surface seen from an oblique camera (a band along the
+    far wall) is then fixed across the band by its lever arm about the axis.
+
+    .. math:: z - z_a = s \\cdot (x - x_a,\\ y - y_a), \\qquad n \\propto (-s, 1)
+
+    Parameters
+    ----------
+    points : (M, 3) array_like
+        World points of the liquid surface [m].
+    anchor : (3,) array_like
+        A point of the plane [m] (the axis at the rest level).
+    rng, threshold, iterations, min_inliers
+        As :func:`fit_plane` (hypotheses from 2 sampled points and the anchor).
+
+    Returns
+    -------
+    PlaneFit or None (``point`` is the anchor)
+    """
+    p = np.asarray(points, dtype=float)
+    a = np.asarray(anchor, dtype=float)
+    if len(p) < max(2, min_inliers) or a.shape != (3,) or not np.all(np.isfinite(a)):
+        return None
+    d = p - a
+    idx = np.column_stack([rng.integers(0, len(p), iterations), rng.integers(0, len(p), iterations)])
+    n = np.cross(d[idx[:, 0]], d[idx[:, 1]])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-12
+    if not ok.any():
+        return None
+    n = n[ok] / norm[ok, None]
+    cost = (np.minimum(np.abs(d @ n.T), threshold) ** 2).sum(axis=0)
+    normal = n[int(np.argmin(cost))]
+    for _ in range(2):
+        inl = np.abs(d @ normal) < threshold
+        if inl.sum() < max(2, min_inliers):
+            return None
+        X = d[inl, :2]
+        if not (np.linalg.cond(X.T @ X) < 1e12):
+            return None
+        slope = np.linalg.lstsq(X, d[inl, 2], rcond=None)[0]
+        normal = np.r_[-slope, 1.0] / math.sqrt(1.0 + float(slope @ slope))
+    res = np.abs(d @ normal)
+    inl = res < threshold
+    if inl.sum() < min_inliers:
+        return None
+    return PlaneFit(normal, a.copy(), inl, float(np.sqrt(np.mean(res[inl] ** 2))))
 
 
 def slosh_angle(normal: np.ndarray) -> tuple[float, float]:
