@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from slosh_toolkit.perception.measure import MeasureConfig, measure_frame
-from slosh_toolkit.perception.render import KINECT_V2, Scene, camera_pose, container_pose, render_depth
+from slosh_toolkit.perception.render import KINECT_V2, Cup, Scene, camera_pose, container_pose, render_depth
 
 __all__ = ["MeasurementConfig", "run", "section", "main"]
 
@@ -34,7 +34,8 @@ __all__ = ["MeasurementConfig", "run", "section", "main"]
 @dataclass(frozen=True)
 class MeasurementConfig:
     """Attributes: ``angle_bins`` of true angle [deg] (lower, upper); ``views`` (name, elevations
-    [deg]); ``frames`` per (view, elevation, bin); ``seed``; the base ``scene``."""
+    [deg]); ``frames`` per (view, elevation, bin); ``seed``; the base ``scene``; ``issue_frames``: frames of
+    issue 17's 45 deg scene, measured without and with the fill level (:func:`issue_scene`)."""
 
     angle_bins: tuple[tuple[float, float], ...] = ((0.0, 2.0), (2.0, 6.0), (6.0, 10.0), (10.0, 15.0))
     views: tuple[tuple[str, tuple[float, ...]], ...] = (("steep", (80.0, 85.0, 90.0)),
@@ -42,6 +43,7 @@ class MeasurementConfig:
     frames: int = 6
     seed: int = 2024
     scene: Scene = Scene()
+    issue_frames: int = 40
 
 
 def run(cfg: MeasurementConfig = MeasurementConfig()) -> dict:
@@ -93,7 +95,37 @@ def run(cfg: MeasurementConfig = MeasurementConfig()) -> dict:
            "steep_median": per_view["steep"]["median_error_deg"] <= targets["steep_median_deg"],
            "oblique_max": not (per_view["oblique"]["max_error_deg"] > targets["oblique_max_deg"])}
     return {"config": asdict(cfg), "rows": rows, "views": per_view, "speed": speed, "targets": targets,
-            "targets_met": met}
+            "targets_met": met, "issue_scene": issue_scene(cfg.issue_frames, cfg.seed)}
+
+
+def issue_scene(frames: int, seed: int) -> dict:
+    """Issue 17's oblique scene: a 33 mm cup filled 50 mm deep (45 mm freeboard) at 0.75 m, 45 deg
+    elevation, gripper fingers, 0-15 deg; the same frames measured without and with the fill level
+    (``MeasureConfig.fill``). Per case: answered, median and largest error [deg], the fraction of
+    errors within 3 standard deviations."""
+    rng = np.random.default_rng([seed, 45])
+    cup = Cup(radius=0.033, height=0.095)
+    out = {"without fill": [], "with fill": []}
+    for k in range(frames):
+        a = math.radians(rng.uniform(0.0, 15.0))
+        sc = Scene(cup=cup, fill=0.05, alpha=a, azimuth=float(rng.uniform(-math.pi, math.pi)),
+                   elevation=math.radians(45.0), distance=0.75, fingers=True,
+                   camera_azimuth=float(rng.uniform(-math.pi, math.pi)))
+        T = camera_pose(sc.elevation, sc.distance, sc.camera_azimuth, (0.0, 0.0, sc.cup.height / 2))
+        depth = render_depth(sc, T, rng)
+        for name, fill in (("without fill", None), ("with fill", 0.05)):
+            r = measure_frame(depth, KINECT_V2, T, sc.cup.radius, container_pose(sc), sc.cup.height,
+                              MeasureConfig(fill=fill), np.random.default_rng([seed, k]))
+            out[name].append((math.degrees(abs(r.alpha - a)), math.degrees(r.alpha_std)) if r.ok else None)
+    res = {}
+    for name, v in out.items():
+        e = np.array([x[0] for x in v if x is not None])
+        sd = np.array([x[1] for x in v if x is not None])
+        res[name] = {"frames": frames, "answered": int(e.size),
+                     "median_error_deg": float(np.median(e)) if e.size else math.nan,
+                     "max_error_deg": float(e.max()) if e.size else math.nan,
+                     "within_3_std": float(np.mean(e <= 3 * sd)) if e.size else math.nan}
+    return res
 
 
 def _table(res: dict) -> tuple[list[str], list[list]]:
@@ -154,6 +186,15 @@ def section(res: dict, figures: list[str] | None = None):
            f"{v['steep']['median_error_deg']:.3f} deg, {100 * v['steep']['answered_fraction']:.0f} % answered. "
            f"Oblique views: {100 * v['oblique']['answered_fraction']:.0f} % answered, largest error "
            f"{v['oblique']['max_error_deg']:.3f} deg.")
+    iss = res.get("issue_scene")
+    if iss:
+        s.table(["issue 17's scene, 45 deg", "frames", "answered", "median error [deg]", "max error [deg]",
+                 "errors within 3 std"],
+                [[k, v["frames"], v["answered"], f"{v['median_error_deg']:.2f}", f"{v['max_error_deg']:.2f}",
+                  f"{v['within_3_std']:.2f}"] for k, v in iss.items()],
+                "A 33 mm cup filled 50 mm deep (45 mm freeboard) at 0.75 m and 45 deg elevation, gripper fingers: "
+                "the camera sees a strip along the far wall. With the fill level (`slosh measure --fill`) the plane "
+                "is held through the axis at the rest level (volume conservation).")
     for f, cap in zip(figures or [], ("`slosh measure --plot` on a rendered frame: the cloud, the rim band fitted by "
                                       "the vertical cylinder, the surface points and the fitted plane",
                                       "The measured angle of the rendered decaying slosh over time")):
