@@ -25,7 +25,7 @@ class CEstimator:
     Parameters
     ----------
     library : path
-        ``libslosh_est.so`` (:func:`slosh_toolkit.codegen.estimator.cached_estimator`).
+        ``libslosh_est.so`` (the ``libraries.shared`` of :func:`slosh_toolkit.codegen.estimator.generate_estimator`).
     est : SloshEstimator
     """
 

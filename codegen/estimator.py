@@ -30,7 +30,7 @@ from slosh_toolkit.errors import ParameterError
 from slosh_toolkit.estimator import N_SETUP, SETUP
 
 __all__ = ["SETUP", "N_SETUP", "HIST", "FRAMES", "GeneratedEstimator", "setup_vector", "emit_model", "write_header",
-           "build", "build_bench", "run_bench", "estimator_figures", "generate_estimator", "cached_estimator"]
+           "build", "build_bench", "run_bench", "estimator_figures", "generate_estimator"]
 
 HIST = 128  # history entries at most: 0.5 s of latency at 4 ms
 FRAMES = 4  # frames at one period at most
@@ -119,18 +119,15 @@ def estimator_figures(periods: int = 50_000, params=None) -> dict:
     built in a temporary folder; ``params`` defaults to the thesis mug."""
     import tempfile
 
-    from slosh_toolkit.estimator import EstimatorConfig, SloshEstimator
-    from slosh_toolkit.feedback import CameraConfig
+    from slosh_toolkit.feedback import CameraConfig, camera_estimator
     from slosh_toolkit.scenarios import scenario_liquid
 
     params = params or scenario_liquid("thesis-sim")[1]
-    cam = CameraConfig()
     out = {}
     with tempfile.TemporaryDirectory(prefix="slosh-est-bench-") as d:
         exe = build_bench(generate_estimator(d))
         for name, adapt in (("fixed_wn", False), ("adaptive_wn", True)):
-            est = SloshEstimator(params, EstimatorConfig(adapt_wn=adapt, accel_std=cam.accel_std, wn_drift=cam.wn_drift))
-            out[name] = run_bench(exe, est, periods)
+            out[name] = run_bench(exe, camera_estimator(params, 0.004, CameraConfig(adapt_wn=adapt)), periods)
     return out
 
 
@@ -143,16 +140,3 @@ def generate_estimator(out_dir: str | Path, compile_: bool = True) -> GeneratedE
     gen = GeneratedEstimator(out, (c, c_cg), h)
     return build(gen) if compile_ else gen
 
-
-def cached_estimator() -> Path:
-    """``libslosh_est.so`` generated and built once per toolkit version and source, in the cache
-    folder (:func:`slosh_toolkit.codegen.build.cached_build`)."""
-    from slosh_toolkit.codegen.build import cached_build
-
-    gens = {}
-
-    def generate(folder):
-        gens[folder] = generate_estimator(folder, compile_=False)
-        return [*gens[folder].sources, *sorted(Path(folder).glob("*.h"))]
-
-    return cached_build("est", generate, lambda folder: build(gens[folder]), "libslosh_est.so")

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slosh_toolkit.errors import ParameterError, check_positive
+from slosh_toolkit.layouts import for_joints
 from slosh_toolkit.otg import OTG
 from slosh_toolkit.qcqp import QCQPConfig, QCQPData, data_function
 from slosh_toolkit.robot import IRB140
@@ -128,8 +129,6 @@ class ReactiveController:
             raise ParameterError(f"the target must have 4 task coordinates, got shape {self.x_target.shape}")
         qc = cfg.qcqp
         self._cfg_vec = qc.vector()
-        from slosh_toolkit.layouts import for_joints
-
         self._i_lim = for_joints(qc.limits.n).CFG.offset("alpha_lim")
         self._back_off = 0.0
         self._prm = params.vector()

@@ -82,17 +82,13 @@ class CameraFrames:
         self._pending: list = []  # (due period, time taken [s], angles)
         self._next = 0.0
         self.k = 0
-        self.frames = self.dropped = 0
 
     def step(self, p) -> list:
         """The frames delivered at this period (``p``: the plant's ``[theta, theta_dot, phi,
         phi_dot]`` now); advances to the next period."""
         cam, t = self.camera, self.k * self.Ts
         while self._next <= t + 1e-12:  # a frame is taken now (the plant's angles at this period)
-            self.frames += 1
-            if self._rng.uniform() < cam.drop:
-                self.dropped += 1
-            else:
+            if self._rng.uniform() >= cam.drop:  # else lost
                 z = np.array([p[0] - math.pi / 2, p[2]]) + self._rng.normal(0, math.radians(cam.noise_deg), 2)
                 self._pending.append((self.k + int(round(cam.latency / self.Ts)), t, z))
             self._next += 1.0 / cam.rate
@@ -142,9 +138,13 @@ class LiquidFeedback:
             return liquid_deviation(plant.p)
         if self.mode == "model":
             return liquid_deviation(self._p)
-        for tf, z in self.cam.step(plant.p):
-            self.est.measure(tf, z)
+        self._fuse(plant.p)
         return self.est.x[:4].copy()
+
+    def _fuse(self, p) -> None:
+        """The camera's frames delivered at this period (the pendulum state ``p`` now) into the filter."""
+        for tf, z in self.cam.step(p):
+            self.est.measure(tf, z)
 
     def observe_before(self, plant) -> None:
         """The camera watches the liquid for ``CameraConfig.preroll`` seconds before the motion,
@@ -161,14 +161,8 @@ class LiquidFeedback:
         states = [np.asarray(plant.p, float)]
         for _ in range(n):
             states.append(np.asarray(f(states[-1], plant.q, zero, zero, plant.prm, -self.Ts)[0]).ravel())
-
-        class _Still:
-            p = None
-
-        still = _Still()
         for p in states[:0:-1]:  # from -n Ts to -Ts
-            still.p = p
-            self.seen(still)
+            self._fuse(p)
             self.est.predict(np.zeros(3))
             self.k += 1
 

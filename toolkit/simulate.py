@@ -296,15 +296,12 @@ def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd:
     recorded in ``rec`` (and each solved QCQP in ``qps`` with its joint velocity in ``qp_qd``,
     unless ``qps`` is None)."""
 
-    started = [False]
-
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
         seen = feedback.seen(plant) if feedback is not None else liquid_deviation(plant.p)
         if feedback is not None and feedback.mode == "camera":
             m = feedback.margin()
-            if not started[0]:  # the reference is planned for the limit the constraint enforces
+            if k == 0:  # the reference is planned for the limit the constraint enforces
                 ctrl.plan_for_back_off(m)
-                started[0] = True
             ctrl.back_off(m)
         out = ctrl.step(plant.q, plant.qd, seen)
         if feedback is not None:

@@ -151,10 +151,11 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     if cfg.feedback == "camera":  # the target's filter, set up as the simulator's (its model: params)
         from dataclasses import replace
 
+        from slosh_toolkit.codegen.estimator import setup_vector
         from slosh_toolkit.feedback import camera_estimator
 
         est = camera_estimator(params, cfg.Ts, cfg.camera)
-        tcfg = replace(tcfg, estimator=est.setup_vector(), kappa=cfg.camera.kappa)
+        tcfg = replace(tcfg, estimator=setup_vector(est), kappa=cfg.camera.kappa)
     key = load_key(key_file) if key_file is not None else None
     exe = Path(exe) if exe is not None else cached_target(robot)
     with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:

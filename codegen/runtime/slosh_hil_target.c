@@ -293,14 +293,6 @@ static double backed_off_limit(const hil_target *h)
     return lim > 0.0 ? lim : 0.0;
 }
 
-/* Camera feedback, before each motion: the reference planned for the lowered limit (the full one
- * where that leaves nothing). */
-static void plan_for_back_off(hil_target *h)
-{
-    double lim = backed_off_limit(h);
-    h->ref_lim = lim > 0.0 ? lim : h->alpha_lim0;
-}
-
 /* Advance the prediction by the command: eq. 4.2 for the joints, plant_step for the liquid. */
 static void predict(hil_target *h, const double u[NQ], const double q_ref[NQ], const double qd_ref[NQ])
 {
@@ -371,6 +363,20 @@ static int init_reference(hil_target *h)
                           h->cfg.target, h->cfg.shaping, 1);
 }
 
+/* The reference from here on (a motion starts): with camera feedback planned for the lowered limit
+ * (the full one where that leaves nothing, or where the generator refuses it: the start-up's). */
+static void restart_reference(hil_target *h)
+{
+    if (h->est_on) {
+        double lim = backed_off_limit(h);
+        h->ref_lim = lim > 0.0 ? lim : h->alpha_lim0;
+    }
+    if (init_reference(h) != SLOSH_REF_OK) {
+        h->ref_lim = h->alpha_lim0;
+        (void)init_reference(h); /* the same settings were accepted at start-up */
+    }
+}
+
 /* A task's waypoints: within WP_TOL of the target and slower than WP_SPEED for the next
  * waypoint's wait (at least one cycle more), the target becomes that waypoint. */
 static void next_waypoint(hil_target *h, const double *x4, const double *v)
@@ -394,12 +400,7 @@ static void next_waypoint(hil_target *h, const double *x4, const double *v)
     memcpy(h->cfg.target, h->cfg.waypoints[h->wp_next], 4 * sizeof(double));
     h->wp_next++;
     h->settled_cycles = -1;
-    if (h->est_on)
-        plan_for_back_off(h);
-    if (init_reference(h) != SLOSH_REF_OK) { /* a lowered limit refused: the start-up's settings */
-        h->ref_lim = h->alpha_lim0;
-        (void)init_reference(h);
-    }
+    restart_reference(h);
 }
 
 /* One step from (h->q, h->qd, h->dp): fills the command's references, u and status. */
@@ -425,11 +426,7 @@ static void control(hil_target *h, slosh_hil_command *cmd, hil_counters *cnt)
         if (h->est_hold && slosh_est_amplitude_std(&h->est) <= EST_SETTLED) {
             h->est_hold = 0;
             cnt->est_settled_seq = (long long)h->next_seq;
-            plan_for_back_off(h);
-            if (init_reference(h) != SLOSH_REF_OK) {
-                h->ref_lim = h->alpha_lim0;
-                (void)init_reference(h);
-            }
+            restart_reference(h);
         }
         /* the step reads its limit from its configuration each call */
         h->ctrl.cfg[SLOSH_CTRL_CFG_ALPHA_LIM] = h->est_hold ? h->alpha_lim0 : backed_off_limit(h);
@@ -546,14 +543,15 @@ static int on_state(hil_target *h, const slosh_hil_state *s, hil_counters *cnt)
     if (s->flags == SLOSH_HIL_LIQUID_STATE) {
         memcpy(h->dp, s->liquid, sizeof h->dp);
     } else if (s->flags == SLOSH_HIL_LIQUID_FRAME) { /* a frame for the filter (taken age s before now) */
-        if (h->est_on && s->liquid[3] == 1.0) {
-            const double z[2] = {s->liquid[0], s->liquid[2]};
-            if (slosh_est_measure(&h->est, (double)h->est.k * h->Ts - s->liquid[1], z))
-                cnt->frames_applied++;
-            else
-                cnt->frames_refused++;
-        } else if (!h->est_on && s->liquid[3] == 1.0) {
+        const double z[2] = {s->liquid[0], s->liquid[2]};
+        if (s->liquid[3] != 1.0) {
+            /* no frame this cycle */
+        } else if (!h->est_on) {
             cnt->frames_unused++; /* no filter configured: the target's own prediction goes on */
+        } else if (slosh_est_measure(&h->est, (double)h->est.k * h->Ts - s->liquid[1], z)) {
+            cnt->frames_applied++;
+        } else {
+            cnt->frames_refused++;
         }
         if (h->est_on)
             est_to_dp(h);

@@ -34,7 +34,7 @@ def add_parser(sub) -> None:
                    help="record the instances from a task file's closed loop (its robot and container, at "
                         "alpha_lim 15, 10, 7 deg; docs/tasks.md) instead of the thesis scenarios; the step "
                         "benchmark then is skipped (it replays the thesis cell)")
-    p.add_argument("--estimator-periods", type=arg_int("step_repeat"), default=50000, metavar="N",
+    p.add_argument("--estimator-periods", type=arg_int("estimator_periods"), default=50000, metavar="N",
                    help="also time the generated C estimator (slosh_est) over N periods of a driven liquid with a "
                         "frame every 8 periods delivered 12 periods late, 0..100000 (0: skip it)")
     p.add_argument("--plot", metavar="PNG", help="write the distribution figure")

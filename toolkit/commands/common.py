@@ -171,23 +171,26 @@ def add_controller_option(p: argparse.ArgumentParser, what: str = "the controlle
 
 def add_camera_options(g, preroll: bool = True) -> None:
     """The simulated camera and its filter (``--camera-*``, :class:`slosh_toolkit.feedback.CameraConfig`)
-    on the parser or group ``g``; ``preroll``: offer ``--camera-preroll`` (the simulator's)."""
-    g.add_argument("--camera-rate", type=arg_float("camera_rate"), default=30.0, metavar="HZ", help="frame rate [Hz]")
-    g.add_argument("--camera-latency", type=arg_float("camera_latency"), default=0.05, metavar="S",
+    on the parser or group ``g``, with its defaults; ``preroll``: offer ``--camera-preroll`` (the simulator's)."""
+    from slosh_toolkit.feedback import CameraConfig
+
+    d = CameraConfig()
+    g.add_argument("--camera-rate", type=arg_float("camera_rate"), default=d.rate, metavar="HZ", help="frame rate [Hz]")
+    g.add_argument("--camera-latency", type=arg_float("camera_latency"), default=d.latency, metavar="S",
                    help="delay from a frame to its angles [s], at most 0.2")
-    g.add_argument("--camera-noise-deg", type=arg_float("camera_noise_deg"), default=0.7, metavar="DEG",
+    g.add_argument("--camera-noise-deg", type=arg_float("camera_noise_deg"), default=d.noise_deg, metavar="DEG",
                    help="noise of each measured angle [deg] (standard deviation)")
-    g.add_argument("--camera-drop", type=arg_float("camera_drop"), default=0.03, metavar="P",
+    g.add_argument("--camera-drop", type=arg_float("camera_drop"), default=d.drop, metavar="P",
                    help="probability that a frame is lost, in [0, 0.9]")
-    g.add_argument("--camera-seed", type=arg_int("seed"), default=0, metavar="N", help="seed of the camera's noise")
+    g.add_argument("--camera-seed", type=arg_int("seed"), default=d.seed, metavar="N", help="seed of the camera's noise")
     g.add_argument("--camera-fixed-wn", action="store_true",
                    help="the filter keeps the model's natural frequency (by default it estimates it too, starting "
                         "at the model's)")
-    g.add_argument("--camera-kappa", type=arg_float("camera_kappa"), default=2.0, metavar="K",
+    g.add_argument("--camera-kappa", type=arg_float("camera_kappa"), default=d.kappa, metavar="K",
                    help="the spill limit is lowered by K standard deviations of the estimated sloshing amplitude "
                         "(0: trust the estimate as exact)")
     if preroll:
-        g.add_argument("--camera-preroll", type=arg_float("camera_preroll"), default=1.0, metavar="S",
+        g.add_argument("--camera-preroll", type=arg_float("camera_preroll"), default=d.preroll, metavar="S",
                        help="the camera watches the liquid S seconds before the motion, the robot at rest (0: the "
                             "filter starts with the motion, and the robot waits until its estimate has settled)")
 
