@@ -43,7 +43,7 @@ class MeasurementConfig:
     frames: int = 6
     seed: int = 2024
     scene: Scene = Scene()
-    issue_frames: int = 40
+    issue_frames: int = 100
 
 
 def run(cfg: MeasurementConfig = MeasurementConfig()) -> dict:
@@ -94,37 +94,60 @@ def run(cfg: MeasurementConfig = MeasurementConfig()) -> dict:
     met = {"fps": speed["fps"] >= targets["fps"],
            "steep_median": per_view["steep"]["median_error_deg"] <= targets["steep_median_deg"],
            "oblique_max": not (per_view["oblique"]["max_error_deg"] > targets["oblique_max_deg"])}
+    iss = issue_scene(cfg.issue_frames, cfg.seed)
+    met["issue_scene_45"] = all(v["targets_met"] for v in iss.values() if "targets_met" in v)
     return {"config": asdict(cfg), "rows": rows, "views": per_view, "speed": speed, "targets": targets,
-            "targets_met": met, "issue_scene": issue_scene(cfg.issue_frames, cfg.seed)}
+            "targets_met": met, "issue_scene": iss}
 
 
-def issue_scene(frames: int, seed: int) -> dict:
-    """Issue 17's oblique scene: a 33 mm cup filled 50 mm deep (45 mm freeboard) at 0.75 m, 45 deg
-    elevation, gripper fingers, 0-15 deg; the same frames measured without and with the fill level
-    (``MeasureConfig.fill``). Per case: answered, median and largest error [deg], the fraction of
-    errors within 3 standard deviations."""
-    rng = np.random.default_rng([seed, 45])
+#: Issue 17's targets on its 45 deg scene (with the fill level), on each renderer.
+ISSUE_TARGETS = {"answered_fraction": 0.70, "median_error_deg": 1.0, "max_error_deg": 3.0, "within_3_std": 0.99}
+
+
+def issue_scene(frames: int, seed: int, renderers: tuple[str, ...] = ("analytic", "independent"),
+                elevations: tuple[float, ...] = (45.0, 65.0)) -> dict:
+    """Issue 17's oblique scene: a 33 mm cup filled 50 mm deep (45 mm freeboard) at 0.75 m, gripper
+    fingers, 0-15 deg, at each elevation [deg], rendered by this package's analytic ray caster and by
+    the independent one (:mod:`experiments.mesh_render`: meshes, Embree, the Nguyen et al. noise
+    model, mixed pixels); the same frames measured without and with the fill level
+    (``MeasureConfig.fill``). Per (renderer, elevation, fill): frames, answered, median and largest
+    error [deg], the fraction of errors within 3 standard deviations, and whether the targets
+    (:data:`ISSUE_TARGETS`, checked where they apply: 45 deg with the fill level) are met."""
+    from experiments.mesh_render import render_depth_mesh
+
     cup = Cup(radius=0.033, height=0.095)
-    out = {"without fill": [], "with fill": []}
-    for k in range(frames):
-        a = math.radians(rng.uniform(0.0, 15.0))
-        sc = Scene(cup=cup, fill=0.05, alpha=a, azimuth=float(rng.uniform(-math.pi, math.pi)),
-                   elevation=math.radians(45.0), distance=0.75, fingers=True,
-                   camera_azimuth=float(rng.uniform(-math.pi, math.pi)))
-        T = camera_pose(sc.elevation, sc.distance, sc.camera_azimuth, (0.0, 0.0, sc.cup.height / 2))
-        depth = render_depth(sc, T, rng)
-        for name, fill in (("without fill", None), ("with fill", 0.05)):
-            r = measure_frame(depth, KINECT_V2, T, sc.cup.radius, container_pose(sc), sc.cup.height,
-                              MeasureConfig(fill=fill), np.random.default_rng([seed, k]))
-            out[name].append((math.degrees(abs(r.alpha - a)), math.degrees(r.alpha_std)) if r.ok else None)
     res = {}
-    for name, v in out.items():
-        e = np.array([x[0] for x in v if x is not None])
-        sd = np.array([x[1] for x in v if x is not None])
-        res[name] = {"frames": frames, "answered": int(e.size),
-                     "median_error_deg": float(np.median(e)) if e.size else math.nan,
-                     "max_error_deg": float(e.max()) if e.size else math.nan,
-                     "within_3_std": float(np.mean(e <= 3 * sd)) if e.size else math.nan}
+    for renderer in renderers:
+        for el in elevations:
+            rng = np.random.default_rng([seed, int(el)])
+            out = {"without fill": [], "with fill": []}
+            for k in range(frames):
+                a = math.radians(rng.uniform(0.0, 15.0))
+                sc = Scene(cup=cup, fill=0.05, alpha=a, azimuth=float(rng.uniform(-math.pi, math.pi)),
+                           elevation=math.radians(el), distance=0.75, fingers=True,
+                           camera_azimuth=float(rng.uniform(-math.pi, math.pi)))
+                T = camera_pose(sc.elevation, sc.distance, sc.camera_azimuth, (0.0, 0.0, sc.cup.height / 2))
+                frng = np.random.default_rng([seed, int(el), k])
+                depth = render_depth(sc, T, frng) if renderer == "analytic" else render_depth_mesh(sc, T, frng)
+                for name, fill in (("without fill", None), ("with fill", 0.05)):
+                    r = measure_frame(depth, KINECT_V2, T, sc.cup.radius, container_pose(sc), sc.cup.height,
+                                      MeasureConfig(fill=fill), np.random.default_rng([seed, k]))
+                    out[name].append((math.degrees(abs(r.alpha - a)), math.degrees(r.alpha_std)) if r.ok else None)
+            for name, v in out.items():
+                e = np.array([x[0] for x in v if x is not None])
+                sd = np.array([x[1] for x in v if x is not None])
+                row = {"renderer": renderer, "elevation_deg": el, "fill": name, "frames": frames,
+                       "answered": int(e.size), "answered_fraction": e.size / frames,
+                       "median_error_deg": float(np.median(e)) if e.size else math.nan,
+                       "max_error_deg": float(e.max()) if e.size else math.nan,
+                       "within_3_std": float(np.mean(e <= 3 * sd)) if e.size else math.nan}
+                if el == 45.0 and name == "with fill":
+                    t = ISSUE_TARGETS
+                    row["targets_met"] = bool(row["answered_fraction"] >= t["answered_fraction"]
+                                              and row["median_error_deg"] <= t["median_error_deg"]
+                                              and row["max_error_deg"] <= t["max_error_deg"]
+                                              and row["within_3_std"] >= t["within_3_std"])
+                res[f"{renderer} {el:g} deg {name}"] = row
     return res
 
 
@@ -188,13 +211,21 @@ def section(res: dict, figures: list[str] | None = None):
            f"{v['oblique']['max_error_deg']:.3f} deg.")
     iss = res.get("issue_scene")
     if iss:
-        s.table(["issue 17's scene, 45 deg", "frames", "answered", "median error [deg]", "max error [deg]",
-                 "errors within 3 std"],
-                [[k, v["frames"], v["answered"], f"{v['median_error_deg']:.2f}", f"{v['max_error_deg']:.2f}",
-                  f"{v['within_3_std']:.2f}"] for k, v in iss.items()],
-                "A 33 mm cup filled 50 mm deep (45 mm freeboard) at 0.75 m and 45 deg elevation, gripper fingers: "
-                "the camera sees a strip along the far wall. With the fill level (`slosh measure --fill`) the plane "
-                "is held through the axis at the rest level (volume conservation).")
+        t = ISSUE_TARGETS
+        s.table(["renderer", "elevation [deg]", "fill level", "frames", "answered", "median error [deg]",
+                 "max error [deg]", "errors within 3 std", "targets"],
+                [[v["renderer"], f"{v['elevation_deg']:g}", v["fill"], v["frames"], v["answered"],
+                  f"{v['median_error_deg']:.2f}", f"{v['max_error_deg']:.2f}", f"{v['within_3_std']:.2f}",
+                  {True: "met", False: "MISSED"}.get(v.get("targets_met"), "")] for v in iss.values()],
+                "Issue 17's scene: a 33 mm cup filled 50 mm deep (45 mm freeboard) at 0.75 m, gripper fingers; from "
+                "45 deg the camera sees a strip along the far wall. With the fill level (`slosh measure --fill`) the "
+                "plane is held through the axis at the rest level (volume conservation). *independent*: "
+                "`experiments/mesh_render.py`, which shares no code with the analytic renderer (triangle meshes "
+                "ray-cast by Intel Embree, the Kinect noise model of Nguyen et al. 2012 over range and incidence, "
+                "mixed pixels on depth edges, no return at grazing incidence). Targets at 45 deg with the fill "
+                f"level: >= {100 * t['answered_fraction']:g} % answered, median <= {t['median_error_deg']:g} deg, "
+                f"none off by more than {t['max_error_deg']:g} deg, >= {100 * t['within_3_std']:g} % within "
+                "3 standard deviations.")
     for f, cap in zip(figures or [], ("`slosh measure --plot` on a rendered frame: the cloud, the rim band fitted by "
                                       "the vertical cylinder, the surface points and the fitted plane",
                                       "The measured angle of the rendered decaying slosh over time")):

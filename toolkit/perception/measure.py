@@ -69,6 +69,10 @@ class MeasureConfig:
         Smallest fraction of surface points that are plane inliers [-].
     max_alpha : float
         Angles above this are implausible [rad].
+    max_incidence : float
+        A plane the camera would see at a larger incidence angle (edge-on) is implausible [rad]: a
+        sensor returns almost nothing from such a surface, and mixed pixels along a depth edge (a
+        sheet along the rays) fit such a plane.
     max_std : float
         Largest standard deviation of the angle for an answer [rad].
     edge_margin : float
@@ -102,6 +106,7 @@ class MeasureConfig:
     max_residual: float = 0.003
     min_inlier_ratio: float = 0.7
     max_alpha: float = math.radians(45.0)
+    max_incidence: float = math.radians(80.0)
     max_std: float = math.radians(1.0)
     edge_margin: float = 0.004
     min_points_partial: int = 30
@@ -288,7 +293,9 @@ def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureC
         return _fail("occluded", **q), q
     if plane.rms > cfg.max_residual or ninl < cfg.min_inlier_ratio * n_surf:
         return _fail("residual", **q), q
-    if alpha > cfg.max_alpha or h > z_top:
+    ray = p[surf][plane.inliers].mean(axis=0) - np.asarray(T_world_camera, float)[:3, 3]
+    cos_inc = abs(float(n @ ray)) / max(float(np.linalg.norm(ray)), 1e-12)
+    if alpha > cfg.max_alpha or h > z_top or cos_inc < math.cos(cfg.max_incidence):
         return _fail("implausible", **q), q
     if not (std <= cfg.max_std):
         return _fail("uncertain", **q), q
@@ -299,6 +306,11 @@ def _plane_answer(p, surf, c, z_top, geo, intr, T_world_camera, R, cfg: MeasureC
 #: Kinect frames (the depth noise is not independent along the rays near the rim, mixed pixels):
 #: measured at 65 deg elevation, the median |error| / std is 0.95 without it, 0.67 for a Gaussian.
 STD_INFLATION = 1.5
+#: The same factor for a plane held through the axis at the rest level (``MeasureConfig.fill``):
+#: only the slopes are fitted, far from the rim. Measured on issue 17's 45 deg scene (150 frames),
+#: the median |error| / std is 0.50 with 1.5 on the analytic renderer, 0.41-0.47 on the independent
+#: one (``experiments/mesh_render.py``); 1.1 brings it to about 0.67, a Gaussian's.
+ANCHORED_STD_INFLATION = 1.1
 
 
 def _alpha_std(pts: np.ndarray, normal: np.ndarray, rms: float, through=None) -> float:
@@ -320,7 +332,7 @@ def _alpha_std(pts: np.ndarray, normal: np.ndarray, rms: float, through=None) ->
         var = float(u @ C @ u)
     else:
         var = lam
-    return STD_INFLATION * math.sqrt(var) / (1.0 + g * g)
+    return (STD_INFLATION if through is None else ANCHORED_STD_INFLATION) * math.sqrt(var) / (1.0 + g * g)
 
 
 def _visible(n_found: int, c, radius: float, normal, z0: float, T_world_camera, intr: Intrinsics) -> float:
