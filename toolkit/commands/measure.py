@@ -32,7 +32,8 @@ def add_parser(sub) -> None:
     p.add_argument("--fill", type=arg_float("fill"), default=None, metavar="M",
                    help="the liquid's depth at rest [m], on the container's axis above its bottom (needs "
                         "T_world_container in the log): an oblique view's plane is then held through the axis at "
-                        "that height (volume conservation), which lets 45 deg views answer")
+                        "that height (volume conservation), which lets 45 deg views answer; default: the log's liquid_fill "
+                        "attribute, if any")
     p.add_argument("--plot", metavar="DIR", help="draw the fitted cloud of one frame and the angle over time here")
     p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the MSAC samples")
     add_json_flag(p)
@@ -69,6 +70,7 @@ def run(args) -> CommandResult:
         "ms_per_frame": float(res.ms_per_frame),
         "frames": len(res.frames),
         "answered": int(np.isfinite(alpha).sum()),
+        "fill": res.extra.get("fill"),
     }
     files = []
     if getattr(args, "out", None):

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -369,6 +369,7 @@ class DepthLog:
     container_radius: float
     container_height: float | None
     depth: object = field(default=None, repr=False)
+    liquid_fill: float | None = None
 
     def frame(self, i: int) -> np.ndarray:
         """Depth frame ``i`` (H, W) uint16; a frame that cannot be read (e.g. a corrupted chunk)
@@ -415,8 +416,25 @@ def read_depth_log(f, path: str = "depth log") -> DepthLog:
         raise DataError(f"dataset 't' of {what} must have shape ({n},) like the depth frames, got {t.shape}")
     Tc, To = _poses(f, what, kind, n)
     k, height = _camera(f, what, kind)
+    fill = _liquid_fill(f, what, kind, height)
     intr = Intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], int(d.shape[2]), int(d.shape[1]))
-    return DepthLog(f, path, n, t, intr, Tc, To, k["container_radius"], height, depth=d)
+    return DepthLog(f, path, n, t, intr, Tc, To, k["container_radius"], height, depth=d, liquid_fill=fill)
+
+
+def _liquid_fill(f, what: str, kind: str, height: float | None) -> float | None:
+    """The optional ``liquid_fill`` attribute [m]: the liquid's depth at rest on the container's
+    axis, in (0, container_height) (or (0, 100] m without a height), checked."""
+    from slosh_toolkit.logs import h5_attr_number
+
+    fill = h5_attr_number(f, "liquid_fill", kind, None)
+    if fill is None:
+        return None
+    top = height if height is not None else MAX_CONTAINER_HEIGHT
+    if not (0 < fill < top or (height is None and fill == top)):
+        raise DataError(f"{what}: liquid_fill must be a positive number of metres below the container's "
+                        f"{'height ' + format(height, '.6g') if height is not None else 'limit ' + format(top, 'g')}"
+                        f", got {fill:.6g}")
+    return fill
 
 
 def _poses(f, what: str, kind: str, n: int):
@@ -510,7 +528,9 @@ def measure_log(path: str | os.PathLike, config: MeasureConfig = MeasureConfig()
     Returns
     -------
     LogResult
-        ``ms_per_frame`` is the measurement time per frame (without reading the file) [ms].
+        ``ms_per_frame`` is the measurement time per frame (without reading the file) [ms];
+        ``extra["fill"]`` the fill level used [m] (``config.fill``, else the log's ``liquid_fill``
+        attribute, else None).
 
     Raises
     ------
@@ -524,6 +544,8 @@ def measure_log(path: str | os.PathLike, config: MeasureConfig = MeasureConfig()
     extra: dict = {}
     with open_h5(path, "depth log") as f:
         log = read_depth_log(f, str(path))
+        if config.fill is None and log.liquid_fill is not None and log.T_world_container is not None:
+            config = replace(config, fill=log.liquid_fill)
         for i in range(log.n):
             frame = log.frame(i)
             To = log.T_world_container[i] if log.T_world_container is not None else None
@@ -536,4 +558,5 @@ def measure_log(path: str | os.PathLike, config: MeasureConfig = MeasureConfig()
                 out, extra = out
                 extra.update(index=i, T_world_camera=log.T_world_camera, intr=log.intr)
             results.append(out)
+    extra["fill"] = config.fill
     return LogResult(log.t, results, 1e3 * spent / log.n, log.container_radius, extra)

@@ -257,7 +257,7 @@ def render_sequence(scene: Scene, alphas: np.ndarray, azimuths: np.ndarray, rng:
 
 def write_depth_log(path: str | os.PathLike, depth: np.ndarray, t: np.ndarray, T_world_camera: np.ndarray,
                     intr: Intrinsics, container_radius: float, container_height: float | None = None,
-                    T_world_container: np.ndarray | None = None) -> None:
+                    T_world_container: np.ndarray | None = None, liquid_fill: float | None = None) -> None:
     """Write a depth log (HDF5, see :mod:`slosh_toolkit.perception`) atomically.
 
     Parameters
@@ -275,6 +275,9 @@ def write_depth_log(path: str | os.PathLike, depth: np.ndarray, t: np.ndarray, T
         Height of the container [m].
     T_world_container : (N, 4, 4) array_like, optional
         Container pose per frame.
+    liquid_fill : float, optional
+        The liquid's depth at rest on the container's axis [m] (``slosh measure`` then holds an
+        oblique view's plane through it, as with ``--fill``).
     """
     import h5py
 
@@ -293,3 +296,5 @@ def write_depth_log(path: str | os.PathLike, depth: np.ndarray, t: np.ndarray, T
             f.attrs["container_radius"] = float(container_radius)
             if container_height is not None:
                 f.attrs["container_height"] = float(container_height)
+            if liquid_fill is not None:
+                f.attrs["liquid_fill"] = float(liquid_fill)
