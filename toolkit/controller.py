@@ -27,6 +27,9 @@ __all__ = ["ControllerConfig", "StepOutput", "ReactiveController", "ShapedContro
            "CONTROLLERS"]
 
 CONTROLLERS = ("reactive", "shaped")
+#: :meth:`ReactiveController.adapt_wn` holds an estimated natural frequency within these factors
+#: of the model's [-].
+WN_ADAPT_RANGE = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -175,6 +178,17 @@ class ReactiveController:
         """Before the first step: plan the reference for the limit lowered by ``margin`` [rad]
         (the reactive controller's reference does not depend on the limit: nothing to do)."""
 
+    def adapt_wn(self, wn: float) -> None:
+        """Use the natural frequency ``wn`` [rad/s] (an estimate of the liquid's,
+        :attr:`slosh_toolkit.estimator.SloshEstimator.wn`) in the spill constraint from the next
+        step on, and in the shaped reference planned before the first step. Held within
+        ``WN_ADAPT_RANGE`` times the model's."""
+        w = float(wn)
+        if not (math.isfinite(w) and w > 0.0):
+            raise ParameterError(f"the adapted natural frequency must be a positive number of rad/s, got {wn!r}")
+        lo, hi = WN_ADAPT_RANGE
+        self._prm[0] = min(max(w, lo * self.params.wn), hi * self.params.wn)
+
     def _unwrap(self, oz0: float) -> float:
         return self.x_target[3] + math.remainder(oz0 - self.x_target[3], 2 * math.pi)
 
@@ -230,7 +244,7 @@ class ShapedController(ReactiveController):
     def _new_reference(self, margin: float = 0.0) -> ShapedReference:
         cfg, qc, prm = self.cfg, self.cfg.qcqp, self.params
         lim = qc.alpha_lim - margin if margin > 0.0 and qc.alpha_lim - margin > 0.0 else qc.alpha_lim
-        return ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, lim, prm.wn, prm.xi, prm.g,
+        return ShapedReference(cfg.qcqp_period, qc.xd_max, qc.xdd_max, lim, float(self._prm[0]), prm.xi, prm.g,
                                self.x_target, cfg.shaping, phase=cfg.phase_sync)
 
     def plan_for_back_off(self, margin: float) -> None:

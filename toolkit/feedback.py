@@ -175,6 +175,23 @@ class LiquidFeedback:
             return 0.0
         return self.camera.kappa * self.est.amplitude_std()
 
+    def wn_for_control(self, w0: float) -> float:
+        """The natural frequency the controller predicts with [rad/s]: the model's ``w0`` moved
+        towards the estimate as far as the estimate's deviation says it differs,
+
+        .. math:: \\hat w = w_0 + d \\max\\left(0, 1 - \\frac{(z\\sigma_w)^2}{d^2}\\right),
+            \\quad d = w_{est} - w_0,\\ z = 2
+
+        (a positive-part shrinkage: an estimate within two deviations of the model leaves the
+        model's frequency nearly alone, one far off is taken nearly as it is)."""
+        if self.mode != "camera" or self.est.x.size < 5:
+            return float(w0)
+        d = self.est.wn - w0
+        sw = float(self.est.std()[4])
+        if d == 0.0:
+            return float(w0)
+        return float(w0 + d * max(0.0, 1.0 - (2.0 * sw) ** 2 / (d * d)))
+
     def advance(self, q, qd, u) -> None:
         """The command ``u`` (n,) [rad/s^2] applied from the joint state ``(q, qd)`` over one period."""
         if self.mode == "model":

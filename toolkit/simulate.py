@@ -300,6 +300,8 @@ def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd:
         seen = feedback.seen(plant) if feedback is not None else liquid_deviation(plant.p)
         if feedback is not None and feedback.mode == "camera":
             m = feedback.margin()
+            if feedback.camera.adapt_wn:  # the constraint predicts with the estimated frequency
+                ctrl.adapt_wn(feedback.wn_for_control(ctrl.params.wn))
             if k == 0:  # the reference is planned for the limit the constraint enforces
                 ctrl.plan_for_back_off(m)
             ctrl.back_off(m)

@@ -68,6 +68,8 @@
 #define SZ_IW SLOSH_HIL_SZ_IW
 #define SZ_W SLOSH_HIL_SZ_W
 #define PI 3.14159265358979323846
+#define WN_ADAPT_LO 0.5 /* the adapted natural frequency's range, times the model's */
+#define WN_ADAPT_HI 2.0
 #define STOP_MARGIN 2.0 /* the stop decelerates at most at half the liquid's static limit g tan(alpha_lim) */
 #define RESYNC_AFTER 3  /* rejected packets with consecutive cycle numbers that restart the cycle count */
 #define EST_SETTLED 0.0087266462599716478 /* rad (0.5 deg): camera feedback holds the robot until the
@@ -293,6 +295,26 @@ static double backed_off_limit(const hil_target *h)
     return lim > 0.0 ? lim : 0.0;
 }
 
+/* Camera feedback with the frequency estimated: the step predicts with the model's natural frequency
+ * moved towards the estimate as far as its deviation says it differs (positive-part shrinkage at two
+ * deviations, slosh_toolkit.feedback.LiquidFeedback.wn_for_control), held within WN_ADAPT_LO..HI
+ * times the model's (slosh_toolkit.controller.WN_ADAPT_RANGE). */
+static void adapt_wn(hil_target *h)
+{
+    const int n = h->est.nx;
+    double w0 = h->cfg.prm[SLOSH_CTRL_PRM_WN], d, sw2, w;
+    if (n < 5)
+        return;
+    d = h->est.x[4] - w0;
+    sw2 = h->est.P[4 * n + 4] > 0.0 ? h->est.P[4 * n + 4] : 0.0;
+    w = (d != 0.0 && isfinite(d) && d * d > 4.0 * sw2) ? w0 + d * (1.0 - 4.0 * sw2 / (d * d)) : w0;
+    if (!(w >= WN_ADAPT_LO * w0))
+        w = WN_ADAPT_LO * w0;
+    if (w > WN_ADAPT_HI * w0)
+        w = WN_ADAPT_HI * w0;
+    h->ctrl.prm[SLOSH_CTRL_PRM_WN] = w;
+}
+
 /* Advance the prediction by the command: eq. 4.2 for the joints, plant_step for the liquid. */
 static void predict(hil_target *h, const double u[NQ], const double q_ref[NQ], const double qd_ref[NQ])
 {
@@ -354,10 +376,11 @@ static void set_stop_goal(hil_target *h)
     h->stop_goal[3] = h->cfg.target[3] + remainder(h->stop_goal[3] - h->cfg.target[3], 2 * PI);
 }
 
-/* The reference generator towards h->cfg.target (slosh_ref.h); 0 or SLOSH_REF_* of the init. */
+/* The reference generator towards h->cfg.target (slosh_ref.h), shaped for the natural frequency
+ * the step predicts with (adapt_wn); 0 or SLOSH_REF_* of the init. */
 static int init_reference(hil_target *h)
 {
-    const double *c = h->cfg.cfg, *p = h->cfg.prm;
+    const double *c = h->cfg.cfg, *p = h->ctrl.prm;
     return slosh_ref_init(&h->ref, h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
                           h->ref_lim, p[SLOSH_CTRL_PRM_WN], p[SLOSH_CTRL_PRM_XI], p[SLOSH_CTRL_PRM_G],
                           h->cfg.target, h->cfg.shaping, 1);
@@ -423,6 +446,7 @@ static void control(hil_target *h, slosh_hil_command *cmd, hil_counters *cnt)
         x4[3] = h->cfg.target[3] + remainder(x4[3] - h->cfg.target[3], 2 * PI);
     }
     if (h->est_on) { /* camera feedback: hold still until the estimate has settled, then back off */
+        adapt_wn(h);
         if (h->est_hold && slosh_est_amplitude_std(&h->est) <= EST_SETTLED) {
             h->est_hold = 0;
             cnt->est_settled_seq = (long long)h->next_seq;
