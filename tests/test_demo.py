@@ -30,6 +30,8 @@ def test_demo_writes_report_with_figures(tmp_path):
         if math.isfinite(lim) and math.isfinite(r["plan_T"]):
             assert r["plan_peak_deg"] <= lim + 0.05 and r["plan_T"] <= r["shaped_T"]
     assert "Offline minimum-time plans" in report and "The measured liquid in the loop" in report
-    cam = summary["closed_loop_camera"]  # issue 17's cases: 35 of 36 measured (the UR5, 7 deg, 6 initial, wn x0.9)
-    assert cam["plant_holds"] == cam["cases"] and cam["camera_holds"] >= cam["cases"] - 1
+    iss = summary["measurement"]["issue_scene"]  # issue 17's 45 deg scene on both renderers
+    assert all(v["targets_met"] for v in iss.values() if "targets_met" in v) and "independent 45 deg with fill" in iss
+    cam = summary["closed_loop_camera"]  # issue 17's 36 cases
+    assert cam["plant_holds"] == cam["cases"] and cam["camera_holds"] == cam["cases"]
     assert cam["camera_stopped"] == cam["cases"] and cam["time_ratio_max"] <= 1.1
