@@ -235,6 +235,14 @@ def run_demo(cfg: DemoConfig) -> dict:
         results, vsum = validate_real.run(real, vcfg, out)
         report.add(validate_real.section(results, vsum, "validate_real.png"))
         summary["validate_real"] = vsum
+        from experiments import validate_models
+
+        mcfg_ = validate_models.ModelsConfig()
+        save_config(out, "validate_models", mcfg_)
+        mres_ = validate_models.run(real, mcfg_, progress=lambda m: _log(14, m))
+        validate_models.plot(mres_, out / "validate_models.png")
+        report.add(validate_models.section(mres_, "validate_models.png"))
+        summary["validate_models"] = {k: v for k, v in mres_.items() if k not in ("curves", "config")}
         if cfg.real_forced:
             from experiments import identify_forced_real as ifr
 

@@ -532,6 +532,7 @@ def write_prediction(path: str | os.PathLike, pred) -> None:
             f.attrs["wn"] = pred.params.wn
             f.attrs["xi"] = pred.params.xi
             f.attrs["t_end"] = pred.t_end
+            f.attrs["model"] = getattr(pred, "model", "pendulum")
             f.attrs["settings"] = json.dumps(pred.settings)
             f.attrs["units"] = "t s, alpha/theta/phi rad, acc m/s^2, wall_height m"
 

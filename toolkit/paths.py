@@ -6,12 +6,13 @@ thesis's Reflexxes Type II generator produces for a point-to-point move from res
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 from slosh_toolkit.errors import DataError, ParameterError, check_positive
 
-__all__ = ["check_path", "trapezoid_profile", "straight_line_path"]
+__all__ = ["check_path", "trapezoid_profile", "straight_line_path", "read_container_orientation"]
 
 
 def check_path(t, pos) -> tuple[np.ndarray, np.ndarray]:
@@ -102,3 +103,32 @@ def straight_line_path(p0, p1, v_max: float, a_max: float, dt: float = 0.002,
     s[tau > T] = d
     u = (p1 - p0) / d if d > 0 else np.zeros(3)
     return t, p0[None, :] + s[:, None] * u[None, :]
+
+
+def read_container_orientation(path: str | os.PathLike, n: int) -> np.ndarray | None:
+    """The container's orientation quaternions ``(qx, qy, qz, qw)`` (n, 4) of a trajectory read by
+    :func:`slosh_toolkit.logs.read_container_path`: CSV columns 5-8 (``t; x; y; z; qx; qy; qz; qw``, as the Bologna
+    files) or HDF5 dataset ``orientation`` (n, 4); None when the file has none. The quaternions
+    must be finite with norms in [0.9, 1.1]."""
+    from slosh_toolkit.logs import _existing, h5_dataset, is_hdf5, open_h5, read_table
+
+    p = _existing(path, "trajectory")
+    if is_hdf5(p):
+        with open_h5(p, "trajectory") as f:
+            if "orientation" not in f:
+                return None
+            q = h5_dataset(f, "orientation", "trajectory", 2)
+    else:
+        _, data = read_table(p, "trajectory")
+        if data.shape[1] < 8:
+            return None
+        q = data[:, 4:8]
+    if q.shape != (n, 4):
+        raise DataError(f"trajectory {str(p)!r}: the orientation must have shape ({n}, 4), got {q.shape}")
+    norm = np.linalg.norm(q, axis=1)
+    bad = ~(np.all(np.isfinite(q), axis=1) & (norm >= 0.9) & (norm <= 1.1))
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        raise DataError(f"trajectory {str(p)!r}: sample {k + 1}'s orientation (columns 5-8, qx qy qz qw) is not a "
+                        f"unit quaternion (norm {norm[k]:.6g})")
+    return q / norm[:, None]

@@ -28,7 +28,7 @@ from slosh_toolkit.errors import DataError, ParameterError, check_positive
 from slosh_toolkit.paths import check_path
 from slosh_toolkit.slosh import SloshParams, rest_state, simulate_nonlinear, sloshing_angle
 
-__all__ = ["Prediction", "fulcrum_acceleration", "predict", "resample_uniform"]
+__all__ = ["Prediction", "fulcrum_acceleration", "predict", "resample_uniform", "yaw_rate"]
 
 MAX_SETTLE = 30.0  # s: the longest free sloshing integrated after the path ends
 SETTLE_FRACTION = 0.01  # stop when the amplitude decayed below this fraction of the peak
@@ -64,12 +64,18 @@ class Prediction:
     params: SloshParams
     radius: float | None = None
     settings: dict = field(default_factory=dict)
+    wall: np.ndarray | None = None
+    model: str = "pendulum"
 
     @property
     def wall_height(self) -> np.ndarray:
-        """Height of the liquid on the wall above the rest level, ``R tan(alpha)`` [m]."""
+        """Height of the liquid on the wall above the rest level [m]: the model's highest point over
+        the circumference (:func:`slosh_toolkit.liquid_models.wall_height`), ``R tan(alpha)`` for
+        the pendulum."""
         if self.radius is None:
             raise ParameterError("the wall height needs the container radius, which is not set")
+        if self.wall is not None:
+            return self.wall
         return self.radius * np.tan(np.minimum(self.alpha, np.radians(89.0)))
 
     def summary(self) -> dict:
@@ -83,14 +89,16 @@ class Prediction:
             "t_final": float(self.t[-1]),
             "wn": self.params.wn,
             "xi": self.params.xi,
+            "model": self.model,
         }
         after = self.t >= self.t_end
         if np.any(after):
             out["peak_alpha_after_stop"] = float(np.max(self.alpha[after]))
         if self.radius is not None:
             h = self.wall_height
-            out["peak_wall_height"] = float(h[k])
-            out["t_peak_wall_height"] = float(self.t[k])
+            j = int(np.argmax(h))
+            out["peak_wall_height"] = float(h[j])
+            out["t_peak_wall_height"] = float(self.t[j])
             out["radius"] = self.radius
         return out
 
@@ -157,7 +165,7 @@ def _amplitude(P: np.ndarray, params: SloshParams) -> np.ndarray:
     return np.hypot(a_th, a_ph)
 
 
-def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, substeps: int):
+def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, substeps: int, integrate=None):
     """The free sloshing after the path, appended in 2 s chunks: for ``settle`` s, or (None) until
     the amplitude falls below SETTLE_FRACTION of its peak, at most MAX_SETTLE s."""
     ts, accs, Ps = [tu], [acc], [P]
@@ -176,7 +184,8 @@ def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, 
         n = max(1, int(round(span / step)))
         tt = ts[-1][-1] + step * np.arange(n + 1)
         zero = np.zeros((n + 1, 3))
-        Pn = simulate_nonlinear(tt, zero, params, Ps[-1][-1], substeps=substeps)
+        Pn = (integrate or (lambda tt_, a_, p0_: simulate_nonlinear(tt_, a_, params, p0_, substeps=substeps)))(
+            tt, zero, Ps[-1][-1])
         ts.append(tt[1:])
         accs.append(zero[1:])
         Ps.append(Pn[1:])
@@ -185,7 +194,8 @@ def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, 
 
 
 def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float | None = None,
-            settle: float | None = None, smooth: float = 0.02, max_step: float = 0.005) -> Prediction:
+            settle: float | None = None, smooth: float = 0.02, max_step: float = 0.005,
+            model=None, fill: float | None = None, quat: np.ndarray | None = None) -> Prediction:
     """Predict the sloshing caused by a container path.
 
     Parameters
@@ -204,6 +214,13 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
         Savitzky-Golay window [s] (see the module notes).
     max_step : float
         Largest integration step [s]; finer paths are integrated at their own step.
+    model : LiquidModel or str, optional
+        The liquid model (:mod:`slosh_toolkit.liquid_models`; the thesis's ``pendulum`` by default).
+    fill : float, optional
+        Fill depth [m] (the ``modal`` wall height needs it).
+    quat : (N, 4) ndarray, optional
+        The container's orientation quaternions ``(qx, qy, qz, qw)`` at ``t`` (the yaw rate of a
+        model with ``rotation``).
 
     Returns
     -------
@@ -218,13 +235,50 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
     tu, pu = resample_uniform(t, pos, step)
     tu, acc = fulcrum_acceleration(tu, pu, smooth)
     substeps = max(1, int(math.ceil(step * params.wn / 0.1)))
-    P = simulate_nonlinear(tu, acc, params, rest_state(), substeps=substeps)
+    from slosh_toolkit.liquid_models import get_model, simulate_model, wall_height
+
+    lm = get_model(model) if isinstance(model, str) else (model or get_model("pendulum"))
+    integrate = None
+    if lm.nonlinear:
+        prm5 = np.array([params.wn, params.xi, params.g, lm.xi2, lm.soft])
+
+        def integrate(tt, a, p0):
+            return simulate_model(tt, a, prm5, p0, substeps)
+
+        P = integrate(tu, acc, rest_state())
+    else:
+        P = simulate_nonlinear(tu, acc, params, rest_state(), substeps=substeps)
     t_end = float(tu[-1])
-    T, A, P = _settle(tu, acc, P, params, settle, step, substeps)
+    T, A, P = _settle(tu, acc, P, params, settle, step, substeps, integrate)
     alpha = sloshing_angle(P[:, 0], P[:, 2])
     if not np.all(np.isfinite(alpha)):
         raise DataError("the predicted sloshing diverged (is the path's acceleration physical?)")
+    wall = None
+    if radius is not None:
+        wz = None
+        if lm.rotation and quat is not None:
+            wz = np.interp(T, t, yaw_rate(t, quat, smooth), left=0.0, right=0.0)
+        wall = wall_height(P, A, wz, lm, params.wn, radius, fill, params.g)
     return Prediction(t=T, alpha=alpha, theta=P[:, 0], phi=P[:, 2], acc=A, t_end=t_end,
                       params=params, radius=radius,
                       settings={"smooth": smooth, "step": step, "substeps": substeps,
-                                "settle": settle})
+                                "settle": settle, "fill": fill}, wall=wall, model=lm.name)
+
+
+def yaw_rate(t: np.ndarray, quat: np.ndarray, smooth: float = 0.02) -> np.ndarray:
+    """The container's yaw rate [rad/s] about the world vertical from its orientation quaternions
+    ``(qx, qy, qz, qw)`` (N, 4) at the times ``t`` (N,) [s]: the unwrapped yaw
+    ``atan2(2 (w z + x y), 1 - 2 (y^2 + z^2))`` differentiated by the path's Savitzky-Golay filter."""
+    q = np.asarray(quat, float)
+    if q.shape != (np.size(t), 4) or not np.all(np.isfinite(q)):
+        raise DataError(f"the orientation must be (N, 4) finite quaternions at the path's {np.size(t)} times, "
+                        f"got shape {q.shape}")
+    x, y, z, w = q.T
+    yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    tu, yu = resample_uniform(np.asarray(t, float), yaw[:, None])
+    dt = float(tu[1] - tu[0]) if tu.size > 1 else 1.0
+    win = max(5, int(round(smooth / dt)) | 1)
+    if win > tu.size:
+        return np.gradient(yaw, t)
+    rate = savgol_filter(yu[:, 0], win, 3, deriv=1, delta=dt)
+    return np.interp(t, tu, rate)

@@ -18,7 +18,12 @@ def add_parser(sub) -> None:
                     "at rest, and write t [s], alpha, theta, phi [rad] and, with a radius, wall_height "
                     "= R tan(alpha) [m] to an HDF5 file. TRAJECTORY is a CSV whose first four columns are "
                     "t [s], x, y, z [m] (header optional, ',' or ';'), or an HDF5 file with 't' and "
-                    "'position' (N, 3).",
+                    "'position' (N, 3); columns 5-8 (or dataset 'orientation') may hold the container's "
+                    "orientation quaternion qx, qy, qz, qw, which --model modal/nonlinear use for the yaw rate. "
+                    "--model selects the liquid model: pendulum (the thesis's: linear damping, a planar surface, "
+                    "wall height R tan(alpha)), modal (the wall height from the first mode's shape with the "
+                    "quasi-static rest planar; needs --fill), rotating (modal plus the yaw rate's paraboloid), nonlinear (modal "
+                    "with amplitude-dependent damping). See docs/validation.md for which to use when.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("trajectory", metavar="TRAJECTORY", help="container path (CSV or HDF5)")
@@ -30,6 +35,13 @@ def add_parser(sub) -> None:
                         "below 1%% of its peak, at most 30 s)")
     p.add_argument("--smooth", type=arg_float("smooth"), default=0.02, metavar="S",
                    help="differentiation window [s], in [1e-4, 10]")
+    p.add_argument("--model", default=None, metavar="NAME",
+                   help="liquid model: pendulum, modal, rotating or nonlinear (default: %s)" % _default_model())
+    p.add_argument("--fill", type=arg_float("fill"), metavar="M",
+                   help="fill depth [m] (modal wall height; default: the params file's fill)")
+    p.add_argument("--freeboard", type=arg_float("freeboard"), metavar="M",
+                   help="height of the wall above the rest level [m] (default: the params file's freeboard): the "
+                        "report says whether the predicted wall height spills over it")
     p.add_argument("--out", required=True, metavar="OUT.h5", help="output HDF5 file")
     p.add_argument("--plot", metavar="PNG", help="also draw the path's acceleration and the angle")
     add_json_flag(p)
@@ -37,17 +49,43 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _default_model() -> str:
+    from slosh_toolkit.liquid_models import DEFAULT_MODEL
+
+    return DEFAULT_MODEL
+
+
 def run(args) -> CommandResult:
+    from slosh_toolkit.errors import ParameterError
+    from slosh_toolkit.liquid_models import get_model
     from slosh_toolkit.logs import read_container_path, write_prediction
+    from slosh_toolkit.paths import read_container_orientation
     from slosh_toolkit.predict import predict
 
     params, extra = params_from_args(args)
+    model = get_model(getattr(args, "model", None) or _default_model())
     radius = args.radius if args.radius is not None else extra.get("radius")
+    fill = getattr(args, "fill", None)
+    fill = fill if fill is not None else extra.get("fill")
+    freeboard = getattr(args, "freeboard", None)
+    freeboard = freeboard if freeboard is not None else extra.get("freeboard")
+    if model.wall == "modal" and radius is not None and fill is None:
+        raise ParameterError(f"the {model.name!r} model's wall height needs the fill depth: give --fill M "
+                             "(or a params file with 'fill')")
+    if freeboard is not None and radius is None:
+        raise ParameterError("--freeboard needs the container radius (--radius or a params file with 'radius')")
     t, pos = read_container_path(args.trajectory)
-    pred = predict(t, pos, params, radius=radius, settle=args.settle, smooth=args.smooth)
+    quat = read_container_orientation(args.trajectory, t.size) if model.rotation else None
+    pred = predict(t, pos, params, radius=radius, settle=args.settle, smooth=args.smooth, model=model, fill=fill,
+                   quat=quat)
     write_prediction(args.out, pred)
     data = pred.summary()
     data["out"] = args.out
+    data["rotation_used"] = quat is not None
+    if freeboard is not None:
+        data["freeboard"] = float(freeboard)
+        data["spills"] = bool(data["peak_wall_height"] > freeboard)
+        data["wall_margin"] = float(freeboard - data["peak_wall_height"])
     if args.plot:
         from slosh_toolkit.plotting import plot_prediction
 
@@ -56,6 +94,11 @@ def run(args) -> CommandResult:
     lines = [f"peak sloshing angle {math.degrees(data['peak_alpha']):.2f} deg at t = {data['t_peak_alpha']:.3f} s "
              f"(path ends at {data['t_end_of_motion']:.3f} s)"]
     if radius is not None:
-        lines.append(f"peak wall height {data['peak_wall_height'] * 1e3:.1f} mm above rest (R = {radius * 1e3:.1f} mm)")
+        lines.append(f"peak wall height {data['peak_wall_height'] * 1e3:.1f} mm above rest at t = "
+                     f"{data['t_peak_wall_height']:.3f} s (R = {radius * 1e3:.1f} mm, model {model.name})")
+    if freeboard is not None:
+        lines.append(("SPILLS: " if data["spills"] else "no spill: ")
+                     + f"{abs(data['wall_margin']) * 1e3:.1f} mm {'above' if data['spills'] else 'below'} the "
+                       f"{freeboard * 1e3:.1f} mm freeboard")
     lines.append(f"written {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return CommandResult(data, "\n".join(lines))
