@@ -6,7 +6,7 @@ needs explicitly (e.g. the generated C solver to the controller, ``slosh simulat
 Only ``slosh demo`` uses :mod:`experiments`, which exists in a checkout of the repository only."""
 
 from slosh_toolkit.commands import (bench, codegen, constraint, demo, hil, identify, measure, params, plan, predict,
-                                    simulate)
+                                    simulate, sweep)
 
 COMMANDS = {
     "params": params,
@@ -19,6 +19,7 @@ COMMANDS = {
     "bench": bench,
     "hil": hil,
     "measure": measure,
+    "sweep": sweep,
     "demo": demo,
 }
 
