@@ -41,7 +41,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 14
+STEPS = 15
 
 
 @dataclass(frozen=True)
@@ -225,8 +225,19 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(closed_loop_camera.section(cres, cfig.name))
     summary["closed_loop_camera"] = {k: v for k, v in cres.items() if k != "config"}
 
+    _log(14, "a small sweep (slosh sweep): serially, with 1 and 2 local Dask workers (about 1 min)")
+    from experiments import sweep_demo
+
+    swcfg = sweep_demo.SweepDemoConfig()
+    save_config(out, "sweep_demo", swcfg)
+    swres = sweep_demo.run(swcfg, out / "sweep", progress=lambda m: _log(14, m))
+    if swres.get("figure"):
+        swres["figure"] = f"sweep/{swres['figure']}"
+    report.add(sweep_demo.section(swres))
+    summary["sweep"] = {k: v for k, v in swres.items() if k != "config"}
+
     if real:
-        _log(14, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
+        _log(15, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -239,7 +250,7 @@ def run_demo(cfg: DemoConfig) -> dict:
 
         mcfg_ = validate_models.ModelsConfig()
         save_config(out, "validate_models", mcfg_)
-        mres_ = validate_models.run(real, mcfg_, progress=lambda m: _log(14, m))
+        mres_ = validate_models.run(real, mcfg_, progress=lambda m: _log(15, m))
         validate_models.plot(mres_, out / "validate_models.png")
         report.add(validate_models.section(mres_, "validate_models.png"))
         summary["validate_models"] = {k: v for k, v in mres_.items() if k not in ("curves", "config")}
@@ -253,7 +264,7 @@ def run_demo(cfg: DemoConfig) -> dict:
             report.add(ifr.section(fres, fcfg, fig.name))
             summary["identify_forced_real"] = fres["pooled"]
     else:
-        _log(14, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(15, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

@@ -32,6 +32,8 @@ def test_demo_writes_report_with_figures(tmp_path):
     assert "Offline minimum-time plans" in report and "The measured liquid in the loop" in report
     iss = summary["measurement"]["issue_scene"]  # issue 17's 45 deg scene on both renderers
     assert all(v["targets_met"] for v in iss.values() if "targets_met" in v) and "independent 45 deg with fill" in iss
+    sw = summary["sweep"]  # issue 19's small sweep: the same rows serially and on 1 and 2 workers
+    assert sw["identical_rows"] and sw["rows"] == 16 and (tmp_path / sw["figure"]).stat().st_size > 5_000
     cam = summary["closed_loop_camera"]  # issue 17's 36 cases
     assert cam["plant_holds"] == cam["cases"] and cam["camera_holds"] == cam["cases"]
     assert cam["camera_stopped"] == cam["cases"] and cam["time_ratio_max"] <= 1.1

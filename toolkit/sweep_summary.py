@@ -155,11 +155,13 @@ def plot_summary(rows: list[dict], folder: str | Path) -> list[str]:
         if cmap == "coolwarm" and has_lim and np.isfinite(G).any():
             m = max(float(np.nanmax(np.abs(G))), 1e-3)
             kw = {"vmin": -m, "vmax": m}
-        im = ax.imshow(G, origin="lower", aspect="auto", cmap=cmap, **kw)
+        im = ax.imshow(np.where(np.isfinite(G), G, np.nan), origin="lower", aspect="auto", cmap=cmap, **kw)
         for i in range(G.shape[0]):
             for j in range(G.shape[1]):
                 if np.isfinite(G[i, j]):
                     ax.text(j, i, f"{G[i, j]:.2f}", ha="center", va="center", fontsize=8)
+                elif np.isposinf(G[i, j]):  # a motion time: some run of the cell never stopped
+                    ax.text(j, i, "no stop", ha="center", va="center", fontsize=8, color="C3")
         ax.set_xticks(range(len(av)), [str(x) for x in av])
         ax.set_xlabel(a)
         ax.set_yticks(range(len(bv)), [str(y) for y in bv])

@@ -1,0 +1,119 @@
+"""A small ``slosh sweep`` and its throughput: serially, with one and with two local Dask workers.
+
+The spec: the thesis-sim motion under the shaped and the reactive controller at 15, 10, 7 and
+5 deg, with the plant's wn at 0.9 and 1.1 times the model's (16 runs, PIQP). The same spec runs
+three times (``serial``, ``local`` with 1 and with 2 workers); the rows are checked identical
+and the runs per second reported, with the maps of ``slosh sweep --summary --plot``.
+
+    python -m experiments.sweep_demo --out out/sweep
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+__all__ = ["SweepDemoConfig", "run", "section", "main"]
+
+
+@dataclass(frozen=True)
+class SweepDemoConfig:
+    """Attributes: ``task``; the axes ``limits_deg`` [deg], ``wn_scales`` [-], ``controllers``;
+    ``engines``: (scheduler, workers) pairs timed on the same spec."""
+
+    task: str = "thesis-sim"
+    limits_deg: tuple[float, ...] = (15.0, 10.0, 7.0, 5.0)
+    wn_scales: tuple[float, ...] = (0.9, 1.1)
+    controllers: tuple[str, ...] = ("shaped", "reactive")
+    engines: tuple[tuple[str, int], ...] = (("serial", 1), ("local", 1), ("local", 2))
+
+
+def _spec_text(cfg: SweepDemoConfig) -> str:
+    def lst(v):
+        return "[" + ", ".join(json.dumps(x) for x in v) + "]"
+
+    return (f'job = "simulate"\ntask = "{cfg.task}"\n[base]\nsolver = "piqp"\n[axes]\n'
+            f"alpha_lim_deg = {lst(cfg.limits_deg)}\nwn_scale = {lst(cfg.wn_scales)}\n"
+            f"controller = {lst(cfg.controllers)}\n")
+
+
+def run(cfg: SweepDemoConfig, out_dir: str | Path, progress=print) -> dict:
+    import pyarrow.parquet as pq
+
+    from slosh_toolkit.sweep_engine import run_sweep
+    from slosh_toolkit.sweep_spec import load_spec
+    from slosh_toolkit.sweep_summary import load_results, plot_summary, summarize
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    spec_path = out / "sweep_spec.toml"
+    spec_path.write_text(_spec_text(cfg))
+    spec = load_spec(spec_path)
+    timings, tables = [], []
+    for sched, w in cfg.engines:
+        res_path = out / f"sweep_{sched}_{w}.parquet"
+        for p in (res_path, res_path.with_name(res_path.name + ".meta.json")):
+            p.unlink(missing_ok=True)
+        r = run_sweep(spec, res_path, scheduler=sched, workers=w, progress=False)
+        timings.append({"scheduler": sched, "workers": w, "runs": r["rows"], "wall_s": r["wall_s"],
+                        "runs_per_s": r["runs_per_s"], "median_run_s": r["median_run_s"]})
+        tables.append(pq.read_table(res_path))
+        progress(f"[sweep] {sched} x{w}: {r['rows']} runs in {r['wall_s']:.1f} s ({r['runs_per_s']:.2f} runs/s)")
+    first = json.dumps(tables[0].to_pylist(), sort_keys=True)  # NaN equal to NaN
+    identical = all(json.dumps(t.to_pylist(), sort_keys=True) == first for t in tables[1:])
+    rows = load_results(out / f"sweep_{cfg.engines[-1][0]}_{cfg.engines[-1][1]}.parquet")
+    plots = plot_summary(rows, out)
+    summ = summarize(rows)
+    base = timings[0]["runs_per_s"]
+    for t in timings:
+        t["speedup"] = t["runs_per_s"] / base if base > 0 else float("nan")
+    return {"config": asdict(cfg), "timings": timings, "identical_rows": identical, "summary": summ,
+            "figure": Path(plots[0]).name if plots else None, "rows": len(rows)}
+
+
+def section(res: dict):
+    from experiments.report import Section
+
+    s = Section("Sweeps (`slosh sweep`)")
+    s.text("The spec `sweep_spec.toml` (thesis-sim, shaped and reactive controllers, 15-5 deg, the plant's wn at "
+           "0.9 and 1.1 times the model's; 16 runs with PIQP) run serially and on a local Dask cluster of one and "
+           f"two worker processes. Rows identical across the three: {res['identical_rows']}.")
+    s.table(["engine", "workers", "runs", "wall [s]", "runs/s", "speed-up", "median run [s]"],
+            [[t["scheduler"], t["workers"], t["runs"], f"{t['wall_s']:.1f}", f"{t['runs_per_s']:.2f}",
+              f"{t['speedup']:.2f}", f"{t['median_run_s']:.2f}"] for t in res["timings"]],
+            "Wall time includes starting the cluster (about 2-4 s) and each worker's first build of the "
+            "CasADi functions; a longer sweep amortises both.")
+    rows = []
+    for v, st in res["summary"]["axes"].get("alpha_lim_deg", {}).items():
+        rows.append([v, st["runs"], f"{st.get('peak_max_deg', float('nan')):.2f}",
+                     f"{st.get('over_limit_max_deg', float('nan')):+.2f}", f"{st.get('motion_time_mean_s', 0):.3f}",
+                     f"{st.get('within_limit', float('nan')):.2f}"])
+    if rows:
+        s.table(["limit [deg]", "runs", "largest peak [deg]", "largest over the limit [deg]", "mean motion time [s]",
+                 "within the limit"], rows, "`slosh sweep --summary`, per limit (both controllers, both wn errors).")
+    if res.get("figure"):
+        s.figure(res["figure"], "`slosh sweep --summary --plot`: the largest peak over the limit and the motion "
+                                "time over the limit and the wn error (each cell over both controllers)")
+    return s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.sweep_demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/sweep", help="folder for the spec, the rows, the figure and the JSON")
+    args = ap.parse_args(argv)
+    from experiments.report import save_config
+    from slosh_toolkit.logs import write_json
+
+    cfg = SweepDemoConfig()
+    res = run(cfg, args.out)
+    save_config(Path(args.out), "sweep_demo", cfg)
+    write_json(Path(args.out) / "sweep_demo.json", res)
+    print(json.dumps(res["timings"], indent=1))
+    return 0 if res["identical_rows"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
