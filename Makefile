@@ -12,6 +12,9 @@ PYTEST_ARGS ?=
 .PHONY: demo test
 
 $(STAMP): pyproject.toml
+	@# nanopb's C runtime (slosh egm links it): the one system package the project needs
+	test -f /usr/include/pb_encode.h || { apt-get update -q && apt-get install -y -q libnanopb-dev; } || \
+		{ sudo -n apt-get update -q && sudo -n apt-get install -y -q libnanopb-dev; }
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'

@@ -108,6 +108,8 @@ LIMITS: dict[str, Limit] = {
     "seed": _L("seed", 0, 2**32 - 1, integer=True),
     "intervals": _L("shooting intervals per leg", 8, 400, integer=True),
     "workers": _L("worker processes of a local sweep", 1, 256, integer=True),
+    "port": _L("UDP port", 0, 65535, integer=True),
+    "max_cycles": _L("datagrams answered before the end", 0, 1_000_000_000, integer=True),
     "max_std_deg": _L("largest angle deviation of a frame", 0.0, 45.0, "deg", lo_open=True),
     # the liquid feedback of the simulated closed loop
     "initial_alpha_deg": _L("initial sloshing", -45.0, 45.0, "deg"),
@@ -221,7 +223,7 @@ WHERE: dict[str, str] = {
     "estimator_periods": "`bench --estimator-periods`",
     "samples": "`constraint compare --samples`", "polygon_sides": "`simulate --polygon-sides`",
     "stop_after": "`hil --stop-after`", "seed": "`--seed`", "intervals": "`plan --intervals`",
-    "workers": "`sweep --workers`",
+    "workers": "`sweep --workers`", "port": "`egm --port`", "max_cycles": "`egm --max-cycles`",
     "max_std_deg": "`measure --max-std-deg`", "initial_alpha_deg": "`simulate`, `hil --initial-alpha-deg`",
     "camera_rate": "`simulate`, `hil --camera-rate`",
     "camera_latency": "`simulate`, `hil --camera-latency`", "camera_noise_deg": "`simulate`, `hil --camera-noise-deg`",

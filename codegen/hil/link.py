@@ -90,9 +90,11 @@ class Link:
         A command of the cycle came after its slot; one came through at all; one was used.
     """
 
-    def __init__(self, cfg, address: tuple[str, int], n_max: int, key: bytes | None = None, n_joints: int = 6) -> None:
+    def __init__(self, cfg, address: tuple[str, int], n_max: int, key: bytes | None = None, n_joints: int = 6,
+                 egm: bool = False) -> None:
         self.Ts, self.drop_rate, self.D, self.key, self.n_max = cfg.Ts, cfg.drop_rate, cfg.delay_ms * 1e-3, key, n_max
         self.n_joints = n_joints  # the packets' (docs/hil.md)
+        self.egm = egm  # the commands are EGM's EgmSensor (docs/egm.md)
         self.rng_out = np.random.default_rng([cfg.seed, 1])
         self.rng_in = np.random.default_rng([cfg.seed, 2])
         self.counters = {k: 0 for k in COUNTERS}
@@ -176,13 +178,13 @@ class Link:
     def _recv(self) -> bytes | None:
         """One datagram waiting in the socket, or None."""
         try:
-            return self.sock.recv(pk.command_bytes(self.n_joints) + 64)
+            return self.sock.recv(1400 if self.egm else pk.command_bytes(self.n_joints) + 64)
         except (BlockingIOError, ConnectionRefusedError):
             return None
 
     def _deliver(self, k: int, t_arr: float, data: bytes, cmd):
         """Sort one arrived command during cycle ``k``; returns the cycle's command so far."""
-        got, _ = pk.decode_command(data, self.key, self.n_joints)
+        got, _ = self._decode(data)
         if got is None:
             self.counters["malformed"] += 1
             return cmd
@@ -201,6 +203,13 @@ class Link:
             self.counters["unexpected_commands"] += 1
         return cmd
 
+    def _decode(self, data: bytes):
+        if self.egm:
+            from slosh_toolkit.codegen.hil.egm_wire import decode_sensor
+
+            return decode_sensor(data, self.n_joints)
+        return pk.decode_command(data, self.key, self.n_joints)
+
     def _late(self, seq: int) -> None:
         self.counters["late_commands"] += 1
         if not self.used[seq]:
@@ -215,7 +224,7 @@ class Link:
                 time.sleep(0.001)
                 continue
             self.counters["commands_received"] += 1
-            got, _ = pk.decode_command(data, self.key, self.n_joints)
+            got, _ = self._decode(data)
             if got is not None and got.seq < n:
                 self._late(got.seq)
                 self.answered[got.seq] = True

@@ -43,6 +43,7 @@ from slosh_toolkit.feedback import CameraConfig, CameraFrames
 from slosh_toolkit.scenarios import check_names
 
 FEEDBACKS = ("state", "angle", "camera")  # what the plant's state packets carry of the liquid
+PROTOCOLS = ("native", "egm")  # the wire: docs/hil.md's packets, or ABB's EGM (docs/egm.md)
 __all__ = ["HILConfig", "HILRun", "run_plant", "parse_peer", "SOURCE_FRESH", "SOURCE_EXTRAPOLATED", "SOURCE_REUSED",
            "STATUS_NO_COMMAND"]
 
@@ -119,6 +120,7 @@ class HILConfig:
     task: str | None = None
     camera: CameraConfig = field(default_factory=CameraConfig)
     initial_alpha_deg: float = 0.0
+    protocol: str = "native"
 
     def __post_init__(self) -> None:
         from slosh_toolkit.limits import check
@@ -138,6 +140,11 @@ class HILConfig:
             raise ParameterError(f"controller must be 'reactive' or 'shaped', got {self.controller!r}")
         if self.feedback not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
+        if self.protocol not in PROTOCOLS:
+            raise ParameterError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
+        if self.protocol == "egm" and self.feedback != "state":
+            raise ParameterError("over EGM the robot sends joints only: the target's own liquid model is the "
+                                 f"feedback (no --feedback {self.feedback})")
         if self.peer is not None:
             parse_peer(self.peer)
 
@@ -221,7 +228,7 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
         plant.p = plant.p + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
     n_q = plant.q.size
     rec = Recorder(n_max, _HIL_FIELDS, n_q)
-    link = Link(cfg, address, n_max, key, n_q)
+    link = Link(cfg, address, n_max, key, n_q, egm=cfg.protocol == "egm")
     bar = progress_bar(cfg.t_max, progress, "s", "real time ")
     gc_was = gc.isenabled()
     gc.disable()
@@ -251,7 +258,14 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
     u = {"act": np.zeros(plant.q.size), "last": np.zeros(plant.q.size)}
     camera = CameraFrames(cfg.camera, Ts) if flags == pk.LIQUID_FRAME else None
 
+    egm = cfg.protocol == "egm"
+    if egm:
+        from slosh_toolkit.codegen.hil.egm_wire import encode_robot
+
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
+        if egm:  # an ABB controller: joints in degrees, nothing of the liquid
+            pkt = encode_robot(k, int(round(k * Ts * 1e9)), plant.q)
+            return _exchange(k, pkt)
         liquid = liquid_deviation(plant.p)
         if flags == pk.LIQUID_ANGLE:
             liquid[[1, 3]] = 0.0
@@ -262,6 +276,9 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
                 tf, z = due[-1]
                 liquid = np.array([z[0], min(max(k * Ts - tf, 0.0), pk.FRAME_AGE_MAX), z[1], 1.0])
         pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), plant.q, plant.qd, liquid, flags), key)
+        return _exchange(k, pkt)
+
+    def _exchange(k: int, pkt: bytes) -> np.ndarray:
         t_k = t0 + k * Ts
         if stall is not None:
             sleep_until(t_k)
@@ -269,7 +286,8 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
         link.send_state(k, t_k, pkt)
         cmd = link.wait_command(k)
         if cmd is not None:
-            u["last"] = cmd.u
+            # EGM's speed reference at the next sample: the acceleration that reaches it (eq. 4.2)
+            u["last"] = (cmd.qd_ref - plant.qd) / Ts if egm else cmd.u
             rec.put(k, status=cmd.status, compute_us=cmd.compute_ns * 1e-3,
                     source=SOURCE_EXTRAPOLATED if cmd.extrapolated else SOURCE_FRESH)
         u_cmd = u["last"]

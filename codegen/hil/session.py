@@ -18,8 +18,9 @@ import numpy as np
 from slosh_toolkit.codegen.hil.plant import SOURCE_EXTRAPOLATED, SOURCE_REUSED, HILConfig, HILRun, run_plant
 from slosh_toolkit.codegen.hil.target import TargetError, TargetProcess, cached_target, scenario_config, write_config
 from slosh_toolkit.closed_loop import stats, write_log
+from slosh_toolkit.errors import InputError
 
-__all__ = ["HILResult", "run_hil"]
+__all__ = ["HILResult", "run_hil", "session_setup"]
 
 
 @dataclass
@@ -107,6 +108,36 @@ def _task_session(cfg: HILConfig, params):
             np.array([robot.fk_np(q)[:3] for q in Q]), np.array([w.dwell for w in task.waypoints]))
 
 
+def session_setup(cfg: HILConfig, params=None, robot=None):
+    """The robot, the liquid, the start, the target's configuration (:class:`TargetConfig`), the
+    target pose, the log's attributes and the waypoints' dwells of a session (``slosh hil``,
+    ``slosh egm``)."""
+    from slosh_toolkit.qcqp import QCQPConfig
+    from slosh_toolkit.robot import IRB140
+    from slosh_toolkit.scenarios import scenario_liquid
+
+    attrs, dwells = {}, None
+    if cfg.task is not None:
+        robot, params, q0, tcfg, x_target, waypoints, dwells = _task_session(cfg, params)
+        attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool),
+                 "waypoint_positions": waypoints}
+    else:
+        robot = robot or IRB140()
+        sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
+        qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
+        tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
+        q0, x_target = sc.q0_array(), tcfg.target
+    if cfg.feedback == "camera":  # the target's filter, set up as the simulator's (its model: params)
+        from dataclasses import replace
+
+        from slosh_toolkit.codegen.estimator import setup_vector
+        from slosh_toolkit.feedback import camera_estimator
+
+        est = camera_estimator(params, cfg.Ts, cfg.camera)
+        tcfg = replace(tcfg, estimator=setup_vector(est), kappa=cfg.camera.kappa)
+    return robot, params, q0, tcfg, x_target, attrs, dwells
+
+
 def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = None,
             progress: bool = False, key_file: str | Path | None = None, stall=None) -> HILResult:
     """Run one HIL session (builds the target on first use, then reuses the cached build).
@@ -133,31 +164,17 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     this process (``--die-with-parent``).
     """
     from slosh_toolkit.codegen.hil.packets import load_key
-    from slosh_toolkit.qcqp import QCQPConfig
-    from slosh_toolkit.robot import IRB140
-    from slosh_toolkit.scenarios import scenario_liquid
 
-    attrs, dwells = {}, None
-    if cfg.task is not None:
-        robot, params, q0, tcfg, x_target, waypoints, dwells = _task_session(cfg, params)
-        attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool),
-                 "waypoint_positions": waypoints}
-    else:
-        robot = robot or IRB140()
-        sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
-        qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
-        tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
-        q0, x_target = sc.q0_array(), tcfg.target
-    if cfg.feedback == "camera":  # the target's filter, set up as the simulator's (its model: params)
-        from dataclasses import replace
-
-        from slosh_toolkit.codegen.estimator import setup_vector
-        from slosh_toolkit.feedback import camera_estimator
-
-        est = camera_estimator(params, cfg.Ts, cfg.camera)
-        tcfg = replace(tcfg, estimator=setup_vector(est), kappa=cfg.camera.kappa)
+    robot, params, q0, tcfg, x_target, attrs, dwells = session_setup(cfg, params, robot)
     key = load_key(key_file) if key_file is not None else None
-    exe = Path(exe) if exe is not None else cached_target(robot)
+    if cfg.protocol == "egm":
+        from slosh_toolkit.codegen.hil.egm import cached_egm
+
+        if key_file is not None:
+            raise InputError("EGM datagrams are not keyed (no --key-file with --protocol egm)")
+        exe = Path(exe) if exe is not None else cached_egm(robot)
+    else:
+        exe = Path(exe) if exe is not None else cached_target(robot)
     with tempfile.TemporaryDirectory(prefix="slosh-hil-") as tmp:
         conf = write_config(Path(tmp) / "target.conf", tcfg)
         proc = TargetProcess(exe, conf, peer=cfg.peer, key_file=key_file, die_with_parent=True)

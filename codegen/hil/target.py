@@ -262,7 +262,7 @@ class TargetProcess:
     def __enter__(self) -> "TargetProcess":
         self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self._read_line(self.start_timeout)
-        if not line.startswith("slosh-hil-target listening on "):
+        if not (line.startswith("slosh-hil-target listening on ") or line.startswith("slosh-egm listening on ")):
             self.stop()
             raise TargetError(f"{TARGET} did not start: {line.strip() or self.stderr.strip() or 'no output'}")
         host, port = line.rsplit(" ", 1)[1].strip().rsplit(":", 1)

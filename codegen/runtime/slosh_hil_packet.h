@@ -45,6 +45,7 @@ extern "C" {
 #define SLOSH_HIL_LIQUID_STATE 0x1u /* pendulum deviation [dtheta, dtheta_dot, dphi, dphi_dot] */
 #define SLOSH_HIL_LIQUID_ANGLE 0x2u /* measured angles [dtheta, -, dphi, -]: the target differentiates */
 #define SLOSH_HIL_LIQUID_FRAME 0x4u /* a camera frame [dtheta, age s, dphi, present 0/1]: the target's filter */
+#define SLOSH_HIL_LIQUID_NONE 0x8u  /* no liquid (EGM, slosh_egm_codec.h): the target's own model; never on the HIL wire */
 #define SLOSH_HIL_FRAME_AGE_MAX 1.0 /* [s] the oldest frame a state may carry */
 
 /* command flags */

@@ -57,6 +57,18 @@
 #include "slosh_ctrl_config.h"
 #include "slosh_est.h"
 #include "slosh_hil_packet.h"
+#ifdef SLOSH_EGM /* slosh-egm: the same target speaking ABB's EGM (slosh_egm_codec.h, docs/egm.md) */
+#include "slosh_egm_codec.h"
+#define PROG "slosh-egm"
+#define NREASONS SLOSH_EGM_NREASONS
+#define REASON(i) slosh_egm_reason(i)
+#define RX_BYTES SLOSH_EGM_MAX_BYTES
+#else
+#define PROG "slosh-hil-target"
+#define NREASONS SLOSH_HIL_NREASONS
+#define REASON(i) slosh_hil_reason(i)
+#define RX_BYTES SLOSH_HIL_MAX_BYTES
+#endif
 #include "slosh_hmac.h"
 #include "slosh_otg.h"
 #include "slosh_ref.h"
@@ -110,7 +122,7 @@ typedef struct {
     unsigned long long received, accepted, malformed, stale, out_of_order, lost, extrapolated, stopping,
         resyncs, sent, send_errors, foreign, seq_resyncs, guarded, frames_applied, frames_refused, frames_unused;
     long long est_settled_seq; /* camera feedback: the cycle the motion started at (-1: not yet) */
-    unsigned long long malformed_by[SLOSH_HIL_NREASONS];
+    unsigned long long malformed_by[NREASONS];
     long long compute_max_ns;
 } hil_counters;
 
@@ -195,7 +207,7 @@ static int load_config(const char *path, hil_config *c)
         memcpy(c->shaping, shaping, sizeof shaping);
     }
     if (!f) {
-        fprintf(stderr, "slosh-hil-target: cannot open config %s: %s\n", path, strerror(errno));
+        fprintf(stderr, PROG ": cannot open config %s: %s\n", path, strerror(errno));
         return 2;
     }
     while (fgets(line, sizeof line, f)) {
@@ -241,19 +253,19 @@ static int load_config(const char *path, hil_config *c)
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 1e12;
             c->max_cycles = (long long)v;
         } else {
-            fprintf(stderr, "slosh-hil-target: %s:%d: unknown key %s\n", path, lineno, key);
+            fprintf(stderr, PROG ": %s:%d: unknown key %s\n", path, lineno, key);
             fclose(f);
             return 2;
         }
         if (!ok) {
-            fprintf(stderr, "slosh-hil-target: %s:%d: bad value of %s\n", path, lineno, key);
+            fprintf(stderr, PROG ": %s:%d: bad value of %s\n", path, lineno, key);
             fclose(f);
             return 2;
         }
     }
     fclose(f);
     if (!c->have[0] || !c->have[1] || !c->have[2]) {
-        fprintf(stderr, "slosh-hil-target: %s: needs the lines cfg (%d numbers), prm (%d) and target (4)\n", path,
+        fprintf(stderr, PROG ": %s: needs the lines cfg (%d numbers), prm (%d) and target (4)\n", path,
                 SLOSH_CTRL_NCFG, SLOSH_CTRL_NPRM);
         return 2;
     }
@@ -509,8 +521,14 @@ static void guard(hil_target *h, slosh_hil_command *cmd)
 static void send_command(int sock, const struct sockaddr_in *to, const slosh_hmac_key *key, slosh_hil_command *cmd,
                          hil_counters *cnt)
 {
+#ifdef SLOSH_EGM
+    unsigned char buf[SLOSH_EGM_MAX_BYTES];
+    size_t n = slosh_egm_encode_sensor(cmd, (uint32_t)(cmd->t_ns / UINT64_C(1000000)), buf, sizeof buf);
+    (void)key;
+#else
     unsigned char buf[SLOSH_HIL_COMMAND_BYTES + SLOSH_HIL_TAG_BYTES];
     size_t n = slosh_hil_encode_command_keyed(cmd, key, buf); /* 0: not finite (the guard prevents it) */
+#endif
     if (n > 0 && sendto(sock, buf, n, 0, (const struct sockaddr *)to, sizeof *to) == (ssize_t)n)
         cnt->sent++;
     else
@@ -561,10 +579,13 @@ static int on_state(hil_target *h, const slosh_hil_state *s, hil_counters *cnt)
     h->run_len = 0;
     for (i = 0; i < NQ; i++) {
         h->q[i] = s->q[i];
-        h->qd[i] = s->qd[i];
+        /* no joint speed in the state (EGM): the target's own, the prediction of its last command */
+        h->qd[i] = isnan(s->qd[i]) ? (h->have_state ? h->qd[i] : 0.0) : s->qd[i];
         h->last_q[i] = s->q[i];
     }
-    if (s->flags == SLOSH_HIL_LIQUID_STATE) {
+    if (s->flags == SLOSH_HIL_LIQUID_NONE) {
+        /* no liquid in the state (EGM): the target's model, advanced by its commands from the measured joints */
+    } else if (s->flags == SLOSH_HIL_LIQUID_STATE) {
         memcpy(h->dp, s->liquid, sizeof h->dp);
     } else if (s->flags == SLOSH_HIL_LIQUID_FRAME) { /* a frame for the filter (taken age s before now) */
         const double z[2] = {s->liquid[0], s->liquid[2]};
@@ -647,8 +668,8 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
     else
         fprintf(out, "null");
     fprintf(out, ", \"malformed_by\": {");
-    for (i = 1; i < SLOSH_HIL_NREASONS; i++)
-        fprintf(out, "%s\"%s\": %llu", i > 1 ? ", " : "", slosh_hil_reason(i), c->malformed_by[i]);
+    for (i = 1; i < NREASONS; i++)
+        fprintf(out, "%s\"%s\": %llu", i > 1 ? ", " : "", REASON(i), c->malformed_by[i]);
     fprintf(out, "} }\n"); /* the space: two closing braces in a row would be a template placeholder */
     fflush(out);
 }
@@ -673,14 +694,14 @@ static int load_key(const char *path, slosh_hmac_key *key)
     int bad;
     FILE *f = fopen(path, "rb");
     if (!f) {
-        fprintf(stderr, "slosh-hil-target: cannot open key file %s: %s\n", path, strerror(errno));
+        fprintf(stderr, PROG ": cannot open key file %s: %s\n", path, strerror(errno));
         return 2;
     }
     n = fread(buf, 1, sizeof buf, f);
     bad = ferror(f);
     fclose(f);
     if (bad || n < SLOSH_HIL_KEY_MIN_BYTES || n > SLOSH_HIL_KEY_MAX_BYTES) {
-        fprintf(stderr, "slosh-hil-target: key file %s: the key must have %d to %d bytes%s\n", path,
+        fprintf(stderr, PROG ": key file %s: the key must have %d to %d bytes%s\n", path,
                 SLOSH_HIL_KEY_MIN_BYTES, SLOSH_HIL_KEY_MAX_BYTES, bad ? " (read error)" : "");
         return 2;
     }
@@ -709,7 +730,7 @@ static int parse_peer(const char *s, struct sockaddr_in *out)
     out->sin_port = htons((unsigned short)port);
     return 0;
 bad:
-    fprintf(stderr, "slosh-hil-target: --peer needs IPV4ADDR:PORT (port 1..65535), got %s\n", s);
+    fprintf(stderr, PROG ": --peer needs IPV4ADDR:PORT (port 1..65535), got %s\n", s);
     return 2;
 }
 
@@ -743,7 +764,7 @@ int main(int argc, char **argv)
             char *end;
             port = strtol(argv[++i], &end, 10);
             if (argv[i][0] == '\0' || *end != '\0' || port < 0 || port > 65535) {
-                fprintf(stderr, "slosh-hil-target: --port must be 0..65535, got %s\n", argv[i]);
+                fprintf(stderr, PROG ": --port must be 0..65535, got %s\n", argv[i]);
                 return 2;
             }
         } else if (strcmp(argv[i], "--peer") == 0 && i + 1 < argc) {
@@ -756,7 +777,7 @@ int main(int argc, char **argv)
             char *end;
             parent = strtol(argv[++i], &end, 10);
             if (argv[i][0] == '\0' || *end != '\0' || parent < 1) {
-                fprintf(stderr, "slosh-hil-target: --die-with-parent needs the parent's process id, got %s\n", argv[i]);
+                fprintf(stderr, PROG ": --die-with-parent needs the parent's process id, got %s\n", argv[i]);
                 return 2;
             }
         } else
@@ -768,6 +789,12 @@ int main(int argc, char **argv)
     memset(&cnt, 0, sizeof cnt);
     if (load_config(config, &h->cfg) != 0)
         return 2;
+#ifdef SLOSH_EGM
+    if (key_file) {
+        fprintf(stderr, PROG ": EGM datagrams are not keyed (no --key-file)\n");
+        return 2;
+    }
+#endif
     if (key_file) {
         if (load_key(key_file, &h->key) != 0)
             return 2;
@@ -776,7 +803,7 @@ int main(int argc, char **argv)
     h->Ts = h->cfg.cfg[SLOSH_CTRL_CFG_TS];
     h->alpha_lim0 = h->ref_lim = h->cfg.cfg[SLOSH_CTRL_CFG_ALPHA_LIM];
     if (!(h->Ts > 0 && h->Ts <= 1.0)) {
-        fprintf(stderr, "slosh-hil-target: %s: the cycle time (the first number of cfg) must be in (0, 1] s\n", config);
+        fprintf(stderr, PROG ": %s: the cycle time (the first number of cfg) must be in (0, 1] s\n", config);
         return 2;
     }
     {
@@ -790,7 +817,7 @@ int main(int argc, char **argv)
         if (slosh_ctrl_init(&h->ctrl, h->cfg.cfg, h->cfg.prm) != SLOSH_CTRL_SOLVED ||
             slosh_otg_init(&h->otg_stop, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX, a_stop, 1) != 0 ||
             init_reference(h) != SLOSH_REF_OK) {
-            fprintf(stderr, "slosh-hil-target: %s: the configuration or the parameters are not valid\n", config);
+            fprintf(stderr, PROG ": %s: the configuration or the parameters are not valid\n", config);
             return 2;
         }
     }
@@ -800,7 +827,7 @@ int main(int argc, char **argv)
     cnt.est_settled_seq = -1;
     if (h->cfg.camera) {
         if (slosh_est_init(&h->est, h->cfg.est_setup, SLOSH_EST_NSETUP) != 0) {
-            fprintf(stderr, "slosh-hil-target: %s: the estimator's setup is not valid\n", config);
+            fprintf(stderr, PROG ": %s: the estimator's setup is not valid\n", config);
             return 2;
         }
         h->est_on = 1;
@@ -812,13 +839,13 @@ int main(int argc, char **argv)
     addr.sin_family = AF_INET;
     addr.sin_port = htons((unsigned short)port);
     if (inet_pton(AF_INET, bind_addr, &addr.sin_addr) != 1) {
-        fprintf(stderr, "slosh-hil-target: --bind needs an IPv4 address, got %s\n", bind_addr);
+        fprintf(stderr, PROG ": --bind needs an IPv4 address, got %s\n", bind_addr);
         return 2;
     }
     sock = socket(AF_INET, SOCK_DGRAM, 0);
     if (sock < 0 || bind(sock, (struct sockaddr *)&addr, sizeof addr) != 0 ||
         getsockname(sock, (struct sockaddr *)&addr, &alen) != 0) {
-        fprintf(stderr, "slosh-hil-target: cannot bind %s:%ld: %s\n", bind_addr, port, strerror(errno));
+        fprintf(stderr, PROG ": cannot bind %s:%ld: %s\n", bind_addr, port, strerror(errno));
         return 1;
     }
     memset(&sa, 0, sizeof sa);
@@ -830,20 +857,20 @@ int main(int argc, char **argv)
 #ifdef __linux__
         /* SIGTERM when the parent ends; then the parent is checked, for it may have ended before */
         if (prctl(PR_SET_PDEATHSIG, SIGTERM) != 0) {
-            fprintf(stderr, "slosh-hil-target: prctl(PR_SET_PDEATHSIG): %s\n", strerror(errno));
+            fprintf(stderr, PROG ": prctl(PR_SET_PDEATHSIG): %s\n", strerror(errno));
             return 1;
         }
 #endif
         if ((long)getppid() != parent) {
-            fprintf(stderr, "slosh-hil-target: the parent process %ld is gone\n", parent);
+            fprintf(stderr, PROG ": the parent process %ld is gone\n", parent);
             return 1;
         }
     }
-    printf("slosh-hil-target listening on %s:%u\n", bind_addr, (unsigned)ntohs(addr.sin_port));
+    printf(PROG " listening on %s:%u\n", bind_addr, (unsigned)ntohs(addr.sin_port));
     fflush(stdout);
 
     while (!g_quit && (h->cfg.max_cycles == 0 || (long long)(cnt.sent + cnt.send_errors) < h->cfg.max_cycles)) {
-        unsigned char buf[SLOSH_HIL_MAX_BYTES];
+        unsigned char buf[RX_BYTES + 1]; /* one more: a longer datagram shows as too long */
         slosh_hil_state st;
         fd_set rd;
         struct timeval tv;
@@ -864,7 +891,7 @@ int main(int argc, char **argv)
         if (ready < 0) {
             if (errno == EINTR)
                 continue;
-            fprintf(stderr, "slosh-hil-target: select: %s\n", strerror(errno));
+            fprintf(stderr, PROG ": select: %s\n", strerror(errno));
             break;
         }
         if (ready > 0) {
@@ -882,7 +909,11 @@ int main(int argc, char **argv)
                 cnt.foreign++; /* the session belongs to its peer */
                 continue;
             }
+#ifdef SLOSH_EGM
+            e = slosh_egm_decode_robot(buf, (size_t)n, &st);
+#else
             e = slosh_hil_decode_state_keyed(buf, (size_t)n, h->keyed ? &h->key : NULL, &st);
+#endif
             if (e != SLOSH_HIL_OK) {
                 cnt.malformed++;
                 cnt.malformed_by[e]++;

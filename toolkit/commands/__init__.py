@@ -5,7 +5,7 @@ that may import :mod:`identification` or :mod:`codegen` (lazily); they hand the 
 needs explicitly (e.g. the generated C solver to the controller, ``slosh simulate --solver c``).
 Only ``slosh demo`` uses :mod:`experiments`, which exists in a checkout of the repository only."""
 
-from slosh_toolkit.commands import (bench, codegen, constraint, demo, hil, identify, measure, params, plan, predict,
+from slosh_toolkit.commands import (bench, codegen, constraint, demo, egm, hil, identify, measure, params, plan, predict,
                                     simulate, sweep)
 
 COMMANDS = {
@@ -18,6 +18,7 @@ COMMANDS = {
     "codegen": codegen,
     "bench": bench,
     "hil": hil,
+    "egm": egm,
     "measure": measure,
     "sweep": sweep,
     "demo": demo,

@@ -58,6 +58,10 @@ def add_parser(sub) -> None:
     p.add_argument("--key-file", metavar="FILE",
                    help="shared key (every byte of FILE, 16 to 1024): all packets carry an HMAC-SHA256 tag "
                         "(docs/hil.md)")
+    p.add_argument("--protocol", choices=("native", "egm"), default="native",
+                   help="the wire: the HIL packets (docs/hil.md), or ABB's EGM: the plant is a simulated ABB robot "
+                        "sending EgmRobot datagrams (joints in degrees) to 'slosh-egm', which answers EgmSensor "
+                        "with the planned joints and speeds (docs/egm.md)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write the latency figure and the run's figures")
     add_json_flag(p)
@@ -84,7 +88,8 @@ def run(args) -> CommandResult:
         params, _ = load_params(args.params)
     common = {"drop_rate": args.drop_rate, "delay_ms": args.delay_ms, "lag": args.lag, "feedback": args.feedback,
               "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer,
-              "camera": camera_from_args(args), "initial_alpha_deg": args.initial_alpha_deg}
+              "camera": camera_from_args(args), "initial_alpha_deg": args.initial_alpha_deg,
+              "protocol": getattr(args, "protocol", "native")}
     cfg = run_config(HILConfig, args, common)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
