@@ -41,7 +41,7 @@ from experiments.report import Report, Section, save_config
 
 __all__ = ["DemoConfig", "run_demo"]
 
-STEPS = 15
+STEPS = 16
 
 
 @dataclass(frozen=True)
@@ -236,8 +236,17 @@ def run_demo(cfg: DemoConfig) -> dict:
     report.add(sweep_demo.section(swres))
     summary["sweep"] = {k: v for k, v in swres.items() if k != "config"}
 
+    _log(15, "ABB EGM: the HIL loop over EGM against the native packets, 0 and 5 % drops (about 1 min)")
+    from experiments import egm_demo
+
+    ecfg = egm_demo.EgmDemoConfig()
+    save_config(out, "egm_demo", ecfg)
+    eres = egm_demo.run(ecfg, progress=lambda m: _log(15, m))
+    report.add(egm_demo.section(eres))
+    summary["egm"] = {k: v for k, v in eres.items() if k != "config"}
+
     if real:
-        _log(15, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
+        _log(16, f"validation on the real recordings in {real}, identification from their motions (about 5 min)")
         from experiments import validate_real
 
         r0 = real_id["runs"][0]["kalman"]
@@ -250,7 +259,7 @@ def run_demo(cfg: DemoConfig) -> dict:
 
         mcfg_ = validate_models.ModelsConfig()
         save_config(out, "validate_models", mcfg_)
-        mres_ = validate_models.run(real, mcfg_, progress=lambda m: _log(15, m))
+        mres_ = validate_models.run(real, mcfg_, progress=lambda m: _log(16, m))
         validate_models.plot(mres_, out / "validate_models.png")
         report.add(validate_models.section(mres_, "validate_models.png"))
         summary["validate_models"] = {k: v for k, v in mres_.items() if k not in ("curves", "config")}
@@ -264,7 +273,7 @@ def run_demo(cfg: DemoConfig) -> dict:
             report.add(ifr.section(fres, fcfg, fig.name))
             summary["identify_forced_real"] = fres["pooled"]
     else:
-        _log(15, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
+        _log(16, "real-data validation skipped (give --real-data DIR or set SLOSH_REAL_DATA)")
         report.add(Section("Validation on real recordings (Bologna lemniscates)").text(
             "Skipped: the recordings are not part of the repository. Run `slosh demo --real-data DIR` "
             "(or set `SLOSH_REAL_DATA`) with the folder of the Bologna recordings to add this section and the "

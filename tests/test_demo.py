@@ -34,6 +34,7 @@ def test_demo_writes_report_with_figures(tmp_path):
     assert all(v["targets_met"] for v in iss.values() if "targets_met" in v) and "independent 45 deg with fill" in iss
     sw = summary["sweep"]  # issue 19's small sweep: the same rows serially and on 1 and 2 workers
     assert sw["identical_rows"] and sw["rows"] == 16 and (tmp_path / sw["figure"]).stat().st_size > 5_000
+    assert summary["egm"]["egm_all_hold"]  # issue 20: the simulated EGM robot at 15 and 5 deg, 0 and 5 % drops
     cam = summary["closed_loop_camera"]  # issue 17's 36 cases
     assert cam["plant_holds"] == cam["cases"] and cam["camera_holds"] == cam["cases"]
     assert cam["camera_stopped"] == cam["cases"] and cam["time_ratio_max"] <= 1.1
