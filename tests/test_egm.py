@@ -164,3 +164,47 @@ def test_abb_robot_clients_egm_client_runs_against_the_simulated_robot():
     assert all(st.motors_on and st.rapid_running for st in got)
     np.testing.assert_allclose(got[0].joint_angles, np.degrees(sc.q0_array()), atol=1e-9)
     assert run.counters["commands_received"] >= 100 and run.counters["malformed"] == 0
+
+
+def test_cli_slosh_egm_serves_and_prints_its_counters(capsys, egm_exe):
+    """``slosh egm ... --max-cycles 30``: a robot on loopback is answered 30 times; the command
+    exits 0 with the counters as JSON; bad options are refused."""
+    from clihelp import assert_bad_input, slosh
+
+    with socket.socket() as t:
+        t.bind(("127.0.0.1", 0))
+        port = t.getsockname()[1]
+    answers, done = [], threading.Event()
+
+    def robot():
+        from slosh_toolkit.scenarios import get_scenario
+
+        q = np.degrees(get_scenario("thesis-sim").q0_array())
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(0.05)
+        seq = 0
+        deadline = time.monotonic() + 60
+        while not done.is_set() and time.monotonic() < deadline:
+            s.sendto(_robot_msg(seq, q), ("127.0.0.1", port))
+            try:
+                buf, _ = s.recvfrom(4096)
+                r = egm_pb2.EgmSensor()
+                r.ParseFromString(buf)
+                answers.append(r.header.seqno)
+                seq += 1
+            except (socket.timeout, ConnectionRefusedError):
+                time.sleep(0.05)
+        s.close()
+
+    th = threading.Thread(target=robot, daemon=True)
+    th.start()
+    r = slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", str(port), "--max-cycles",
+              "30", "--target", str(egm_exe), "--json")
+    done.set()
+    th.join(timeout=5)
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["sent"] == 30 and d["malformed"] == 0 and d["listening"] == f"127.0.0.1:{port}"
+    assert answers[:5] == [0, 1, 2, 3, 4]
+    assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", "70000"), "port")
+    assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--port", "6510"), "--alpha-lim")
