@@ -166,7 +166,7 @@ def test_abb_robot_clients_egm_client_runs_against_the_simulated_robot():
     assert run.counters["commands_received"] >= 100 and run.counters["malformed"] == 0
 
 
-def test_cli_slosh_egm_serves_and_prints_its_counters(capsys, egm_exe):
+def test_cli_slosh_egm_serves_and_prints_its_counters(capsys, egm_exe, tmp_path):
     """``slosh egm ... --max-cycles 30``: a robot on loopback is answered 30 times; the command
     exits 0 with the counters as JSON; bad options are refused."""
     from clihelp import assert_bad_input, slosh
@@ -199,12 +199,18 @@ def test_cli_slosh_egm_serves_and_prints_its_counters(capsys, egm_exe):
     th = threading.Thread(target=robot, daemon=True)
     th.start()
     r = slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", str(port), "--max-cycles",
-              "30", "--target", str(egm_exe), "--json")
+              "30", "--target", str(egm_exe), "--log", tmp_path / "run.h5", "--json")
     done.set()
     th.join(timeout=5)
     assert r.code == 0, r.err
     d = r.json()
     assert d["sent"] == 30 and d["malformed"] == 0 and d["listening"] == f"127.0.0.1:{port}"
     assert answers[:5] == [0, 1, 2, 3, 4]
+    import h5py
+
+    with h5py.File(tmp_path / "run.h5") as f:
+        assert d["log_cycles"] == 30 and f["q"].shape == (30, 6) and f["liquid"].shape == (30, 4)
+        np.testing.assert_array_equal(f["seq"][:5], [0, 1, 2, 3, 4])
+        assert np.all(np.isfinite(f["q_ref"][()])) and f.attrs["alpha_lim"] == pytest.approx(math.radians(10))
     assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", "70000"), "port")
     assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--port", "6510"), "--alpha-lim")

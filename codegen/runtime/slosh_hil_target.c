@@ -5,7 +5,7 @@
  * whose names and work sizes come from the generated header slosh_hil_target_gen.h.
  *
  * usage: slosh-hil-target --config FILE [--bind ADDR] [--port N] [--peer ADDR:PORT] [--key-file FILE]
- *                         [--die-with-parent PID]
+ *                         [--die-with-parent PID] [--log FILE]
  *
  * Each valid state packet (cycle k: q, qd, liquid) gets one command packet (cycle k: q_ref,
  * qd_ref, u, status, compute time): the reference (slosh_ref.h: the reactive controller's
@@ -158,6 +158,8 @@ typedef struct {
     double alpha_lim0, ref_lim;
     /* the shared key (--key-file) */
     int keyed;
+    /* --log FILE: one record of LOG_DOUBLES doubles per answered cycle (docs/egm.md) */
+    FILE *log;
     slosh_hmac_key key;
     /* CasADi work */
     const double *arg[SZ_ARG];
@@ -627,6 +629,31 @@ static int on_state(hil_target *h, const slosh_hil_state *s, hil_counters *cnt)
 
 /* Answer cycle next_seq from (q, qd, dp), then advance them by the command: afterwards they are
  * the prediction of cycle next_seq + 1, used if its state does not come. */
+/* The cycle's record: seq, t [s], flags, status, compute [us], q, qd, u, q_ref, qd_ref, the liquid the
+ * step used (dtheta, dtheta_dot, dphi, dphi_dot), native-endian doubles. */
+#define LOG_DOUBLES (9 + 5 * NQ)
+static void log_cycle(hil_target *h, const slosh_hil_command *cmd)
+{
+    double r[LOG_DOUBLES];
+    int i, k = 0;
+    r[k++] = (double)cmd->seq;
+    r[k++] = (double)cmd->t_ns * 1e-9;
+    r[k++] = (double)cmd->flags;
+    r[k++] = (double)cmd->status;
+    r[k++] = (double)cmd->compute_ns * 1e-3;
+    for (i = 0; i < NQ; i++) {
+        r[k + i] = h->q[i];
+        r[k + NQ + i] = h->qd[i];
+        r[k + 2 * NQ + i] = cmd->u[i];
+        r[k + 3 * NQ + i] = cmd->q_ref[i];
+        r[k + 4 * NQ + i] = cmd->qd_ref[i];
+    }
+    k += 5 * NQ;
+    for (i = 0; i < 4; i++)
+        r[k++] = h->dp[i];
+    (void)fwrite(r, sizeof r, 1, h->log);
+}
+
 static void answer(hil_target *h, int sock, const struct sockaddr_in *peer, uint16_t flags, long long t_in,
                    hil_counters *cnt)
 {
@@ -644,6 +671,8 @@ static void answer(hil_target *h, int sock, const struct sockaddr_in *peer, uint
     if ((long long)cmd.compute_ns > cnt->compute_max_ns)
         cnt->compute_max_ns = (long long)cmd.compute_ns;
     send_command(sock, peer, h->keyed ? &h->key : NULL, &cmd, cnt);
+    if (h->log)
+        log_cycle(h, &cmd);
     predict(h, cmd.u, cmd.q_ref, cmd.qd_ref);
     h->next_seq++;
     h->t_ns += (uint64_t)(h->Ts * 1e9 + 0.5);
@@ -677,11 +706,12 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
 static int usage(const char *prog)
 {
     fprintf(stderr, "usage: %s --config FILE [--bind ADDR] [--port N] [--peer ADDR:PORT] [--key-file FILE] "
-                    "[--die-with-parent PID]\n"
+                    "[--die-with-parent PID] [--log FILE]\n"
                     "  the HIL target of slosh-toolkit: answers state packets with commands (docs/hil.md)\n"
                     "  --peer ADDR:PORT   accept packets from this address only (default: the first sender)\n"
                     "  --key-file FILE    shared key (every byte of FILE, %d to %d): HMAC-SHA256 keyed packets\n"
-                    "  --die-with-parent PID  end when the parent process PID ends\n",
+                    "  --die-with-parent PID  end when the parent process PID ends\n"
+                    "  --log FILE         one record of doubles per answered cycle (docs/egm.md)\n",
             prog, SLOSH_HIL_KEY_MIN_BYTES, SLOSH_HIL_KEY_MAX_BYTES);
     return 2;
 }
@@ -743,7 +773,8 @@ static hil_target g_target; /* one instance per process, the only global besides
 
 int main(int argc, char **argv)
 {
-    const char *config = NULL, *bind_addr = "127.0.0.1", *key_file = NULL;
+    const char *config = NULL, *bind_addr = "127.0.0.1", *key_file = NULL, *log_file = NULL;
+    static char log_buf[1 << 16]; /* the log's stdio buffer: no allocation in the loop */
     long port = 0, parent = 0;
     int i, sock;
     struct sockaddr_in addr, peer;
@@ -773,6 +804,8 @@ int main(int argc, char **argv)
             have_peer = 1;
         } else if (strcmp(argv[i], "--key-file") == 0 && i + 1 < argc)
             key_file = argv[++i];
+        else if (strcmp(argv[i], "--log") == 0 && i + 1 < argc)
+            log_file = argv[++i];
         else if (strcmp(argv[i], "--die-with-parent") == 0 && i + 1 < argc) {
             char *end;
             parent = strtol(argv[++i], &end, 10);
@@ -789,6 +822,14 @@ int main(int argc, char **argv)
     memset(&cnt, 0, sizeof cnt);
     if (load_config(config, &h->cfg) != 0)
         return 2;
+    if (log_file) {
+        h->log = fopen(log_file, "wb");
+        if (!h->log) {
+            fprintf(stderr, PROG ": cannot write the log %s: %s\n", log_file, strerror(errno));
+            return 2;
+        }
+        setvbuf(h->log, log_buf, _IOFBF, sizeof log_buf);
+    }
 #ifdef SLOSH_EGM
     if (key_file) {
         fprintf(stderr, PROG ": EGM datagrams are not keyed (no --key-file)\n");
@@ -941,6 +982,8 @@ int main(int argc, char **argv)
         }
     }
     close(sock);
+    if (h->log && fclose(h->log) != 0)
+        fprintf(stderr, PROG ": the log could not be written completely: %s\n", strerror(errno));
     print_counters(&cnt, h, have_peer, &peer, stdout);
     return 0;
 }

@@ -36,8 +36,11 @@ def add_parser(sub) -> None:
     p.add_argument("--stop-after", type=arg_int("stop_after"), default=25, metavar="N",
                    help="cycles without feedback before the spill-safe stop, 1..1000000")
     p.add_argument("--target", metavar="EXE", help="a slosh-egm built before (default: the cached build)")
+    p.add_argument("--log", metavar="RUN.h5",
+                   help="write every answered cycle (seq, t, the measured joints, the commanded ones, the liquid the "
+                        "step used, status, compute time) to this HDF5 file at the end (docs/egm.md)")
     add_json_flag(p)
-    declare_io(p, inputs=("params", "target", "task"))
+    declare_io(p, inputs=("params", "target", "task"), files=("log",))
     p.set_defaults(run=run, t_max=None)
 
 
@@ -71,8 +74,11 @@ def run(args) -> CommandResult:
     exe = Path(args.target) if args.target else cached_egm(robot)
     with tempfile.TemporaryDirectory(prefix="slosh-egm-") as tmp:
         conf = write_config(Path(tmp) / "egm.conf", tcfg)
-        proc = subprocess.Popen([str(exe), "--config", str(conf), "--bind", args.bind, "--port", str(args.port)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        raw = Path(tmp) / "cycles.bin"
+        cmd = [str(exe), "--config", str(conf), "--bind", args.bind, "--port", str(args.port)]
+        if args.log:
+            cmd += ["--log", str(raw)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         previous = {s: signal.signal(s, lambda n, f: proc.send_signal(n)) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             banner = proc.stdout.readline().strip()
@@ -82,6 +88,8 @@ def run(args) -> CommandResult:
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
+        if args.log and proc.returncode == 0:
+            n_cycles = write_cycle_log(raw, args.log, robot.n_joints if hasattr(robot, "n_joints") else 6, tcfg)
     if proc.returncode != 0:
         raise InputError(f"{EGM_TARGET} stopped with exit {proc.returncode}: {(err or out).strip()[-300:]}")
     try:
@@ -89,6 +97,43 @@ def run(args) -> CommandResult:
     except (ValueError, IndexError):
         raise InputError(f"{EGM_TARGET} printed no counters: {(err or out).strip()[-300:]}") from None
     data = {"listening": banner.rsplit(" ", 1)[-1] if banner else None, **counters}
+    if args.log:
+        data["log"], data["log_cycles"] = args.log, n_cycles
     text = (f"{EGM_TARGET} on {data['listening']}: {counters['received']} datagrams, {counters['accepted']} accepted, "
             f"{counters['malformed']} malformed, {counters['out_of_order']} out of order, {counters['sent']} answers")
     return CommandResult(data, text)
+
+
+#: The target's cycle record (slosh_hil_target.c log_cycle): name, width (n: the joints).
+LOG_COLUMNS = (("seq", 1), ("t", 1), ("flags", 1), ("status", 1), ("compute_us", 1), ("q", "n"), ("qd", "n"),
+               ("u", "n"), ("q_ref", "n"), ("qd_ref", "n"), ("liquid", 4))
+
+
+def write_cycle_log(raw, path, n: int, tcfg) -> int:
+    """The target's binary cycle records as an HDF5 file (datasets per :data:`LOG_COLUMNS`, SI units
+    and radians; attributes: the configuration); returns the number of cycles."""
+    import json
+
+    import h5py
+    import numpy as np
+
+    from slosh_toolkit.outputs import atomic_output
+
+    widths = [n if w == "n" else w for _, w in LOG_COLUMNS]
+    data = np.fromfile(raw, dtype=np.float64) if raw.is_file() else np.zeros(0)
+    rows = data.reshape(-1, sum(widths)) if data.size else np.zeros((0, sum(widths)))
+    with atomic_output(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            k = 0
+            for (name, _), w in zip(LOG_COLUMNS, widths):
+                col = rows[:, k:k + w]
+                f.create_dataset(name, data=col[:, 0] if w == 1 else col)
+                k += w
+            f.attrs["units"] = ("t s, q/q_ref rad, qd/qd_ref rad/s, u rad/s^2, liquid [dtheta rad, dtheta_dot rad/s, "
+                                "dphi rad, dphi_dot rad/s] (the target's model), compute_us us")
+            from slosh_toolkit.layouts import for_joints
+
+            f.attrs["alpha_lim"] = float(tcfg.cfg[for_joints(n).CFG.offset("alpha_lim")])
+            f.attrs["target"] = np.asarray(tcfg.target, float)
+            f.attrs["config"] = json.dumps({"cfg": [float(x) for x in tcfg.cfg], "prm": [float(x) for x in tcfg.prm]})
+    return int(rows.shape[0])
