@@ -207,3 +207,16 @@ def test_cli_sweep_summary_plot_and_bad_input(capsys, tmp_path):
     assert_bad_input(slosh(capsys, "sweep", "--summary", tmp_path / "none.parquet"), "do not exist")
     (tmp_path / "bad.toml").write_text("job = 'predict'\n[axes\n")
     assert_bad_input(slosh(capsys, "sweep", tmp_path / "bad.toml", "--out", tmp_path / "y.parquet"), "TOML")
+
+
+def test_a_plan_sweep_replays_each_plan_on_the_plants_liquid(tmp_path):
+    """job = plan: the plan holds its limit on the model's liquid; the wn_scale row replays the same
+    plan on a liquid 10 % slower, which breaks it (the robust option is the cure, docs/plan.md)."""
+    from slosh_toolkit.sweep_engine import run_sweep
+
+    spec = parse_spec({"job": "plan", "task": "thesis-sim", "axes": {"alpha_lim_deg": [10], "wn_scale": [1.0, 0.9]}},
+                      tmp_path)
+    res = run_sweep(spec, tmp_path / "p.parquet", scheduler="serial", progress=False)
+    nominal, slow = _rows(tmp_path / "p.parquet")
+    assert res["errors"] == 0 and nominal["within_limit"] and nominal["peak_alpha_deg"] <= 10.05
+    assert slow["motion_time"] == nominal["motion_time"] and slow["peak_alpha_deg"] > 10.5
