@@ -160,18 +160,10 @@ def model_rhs() -> ca.Function:
 
 @functools.lru_cache(maxsize=32)
 def _accumulator(n: int, substeps: int) -> ca.Function:
-    f = model_rhs()
+    from slosh_toolkit.slosh import rk4_expr
+
     p, u, prm = ca.SX.sym("p", 4), ca.SX.sym("u", 7), ca.SX.sym("prm", 5)
-    a0, a1, h = u[0:3], u[3:6], u[6] / substeps
-    x = p
-    for i in range(substeps):
-        s0, s1 = i / substeps, (i + 1) / substeps
-        ua, um, ub = a0 + (a1 - a0) * s0, a0 + (a1 - a0) * (0.5 * (s0 + s1)), a0 + (a1 - a0) * s1
-        k1 = f(x, ua, prm)
-        k2 = f(x + 0.5 * h * k1, um, prm)
-        k3 = f(x + 0.5 * h * k2, um, prm)
-        k4 = f(x + h * k3, ub, prm)
-        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4_expr(model_rhs(), p, u[0:3], u[3:6], prm, u[6], substeps)
     return ca.Function("body", [p, u, prm], [x]).mapaccum("acc", n, [0], [0])
 
 

@@ -47,6 +47,7 @@ __all__ = [
     "TankTheory",
     "tank_theory",
     "radius_for_frequency",
+    "rk4_expr",
     "rim_angle",
     "pendulum_rhs",
     "sloshing_angle",
@@ -420,12 +421,19 @@ def rk4_step(substeps: int = 1) -> ca.Function:
     """
     if substeps < 1:
         raise ParameterError(f"substeps must be >= 1, got {substeps}")
-    f = pendulum_rhs()
     p = ca.SX.sym("p", 4)
     a0 = ca.SX.sym("a0", 3)
     a1 = ca.SX.sym("a1", 3)
     prm = ca.SX.sym("prm", 3)
     dt = ca.SX.sym("dt")
+    x = rk4_expr(pendulum_rhs(), p, a0, a1, prm, dt, substeps)
+    return ca.Function("rk4", [p, a0, a1, prm, dt], [x], ["p", "a0", "a1", "prm", "dt"], ["p_next"])
+
+
+def rk4_expr(f, p, a0, a1, prm, dt, substeps: int):
+    """The classical Runge-Kutta step of ``pdot = f(p, a, prm)`` over ``substeps`` equal sub-steps
+    of ``[0, dt]``, the input going linearly from ``a0`` to ``a1`` (CasADi expressions); the
+    expression of :func:`rk4_step`, shared with :mod:`slosh_toolkit.liquid_models`."""
     h = dt / substeps
     x = p
     for i in range(substeps):
@@ -438,7 +446,7 @@ def rk4_step(substeps: int = 1) -> ca.Function:
         k3 = f(x + 0.5 * h * k2, um, prm)
         k4 = f(x + h * k3, ub, prm)
         x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("rk4", [p, a0, a1, prm, dt], [x], ["p", "a0", "a1", "prm", "dt"], ["p_next"])
+    return x
 
 
 @functools.lru_cache(maxsize=32)
