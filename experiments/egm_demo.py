@@ -63,12 +63,12 @@ def section(res: dict):
     s.text("The same real-time plant and generated C controller over the native HIL packets and over EGM "
            "(EgmRobot: joint feedback in degrees; EgmSensor: the planned joints and speeds), thesis-sim, with "
            "datagrams dropped each way. EGM's answer carries no compute time: its column is the target's "
-           "largest. docs/egm.md tells a robot owner how to connect a real IRB 140.")
-    s.table(["wire", "limit [deg]", "drops", "round trip median [us]", "p99 [us]", "compute [us]",
-             "deadline misses", "lost", "peak [deg]", "stop", "final error [mm]"],
+           "largest only. docs/egm.md tells a robot owner how to connect a real IRB 140.")
+    s.table(["wire", "limit [deg]", "drops", "round trip median [us]", "p99 [us]", "compute median [us]",
+             "compute max [us]", "deadline misses", "lost", "peak [deg]", "stop", "final error [mm]"],
             [[r["protocol"], f"{r['alpha_lim_deg']:g}", f"{100 * r['drop_rate']:g} %",
               f"{r['roundtrip_median_us']:.0f}", f"{r['roundtrip_p99_us']:.0f}",
-              (f"{r['compute_median_us']:.1f} median" if r["protocol"] == "native" else f"{r['compute_max_us']:.0f} max"),
+              f"{r['compute_median_us']:.1f}" if r["protocol"] == "native" else "-", f"{r['compute_max_us']:.0f}",
               r["deadline_misses"], r["lost_packets"], f"{r['peak_alpha_deg']:.2f}", "yes" if r["stopped"] else "no",
               f"{1e3 * r['final_error_m']:.4f}"] for r in res["rows"]],
             f"Every EGM run stops within 1 mm with the liquid within its limit: {res['egm_all_hold']}.")

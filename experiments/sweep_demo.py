@@ -96,7 +96,8 @@ def section(res: dict):
                  "within the limit"], rows, "`slosh sweep --summary`, per limit (both controllers, both wn errors).")
     if res.get("figure"):
         s.figure(res["figure"], "`slosh sweep --summary --plot`: the largest peak over the limit and the motion "
-                                "time over the limit and the wn error (each cell over both controllers)")
+                                "time relative to the fastest cell, over the limit and the controller (each cell "
+                                "over both wn errors; 'no stop': a run that did not arrive)")
     return s
 
 
