@@ -214,3 +214,22 @@ def test_cli_slosh_egm_serves_and_prints_its_counters(capsys, egm_exe, tmp_path)
         assert np.all(np.isfinite(f["q_ref"][()])) and f.attrs["alpha_lim"] == pytest.approx(math.radians(10))
     assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", "70000"), "port")
     assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--port", "6510"), "--alpha-lim")
+
+
+def test_camera_frames_reach_the_targets_filter_over_egm(egm_exe):
+    """Over EGM the robot sends no liquid: a camera sends its frames to the same port (docs/hil.md's
+    state packets with flags 4); the filter in slosh-egm fuses them. The liquid starts at 6 deg,
+    unknown to the model; the limit is 7 deg."""
+    from slosh_toolkit.codegen.hil.plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    lim = math.radians(7.0)
+    cfg = HILConfig(alpha_lim=lim, t_max=6.0, protocol="egm", feedback="camera", initial_alpha_deg=6.0)
+    for _ in range(3):
+        res = run_hil(cfg, exe=egm_exe)
+        s, c = res.summary(), res.target_counters
+        if s["stopped"] and s["peak_alpha"] <= lim + math.radians(0.25):
+            break
+    assert s["stopped"] and s["final_error"] <= 1e-3 and s["peak_alpha"] <= lim + math.radians(0.25)
+    assert c["camera_datagrams"] > 100 and c["frames_applied"] > 100 and c["malformed"] == 0
+    assert c["est_settled_seq"] > 0  # the robot waited for the estimate before moving

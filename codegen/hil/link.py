@@ -130,6 +130,11 @@ class Link:
             self.out_q.append((now + self.D, packet))
         self.counters["states_sent"] += 1
 
+    def send_side(self, packet: bytes) -> None:
+        """Send a datagram beside the cycle's state (a camera's frame over EGM): held ``delay_ms``
+        like the states, not dropped by the link (the camera drops its own frames), not counted."""
+        self.out_q.append((time.perf_counter() + self.D, packet))
+
     def wait_command(self, k: int):
         """The command (:class:`slosh_toolkit.codegen.hil.packets.Command`) of cycle ``k`` that
         arrives within its slot, or None."""

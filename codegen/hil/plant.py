@@ -142,9 +142,9 @@ class HILConfig:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
         if self.protocol not in PROTOCOLS:
             raise ParameterError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
-        if self.protocol == "egm" and self.feedback != "state":
-            raise ParameterError("over EGM the robot sends joints only: the target's own liquid model is the "
-                                 f"feedback (no --feedback {self.feedback})")
+        if self.protocol == "egm" and self.feedback == "angle":
+            raise ParameterError("over EGM the robot sends joints only: the liquid is the target's own model "
+                                 "(--feedback state) or its filter fed by a camera's frames (--feedback camera)")
         if self.peer is not None:
             parse_peer(self.peer)
 
@@ -264,6 +264,14 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
 
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
         if egm:  # an ABB controller: joints in degrees, nothing of the liquid
+            if camera is not None:  # a camera beside it sends its frames to the same port (docs/egm.md)
+                due = camera.step(plant.p)
+                if due:
+                    tf, z = due[-1]
+                    frame = np.array([z[0], min(max(k * Ts - tf, 0.0), pk.FRAME_AGE_MAX), z[1], 1.0])
+                    zero = np.zeros(plant.q.size)
+                    link.send_side(pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), zero, zero, frame,
+                                                            pk.LIQUID_FRAME)))
             pkt = encode_robot(k, int(round(k * Ts * 1e9)), plant.q)
             return _exchange(k, pkt)
         liquid = liquid_deviation(plant.p)

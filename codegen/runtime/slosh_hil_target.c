@@ -120,7 +120,8 @@ typedef struct {
 
 typedef struct {
     unsigned long long received, accepted, malformed, stale, out_of_order, lost, extrapolated, stopping,
-        resyncs, sent, send_errors, foreign, seq_resyncs, guarded, frames_applied, frames_refused, frames_unused;
+        resyncs, sent, send_errors, foreign, seq_resyncs, guarded, frames_applied, frames_refused, frames_unused,
+        camera_datagrams; /* slosh-egm: the camera's frame datagrams */
     long long est_settled_seq; /* camera feedback: the cycle the motion started at (-1: not yet) */
     unsigned long long malformed_by[NREASONS];
     long long compute_max_ns;
@@ -537,6 +538,38 @@ static void send_command(int sock, const struct sockaddr_in *to, const slosh_hma
         cnt->send_errors++;
 }
 
+/* A camera frame [dtheta, age s, dphi, present] for the filter, taken age s before now. */
+static void take_frame(hil_target *h, const double liquid[4], hil_counters *cnt)
+{
+    const double z[2] = {liquid[0], liquid[2]};
+    if (liquid[3] != 1.0) {
+        /* no frame this cycle */
+    } else if (!h->est_on) {
+        cnt->frames_unused++; /* no filter configured: the target's own prediction goes on */
+    } else if (slosh_est_measure(&h->est, (double)h->est.k * h->Ts - liquid[1], z)) {
+        cnt->frames_applied++;
+    } else {
+        cnt->frames_refused++;
+    }
+    if (h->est_on)
+        est_to_dp(h);
+}
+
+#ifdef SLOSH_EGM
+/* Over EGM the robot sends no liquid: a camera sends its frames to the same port as the HIL state
+ * packets of docs/hil.md with flags 4 (their joints are not used), from any sender (docs/egm.md).
+ * Returns 1 when the datagram was such a frame. */
+static int camera_datagram(hil_target *h, const unsigned char *buf, size_t n, hil_counters *cnt)
+{
+    slosh_hil_state st;
+    if (slosh_hil_decode_state(buf, n, &st) != SLOSH_HIL_OK || st.flags != SLOSH_HIL_LIQUID_FRAME)
+        return 0;
+    cnt->camera_datagrams++;
+    take_frame(h, st.liquid, cnt);
+    return 1;
+}
+#endif
+
 /* A state packet from the peer arrived: accept it, or count it as stale or out of order.
  * Sequence resynchronisation: a packet not newer than the newest received (out of order), or of
  * a cycle already answered from the prediction (stale), is rejected; RESYNC_AFTER rejected
@@ -590,18 +623,7 @@ static int on_state(hil_target *h, const slosh_hil_state *s, hil_counters *cnt)
     } else if (s->flags == SLOSH_HIL_LIQUID_STATE) {
         memcpy(h->dp, s->liquid, sizeof h->dp);
     } else if (s->flags == SLOSH_HIL_LIQUID_FRAME) { /* a frame for the filter (taken age s before now) */
-        const double z[2] = {s->liquid[0], s->liquid[2]};
-        if (s->liquid[3] != 1.0) {
-            /* no frame this cycle */
-        } else if (!h->est_on) {
-            cnt->frames_unused++; /* no filter configured: the target's own prediction goes on */
-        } else if (slosh_est_measure(&h->est, (double)h->est.k * h->Ts - s->liquid[1], z)) {
-            cnt->frames_applied++;
-        } else {
-            cnt->frames_refused++;
-        }
-        if (h->est_on)
-            est_to_dp(h);
+        take_frame(h, s->liquid, cnt);
     } else { /* measured angles: rates by backward difference (after a resync: to the run's previous packet) */
         const double *prev = resync ? h->run_prev_angle : h->prev_angle;
         double dt = resync ? h->Ts : h->Ts * (double)((long long)s->seq - h->prev_angle_seq);
@@ -688,10 +710,12 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             "\"out_of_order\": %llu, \"lost\": %llu, \"seq_resyncs\": %llu, \"extrapolated\": %llu, "
             "\"stopping\": %llu, \"resyncs\": %llu, \"guarded\": %llu, \"sent\": %llu, \"send_errors\": %llu, "
             "\"compute_max_ns\": %lld, \"frames_applied\": %llu, \"frames_refused\": %llu, "
-            "\"frames_unused\": %llu, \"est_settled_seq\": %lld, \"keyed\": %s, \"peer\": ",
+            "\"frames_unused\": %llu, \"camera_datagrams\": %llu, \"est_settled_seq\": %lld, \"keyed\": %s, "
+            "\"peer\": ",
             c->received, c->accepted, c->malformed, c->foreign, c->stale, c->out_of_order, c->lost, c->seq_resyncs,
             c->extrapolated, c->stopping, c->resyncs, c->guarded, c->sent, c->send_errors, c->compute_max_ns,
-            c->frames_applied, c->frames_refused, c->frames_unused, c->est_settled_seq, h->keyed ? "true" : "false");
+            c->frames_applied, c->frames_refused, c->frames_unused, c->camera_datagrams, c->est_settled_seq,
+            h->keyed ? "true" : "false");
     if (have_peer && inet_ntop(AF_INET, &peer->sin_addr, addr, sizeof addr))
         fprintf(out, "\"%s:%u\"", addr, (unsigned)ntohs(peer->sin_port));
     else
@@ -946,6 +970,10 @@ int main(int argc, char **argv)
             if (n < 0)
                 continue;
             cnt.received++;
+#ifdef SLOSH_EGM
+            if (camera_datagram(h, buf, (size_t)n, &cnt))
+                continue;
+#endif
             if (have_peer && !same_peer(&from, &peer)) {
                 cnt.foreign++; /* the session belongs to its peer */
                 continue;

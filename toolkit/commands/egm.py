@@ -35,6 +35,18 @@ def add_parser(sub) -> None:
                    help="stop after answering N datagrams (0: until SIGINT or SIGTERM)")
     p.add_argument("--stop-after", type=arg_int("stop_after"), default=25, metavar="N",
                    help="cycles without feedback before the spill-safe stop, 1..1000000")
+    p.add_argument("--feedback", choices=("model", "camera"), default="model",
+                   help="the liquid the step uses: the target's own model, or its filter (docs/controller.md) fed "
+                        "by a camera that sends its frames to --port as docs/hil.md's state packets with flags 4")
+    from slosh_toolkit.feedback import CameraConfig
+    from slosh_toolkit.limits import arg_float
+
+    d = CameraConfig()
+    p.add_argument("--camera-noise-deg", type=arg_float("camera_noise_deg"), default=d.noise_deg, metavar="DEG",
+                   help="the camera's noise per angle [deg] (the filter's measurement noise)")
+    p.add_argument("--camera-kappa", type=arg_float("camera_kappa"), default=d.kappa, metavar="K",
+                   help="the spill limit is lowered by K standard deviations of the estimated amplitude")
+    p.add_argument("--camera-fixed-wn", action="store_true", help="the filter keeps the model's natural frequency")
     p.add_argument("--target", metavar="EXE", help="a slosh-egm built before (default: the cached build)")
     p.add_argument("--log", metavar="RUN.h5",
                    help="write every answered cycle (seq, t, the measured joints, the commanded ones, the liquid the "
@@ -68,7 +80,12 @@ def run(args) -> CommandResult:
         params, _ = load_params(args.params)
     from slosh_toolkit.commands.common import run_config
 
-    cfg = run_config(HILConfig, args, {"stop_after": args.stop_after, "protocol": "egm"})
+    from slosh_toolkit.feedback import CameraConfig
+
+    camera = CameraConfig(noise_deg=args.camera_noise_deg, kappa=args.camera_kappa, adapt_wn=not args.camera_fixed_wn)
+    feedback = "camera" if args.feedback == "camera" else "state"
+    cfg = run_config(HILConfig, args, {"stop_after": args.stop_after, "protocol": "egm", "feedback": feedback,
+                                       "camera": camera})
     robot, params, _, tcfg, _, _, _ = session_setup(cfg, params)
     tcfg = replace(tcfg, max_cycles=args.max_cycles)
     exe = Path(args.target) if args.target else cached_egm(robot)
