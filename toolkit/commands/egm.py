@@ -6,7 +6,7 @@ import argparse
 
 from slosh_toolkit.commands.common import (CommandResult, add_controller_option, add_json_flag, add_run_options,
                                            declare_io)
-from slosh_toolkit.limits import arg_int
+from slosh_toolkit.limits import arg_float, arg_int
 
 
 def add_parser(sub) -> None:
@@ -35,11 +35,12 @@ def add_parser(sub) -> None:
                    help="stop after answering N datagrams (0: until SIGINT or SIGTERM)")
     p.add_argument("--stop-after", type=arg_int("stop_after"), default=25, metavar="N",
                    help="cycles without feedback before the spill-safe stop, 1..1000000")
+    p.add_argument("--grace-us", type=arg_float("grace_us"), default=1000.0, metavar="US",
+                   help="wait beyond a cycle for the robot's datagram before answering from the prediction [us]")
     p.add_argument("--feedback", choices=("model", "camera"), default="model",
                    help="the liquid the step uses: the target's own model, or its filter (docs/controller.md) fed "
                         "by a camera that sends its frames to --port as docs/hil.md's state packets with flags 4")
     from slosh_toolkit.feedback import CameraConfig
-    from slosh_toolkit.limits import arg_float
 
     d = CameraConfig()
     p.add_argument("--camera-noise-deg", type=arg_float("camera_noise_deg"), default=d.noise_deg, metavar="DEG",
@@ -84,8 +85,8 @@ def run(args) -> CommandResult:
 
     camera = CameraConfig(noise_deg=args.camera_noise_deg, kappa=args.camera_kappa, adapt_wn=not args.camera_fixed_wn)
     feedback = "camera" if args.feedback == "camera" else "state"
-    cfg = run_config(HILConfig, args, {"stop_after": args.stop_after, "protocol": "egm", "feedback": feedback,
-                                       "camera": camera})
+    cfg = run_config(HILConfig, args, {"stop_after": args.stop_after, "grace_us": args.grace_us, "protocol": "egm",
+                                       "feedback": feedback, "camera": camera})
     robot, params, _, tcfg, _, _, _ = session_setup(cfg, params)
     tcfg = replace(tcfg, max_cycles=args.max_cycles)
     exe = Path(args.target) if args.target else cached_egm(robot)
