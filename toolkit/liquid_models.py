@@ -50,6 +50,7 @@ import casadi as ca
 import numpy as np
 
 from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.slosh import integrate_chunks, pendulum_expr, rk4_expr
 
 __all__ = ["LiquidModel", "MODELS", "DEFAULT_MODEL", "XI1", "modal_gain", "model_rhs", "simulate_model",
            "wall_height", "get_model"]
@@ -151,17 +152,12 @@ def model_rhs() -> ca.Function:
     A2 = (th - math.pi / 2) ** 2 + ph ** 2 + (thd ** 2 + phd ** 2) / wn ** 2
     inv_L = wn ** 2 / g * ca.fmax(1.0 - soft * A2, 0.2)
     damp = 2.0 * (xi + xi2 * A2) * wn
-    st, ct, sp, cp = ca.sin(th), ca.cos(th), ca.sin(ph), ca.cos(ph)
-    gz = a[2] + g
-    thdd = st * ct * phd ** 2 - inv_L * (ct * sp * a[0] - st * a[1] - ct * cp * gz) - damp * thd
-    phdd = -(2.0 * ct * thd * phd + inv_L * (cp * a[0] + sp * gz)) / st - damp * phd
-    return ca.Function("liquid_model", [p, a, prm], [ca.vertcat(thd, thdd, phd, phdd)], ["p", "a", "prm"], ["pdot"])
+    return ca.Function("liquid_model", [p, a, prm], [pendulum_expr(p, a, g, inv_L, damp)], ["p", "a", "prm"],
+                       ["pdot"])
 
 
 @functools.lru_cache(maxsize=32)
 def _accumulator(n: int, substeps: int) -> ca.Function:
-    from slosh_toolkit.slosh import rk4_expr
-
     p, u, prm = ca.SX.sym("p", 4), ca.SX.sym("u", 7), ca.SX.sym("prm", 5)
     x = rk4_expr(model_rhs(), p, u[0:3], u[3:6], prm, u[6], substeps)
     return ca.Function("body", [p, u, prm], [x]).mapaccum("acc", n, [0], [0])
@@ -170,17 +166,8 @@ def _accumulator(n: int, substeps: int) -> ca.Function:
 def simulate_model(t: np.ndarray, acc: np.ndarray, prm5: np.ndarray, p0: np.ndarray, substeps: int = 1) -> np.ndarray:
     """Integrate :func:`model_rhs` (RK4, the input linear between samples) from ``p0``:
     (N, 4) states at ``t`` (row 0 is ``p0``); ``acc`` (N, 3) [m/s^2], ``prm5`` as model_rhs's."""
-    t = np.asarray(t, float)
-    out = np.empty((t.size, 4))
-    out[0] = p0
-    U = np.vstack([acc[:-1].T, acc[1:].T, np.diff(t)[None, :]])
-    p = np.asarray(p0, float)
-    for s in range(0, t.size - 1, 4096):
-        e = min(s + 4096, t.size - 1)
-        traj = np.asarray(_accumulator(e - s, substeps)(p, U[:, s:e], prm5))
-        out[s + 1:e + 1] = traj.T
-        p = traj[:, -1]
-    return out
+    return integrate_chunks(lambda n: _accumulator(n, substeps), np.asarray(t, float), np.asarray(acc, float),
+                            prm5, np.asarray(p0, float))
 
 
 @functools.lru_cache(maxsize=None)

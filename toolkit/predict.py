@@ -147,12 +147,18 @@ def fulcrum_acceleration(t: np.ndarray, pos: np.ndarray, smooth: float = 0.02) -
     t : (N,) ndarray, acc : (N, 3) ndarray [m/s^2]
     """
     check_positive("smoothing window", smooth, "s")
+    return t, _derivative(t, pos, smooth, 2)
+
+
+def _derivative(t: np.ndarray, y: np.ndarray, smooth: float, deriv: int) -> np.ndarray:
+    """The ``deriv``-th derivative of the columns of ``y`` (N, k) sampled at the uniform times
+    ``t``: cubic Savitzky-Golay over ``smooth`` seconds (an odd number of samples, at least 5), the
+    container at rest before the first and after the last sample (the ends repeated)."""
     h = float(t[1] - t[0])
     win = max(5, int(round(smooth / h)) | 1)
-    pad = win  # the container rests before the first and after the last sample
-    padded = np.vstack([np.repeat(pos[:1], pad, 0), pos, np.repeat(pos[-1:], pad, 0)])
-    acc = savgol_filter(padded, win, 3, deriv=2, delta=h, axis=0, mode="nearest")[pad:-pad]
-    return t, acc
+    pad = win
+    padded = np.vstack([np.repeat(y[:1], pad, 0), y, np.repeat(y[-1:], pad, 0)])
+    return savgol_filter(padded, win, 3, deriv=deriv, delta=h, axis=0, mode="nearest")[pad:-pad]
 
 
 def _amplitude(P: np.ndarray, params: SloshParams) -> np.ndarray:
@@ -165,9 +171,10 @@ def _amplitude(P: np.ndarray, params: SloshParams) -> np.ndarray:
     return np.hypot(a_th, a_ph)
 
 
-def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, substeps: int, integrate=None):
+def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, integrate):
     """The free sloshing after the path, appended in 2 s chunks: for ``settle`` s, or (None) until
-    the amplitude falls below SETTLE_FRACTION of its peak, at most MAX_SETTLE s."""
+    the amplitude falls below SETTLE_FRACTION of its peak, at most MAX_SETTLE s; ``integrate(t,
+    acc, p0)`` is the model's integration (the one of the path)."""
     ts, accs, Ps = [tu], [acc], [P]
     if settle is None:
         peak = float(np.max(_amplitude(P, params)))
@@ -184,8 +191,7 @@ def _settle(tu, acc, P, params: SloshParams, settle: float | None, step: float, 
         n = max(1, int(round(span / step)))
         tt = ts[-1][-1] + step * np.arange(n + 1)
         zero = np.zeros((n + 1, 3))
-        Pn = (integrate or (lambda tt_, a_, p0_: simulate_nonlinear(tt_, a_, params, p0_, substeps=substeps)))(
-            tt, zero, Ps[-1][-1])
+        Pn = integrate(tt, zero, Ps[-1][-1])
         ts.append(tt[1:])
         accs.append(zero[1:])
         Ps.append(Pn[1:])
@@ -238,26 +244,28 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
     from slosh_toolkit.liquid_models import get_model, simulate_model, wall_height
 
     lm = get_model(model) if isinstance(model, str) else (model or get_model("pendulum"))
-    integrate = None
     if lm.nonlinear:
         prm5 = np.array([params.wn, params.xi, params.g, lm.xi2, lm.soft])
 
         def integrate(tt, a, p0):
             return simulate_model(tt, a, prm5, p0, substeps)
-
-        P = integrate(tu, acc, rest_state())
     else:
-        P = simulate_nonlinear(tu, acc, params, rest_state(), substeps=substeps)
+        def integrate(tt, a, p0):
+            return simulate_nonlinear(tt, a, params, p0, substeps=substeps)
+
+    P = integrate(tu, acc, rest_state())
     t_end = float(tu[-1])
-    T, A, P = _settle(tu, acc, P, params, settle, step, substeps, integrate)
+    T, A, P = _settle(tu, acc, P, params, settle, step, integrate)
     alpha = sloshing_angle(P[:, 0], P[:, 2])
     if not np.all(np.isfinite(alpha)):
         raise DataError("the predicted sloshing diverged (is the path's acceleration physical?)")
     wall = None
     if radius is not None:
         wz = None
-        if lm.rotation and quat is not None:
-            wz = np.interp(T, t, yaw_rate(t, quat, smooth), left=0.0, right=0.0)
+        if lm.rotation and quat is not None:  # on the path's grid, at rest after it
+            _, yu = resample_uniform(t, _yaw(quat, t.size)[:, None], step)
+            wz = np.zeros(T.size)
+            wz[:tu.size] = _derivative(tu, yu, smooth, 1)[:, 0]
         wall = wall_height(P, A, wz, lm, params.wn, radius, fill, params.g)
     return Prediction(t=T, alpha=alpha, theta=P[:, 0], phi=P[:, 2], acc=A, t_end=t_end,
                       params=params, radius=radius,
@@ -265,20 +273,20 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
                                 "settle": settle, "fill": fill}, wall=wall, model=lm.name)
 
 
-def yaw_rate(t: np.ndarray, quat: np.ndarray, smooth: float = 0.02) -> np.ndarray:
-    """The container's yaw rate [rad/s] about the world vertical from its orientation quaternions
-    ``(qx, qy, qz, qw)`` (N, 4) at the times ``t`` (N,) [s]: the unwrapped yaw
-    ``atan2(2 (w z + x y), 1 - 2 (y^2 + z^2))`` differentiated by the path's Savitzky-Golay filter."""
+def _yaw(quat, n: int) -> np.ndarray:
+    """The unwrapped yaw [rad] about the world vertical of ``n`` orientation quaternions
+    ``(qx, qy, qz, qw)``: ``atan2(2 (w z + x y), 1 - 2 (y^2 + z^2))``."""
     q = np.asarray(quat, float)
-    if q.shape != (np.size(t), 4) or not np.all(np.isfinite(q)):
-        raise DataError(f"the orientation must be (N, 4) finite quaternions at the path's {np.size(t)} times, "
+    if q.shape != (n, 4) or not np.all(np.isfinite(q)):
+        raise DataError(f"the orientation must be (N, 4) finite quaternions at the path's {n} times, "
                         f"got shape {q.shape}")
     x, y, z, w = q.T
-    yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-    tu, yu = resample_uniform(np.asarray(t, float), yaw[:, None])
-    dt = float(tu[1] - tu[0]) if tu.size > 1 else 1.0
-    win = max(5, int(round(smooth / dt)) | 1)
-    if win > tu.size:
-        return np.gradient(yaw, t)
-    rate = savgol_filter(yu[:, 0], win, 3, deriv=1, delta=dt)
-    return np.interp(t, tu, rate)
+    return np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def yaw_rate(t: np.ndarray, quat: np.ndarray, smooth: float = 0.02) -> np.ndarray:
+    """The container's yaw rate [rad/s] about the world vertical from its orientation quaternions
+    ``(qx, qy, qz, qw)`` (N, 4) at the uniform times ``t`` (N,) [s]: the unwrapped yaw
+    differentiated as the path is (:func:`fulcrum_acceleration`'s filter, first derivative)."""
+    t = np.asarray(t, float)
+    return _derivative(t, _yaw(quat, t.size)[:, None], check_positive("smoothing window", smooth, "s"), 1)[:, 0]

@@ -48,6 +48,8 @@ __all__ = [
     "tank_theory",
     "radius_for_frequency",
     "rk4_expr",
+    "pendulum_expr",
+    "integrate_chunks",
     "rim_angle",
     "pendulum_rhs",
     "sloshing_angle",
@@ -321,16 +323,22 @@ def pendulum_rhs() -> ca.Function:
     p = ca.SX.sym("p", 4)
     a = ca.SX.sym("a", 3)
     prm = ca.SX.sym("prm", 3)
-    th, thd, ph, phd = p[0], p[1], p[2], p[3]
     wn, xi, g = prm[0], prm[1], prm[2]
-    inv_L = wn**2 / g
-    damp = 2.0 * xi * wn
+    return ca.Function("pendulum", [p, a, prm], [pendulum_expr(p, a, g, wn**2 / g, 2.0 * xi * wn)],
+                       ["p", "a", "prm"], ["pdot"])
+
+
+def pendulum_expr(p, a, g, inv_L, damp):
+    """The right-hand side of eq. 4.9 (docs/errata.md 5-6) as a CasADi expression, ``pdot`` (4,),
+    for the state ``p`` (4,), the fulcrum acceleration ``a`` (3,), gravity ``g``, the inverse
+    pendulum length ``inv_L`` [1/m] and the damping ``damp`` = 2 xi wn [1/s] (expressions: the
+    model options of :mod:`slosh_toolkit.liquid_models` make them depend on the amplitude)."""
+    th, thd, ph, phd = p[0], p[1], p[2], p[3]
     st, ct, sp, cp = ca.sin(th), ca.cos(th), ca.sin(ph), ca.cos(ph)
     gz = a[2] + g
     thdd = st * ct * phd**2 - inv_L * (ct * sp * a[0] - st * a[1] - ct * cp * gz) - damp * thd
     phdd = -(2.0 * ct * thd * phd + inv_L * (cp * a[0] + sp * gz)) / st - damp * phd
-    return ca.Function("pendulum", [p, a, prm], [ca.vertcat(thd, thdd, phd, phdd)],
-                       ["p", "a", "prm"], ["pdot"])
+    return ca.vertcat(thd, thdd, phd, phdd)
 
 
 def rest_state() -> np.ndarray:
@@ -489,14 +497,23 @@ def simulate_nonlinear(t: np.ndarray, acc: np.ndarray, params: SloshParams,
     out[0] = p0
     if t.size == 1:
         return out
-    dt = np.diff(t)
-    U = np.vstack([acc[:-1].T, acc[1:].T, dt[None, :]])
+    return integrate_chunks(lambda n: _accumulator(n, substeps), t, acc, params.vector(), p0, out)
+
+
+def integrate_chunks(accumulator, t: np.ndarray, acc: np.ndarray, prm, p0: np.ndarray,
+                     out: np.ndarray | None = None) -> np.ndarray:
+    """The states (N, 4) at ``t`` from ``p0`` of the mapaccum'd step ``accumulator(n)``
+    (``F(p, U[7, n], prm)``, the inputs ``a0, a1, dt`` of each interval), in chunks of 4096
+    intervals; shared by :func:`simulate_nonlinear` and the liquid model options."""
+    if out is None:
+        out = np.empty((t.size, 4))
+        out[0] = p0
+    U = np.vstack([acc[:-1].T, acc[1:].T, np.diff(t)[None, :]])
     chunk = 4096
     p = p0
     for s in range(0, t.size - 1, chunk):
         e = min(s + chunk, t.size - 1)
-        F = _accumulator(e - s, substeps)
-        traj = np.asarray(F(p, U[:, s:e], params.vector()))
+        traj = np.asarray(accumulator(e - s)(p, U[:, s:e], prm))
         out[s + 1:e + 1] = traj.T
         p = traj[:, -1]
     return out

@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import shutil
+import statistics
 import time
 from pathlib import Path
 
@@ -182,13 +183,10 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, scheduler: str = "local",
             from dask.distributed import as_completed
 
             client, cluster = _client(scheduler, workers)
-            futs, order = {}, []
-            for k, rid, opts in todo:
-                f = client.submit(run_one, spec.job, spec.task, opts, spec.folder, key=f"slosh-run-{rid}", pure=False)
-                futs[f.key] = (k, rid, opts)
-                order.append(f)
-            for f in as_completed(order):
-                k, rid, opts = futs[f.key]
+            futs = {client.submit(run_one, spec.job, spec.task, opts, spec.folder, key=f"slosh-run-{rid}",
+                                  pure=False): (k, rid, opts) for k, rid, opts in todo}
+            for f in as_completed(list(futs)):
+                k, rid, opts = futs[f]
                 try:
                     res = f.result()
                 except Exception as e:  # noqa: BLE001 - a worker that died: the run's row says so
@@ -207,14 +205,13 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, scheduler: str = "local",
                          resumed_rows=len(done), wall_s=wall, runs_per_s=n_new / wall if wall > 0 else math.nan,
                          scheduler=scheduler, workers=workers if scheduler == "local" else None,
                          median_run_s=_median(elapsed))
-    rows = read_rows(out, spec) if out.exists() or pd.exists() else []
-    _merge(out, rows, schema, spec, result)
+    _merge(out, read_rows(out, spec), schema, spec, result)
     return result
 
 
-def _median(xs):
-    v = sorted(x for x in xs if isinstance(x, float) and math.isfinite(x))
-    return v[len(v) // 2] if v else math.nan
+def _median(xs) -> float:
+    v = [x for x in xs if isinstance(x, float) and math.isfinite(x)]
+    return statistics.median(v) if v else math.nan
 
 
 def _merge(out: Path, rows: list[dict], schema, spec: SweepSpec, result: SweepResult) -> None:

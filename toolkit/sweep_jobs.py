@@ -31,18 +31,26 @@ OUTPUTS = {
 LIMIT_TOLERANCE_DEG = 0.05
 
 
-def _resolve(name: str, folder: str) -> tuple[str | None, Path | None]:
-    """A scenario name, or a task file (relative to the spec's folder), or a shipped task."""
+def _resolve(name: str, folder: str):
+    """``(scenario, None, None)`` for a scenario name, else ``(None, path, task)`` for a task file
+    (relative to the spec's folder) or a shipped task, loaded."""
     from slosh_toolkit.scenarios import SCENARIOS
+    from slosh_toolkit.task import load_task, shipped_task
 
     if name in SCENARIOS:
-        return name, None
+        return name, None, None
     p = Path(name) if Path(name).is_absolute() else Path(folder) / name
-    if p.is_file():
-        return None, p
-    from slosh_toolkit.task import shipped_task
+    p = p if p.is_file() else shipped_task(name)
+    return None, p, load_task(p)
 
-    return None, shipped_task(name)
+
+def _peak_row(peak: float, alpha_lim: float, radius: float | None) -> dict:
+    """The outputs of a run's true peak angle ``peak`` [rad] under the limit ``alpha_lim`` [rad]."""
+    out = {"peak_alpha_deg": math.degrees(peak),
+           "within_limit": bool(math.degrees(peak) <= math.degrees(alpha_lim) + LIMIT_TOLERANCE_DEG)}
+    if radius is not None:
+        out["peak_wall_height"] = radius * math.tan(min(peak, math.radians(89.0)))
+    return out
 
 
 def _liquid(scenario, task, opts):
@@ -81,43 +89,26 @@ def _simulate(task_name: str, opts: dict, folder: str) -> dict:
 
     from slosh_toolkit.simulate import SimConfig, simulate
 
-    scenario, path = _resolve(task_name, folder)
-    task = None
+    scenario, path, task = _resolve(task_name, folder)
     kw = {"solver": opts.get("solver", "piqp"), "initial_alpha_deg": opts.get("initial_alpha_deg", 0.0)}
     for k in ("controller", "t_max"):
         if k in opts:
             kw[k] = opts[k]
     if "alpha_lim_deg" in opts:
         kw["alpha_lim"] = math.radians(opts["alpha_lim_deg"])
-    if scenario is not None:
-        cfg = SimConfig(scenario=scenario, **kw)
-    else:
-        from slosh_toolkit.task import load_task
-
-        task = load_task(path)
-        cfg = SimConfig.for_task(path, **kw)
+    cfg = SimConfig(scenario=scenario, **kw) if scenario is not None else SimConfig.for_task(path, **kw)
     params, plant, radius = _liquid(scenario, task, opts)
     res = simulate(cfg, params=params, plant_params=plant)
-    peak = float(np.max(res.alpha))
     sm = res.summary()
-    out = {"peak_alpha_deg": math.degrees(peak), "motion_time": float(res.motion_time()),
-           "stopped": bool(sm["stopped"]), "final_error": float(sm.get("final_error", math.nan)),
-           "within_limit": bool(math.degrees(peak) <= math.degrees(cfg.alpha_lim) + LIMIT_TOLERANCE_DEG)}
-    if radius is not None:
-        out["peak_wall_height"] = radius * math.tan(min(peak, math.radians(89.0)))
-    return out
+    return {**_peak_row(float(np.max(res.alpha)), cfg.alpha_lim, radius), "motion_time": float(res.motion_time()),
+            "stopped": bool(sm["stopped"]), "final_error": float(sm.get("final_error", math.nan))}
 
 
 def _plan(task_name: str, opts: dict, folder: str) -> dict:
     from slosh_toolkit.plan import PlanConfig
     from slosh_toolkit.plan_run import plan_motion, replay_peak
 
-    scenario, path = _resolve(task_name, folder)
-    task = None
-    if path is not None:
-        from slosh_toolkit.task import load_task
-
-        task = load_task(path)
+    scenario, path, task = _resolve(task_name, folder)
     params, plant, radius = _liquid(scenario, task, opts)
     kw = {}
     if "alpha_lim_deg" in opts:
@@ -130,11 +121,7 @@ def _plan(task_name: str, opts: dict, folder: str) -> dict:
     peak = float(mp.alpha.max())
     if plant is not None:  # the plan replayed on the plant's liquid
         peak = replay_peak(mp.robot, mp.q[0], mp.qdd[:-1], params, mp.cfg.Ts, plant.wn / params.wn)
-    out = {"peak_alpha_deg": math.degrees(peak), "motion_time": mp.motion_time, "stopped": True,
-           "within_limit": bool(math.degrees(peak) <= math.degrees(mp.cfg.alpha_lim) + LIMIT_TOLERANCE_DEG)}
-    if radius is not None:
-        out["peak_wall_height"] = radius * math.tan(min(peak, math.radians(89.0)))
-    return out
+    return {**_peak_row(peak, mp.cfg.alpha_lim, radius), "motion_time": mp.motion_time, "stopped": True}
 
 
 def _predict(opts: dict, folder: str) -> dict:

@@ -262,29 +262,29 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
     if egm:
         from slosh_toolkit.codegen.hil.egm_wire import encode_robot
 
+    def frame(k: int) -> np.ndarray:
+        """The newest camera frame delivered now, with its age: ``[dtheta, age, dphi, 1]`` (none: zeros)."""
+        due = camera.step(plant.p)
+        if not due:
+            return np.zeros(4)
+        tf, z = due[-1]
+        return np.array([z[0], min(max(k * Ts - tf, 0.0), pk.FRAME_AGE_MAX), z[1], 1.0])
+
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
+        t_ns = int(round(k * Ts * 1e9))
         if egm:  # an ABB controller: joints in degrees, nothing of the liquid
             if camera is not None:  # a camera beside it sends its frames to the same port (docs/egm.md)
-                due = camera.step(plant.p)
-                if due:
-                    tf, z = due[-1]
-                    frame = np.array([z[0], min(max(k * Ts - tf, 0.0), pk.FRAME_AGE_MAX), z[1], 1.0])
+                f = frame(k)
+                if f[3] == 1.0:
                     zero = np.zeros(plant.q.size)
-                    link.send_side(pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), zero, zero, frame,
-                                                            pk.LIQUID_FRAME)))
-            pkt = encode_robot(k, int(round(k * Ts * 1e9)), plant.q)
-            return _exchange(k, pkt)
+                    link.send_side(pk.encode_state(pk.State(k, t_ns, zero, zero, f, pk.LIQUID_FRAME)))
+            return _exchange(k, encode_robot(k, t_ns, plant.q))
         liquid = liquid_deviation(plant.p)
         if flags == pk.LIQUID_ANGLE:
             liquid[[1, 3]] = 0.0
-        elif camera is not None:  # the newest frame delivered now, with its age (none: present 0)
-            due = camera.step(plant.p)
-            liquid = np.zeros(4)
-            if due:
-                tf, z = due[-1]
-                liquid = np.array([z[0], min(max(k * Ts - tf, 0.0), pk.FRAME_AGE_MAX), z[1], 1.0])
-        pkt = pk.encode_state(pk.State(k, int(round(k * Ts * 1e9)), plant.q, plant.qd, liquid, flags), key)
-        return _exchange(k, pkt)
+        elif camera is not None:
+            liquid = frame(k)
+        return _exchange(k, pk.encode_state(pk.State(k, t_ns, plant.q, plant.qd, liquid, flags), key))
 
     def _exchange(k: int, pkt: bytes) -> np.ndarray:
         t_k = t0 + k * Ts

@@ -237,7 +237,8 @@ class TargetProcess:
     it bound, and on exit sends SIGTERM and parses the counters it prints.
 
     ``peer`` (``"ADDR:PORT"``) binds the session to that sender (default: the first one);
-    ``key_file`` keys it (HMAC-SHA256, docs/hil.md); ``die_with_parent`` (default) makes the
+    ``key_file`` keys it (HMAC-SHA256, docs/hil.md); ``log`` makes it write its cycle records there
+    (docs/egm.md); ``die_with_parent`` (default) makes the
     target end when this process does (``--die-with-parent`` with this process's id: the target
     is signalled when the thread that started it ends, so start it from a thread that lives as
     long as the session, e.g. the main thread).
@@ -245,8 +246,10 @@ class TargetProcess:
 
     def __init__(self, exe: str | Path, config: str | Path, bind: str = "127.0.0.1", port: int = 0,
                  start_timeout: float = 10.0, peer: str | None = None, key_file: str | Path | None = None,
-                 die_with_parent: bool = True) -> None:
+                 die_with_parent: bool = True, log: str | Path | None = None) -> None:
         self.cmd = [str(exe), "--config", str(config), "--bind", bind, "--port", str(port)]
+        if log is not None:
+            self.cmd += ["--log", str(log)]
         if peer is not None:
             self.cmd += ["--peer", str(peer)]
         if key_file is not None:
@@ -262,7 +265,7 @@ class TargetProcess:
     def __enter__(self) -> "TargetProcess":
         self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self._read_line(self.start_timeout)
-        if not (line.startswith("slosh-hil-target listening on ") or line.startswith("slosh-egm listening on ")):
+        if not line.startswith(("slosh-hil-target listening on ", "slosh-egm listening on ")):
             self.stop()
             raise TargetError(f"{TARGET} did not start: {line.strip() or self.stderr.strip() or 'no output'}")
         host, port = line.rsplit(" ", 1)[1].strip().rsplit(":", 1)

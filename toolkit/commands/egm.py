@@ -58,9 +58,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> CommandResult:
-    import json
     import signal
-    import subprocess
     import sys
     import tempfile
     from dataclasses import replace
@@ -69,8 +67,10 @@ def run(args) -> CommandResult:
     from slosh_toolkit.codegen.hil.egm import EGM_TARGET, cached_egm
     from slosh_toolkit.codegen.hil.plant import HILConfig
     from slosh_toolkit.codegen.hil.session import session_setup
-    from slosh_toolkit.codegen.hil.target import write_config
+    from slosh_toolkit.codegen.hil.target import TargetProcess, write_config
+    from slosh_toolkit.commands.common import run_config
     from slosh_toolkit.errors import InputError
+    from slosh_toolkit.feedback import CameraConfig
 
     if args.target and not Path(args.target).is_file():
         raise InputError(f"--target {args.target!r} is not a file")
@@ -79,10 +79,6 @@ def run(args) -> CommandResult:
         from slosh_toolkit.logs import load_params
 
         params, _ = load_params(args.params)
-    from slosh_toolkit.commands.common import run_config
-
-    from slosh_toolkit.feedback import CameraConfig
-
     camera = CameraConfig(noise_deg=args.camera_noise_deg, kappa=args.camera_kappa, adapt_wn=not args.camera_fixed_wn)
     feedback = "camera" if args.feedback == "camera" else "state"
     cfg = run_config(HILConfig, args, {"stop_after": args.stop_after, "grace_us": args.grace_us, "protocol": "egm",
@@ -93,28 +89,24 @@ def run(args) -> CommandResult:
     with tempfile.TemporaryDirectory(prefix="slosh-egm-") as tmp:
         conf = write_config(Path(tmp) / "egm.conf", tcfg)
         raw = Path(tmp) / "cycles.bin"
-        cmd = [str(exe), "--config", str(conf), "--bind", args.bind, "--port", str(args.port)]
+        proc = TargetProcess(exe, conf, bind=args.bind, port=args.port, log=raw if args.log else None)
+        with proc:
+            listening = f"{proc.address[0]}:{proc.address[1]}"
+            print(f"{EGM_TARGET} listening on {listening}", file=sys.stderr, flush=True)
+            # SIGINT and SIGTERM end the target, which prints its counters (TargetProcess.stop reads them)
+            previous = {sig: signal.signal(sig, lambda n, f: proc.proc.send_signal(n))
+                        for sig in (signal.SIGINT, signal.SIGTERM)}
+            try:
+                proc.proc.wait()
+            finally:
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)
+        if proc.returncode != 0 or proc.counters is None:
+            raise InputError(f"{EGM_TARGET} stopped with exit {proc.returncode}: {proc.stderr.strip()[-300:]}")
+        counters = proc.counters
         if args.log:
-            cmd += ["--log", str(raw)]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        previous = {s: signal.signal(s, lambda n, f: proc.send_signal(n)) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            banner = proc.stdout.readline().strip()
-            if banner:
-                print(banner, file=sys.stderr, flush=True)
-            out, err = proc.communicate()
-        finally:
-            for s, h in previous.items():
-                signal.signal(s, h)
-        if args.log and proc.returncode == 0:
-            n_cycles = write_cycle_log(raw, args.log, robot.n_joints if hasattr(robot, "n_joints") else 6, tcfg)
-    if proc.returncode != 0:
-        raise InputError(f"{EGM_TARGET} stopped with exit {proc.returncode}: {(err or out).strip()[-300:]}")
-    try:
-        counters = json.loads(out.strip().splitlines()[-1])
-    except (ValueError, IndexError):
-        raise InputError(f"{EGM_TARGET} printed no counters: {(err or out).strip()[-300:]}") from None
-    data = {"listening": banner.rsplit(" ", 1)[-1] if banner else None, **counters}
+            n_cycles = write_cycle_log(raw, args.log, getattr(robot, "n_joints", 6), tcfg)
+    data = {"listening": listening, **counters}
     if args.log:
         data["log"], data["log_cycles"] = args.log, n_cycles
     text = (f"{EGM_TARGET} on {data['listening']}: {counters['received']} datagrams, {counters['accepted']} accepted, "
@@ -135,6 +127,7 @@ def write_cycle_log(raw, path, n: int, tcfg) -> int:
     import h5py
     import numpy as np
 
+    from slosh_toolkit.layouts import for_joints
     from slosh_toolkit.outputs import atomic_output
 
     widths = [n if w == "n" else w for _, w in LOG_COLUMNS]
@@ -149,8 +142,6 @@ def write_cycle_log(raw, path, n: int, tcfg) -> int:
                 k += w
             f.attrs["units"] = ("t s, q/q_ref rad, qd/qd_ref rad/s, u rad/s^2, liquid [dtheta rad, dtheta_dot rad/s, "
                                 "dphi rad, dphi_dot rad/s] (the target's model), compute_us us")
-            from slosh_toolkit.layouts import for_joints
-
             f.attrs["alpha_lim"] = float(tcfg.cfg[for_joints(n).CFG.offset("alpha_lim")])
             f.attrs["target"] = np.asarray(tcfg.target, float)
             f.attrs["config"] = json.dumps({"cfg": [float(x) for x in tcfg.cfg], "prm": [float(x) for x in tcfg.prm]})

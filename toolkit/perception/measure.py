@@ -429,11 +429,12 @@ def _liquid_fill(f, what: str, kind: str, height: float | None) -> float | None:
     fill = h5_attr_number(f, "liquid_fill", kind, None)
     if fill is None:
         return None
-    top = height if height is not None else MAX_CONTAINER_HEIGHT
-    if not (0 < fill < top or (height is None and fill == top)):
-        raise DataError(f"{what}: liquid_fill must be a positive number of metres below the container's "
-                        f"{'height ' + format(height, '.6g') if height is not None else 'limit ' + format(top, 'g')}"
-                        f", got {fill:.6g}")
+    if height is not None and not (0 < fill < height):
+        raise DataError(f"{what}: liquid_fill must be a positive number of metres below the container's height "
+                        f"{height:.6g}, got {fill:.6g}")
+    if height is None and not (0 < fill <= MAX_CONTAINER_HEIGHT):
+        raise DataError(f"{what}: liquid_fill must be a positive number of metres, at most {MAX_CONTAINER_HEIGHT:g}, "
+                        f"got {fill:.6g}")
     return fill
 
 
