@@ -216,6 +216,13 @@ def test_cli_slosh_egm_serves_and_prints_its_counters(capsys, egm_exe, tmp_path)
         assert np.all(np.isfinite(f["q_ref"][()])) and f.attrs["alpha_lim"] == pytest.approx(math.radians(10))
     assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", "70000"), "port")
     assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--port", "6510"), "--alpha-lim")
+    assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", "0", "--bind",
+                           "robot.local", "--target", str(egm_exe)), "--bind")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:  # the port is taken
+        busy.bind(("127.0.0.1", 0))
+        taken = busy.getsockname()[1]
+        assert_bad_input(slosh(capsys, "egm", "--scenario", "thesis-sim", "--alpha-lim", "10", "--port", str(taken),
+                               "--target", str(egm_exe)), "did not start")
 
 
 def test_camera_frames_reach_the_targets_filter_over_egm(egm_exe):

@@ -267,7 +267,8 @@ class TargetProcess:
         line = self._read_line(self.start_timeout)
         if not line.startswith(("slosh-hil-target listening on ", "slosh-egm listening on ")):
             self.stop()
-            raise TargetError(f"{TARGET} did not start: {line.strip() or self.stderr.strip() or 'no output'}")
+            why = line.strip() or self.stderr.strip() or "no output"
+            raise TargetError(f"{Path(self.cmd[0]).name} did not start: {why}")
         host, port = line.rsplit(" ", 1)[1].strip().rsplit(":", 1)
         self.address = (host, int(port))
         return self

@@ -58,6 +58,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> CommandResult:
+    import ipaddress
     import signal
     import sys
     import tempfile
@@ -67,13 +68,17 @@ def run(args) -> CommandResult:
     from slosh_toolkit.codegen.hil.egm import EGM_TARGET, cached_egm
     from slosh_toolkit.codegen.hil.plant import HILConfig
     from slosh_toolkit.codegen.hil.session import session_setup
-    from slosh_toolkit.codegen.hil.target import TargetProcess, write_config
+    from slosh_toolkit.codegen.hil.target import TargetError, TargetProcess, write_config
     from slosh_toolkit.commands.common import run_config
     from slosh_toolkit.errors import InputError
     from slosh_toolkit.feedback import CameraConfig
 
     if args.target and not Path(args.target).is_file():
         raise InputError(f"--target {args.target!r} is not a file")
+    try:
+        ipaddress.IPv4Address(args.bind)
+    except ValueError:
+        raise InputError(f"--bind needs an IPv4 address, got {args.bind!r}") from None
     params = None
     if args.params:
         from slosh_toolkit.logs import load_params
@@ -90,17 +95,20 @@ def run(args) -> CommandResult:
         conf = write_config(Path(tmp) / "egm.conf", tcfg)
         raw = Path(tmp) / "cycles.bin"
         proc = TargetProcess(exe, conf, bind=args.bind, port=args.port, log=raw if args.log else None)
-        with proc:
-            listening = f"{proc.address[0]}:{proc.address[1]}"
-            print(f"{EGM_TARGET} listening on {listening}", file=sys.stderr, flush=True)
-            # SIGINT and SIGTERM end the target, which prints its counters (TargetProcess.stop reads them)
-            previous = {sig: signal.signal(sig, lambda n, f: proc.proc.send_signal(n))
-                        for sig in (signal.SIGINT, signal.SIGTERM)}
-            try:
-                proc.proc.wait()
-            finally:
-                for sig, handler in previous.items():
-                    signal.signal(sig, handler)
+        try:
+            with proc:
+                listening = f"{proc.address[0]}:{proc.address[1]}"
+                print(f"{EGM_TARGET} listening on {listening}", file=sys.stderr, flush=True)
+                # SIGINT and SIGTERM end the target, which prints its counters (TargetProcess.stop reads them)
+                previous = {sig: signal.signal(sig, lambda n, f: proc.proc.send_signal(n))
+                            for sig in (signal.SIGINT, signal.SIGTERM)}
+                try:
+                    proc.proc.wait()
+                finally:
+                    for sig, handler in previous.items():
+                        signal.signal(sig, handler)
+        except TargetError as e:  # it did not start: the port is taken, the address is not this machine's, ...
+            raise InputError(str(e)) from None
         if proc.returncode != 0 or proc.counters is None:
             raise InputError(f"{EGM_TARGET} stopped with exit {proc.returncode}: {proc.stderr.strip()[-300:]}")
         counters = proc.counters
