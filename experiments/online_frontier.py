@@ -2,9 +2,9 @@
 must stop (``--events``, docs/events.md). For each motion (thesis-sim; the UR5 task's first leg),
 limit and controller: the motion without events, then a stop at ``stop_fraction`` of that
 motion's time (the stop time and braking distance) and a new goal at the same time (the time to
-the new goal), each with its true peak angle. The MPC's rows and the motion-time frontier of the
-MPC against ``slosh plan`` join this section when the real-time MPC does (docs/controller.md;
-the offline frontier of plan, shaped and reactive is the offline_frontier section).
+the new goal), each with its true peak angle, for the reactive, shaped and MPC controllers (the
+MPC's compute time per period in Python beside; docs/mpc.md). The offline frontier of plan,
+shaped and reactive is the offline_frontier section.
 
     python -m slosh_toolkit.experiments.online_frontier --out out/online_frontier [--quick]
 
@@ -38,7 +38,7 @@ class EventsConfig:
 
     cases: tuple = ("thesis-sim", "ur5_pick_place")
     limits_deg: tuple = (10.0, 5.0)
-    controllers: tuple = ("reactive", "shaped")
+    controllers: tuple = ("reactive", "shaped", "mpc")
     stop_fraction: float = 0.4
     t_max: float = 12.0
 
@@ -78,6 +78,9 @@ def run(cfg: EventsConfig, out: Path, progress=print) -> dict:
                 T0 = base.motion_time()
                 row = {"case": case, "alpha_lim_deg": deg, "controller": ctrl, "motion_time": T0,
                        "peak_deg": math.degrees(float(np.max(base.alpha)))}
+                if "mpc_solve_ms" in base.attrs:
+                    row.update(mpc_ms_median=base.attrs["mpc_solve_ms"]["median"],
+                               mpc_ms_max=base.attrs["mpc_solve_ms"]["max"])
                 if not math.isfinite(T0):
                     rows.append(row)
                     continue
@@ -114,7 +117,7 @@ def plot(res: dict, path) -> Path:
         for (c, deg, ctrl), (t, dist, alpha, at) in C.items():
             if c != case:
                 continue
-            style = "-" if ctrl == "shaped" else "--"
+            style = {"shaped": "-", "reactive": "--"}.get(ctrl, ":")
             axes[0, j].plot(t, 1e3 * dist, style, label=f"{ctrl}, {deg:g} deg")
             axes[1, j].plot(t, alpha, style, label=f"{ctrl}, {deg:g} deg")
             axes[0, j].axvline(at, color="0.6", lw=0.8)
@@ -142,13 +145,16 @@ def section(res: dict, figure: str):
            f"a stop, or a new goal, at {res['config']['stop_fraction']:g} of the controller's own motion time. "
            "A stop brakes along the velocity at the deceleration the task limits and the liquid allow to where that "
            "braking ends; a new goal is planned from the moving state (the shaped reference with its tail's "
-           "liquid-capped acceleration). The spill QCQP holds the limit in every run. Times from the event.")
+           "liquid-capped acceleration; the MPC replans to the new goal or to the braking point). The spill QCQP "
+           "holds the limit in every run. Times from the event. The MPC's compute time per period is in Python "
+           "(CasADi's DAQP, two axes); it has no C implementation yet (docs/mpc.md).")
     rows = []
     for r in res["rows"]:
         if "stop_after" not in r:
             rows.append([r["case"], f"{r['alpha_lim_deg']:g}", r["controller"], "does not stop", "-", "-", "-"])
             continue
-        rows.append([r["case"], f"{r['alpha_lim_deg']:g}", r["controller"], f"{r['motion_time']:.3f}",
+        ctrl = r["controller"] + (f" ({r['mpc_ms_median']:.1f} ms median)" if "mpc_ms_median" in r else "")
+        rows.append([r["case"], f"{r['alpha_lim_deg']:g}", ctrl, f"{r['motion_time']:.3f}",
                      f"{_s(r['stop_after'])} ({1e3 * r['stop_distance']:.0f} mm, {r['stop_peak_deg']:.2f} deg)",
                      f"{_s(r['target_after'])} ({r['target_peak_deg']:.2f} deg)", f"{r['stop_at']:.3f}"])
     s.table(["motion", "alpha_lim [deg]", "controller", "motion time [s]", "stop: at rest after [s] (braking, peak)",

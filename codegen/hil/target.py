@@ -212,7 +212,8 @@ class TargetConfig:
         if not 1 <= self.stop_after <= 10**6:
             raise ParameterError(f"stop_after must be 1..1e6 cycles, got {self.stop_after}")
         if self.controller not in ("reactive", "shaped"):
-            raise ParameterError(f"target controller must be 'reactive' or 'shaped', got {self.controller!r}")
+            raise ParameterError(f"target controller must be 'reactive' or 'shaped' (the HIL target has no MPC yet: "
+                                 f"docs/mpc.md), got {self.controller!r}")
         if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
         if self.estimator is not None:

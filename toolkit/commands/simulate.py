@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
     add_run_options(p, tasks=True)
     p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
                    help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
-    add_controller_option(p, tasks=True)
+    add_controller_option(p, tasks=True, mpc=True)
     p.add_argument("--qcqp-period", type=arg_float("qcqp_period"), default=0.004, metavar="S",
                    help="period of the QCQP [s] in [1e-4, 0.1], a multiple of the 4 ms command period (0.012: the thesis's)")
     p.add_argument("--polygon-sides", type=arg_int("polygon_sides"), default=16,
@@ -92,6 +92,8 @@ def run(args) -> CommandResult:
     data = res.summary()
     data["out"] = args.out
     data["mode"] = res.attrs["mode"]
+    if "mpc_solve_ms" in res.attrs:
+        data["mpc_solve_ms"], data["mpc_failures"] = res.attrs["mpc_solve_ms"], res.attrs["mpc_failures"]
     if args.plot:
         from slosh_toolkit.files.plotting import plot_simulation
 
@@ -106,5 +108,9 @@ def run(args) -> CommandResult:
             f"the robot did not stop within 1 mm of the target in {data['duration']:.1f} s")
     text += (f"; final error {1e3 * data['final_error']:.3f} mm; solve {data['solve_us']['median']:.0f} us median, "
              f"{data['fallbacks']} steps with a non-zero status")
+    if "mpc_solve_ms" in data:
+        m = data["mpc_solve_ms"]
+        text += (f"; MPC {m['median']:.1f} ms median, {m['max']:.1f} ms max per period in Python, "
+                 f"{data['mpc_failures']} failed solves")
     text += events_text(data) + f"\nwritten {args.out}"
     return CommandResult(data, text)

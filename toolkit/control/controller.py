@@ -27,7 +27,7 @@ from slosh_toolkit.control.solvers import SOLVERS, IpoptSolver, PolygonSolver, S
 __all__ = ["ControllerConfig", "StepOutput", "ReactiveController", "ShapedController", "make_controller",
            "CONTROLLERS"]
 
-CONTROLLERS = ("reactive", "shaped")
+CONTROLLERS = ("reactive", "shaped", "mpc")
 #: :meth:`ReactiveController.adapt_wn` holds an estimated natural frequency within these factors
 #: of the model's [-].
 WN_ADAPT_RANGE = (0.5, 2.0)
@@ -53,8 +53,9 @@ class ControllerConfig:
     phase_sync : bool
         Straight-line trajectory generation when the state allows it.
     controller : str
-        ``"reactive"`` (the thesis's) or ``"shaped"`` (input-shaped reference for tight limits,
-        :mod:`slosh_toolkit.control.shaping`).
+        ``"reactive"`` (the thesis's), ``"shaped"`` (input-shaped reference for tight limits,
+        :mod:`slosh_toolkit.control.shaping`) or ``"mpc"`` (the receding-horizon reference,
+        :mod:`slosh_toolkit.control.mpc_controller`).
     shaping : ShapingConfig
         Parameters of the shaped reference.
     """
@@ -322,5 +323,9 @@ def make_controller(robot: IRB140, params: SloshParams, cfg: ControllerConfig, x
                     solver_factory=None) -> ReactiveController:
     """The controller ``cfg.controller`` names, with the primary solver of ``solver_factory``
     (see :class:`ReactiveController`)."""
+    if cfg.controller == "mpc":
+        from slosh_toolkit.control.mpc_controller import MPCController
+
+        return MPCController(robot, params, cfg, x_target, solver_factory)
     cls = ShapedController if cfg.controller == "shaped" else ReactiveController
     return cls(robot, params, cfg, x_target, solver_factory)

@@ -49,9 +49,12 @@ class OTG:
         Per-axis speed [m/s, rad/s] and acceleration [m/s^2, rad/s^2] limits.
     phase : bool
         Phase-synchronise (straight lines) when the state allows it.
+    sync : bool
+        Synchronise the axes in time (False: each axis time-optimal on its own, the MPC's
+        vertical axis and ``oz0``; implies ``phase = False``).
     """
 
-    def __init__(self, Ts: float, v_max, a_max, phase: bool = True) -> None:
+    def __init__(self, Ts: float, v_max, a_max, phase: bool = True, sync: bool = True) -> None:
         from ruckig import InputParameter, OutputParameter, Ruckig, Synchronization
 
         check_positive("OTG cycle time", Ts, "s")
@@ -62,11 +65,11 @@ class OTG:
         if not (np.all(self.v_max > 0) and np.all(self.a_max > 0)):
             raise ParameterError("OTG limits must be positive")
         self.Ts = Ts
-        self.phase = phase
+        self.phase = phase and sync
         self._otg = Ruckig(4, Ts)
         self._inp = InputParameter(4)
         self._out = OutputParameter(4)
-        self._inp.synchronization = Synchronization.Time
+        self._inp.synchronization = Synchronization.Time if sync else Synchronization.No
         self._inp.max_jerk = [math.inf] * 4
         self._inp.current_acceleration = [0.0] * 4
         self._inp.target_velocity = [0.0] * 4

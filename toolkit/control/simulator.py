@@ -297,10 +297,21 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     res.attrs.update({"wall_time_s": time.perf_counter() - t_wall, "mode": getattr(ctrl, "mode", "reactive"),
                       "plant_prm": plant.prm})
     add_event_metrics(res, schedule)
+    add_mpc_metrics(res, ctrl)
     if record_qp:
         res.attrs["qp"] = np.asarray(qps).reshape(-1, 63)
         res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(-1, 6)
     return res
+
+
+def add_mpc_metrics(res: "SimResult", ctrl) -> None:
+    """The MPC's compute time per period (median, max [ms], in Python) and its failed solves in
+    ``res.attrs`` (``mpc_solve_ms``, ``mpc_failures``), for the ``mpc`` controller."""
+    ms = getattr(ctrl, "solve_ms", None)
+    if not ms:
+        return
+    res.attrs["mpc_solve_ms"] = {"median": float(np.median(ms)), "max": float(np.max(ms)), "periods": len(ms)}
+    res.attrs["mpc_failures"] = int(ctrl.failures)
 
 
 def event_schedule(cfg: SimConfig, robot, q_start):

@@ -70,7 +70,7 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
     (:class:`slosh_toolkit.control.simulator.SimConfig`, made by :meth:`~slosh_toolkit.control.simulator.SimConfig.for_task`:
     limit, controller, solver, periods); returns the :class:`slosh_toolkit.control.simulator.SimResult` of
     all legs."""
-    from slosh_toolkit.control.simulator import (SIM_FIELDS, add_event_metrics, controller_cycle, event_schedule,
+    from slosh_toolkit.control.simulator import (SIM_FIELDS, add_event_metrics, add_mpc_metrics, controller_cycle, event_schedule,
                                                  make_feedback, motion_time, sim_result)
 
     robot = task.robot_model()
@@ -121,6 +121,7 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
                       "waypoint_positions": np.array([robot.fk_np(q)[:3] for q in Q]),
                       "waypoint_times": np.asarray(arrivals), "task": task.name, "n_joints": robot.n_joints})
     add_event_metrics(res, schedule)
+    add_mpc_metrics(res, ctrl)
     if record_qp:
         res.attrs["qp"] = np.asarray(qps).reshape(len(qps), -1)
         res.attrs["qp_qd"] = np.asarray(qp_qd).reshape(len(qp_qd), -1)

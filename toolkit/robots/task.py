@@ -55,7 +55,7 @@ def shipped_task(name: str) -> Path:
 
 TASK_KEYS = {"robot", "base_link", "tip_link", "tool_xyz", "tool_rpy_deg", "alpha_lim_deg", "controller", "container",
              "limits", "waypoints", "name", "t_max"}
-_CONTROLLERS = ("shaped", "reactive")
+_CONTROLLERS = ("shaped", "reactive", "mpc")
 MAX_TASK_BYTES = 1 << 20  # a task file is a few hundred bytes
 MAX_WAYPOINTS = int(LIMITS["waypoints"].hi)  # a pick-and-place cell has a few; the run's log keeps them all
 MAX_VECTOR = 16  # entries of a vector field (joints of an arm, 3 for a position)

@@ -45,7 +45,7 @@ _SIM = {
     "fill": ("float", 1e-3, 1.0, "m"),
     "wn_scale": ("float", 0.2, 5.0, "-"),
     "xi_scale": ("float", 0.0, 20.0, "-"),
-    "controller": ("str", None, ("reactive", "shaped"), ""),
+    "controller": ("str", None, ("reactive", "shaped", "mpc"), ""),
     "solver": ("str", None, ("piqp", "casadi"), ""),
     "initial_alpha_deg": ("float", 0.0, 45.0, "deg"),
     "t_max": ("float", 0.1, 120.0, "s"),

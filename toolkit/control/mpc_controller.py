@@ -1,0 +1,135 @@
+"""The ``mpc`` controller: the real-time MPC of :mod:`slosh_toolkit.control.mpc` as the reference of
+the thesis's spill QCQP (trajectory generation replaced by the receding-horizon optimum; the
+QCQP, its joint bounds and its spill constraint unchanged: every command passes through it).
+
+Each period: the measured task state and the liquid's deviation (the plant's, the model's or
+the camera's estimate: ``--feedback``) give each horizontal axis's state in the motion's frame;
+the two axes' first accelerations ``a0`` give the QCQP's reference at the next sample,
+``x + Ts v + Ts^2 a0 / 2`` and ``v + Ts a0``. The vertical axis and the orientation ``oz0``
+follow the reactive controller's trajectory generator on their own (time-optimal within the
+MPC's vertical bounds). A failed solve keeps the shifted previous solution.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from slosh_toolkit.control.controller import ControllerConfig, ReactiveController
+from slosh_toolkit.control.events import stop_goal
+from slosh_toolkit.control.mpc import NXA, MPCConfig, MPCSolver, axis_problem
+from slosh_toolkit.control.otg import OTG
+
+__all__ = ["MPCController", "motion_frame", "axis_states"]
+
+FRAME_MIN = 1e-3  # m: a goal nearer than this keeps the previous frame
+RELAX = 1.05  # an infeasible solve is retried with the radius this factor above the liquid's envelope
+
+
+def motion_frame(x4, goal, previous=None) -> np.ndarray:
+    """The unit horizontal direction (2,) from ``x4`` to ``goal`` (``previous``, else x, when the
+    goal is nearer than ``FRAME_MIN``)."""
+    d = np.asarray(goal[:2], float) - np.asarray(x4[:2], float)
+    n = float(np.hypot(d[0], d[1]))
+    if n < FRAME_MIN:
+        return np.array([1.0, 0.0]) if previous is None else np.asarray(previous, float)
+    return d / n
+
+
+def axis_states(x4, v4, goal, dp, frame) -> tuple[np.ndarray, np.ndarray]:
+    """The states (4,) of the axes along and across ``frame`` (module notes of
+    :mod:`slosh_toolkit.control.mpc`): error [m], velocity [m/s], pendulum deviation [rad] and
+    rate [rad/s]; ``dp = [dtheta, dtheta_dot, dphi, dphi_dot]``."""
+    c, s = float(frame[0]), float(frame[1])
+    e = np.asarray(x4[:2], float) - np.asarray(goal[:2], float)
+    v = np.asarray(v4[:2], float)
+    w = np.array([-dp[2], dp[0]])  # the deviation along x and y, driven by +a/L
+    wd = np.array([-dp[3], dp[1]])
+    rot = np.array([[c, s], [-s, c]])
+    e, v, w, wd = rot @ e, rot @ v, rot @ w, rot @ wd
+    return np.array([e[0], v[0], w[0], wd[0]]), np.array([e[1], v[1], w[1], wd[1]])
+
+
+class MPCController(ReactiveController):
+    """The reactive controller with the MPC's reference (module notes). Parameters as
+    :class:`slosh_toolkit.control.controller.ReactiveController`, and ``mpc`` (:class:`MPCConfig`).
+    The QCQP's task boxes become the MPC's bounds: the robot's joint bounds in the QCQP stay
+    the limits, as in ``slosh plan``."""
+
+    def __init__(self, robot, params, cfg: ControllerConfig, x_target, solver_factory=None,
+                 mpc: MPCConfig | None = None) -> None:
+        self.mpc_cfg = m = mpc or MPCConfig()
+        qc = cfg.qcqp
+        qc = qc.replace(xd_max=(m.v_max, m.v_max, m.v_max_z, qc.xd_max[3]),
+                        xdd_max=(m.a_max, m.a_max, m.a_max_z, qc.xdd_max[3]))
+        super().__init__(robot, params, replace(cfg, qcqp=qc), x_target, solver_factory)
+        self.axis = axis_problem(params.wn, params.xi, params.L, m)
+        self.solvers = (MPCSolver(self.axis), MPCSolver(self.axis))
+        self._dp = np.zeros(4)
+        self.frame = None
+        self.last = None
+        self.solve_ms: list[float] = []  # the MPC's compute time per period [ms] (both axes)
+        self.failures = 0  # periods whose along-axis solve failed (the shifted solution held)
+        self.mode = "mpc"
+        self.otg = self._otg()
+
+    def _otg(self) -> OTG:
+        return OTG(self.cfg.qcqp_period, self.cfg.qcqp.xd_max, self.cfg.qcqp.xdd_max, phase=False, sync=False)
+
+    def reset(self) -> None:
+        super().reset()
+        for s in self.solvers:
+            s.reset()
+        self.frame = None
+
+    def _set_target(self, x_target, a_max) -> None:
+        super()._set_target(x_target, a_max)
+        self.otg = self._otg()
+        self.frame = None
+
+    def stop(self, q, qd) -> np.ndarray:
+        """An emergency stop: the goal becomes the point where braking at the liquid's
+        deceleration ends (:func:`slosh_toolkit.control.events.stop_goal`); the MPC replans to it."""
+        x4, v4 = self.task_state(q, qd)
+        goal, _ = stop_goal(x4, v4, self.cfg.qcqp.xdd_max, self.braking_acceleration())
+        self._set_target(goal, self.cfg.qcqp.xdd_max)
+        return self.x_target.copy()
+
+    def step(self, q, qd, dp):
+        self._dp = np.asarray(dp, dtype=float)
+        return super().step(q, qd, dp)
+
+    def horizontal(self, x4, v4) -> np.ndarray:
+        """The MPC's first horizontal acceleration (2,) [m/s^2] from the task state."""
+        t0 = time.perf_counter()
+        if self.frame is None:
+            self.frame = motion_frame(x4, self.x_target)
+        xp, xq = axis_states(x4, v4, self.x_target, self._dp, self.frame)
+        lim = max(self.cfg.qcqp.alpha_lim - self._back_off, 0.0)
+        rp, rq = self.mpc_cfg.radii(min(lim, 1.0))
+        sp = self.solvers[0].solve(xp, rp, self.mpc_cfg.overshoot)
+        if not sp.ok:  # the goal cannot be reached without passing it: passing allowed
+            sp = self.solvers[0].solve(xp, rp)
+        if not sp.ok:  # the liquid already beyond the radius: the radius grown to its envelope
+            sp = self.solvers[0].solve(xp, max(rp, RELAX * self.axis.envelope(xp)))
+        sq = self.solvers[1].solve(xq, rq)
+        if not sq.ok:
+            sq = self.solvers[1].solve(xq, max(rq, RELAX * self.axis.envelope(xq)))
+        self.last = (sp, sq)
+        self.failures += int(not sp.ok)
+        self.solve_ms.append(1e3 * (time.perf_counter() - t0))
+        c, s = self.frame
+        ap, aq = float(sp.u[0]), float(sq.u[0])
+        return np.array([c * ap - s * aq, s * ap + c * aq])
+
+    def reference(self, x4: np.ndarray, v4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Ts = self.cfg.qcqp_period
+        a = self.horizontal(x4, v4)
+        r = self.otg.update(np.r_[self.x_target[:2], x4[2:]], np.r_[0.0, 0.0, v4[2:]], self.x_target)
+        xref, xdref = r.position.copy(), r.velocity.copy()
+        xref[:2] = x4[:2] + Ts * v4[:2] + 0.5 * Ts * Ts * a
+        xdref[:2] = v4[:2] + Ts * a
+        return xref, xdref
