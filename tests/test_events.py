@@ -200,7 +200,7 @@ def test_the_events_experiment_reports_each_controller(tmp_path):
     from slosh_toolkit.experiments.online_frontier import EventsConfig, plot, run, section
 
     res = run(EventsConfig(cases=("thesis-sim",), limits_deg=(10.0,)), tmp_path, progress=lambda s: None)
-    assert [r["controller"] for r in res["rows"]] == ["reactive", "shaped"]
+    assert [r["controller"] for r in res["rows"]] == ["reactive", "shaped", "mpc"]
     for r in res["rows"]:
         assert math.isfinite(r["stop_after"]) and 0.05 < r["stop_distance"] < 0.5
         assert r["stop_peak_deg"] <= 10.0 + LIMIT_TOL_DEG and r["target_peak_deg"] <= 10.0 + LIMIT_TOL_DEG

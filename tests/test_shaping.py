@@ -118,7 +118,7 @@ def test_cli_simulate_controller(capsys, tmp_path):
     assert r.code == 0, r.err
     d = r.json()
     assert d["mode"] == "shaped" and d["stopped"] and d["peak_alpha_deg"] <= 5.25
-    assert_bad_input(slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "5", "--controller", "mpc",
+    assert_bad_input(slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "5", "--controller", "fast",
                            "--out", tmp_path / "x.h5"), "--controller")
 
 
