@@ -28,9 +28,10 @@ within the limit; each axis's disc of radius r is the circumscribed polygon of `
 limit).
 
 Solver: DAQP (the dual active-set QP solver for embedded MPC, shipped with CasADi as
-``conic("daqp")`` and as a C library), warm-started by its active set. The C of the HIL target
-(``codegen/runtime/slosh_mpc.c``) builds the same problem and calls DAQP's C API without
-allocating after its set-up; this module is its reference.
+``conic("daqp")`` and as a C library in CasADi's wheel), given the previous solution as its
+initial guess. There is no C implementation yet (docs/mpc.md): the HIL target refuses the MPC.
+The problem's matrices are constant, so a C twin would set DAQP up once and change only the
+vectors each period.
 """
 
 from __future__ import annotations

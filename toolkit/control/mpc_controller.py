@@ -12,7 +12,6 @@ MPC's vertical bounds). A failed solve keeps the shifted previous solution.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import replace
 
@@ -20,7 +19,7 @@ import numpy as np
 
 from slosh_toolkit.control.controller import ControllerConfig, ReactiveController
 from slosh_toolkit.control.events import stop_goal
-from slosh_toolkit.control.mpc import NXA, MPCConfig, MPCSolver, axis_problem
+from slosh_toolkit.control.mpc import MPCConfig, MPCSolver, axis_problem
 from slosh_toolkit.control.otg import OTG
 
 __all__ = ["MPCController", "motion_frame", "axis_states"]
