@@ -18,7 +18,6 @@ from dataclasses import replace
 import numpy as np
 
 from slosh_toolkit.control.controller import ControllerConfig, ReactiveController
-from slosh_toolkit.control.events import stop_goal
 from slosh_toolkit.control.mpc import MPCConfig, MPCSolver, axis_problem
 from slosh_toolkit.control.otg import OTG
 
@@ -56,7 +55,9 @@ class MPCController(ReactiveController):
     """The reactive controller with the MPC's reference (module notes). Parameters as
     :class:`slosh_toolkit.control.controller.ReactiveController`, and ``mpc`` (:class:`MPCConfig`).
     The QCQP's task boxes become the MPC's bounds: the robot's joint bounds in the QCQP stay
-    the limits, as in ``slosh plan``."""
+    the limits, as in ``slosh plan``. A new goal or an emergency stop (the inherited
+    :meth:`retarget` and :meth:`stop`: the braking point of
+    :func:`slosh_toolkit.control.events.stop_goal`) sets the goal the MPC replans to."""
 
     def __init__(self, robot, params, cfg: ControllerConfig, x_target, solver_factory=None,
                  mpc: MPCConfig | None = None) -> None:
@@ -88,14 +89,6 @@ class MPCController(ReactiveController):
         super()._set_target(x_target, a_max)
         self.otg = self._otg()
         self.frame = None
-
-    def stop(self, q, qd) -> np.ndarray:
-        """An emergency stop: the goal becomes the point where braking at the liquid's
-        deceleration ends (:func:`slosh_toolkit.control.events.stop_goal`); the MPC replans to it."""
-        x4, v4 = self.task_state(q, qd)
-        goal, _ = stop_goal(x4, v4, self.cfg.qcqp.xdd_max, self.braking_acceleration())
-        self._set_target(goal, self.cfg.qcqp.xdd_max)
-        return self.x_target.copy()
 
     def step(self, q, qd, dp):
         self._dp = np.asarray(dp, dtype=float)
