@@ -112,6 +112,7 @@ class MPCConfig:
             check_positive(f"MPC {name}", getattr(self, name), unit)
         if not (self.w_slosh >= 0.0 and math.isfinite(self.w_slosh)):
             raise ParameterError(f"MPC w_slosh must be >= 0 1/rad^2, got {self.w_slosh!r}")
+        check_positive("MPC overshoot", self.overshoot, "m", allow_inf=True)
         if not (0.0 <= self.cross_share < 1.0):
             raise ParameterError(f"MPC cross_share must be in [0, 1), got {self.cross_share!r}")
 
