@@ -49,8 +49,9 @@ def _run(cmd: list[str], cwd: Path) -> None:
 
 
 def compile_libraries(sources: list[Path], out_dir: str | Path, name: str, opt: str = "-O2",
-                      extra_flags: tuple[str, ...] = ()) -> Libraries:
-    """Build ``lib<name>.so`` and ``lib<name>.a`` from ``sources`` in ``out_dir``."""
+                      extra_flags: tuple[str, ...] = (), libs: tuple[str, ...] = ("-lm",)) -> Libraries:
+    """Build ``lib<name>.so`` and ``lib<name>.a`` from ``sources`` in ``out_dir`` (the shared one
+    linked with ``libs``)."""
     out = Path(out_dir).resolve()  # the compiler runs in out_dir: every path absolute
     sources = [Path(s).resolve() for s in sources]
     cc = compiler()
@@ -61,7 +62,7 @@ def compile_libraries(sources: list[Path], out_dir: str | Path, name: str, opt: 
         _run([*cc, *flags, "-c", str(src), "-o", str(obj)], out)
         objs.append(obj)
     shared = out / f"lib{name}.so"
-    _run([*cc, "-shared", *[str(o) for o in objs], "-o", str(shared), "-lm"], out)
+    _run([*cc, "-shared", *[str(o) for o in objs], "-o", str(shared), *libs], out)
     static = out / f"lib{name}.a"
     if static.exists():
         static.unlink()

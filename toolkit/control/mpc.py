@@ -29,9 +29,9 @@ limit).
 
 Solver: DAQP (the dual active-set QP solver for embedded MPC, shipped with CasADi as
 ``conic("daqp")`` and as a C library in CasADi's wheel), given the previous solution as its
-initial guess. There is no C implementation yet (docs/mpc.md): the HIL target refuses the MPC.
-The problem's matrices are constant, so a C twin would set DAQP up once and change only the
-vectors each period.
+initial guess (CasADi's interface sets DAQP up on every call and starts it from an empty working
+set). The C twin, ``codegen/runtime/slosh_mpc.c`` (:mod:`slosh_toolkit.codegen.mpc_binding`; the
+HIL target's MPC), condenses the same problem once and changes only the vectors each period.
 """
 
 from __future__ import annotations
@@ -116,6 +116,12 @@ class MPCConfig:
         if not (0.0 <= self.cross_share < 1.0):
             raise ParameterError(f"MPC cross_share must be in [0, 1), got {self.cross_share!r}")
 
+    def c_vector(self) -> np.ndarray:
+        """The C MPC's configuration vector (``SLOSH_MPC_CFG_*`` of ``codegen/runtime/slosh_mpc.h``):
+        N, sides, the weights, a_max, v_max, cross_share, overshoot (11,)."""
+        return np.array([self.N, self.sides, self.w_pos, self.w_vel, self.w_slosh, self.w_acc, self.w_terminal,
+                         self.a_max, self.v_max, self.cross_share, self.overshoot], dtype=float)
+
     def radii(self, alpha_lim: float) -> tuple[float, float]:
         """The envelope radii (along, across) [rad] of the limit ``alpha_lim`` [rad]."""
         b = self.cross_share
@@ -168,6 +174,10 @@ class AxisProblem:
         wn, xi = self.wn, self.xi
         sigma, wd = xi * wn, wn * math.sqrt(1.0 - xi * xi)
         return float(math.hypot(x0[2], (x0[3] + sigma * x0[2]) / wd))
+
+    def c_model(self) -> np.ndarray:
+        """The C MPC's model vector (22,): ``Ad`` row-major, ``Bd``, wn, xi."""
+        return np.concatenate([self.Ad.ravel(), self.Bd, [self.wn, self.xi]])
 
     def rows(self) -> np.ndarray:
         """The constraint matrix ``[R; S; E]`` ((sides + 2) N, N)."""

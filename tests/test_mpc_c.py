@@ -1,0 +1,138 @@
+"""The C MPC ``slosh_mpc`` (codegen/runtime/slosh_mpc.c, the HIL target's MPC) against the Python
+one (slosh_toolkit.control.mpc, mpc_controller): the condensed matrices, every solve on seeded
+random states, a whole closed loop's references, refused inputs, and no allocator."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from slosh_toolkit.control.mpc import MPCConfig, MPCSolver, axis_problem
+from slosh_toolkit.liquid.pendulum import SloshParams
+
+PRM = SloshParams(wn=20.84, xi=0.017, mass=0.0546)
+XD, XDD = [2.0, 2.0, 0.6, 3.0], [4.0, 4.0, 3.0, 10.0]
+MATRIX_RTOL = 1e-12  # relative to the largest entry: the same sums in another order
+U_ATOL = 1e-7  # m/s^2: DAQP's solution from round-off-different data (measured: 3e-10)
+REF_ATOL = 1e-9  # m, m/s: the reference 4 ms on (Ts^2/2 and Ts times U_ATOL, with margin)
+
+
+@pytest.fixture(scope="module")
+def cmpc_lib():
+    from slosh_toolkit.codegen.build import BuildError
+    from slosh_toolkit.codegen.mpc_binding import cached_mpc
+
+    try:
+        return cached_mpc()
+    except BuildError as e:  # no compiler, or no DAQP in CasADi's wheel
+        pytest.skip(str(e))
+
+
+def _pair(lib, cfg=None):
+    from slosh_toolkit.codegen.mpc_binding import CMPC
+
+    p = axis_problem(PRM.wn, PRM.xi, PRM.L, cfg or MPCConfig())
+    return p, CMPC(p, 0.004, XD, XDD, shared=lib)
+
+
+@pytest.mark.parametrize("cfg", [MPCConfig(), MPCConfig(N=12, sides=8, w_slosh=0.0), MPCConfig(N=60, sides=32)])
+def test_the_condensed_matrices_equal_the_python_ones(cmpc_lib, cfg):
+    p, c = _pair(cmpc_lib, cfg)
+    m = c.matrices()
+    ref = {"H": p.H, "F": p.F, "A": p.rows(), "A0": np.vstack([p.R0, p.S0, p.E0])}
+    for k, r in ref.items():
+        assert m[k].shape == r.shape
+        assert np.max(np.abs(m[k] - r)) <= MATRIX_RTOL * np.max(np.abs(r)), k
+
+
+def test_every_solve_equals_casadis_daqp_on_random_states(cmpc_lib):
+    """200 seeded random states (error up to 0.8 m, speeds to 1.5 m/s, liquid to 0.15 rad, limits
+    5-15 deg, with and without the overshoot row): the same success, the same accelerations."""
+    p, c = _pair(cmpc_lib)
+    s = MPCSolver(p)
+    rng = np.random.default_rng(11)
+    n_ok = 0
+    for _ in range(200):
+        x0 = np.array([rng.uniform(-0.8, 0.1), rng.uniform(-1.5, 1.5), rng.uniform(-0.15, 0.15), rng.uniform(-2, 2)])
+        r = math.radians(float(rng.choice([5.0, 10.0, 15.0])))
+        ov = 5e-4 if rng.random() < 0.5 else math.inf
+        sp = s.solve(x0, r, ov)
+        u, st = c.solve_axis(0, x0, r, ov)
+        assert (st == 1) == sp.ok
+        assert np.all(np.isfinite(u))
+        np.testing.assert_allclose(u, sp.u, rtol=0, atol=U_ATOL)
+        n_ok += sp.ok
+    assert 50 <= n_ok < 200  # both kinds of answer were compared
+
+
+def test_a_closed_loops_references_equal_the_python_controllers(cmpc_lib):
+    """thesis-sim at 10 deg with the Python MPC: every period's inputs replayed through the C MPC
+    give the same reference (and the same failed periods)."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.codegen.mpc_binding import CMPC
+    from slosh_toolkit.control import mpc_controller
+    from slosh_toolkit.control.simulator import SimConfig, simulate
+
+    seen = []
+    orig = mpc_controller.MPCController.reference
+
+    def spy(self, x4, v4):
+        lim = max(self.cfg.qcqp.alpha_lim - self._back_off, 0.0)
+        inp = (np.array(x4), np.array(v4), self._dp.copy(), lim, np.array(self.x_target, float))
+        xr, xdr = orig(self, x4, v4)
+        seen.append((inp, xr.copy(), xdr.copy(), self))
+        return xr, xdr
+
+    mpc_controller.MPCController.reference = spy
+    try:
+        simulate(SimConfig(alpha_lim=math.radians(10), controller="mpc", solver="c", t_max=2.0),
+                 controller_factory=c_controller_factory())
+    finally:
+        mpc_controller.MPCController.reference = orig
+    ctrl = seen[0][3]
+    qc = ctrl.cfg.qcqp
+    c = CMPC(ctrl.axis, qc.Ts, qc.xd_max, qc.xdd_max, shared=cmpc_lib)
+    worst = 0.0
+    for (x4, v4, dp, lim, tgt), xr, xdr, _ in seen:
+        cx, cv, st = c.update(x4, v4, dp, lim, tgt)
+        assert st in (0, 2)
+        worst = max(worst, float(np.max(np.abs(cx - xr))), float(np.max(np.abs(cv - xdr))))
+    assert len(seen) > 400 and worst <= REF_ATOL
+
+
+def test_non_finite_inputs_are_refused_with_finite_outputs(cmpc_lib):
+    _, c = _pair(cmpc_lib)
+    tgt = [0.4, -0.3, 0.2, 0.1]
+    xr, xdr, st = c.update([math.nan, 0, 0, 0], [0] * 4, [0] * 4, 0.17, tgt)
+    assert st == 1 and np.all(np.isfinite(xr)) and np.all(xdr == 0) and list(xr) == tgt
+    u, st = c.solve_axis(0, [0, math.inf, 0, 0], 0.1)
+    assert st != 1 and np.all(np.isfinite(u))
+
+
+def test_bad_configurations_are_refused(cmpc_lib):
+    from slosh_toolkit.codegen.mpc_binding import CMPC
+    from slosh_toolkit.errors import ParameterError
+
+    p = axis_problem(PRM.wn, PRM.xi, PRM.L, MPCConfig(N=61))  # beyond SLOSH_MPC_MAX_N
+    with pytest.raises(ParameterError, match="slosh_mpc_init"):
+        CMPC(p, 0.004, XD, XDD, shared=cmpc_lib)
+
+
+def test_the_c_mpc_calls_no_allocator(cmpc_lib):
+    """slosh_mpc's own code never allocates, and of DAQP it calls only functions that do not
+    (its setup functions allocate; they are not called)."""
+    from slosh_toolkit.codegen.mpc_binding import DAQP_CALLS
+
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("nm not available")
+    undef = {s.split("@")[0] for s in subprocess.run([nm, "-u", str(cmpc_lib)], capture_output=True,
+                                                     text=True).stdout.split() if s != "U"}
+    assert not undef & {"malloc", "calloc", "realloc", "free"}
+    daqp = {s for s in undef if "daqp" in s or s in {"update_ldp", "activate_constraints"}}
+    assert daqp and daqp <= DAQP_CALLS
+    assert not {"setup_daqp", "setup_daqp_ldp", "allocate_daqp_workspace", "daqp_quadprog"} & undef
