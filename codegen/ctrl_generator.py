@@ -159,7 +159,8 @@ def build(gen: GeneratedController, extra_flags: tuple[str, ...] = ()) -> Genera
 RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (slosh_toolkit.codegen.hil.target writes them beside the controller)
 HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c",
-                      "slosh_est.c", "slosh_est_cg.c")  # the camera feedback's filter (codegen/est_generator.py)
+                      "slosh_est.c", "slosh_est_cg.c",  # the camera feedback's filter (codegen/est_generator.py)
+                      "slosh_mpc.c")  # the MPC (codegen/mpc_binding.py: DAQP beside it)
 # the trajectory generator and the reactive/shaped reference (runtime C, twins of slosh_toolkit.control.otg and slosh_toolkit.control.shaping)
 REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 
@@ -220,7 +221,8 @@ def generate_controller(out_dir: str | Path, robot=None, qcqp_cfg=None, params=N
     copy_runtime(out, ("slosh_ctrl_bench.c",))
     exes = [{"name": "slosh_ctrl_bench", "sources": ["slosh_ctrl_bench.c"], "libs": ["m"]}]
     if hil_target:  # its sources are added beside by slosh_toolkit.codegen.hil.target.add_target
-        exes.append({"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES), "libs": ["m"]})
+        exes.append({"name": "slosh-hil-target", "sources": list(HIL_TARGET_SOURCES),
+                     "libs": ["${CMAKE_CURRENT_SOURCE_DIR}/libdaqp.so", "m"]})
     write_project(out, sources, qcqp_cfg.vector(), params.vector(), executables=exes, controller=controller)
     gen = GeneratedController(out, tuple(sources), h_api, functions=emitted, n_joints=getattr(robot, "n_joints", 6))
     return build(gen) if compile_ else gen

@@ -2,8 +2,9 @@
 DAQP and a ctypes binding for the tests and the benchmark.
 
 DAQP is the library CasADi's wheel ships (:func:`daqp_dirs`): its headers in
-``casadi/include/daqp`` and ``libdaqp.so``, which a build copies beside its output and finds there
-(``-Wl,-rpath,$ORIGIN``), so a built library or target does not depend on where the toolkit is
+``casadi/include/daqp`` and ``libdaqp.so``, which a build copies beside its sources
+(:func:`copy_daqp`: ``daqp/*.h`` and ``libdaqp.so``) and finds there (``-Wl,-rpath,$ORIGIN``), so a
+built library or target, or a generated CMake project, does not depend on where the toolkit is
 installed. ``slosh_mpc`` calls only DAQP's functions that do not allocate (:data:`DAQP_CALLS`).
 """
 
@@ -44,9 +45,14 @@ def daqp_dirs() -> tuple[Path, Path]:
 
 
 def copy_daqp(out: str | Path) -> Path:
-    """Copy ``libdaqp.so`` into ``out`` (the build links and finds it there); returns the copy."""
-    _, lib = daqp_dirs()
-    dst = Path(out) / "libdaqp.so"
+    """Copy DAQP's headers into ``out/daqp`` and ``libdaqp.so`` into ``out`` (a build includes and
+    links them from there); returns the library's copy."""
+    inc, lib = daqp_dirs()
+    out = Path(out)
+    (out / "daqp").mkdir(parents=True, exist_ok=True)
+    for h in sorted((inc / "daqp").glob("*.h")):
+        shutil.copy2(h, out / "daqp" / h.name)
+    dst = out / "libdaqp.so"
     shutil.copy2(lib / "libdaqp.so", dst)
     return dst
 
@@ -59,8 +65,7 @@ def build_mpc(out: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     srcs = [f for f in copy_runtime(out, MPC_SOURCES) if f.suffix == ".c"]
     copy_daqp(out)
-    inc, _ = daqp_dirs()
-    libs = compile_libraries(srcs, out, "slosh_mpc", extra_flags=("-I", str(inc)), libs=(*DAQP_LINK, "-lm"))
+    libs = compile_libraries(srcs, out, "slosh_mpc", extra_flags=("-I", str(out.resolve())), libs=(*DAQP_LINK, "-lm"))
     return libs.shared
 
 

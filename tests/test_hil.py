@@ -720,6 +720,11 @@ def test_target_calls_no_allocator(target_exe):
     undef = subprocess.run([nm, "-u", str(target_exe)], capture_output=True, text=True).stdout.split()
     names = {s.split("@")[0] for s in undef}
     assert names and not names & {"malloc", "calloc", "realloc", "free"}
+    # of DAQP (the MPC's solver, a shared library beside it) only the calls that do not allocate
+    from slosh_toolkit.codegen.mpc_binding import DAQP_CALLS
+
+    daqp = {n for n in names if "daqp" in n or n in {"update_ldp", "activate_constraints"}}
+    assert daqp and daqp <= DAQP_CALLS
 
 
 def test_end_to_end_shaped_controller_stops_at_5_deg(target_exe):

@@ -100,11 +100,9 @@ def test_the_mpc_is_faster_than_reactive_and_holds_the_limit(deg):
     assert m.attrs["mode"] == "mpc" and m.attrs["mpc_solve_ms"]["periods"] > 100
 
 
-def test_slosh_simulate_takes_the_mpc_and_the_hil_target_refuses_it(tmp_path, capsys):
+def test_slosh_simulate_takes_the_mpc(tmp_path, capsys):
     out = tmp_path / "r.h5"
     r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--controller", "mpc", "--alpha-lim", "10", "--solver", "c", "--t-max", "4",
               "--out", str(out))
     assert r.code == 0, r.err
     assert "mpc controller" in r.out and "MPC" in r.out and out.exists()
-    r = slosh(capsys, "hil", "--controller", "mpc", "--out", str(tmp_path / "h"))
-    assert r.code == 2 and "invalid choice" in r.err

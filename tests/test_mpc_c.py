@@ -136,3 +136,57 @@ def test_the_c_mpc_calls_no_allocator(cmpc_lib):
     daqp = {s for s in undef if "daqp" in s or s in {"update_ldp", "activate_constraints"}}
     assert daqp and daqp <= DAQP_CALLS
     assert not {"setup_daqp", "setup_daqp_ldp", "allocate_daqp_workspace", "daqp_quadprog"} & undef
+
+
+def _hil_on_time(cfg, exe, tries: int = 3):
+    """A real-time run on a loaded machine can miss deadlines for reasons outside the code: rerun
+    (at most ``tries`` times) until one misses none."""
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    for _ in range(tries):
+        res = run_hil(cfg, exe=exe)
+        if res.summary()["deadline_misses"] == 0:
+            break
+    return res
+
+
+def test_the_hil_target_runs_the_mpc_as_the_python_closed_loop(target_exe):
+    """thesis-sim at 10 deg: the target's MPC holds the limit, arrives calm, and moves as the
+    Python MPC does (the same motion time to a few cycles; its trajectory within 1 mm)."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.control.simulator import SimConfig, simulate
+
+    lim = math.radians(10)
+    res = _hil_on_time(HILConfig(alpha_lim=lim, t_max=3.0, controller="mpc"), target_exe)
+    s = res.summary()
+    sim = simulate(SimConfig(alpha_lim=lim, controller="mpc", solver="c", t_max=3.0),
+                   controller_factory=c_controller_factory())
+    assert s["peak_alpha"] <= lim + math.radians(0.05) and s["stopped"]
+    assert abs(s["motion_time"] - sim.motion_time()) <= 3 * 0.004
+    assert res.target_counters["mpc_failures"] == 0
+    x_hil = np.asarray(res.sim_result().x)[:, :3]
+    n = min(len(sim.t), len(x_hil))
+    x_hil = x_hil[:n]
+    assert float(np.max(np.linalg.norm(x_hil - sim.x[:n, :3], axis=1))) <= 1e-3
+
+
+def test_the_hil_targets_mpc_stops_on_an_event(target_exe, tmp_path, scenario):
+    """A stop at 0.5 s: the target's MPC replans to the braking point, as the Python MPC does (at
+    rest within 1 mm of where the Python one comes to rest), within the limit."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.control.simulator import SimConfig, simulate
+
+    ev = tmp_path / "stop.toml"
+    ev.write_text("[[events]]\nat = 0.5\nstop = true\n")
+    lim = math.radians(10)
+    res = _hil_on_time(HILConfig(alpha_lim=lim, t_max=2.5, controller="mpc", events=str(ev)), target_exe)
+    s = res.summary()
+    sim = simulate(SimConfig(alpha_lim=lim, controller="mpc", solver="c", t_max=2.5, events=str(ev)),
+                   controller_factory=c_controller_factory())
+    assert s["peak_alpha"] <= lim + math.radians(0.05) and s["stopped"]
+    x = np.asarray(res.sim_result().x)[:, :3]
+    assert float(np.linalg.norm(x[-1] - sim.x[-1, :3])) <= 1e-3
+    goal = np.asarray(scenario[2])[:3]
+    assert float(np.linalg.norm(x[-1] - goal)) > 0.2  # short of the goal

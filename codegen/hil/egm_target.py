@@ -118,8 +118,10 @@ def build_egm(out: str | Path, sources: list[Path]) -> Path:
     why = nanopb_runtime_missing()
     if why is not None:
         raise EgmBuildError(why)
+    from slosh_toolkit.codegen.mpc_binding import DAQP_LINK
+
     return compile_executable(sources, out, EGM_TARGET, opt="-O2", defines=("-DSLOSH_EGM",),
-                              libs=(NANOPB_LIB, "-lm"))
+                              libs=(NANOPB_LIB, *DAQP_LINK, "-lm"))
 
 
 def generate_egm(out: str | Path, robot=None, compile_: bool = True) -> tuple[list[Path], Path | None]:

@@ -140,9 +140,8 @@ class HILConfig:
                 raise ParameterError(f"HIL {name} out of range: {v!r} {unit}".rstrip())
         if not (self.alpha_lim > 0):
             raise ParameterError(f"alpha_lim must be positive or inf, got {self.alpha_lim!r} rad")
-        if self.controller not in ("reactive", "shaped"):
-            raise ParameterError(f"controller must be 'reactive' or 'shaped' (the HIL target has no MPC yet, docs/mpc.md: "
-                                 f"--controller shaped), got {self.controller!r}")
+        if self.controller not in ("reactive", "shaped", "mpc"):
+            raise ParameterError(f"controller must be 'reactive', 'shaped' or 'mpc', got {self.controller!r}")
         if self.feedback not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
         if self.protocol not in PROTOCOLS:

@@ -32,7 +32,8 @@ from slosh_toolkit.errors import SloshError
 
 __all__ = ["TARGET", "RUNTIME_SOURCES", "EASE_FACTORS", "eased_configs", "eased_step", "write_target", "task_config",
            "build_target", "add_target", "generate_target",
-           "cached_target", "TargetConfig", "scenario_config", "write_config", "TargetProcess", "TargetError"]
+           "cached_target", "TargetConfig", "TARGET_CONTROLLERS", "with_mpc", "scenario_config", "write_config",
+           "TargetProcess", "TargetError"]
 
 TARGET = "slosh-hil-target"
 # slosh_otg and slosh_ref come with the controller
@@ -97,14 +98,19 @@ def write_target(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str
     (out / "slosh_hil_target_gen.h").write_text(render("slosh_hil_target_gen.h.j2", version=__version__,
                                                        cg_header=cg_header, task_fn=task.name, plant_fn=plant.name,
                                                        **sz))
-    (main,) = copy_runtime(out, ("slosh_hil_target.c",))
-    return [main, *codec_sources(out, n_joints)]
+    from slosh_toolkit.codegen.mpc_binding import copy_daqp
+
+    main, mpc, _ = copy_runtime(out, ("slosh_hil_target.c", "slosh_mpc.c", "slosh_mpc.h"))
+    copy_daqp(out)  # the MPC's solver (slosh_mpc.h): daqp/*.h and libdaqp.so beside the sources
+    return [main, mpc, *codec_sources(out, n_joints)]
 
 
 def build_target(out: Path, sources: list[Path]) -> Path:
     """Stage 2: compile ``slosh-hil-target`` (strict C99 + POSIX sockets: the main program sets
     ``_POSIX_C_SOURCE`` itself)."""
-    return compile_executable(sources, out, TARGET, opt="-O2", libs=("-lm",))
+    from slosh_toolkit.codegen.mpc_binding import DAQP_LINK
+
+    return compile_executable(sources, out, TARGET, opt="-O2", libs=(*DAQP_LINK, "-lm"))
 
 
 def add_target(out: str | Path, gen, compile_: bool = True) -> tuple[list[Path], Path | None]:
@@ -163,7 +169,9 @@ class TargetConfig:
     max_cycles : int
         Commands before the target exits by itself (0: until SIGTERM).
     controller : str
-        ``reactive`` or ``shaped`` (the reference, :mod:`slosh_toolkit.control.shaping`).
+        ``reactive``, ``shaped`` (the reference, :mod:`slosh_toolkit.control.shaping`) or ``mpc``
+        (:mod:`slosh_toolkit.control.mpc_controller`; then ``mpc`` and ``mpc_model`` are needed, and
+        ``cfg`` carries the MPC's task boxes: :func:`with_mpc`).
     shaping : (4,) array
         :meth:`slosh_toolkit.control.shaping.ShapingConfig.vector`.
     waypoints : (K, 5) array, optional
@@ -175,6 +183,10 @@ class TargetConfig:
     kappa : float
         Camera feedback: the spill limit's back-off in standard deviations of the estimated
         amplitude [-] (:class:`slosh_toolkit.control.feedback.CameraConfig`).
+    mpc : (11,) array, optional
+        The MPC's configuration (:meth:`slosh_toolkit.control.mpc.MPCConfig.c_vector`).
+    mpc_model : (22,) array, optional
+        The MPC's axis model (:meth:`slosh_toolkit.control.mpc.AxisProblem.c_model`).
     events : (M, 6) array, optional
         On-line events ``(at, kind, x, y, z, oz0)`` [s, -, m, rad] by time (kind 0: a new target,
         the goal; 1: an emergency stop, the goal unused): the target applies each at the first
@@ -193,6 +205,8 @@ class TargetConfig:
     estimator: np.ndarray | None = None
     kappa: float = 2.0
     events: np.ndarray | None = None
+    mpc: np.ndarray | None = None
+    mpc_model: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         from slosh_toolkit.codegen.ctrl_binding import joints_of_cfg
@@ -211,9 +225,14 @@ class TargetConfig:
             raise ParameterError(f"target position must be finite, got {self.target}")
         if not 1 <= self.stop_after <= 10**6:
             raise ParameterError(f"stop_after must be 1..1e6 cycles, got {self.stop_after}")
-        if self.controller not in ("reactive", "shaped"):
-            raise ParameterError(f"target controller must be 'reactive' or 'shaped' (the HIL target has no MPC yet: "
-                                 f"docs/mpc.md), got {self.controller!r}")
+        if self.controller not in TARGET_CONTROLLERS:
+            raise ParameterError(f"target controller must be one of {', '.join(TARGET_CONTROLLERS)}, got "
+                                 f"{self.controller!r}")
+        if self.controller == "mpc":
+            for name, v, n in (("mpc", self.mpc, 11), ("mpc_model", self.mpc_model, 22)):
+                if v is None or np.shape(v) != (n,):
+                    raise ParameterError(f"the mpc controller's target configuration needs {name} ({n} numbers), got "
+                                         f"{None if v is None else np.shape(v)}")
         if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
         if self.estimator is not None:
@@ -234,6 +253,25 @@ class TargetConfig:
             raise ParameterError(f"kappa must be 0..10 standard deviations, got {self.kappa!r}")
 
 
+TARGET_CONTROLLERS = ("reactive", "shaped", "mpc")
+_CONTROLLER_CODE = {"reactive": 0, "shaped": 1, "mpc": 2}  # slosh_hil_target.c: SLOSH_REF_*, HIL_MPC
+
+
+def with_mpc(c: TargetConfig, qcqp_cfg, params, mpc=None) -> TargetConfig:
+    """``c`` for the ``mpc`` controller: the QCQP configuration ``qcqp_cfg`` with the MPC's task boxes
+    (:func:`slosh_toolkit.control.mpc_controller.mpc_qcqp`, as the Python controller runs it), the MPC's
+    configuration ``mpc`` (:class:`slosh_toolkit.control.mpc.MPCConfig`, default) and its model for the
+    liquid ``params``."""
+    from dataclasses import replace
+
+    from slosh_toolkit.control.mpc import MPCConfig, axis_problem
+    from slosh_toolkit.control.mpc_controller import mpc_qcqp
+
+    m = mpc or MPCConfig()
+    prob = axis_problem(params.wn, params.xi, params.L, m)
+    return replace(c, controller="mpc", cfg=mpc_qcqp(qcqp_cfg, m).vector(), mpc=m.c_vector(), mpc_model=prob.c_model())
+
+
 def task_config(task, qcqp_cfg, params, controller: str, stop_after: int = 25, grace_us: float = 1000.0) -> TargetConfig:
     """The target's configuration for a task (:class:`slosh_toolkit.robots.task.Task`): the first goal as
     the target, the others as its waypoints with the dwell at the goal before each."""
@@ -243,9 +281,10 @@ def task_config(task, qcqp_cfg, params, controller: str, stop_after: int = 25, g
     goals = [np.asarray(robot.fk_np(q)[:4], float) for q in task.joint_waypoints()[1:]]
     dwells = [w.dwell for w in task.waypoints[1:]]
     rows = [np.r_[g, dwells[k]] for k, g in enumerate(goals[1:])]  # go there after the dwell at goal k
-    return TargetConfig(cfg=qcqp_cfg.vector(), prm=params.vector(), target=goals[0], stop_after=stop_after,
-                        grace_us=grace_us, controller=controller, shaping=ShapingConfig().vector(),
-                        waypoints=np.array(rows) if rows else None)
+    c = TargetConfig(cfg=qcqp_cfg.vector(), prm=params.vector(), target=goals[0], stop_after=stop_after,
+                     grace_us=grace_us, controller="shaped" if controller == "mpc" else controller,
+                     shaping=ShapingConfig().vector(), waypoints=np.array(rows) if rows else None)
+    return with_mpc(c, qcqp_cfg, params) if controller == "mpc" else c
 
 
 def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "shaped", robot=None, stop_after: int = 25,
@@ -261,8 +300,10 @@ def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "shaped",
     sc = get_scenario(scenario)
     robot = robot or IRB140()
     x_target = np.asarray(robot.fk_np(sc.qT_array())[:4], float)
-    return TargetConfig(cfg=qcqp_cfg.vector(), prm=params.vector(), target=x_target, stop_after=stop_after,
-                        grace_us=grace_us, controller=controller, shaping=ShapingConfig().vector())
+    c = TargetConfig(cfg=qcqp_cfg.vector(), prm=params.vector(), target=x_target, stop_after=stop_after,
+                     grace_us=grace_us, controller="shaped" if controller == "mpc" else controller,
+                     shaping=ShapingConfig().vector())
+    return with_mpc(c, qcqp_cfg, params) if controller == "mpc" else c
 
 
 def write_config(path: str | Path, c: TargetConfig) -> Path:
@@ -274,9 +315,11 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
     text = ("# slosh-hil-target configuration (docs/hil.md)\n"
             f"cfg {nums(c.cfg)}\nprm {nums(c.prm)}\ntarget {nums(c.target)}\n"
             f"stop_after {c.stop_after}\ngrace_us {c_number(float(c.grace_us))}\nmax_cycles {c.max_cycles}\n"
-            f"controller {1 if c.controller == 'shaped' else 0}\n")
+            f"controller {_CONTROLLER_CODE[c.controller]}\n")
     if c.shaping is not None:
         text += f"shaping {nums(c.shaping)}\n"
+    if c.mpc is not None:
+        text += f"mpc {nums(c.mpc)}\nmpc_model {nums(c.mpc_model)}\n"
     for w in ([] if c.waypoints is None else np.asarray(c.waypoints, float)):
         text += f"waypoint {nums(w)}\n"
     if c.estimator is not None:

@@ -9,7 +9,9 @@
  *
  * Each valid state packet (cycle k: q, qd, liquid) gets one command packet (cycle k: q_ref,
  * qd_ref, u, status, compute time): the reference (slosh_ref.h: the reactive controller's
- * trajectory generation from the task state to the target, or the shaped one), then slosh_ctrl_step, then eq. 4.2 (q_ref = q + Ts qd + Ts^2 u / 2, qd_ref = qd + Ts u).
+ * trajectory generation from the task state to the target, or the shaped one; or slosh_mpc.h: the
+ * MPC's, controller 2), then slosh_ctrl_step, then eq. 4.2 (q_ref = q + Ts qd + Ts^2 u / 2, qd_ref =
+ * qd + Ts u).
  * Faults (docs/hil.md):
  *   - the session belongs to one peer: --peer, or the sender of the first valid state packet;
  *     datagrams from any other address are counted as foreign and ignored;
@@ -85,6 +87,7 @@
 #include "slosh_hmac.h"
 #include "slosh_otg.h"
 #include "slosh_ref.h"
+#include "slosh_mpc.h"
 #include "slosh_hil_target_gen.h"
 
 #define NQ SLOSH_CTRL_NQ
@@ -131,6 +134,7 @@ static void on_signal(int sig)
 #define EV_STOP 1              /* or an emergency stop */
 #define EV_MOVING 1e-6         /* relative: an axis brakes when its speed exceeds this times the largest */
 #define EV_BRAKE_MARGIN 1e-3   /* the braking point is planned for this fraction less deceleration */
+#define HIL_MPC 2              /* the controller: the MPC's reference (slosh_mpc.h; config lines mpc, mpc_model) */
 
 typedef struct {
     double cfg[SLOSH_CTRL_NCFG];
@@ -139,8 +143,11 @@ typedef struct {
     long stop_after;     /* extrapolated cycles in a row before the stop */
     double grace_us;     /* wait beyond a state's expected arrival before extrapolating [us] */
     long long max_cycles; /* commands before exiting (0: until a signal) */
-    int controller;      /* SLOSH_REF_REACTIVE or SLOSH_REF_SHAPED */
+    int controller;      /* SLOSH_REF_REACTIVE, SLOSH_REF_SHAPED or HIL_MPC */
     double shaping[4];   /* rho, k_s, k_tail, max_delay (slosh_toolkit.control.shaping.ShapingConfig) */
+    /* the MPC (HIL_MPC): MPCConfig.c_vector and AxisProblem.c_model */
+    double mpc_cfg[SLOSH_MPC_NCFG], mpc_model[SLOSH_MPC_NMODEL];
+    int have_mpc[2];
     int have[3];
     /* a task's further goals: after wait s at rest at the current target, go to (x, y, z, oz0) */
     double waypoints[HIL_MAX_WAYPOINTS][5];
@@ -171,6 +178,7 @@ typedef struct {
 typedef struct {
     slosh_ctrl_mem ctrl;
     slosh_ref ref;      /* the controller's reference: reactive or shaped (slosh_ref.h) */
+    slosh_mpc mpc;      /* or the MPC's (HIL_MPC; slosh_mpc.h): its DAQP workspace in the struct */
     slosh_otg otg_stop; /* the stop's gentler generator: a_stop = min(a_max, g tan(alpha_lim) / STOP_MARGIN) */
     hil_config cfg;
     double Ts;
@@ -307,8 +315,14 @@ static int load_config(const char *path, hil_config *c)
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 1e6;
             c->grace_us = v;
         } else if (strcmp(key, "controller") == 0) {
-            ok = read_numbers(line + used, &v, 1) && (v == SLOSH_REF_REACTIVE || v == SLOSH_REF_SHAPED);
+            ok = read_numbers(line + used, &v, 1) && (v == SLOSH_REF_REACTIVE || v == SLOSH_REF_SHAPED || v == HIL_MPC);
             c->controller = (int)v;
+        } else if (strcmp(key, "mpc") == 0) {
+            ok = read_numbers(line + used, c->mpc_cfg, SLOSH_MPC_NCFG);
+            c->have_mpc[0] = ok;
+        } else if (strcmp(key, "mpc_model") == 0) {
+            ok = read_numbers(line + used, c->mpc_model, SLOSH_MPC_NMODEL);
+            c->have_mpc[1] = ok;
         } else if (strcmp(key, "shaping") == 0) {
             ok = read_numbers(line + used, c->shaping, 4);
         } else if (strcmp(key, "waypoint") == 0) {
@@ -345,6 +359,11 @@ static int load_config(const char *path, hil_config *c)
     if (!c->have[0] || !c->have[1] || !c->have[2]) {
         fprintf(stderr, PROG ": %s: needs the lines cfg (%d numbers), prm (%d) and target (4)\n", path,
                 SLOSH_CTRL_NCFG, SLOSH_CTRL_NPRM);
+        return 2;
+    }
+    if (c->controller == HIL_MPC && !(c->have_mpc[0] && c->have_mpc[1])) {
+        fprintf(stderr, PROG ": %s: the mpc controller needs the lines mpc (%d numbers) and mpc_model (%d)\n", path,
+                SLOSH_MPC_NCFG, SLOSH_MPC_NMODEL);
         return 2;
     }
     return 0;
@@ -531,11 +550,14 @@ static void set_stop_goal(hil_target *h)
 }
 
 /* The reference generator towards h->cfg.target (slosh_ref.h), shaped for the natural frequency
- * the step predicts with (adapt_wn); 0 or SLOSH_REF_* of the init. */
+ * the step predicts with (adapt_wn); 0 or SLOSH_REF_* of the init. With the MPC, a new goal for it
+ * (slosh_mpc_retarget; its generator set up as the reactive one, unused). */
 static int init_reference(hil_target *h)
 {
     const double *c = h->cfg.cfg, *p = h->ctrl.prm;
-    return slosh_ref_init(&h->ref, h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
+    if (h->cfg.controller == HIL_MPC)
+        slosh_mpc_retarget(&h->mpc);
+    return slosh_ref_init(&h->ref, h->cfg.controller == HIL_MPC ? SLOSH_REF_REACTIVE : h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
                           h->ref_lim, p[SLOSH_CTRL_PRM_WN], p[SLOSH_CTRL_PRM_XI], p[SLOSH_CTRL_PRM_G],
                           h->cfg.target, h->cfg.shaping, 1);
 }
@@ -559,7 +581,11 @@ static void reference(hil_target *h, const double x4[4], const double v[4], doub
         memcpy(xdref, h->ref_v[slot], 4 * sizeof(double));
         return;
     }
-    slosh_ref_update(&h->ref, x4, v, xref, xdref); /* finite: the target at rest on bad input */
+    if (h->cfg.controller == HIL_MPC) /* the limit the step holds (backed off with camera feedback) */
+        (void)slosh_mpc_update(&h->mpc, x4, v, h->dp, h->ctrl.cfg[SLOSH_CTRL_CFG_ALPHA_LIM], h->cfg.target, xref,
+                               xdref); /* finite: the target at rest on bad input */
+    else
+        slosh_ref_update(&h->ref, x4, v, xref, xdref); /* finite: the target at rest on bad input */
     h->ref_tag[slot] = c + 1;
     memcpy(h->ref_x[slot], xref, 4 * sizeof(double));
     memcpy(h->ref_v[slot], xdref, 4 * sizeof(double));
@@ -614,7 +640,9 @@ static void event_stop(hil_target *h, const double x4[4], const double v[4])
     }
     if (slosh_otg_init(&h->otg_brake, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, a, 1) != 0)
         (void)slosh_otg_init(&h->otg_brake, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX, 1);
-    h->ev_braking = 1;
+    h->ev_braking = h->cfg.controller != HIL_MPC; /* the MPC replans to the braking point itself */
+    if (h->cfg.controller == HIL_MPC)
+        slosh_mpc_retarget(&h->mpc);
     h->wp_next = h->cfg.n_waypoints;
     h->settled_cycles = -1;
     forget_references(h);
@@ -1261,12 +1289,14 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             "\"stopping\": %llu, \"resyncs\": %llu, \"guarded\": %llu, \"sent\": %llu, \"send_errors\": %llu, "
             "\"compute_max_ns\": %lld, \"frames_applied\": %llu, \"frames_refused\": %llu, "
             "\"frames_unused\": %llu, \"frames_late\": %llu, \"camera_datagrams\": %llu, \"est_settled_seq\": %lld, "
-            "\"eased\": %llu, \"rebased\": %llu, \"reinputs\": %llu, \"late_stops\": %llu, \"keyed\": %s, "
+            "\"eased\": %llu, \"rebased\": %llu, \"reinputs\": %llu, \"late_stops\": %llu, \"mpc_failures\": %ld, "
+            "\"keyed\": %s, "
             "\"peer\": ",
             c->received, c->accepted, c->malformed, c->foreign, c->stale, c->out_of_order, c->lost, c->seq_resyncs,
             c->extrapolated, c->stopping, c->resyncs, c->guarded, c->sent, c->send_errors, c->compute_max_ns,
             c->frames_applied, c->frames_refused, c->frames_unused, c->frames_late, c->camera_datagrams,
-            c->est_settled_seq, c->eased, c->rebased, c->reinputs, c->late_stops, h->keyed ? "true" : "false");
+            c->est_settled_seq, c->eased, c->rebased, c->reinputs, c->late_stops, h->mpc.failures,
+            h->keyed ? "true" : "false");
     if (have_peer && inet_ntop(AF_INET, &peer->sin_addr, addr, sizeof addr))
         fprintf(out, "\"%s:%u\"", addr, (unsigned)ntohs(peer->sin_port));
     else
@@ -1430,7 +1460,10 @@ int main(int argc, char **argv)
         for (i = 0; i < 4; i++)
             a_stop[i] = (i < 3 && a_liquid < h->cfg.cfg[SLOSH_CTRL_CFG_XDD_MAX + i]) ? a_liquid
                                                                             : h->cfg.cfg[SLOSH_CTRL_CFG_XDD_MAX + i];
-        if (slosh_ctrl_init(&h->ctrl, h->cfg.cfg, h->cfg.prm) != SLOSH_CTRL_SOLVED ||
+        if ((h->cfg.controller == HIL_MPC &&
+             slosh_mpc_init(&h->mpc, h->cfg.mpc_cfg, h->cfg.mpc_model, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX,
+                            h->cfg.cfg + SLOSH_CTRL_CFG_XDD_MAX) != SLOSH_MPC_OK) ||
+            slosh_ctrl_init(&h->ctrl, h->cfg.cfg, h->cfg.prm) != SLOSH_CTRL_SOLVED ||
             slosh_otg_init(&h->otg_stop, h->Ts, h->cfg.cfg + SLOSH_CTRL_CFG_XD_MAX, a_stop, 1) != 0 ||
             init_reference(h) != SLOSH_REF_OK) {
             fprintf(stderr, PROG ": %s: the configuration or the parameters are not valid\n", config);

@@ -252,14 +252,14 @@ def run_config(cls, args, common: dict):
 def add_controller_option(p: argparse.ArgumentParser, what: str = "the controller", tasks: bool = False,
                           mpc: bool = False) -> None:
     """``--controller reactive|shaped[|mpc]`` (with ``tasks``: a task file's ``controller`` by default;
-    ``mpc``: offer the MPC, which only the Python closed loop runs so far)."""
+    ``mpc``: offer the MPC, which the Python closed loop and the HIL target run, not slosh-egm)."""
     p.add_argument("--controller", choices=("reactive", "shaped", "mpc") if mpc else ("reactive", "shaped"),
                    default=None if tasks else "shaped",
                    help=f"{what}: reactive, the thesis's (trajectory generation from the actual state each cycle); "
                         "shaped, a ZV-shaped reference when the limit is tight (stops at 7 and 5 deg with calm "
                         "liquid; docs/controller.md), else the reactive one"
                         + ("; mpc, the receding-horizon reference re-solved each cycle (docs/mpc.md: faster "
-                           "than both at 10 and 15 deg, in Python only)" if mpc else "")
+                           "than both at 10 and 15 deg; in the HIL target as C on DAQP)" if mpc else "")
                         + (" (default: shaped with --scenario, the task file's with --task)" if tasks else ""))
 
 

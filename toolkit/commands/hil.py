@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_run_options(p, tasks=True)
-    add_controller_option(p, "the target's reference", tasks=True)
+    add_controller_option(p, "the target's reference", tasks=True, mpc=True)
     p.add_argument("--drop-rate", type=arg_float("drop_rate"), default=0.0, metavar="P",
                    help="probability of dropping each packet, in both directions [0, 1)")
     p.add_argument("--delay-ms", type=arg_float("delay_ms"), default=0.0, metavar="D",

@@ -21,10 +21,17 @@ from slosh_toolkit.control.controller import ControllerConfig, ReactiveControlle
 from slosh_toolkit.control.mpc import MPCConfig, MPCSolver, axis_problem
 from slosh_toolkit.control.otg import OTG
 
-__all__ = ["MPCController", "motion_frame", "axis_states"]
+__all__ = ["MPCController", "mpc_qcqp", "motion_frame", "axis_states"]
 
 FRAME_MIN = 1e-3  # m: a goal nearer than this keeps the previous frame
 RELAX = 1.05  # an infeasible solve is retried with the radius this factor above the liquid's envelope
+
+
+def mpc_qcqp(qc, m: MPCConfig):
+    """The spill QCQP's configuration under the MPC (:class:`slosh_toolkit.control.qcqp.QCQPConfig`
+    ``qc``): its task boxes become the MPC's bounds (``m``); the joint bounds stay the robot's."""
+    return qc.replace(xd_max=(m.v_max, m.v_max, m.v_max_z, qc.xd_max[3]),
+                      xdd_max=(m.a_max, m.a_max, m.a_max_z, qc.xdd_max[3]))
 
 
 def motion_frame(x4, goal, previous=None) -> np.ndarray:
@@ -62,10 +69,7 @@ class MPCController(ReactiveController):
     def __init__(self, robot, params, cfg: ControllerConfig, x_target, solver_factory=None,
                  mpc: MPCConfig | None = None) -> None:
         self.mpc_cfg = m = mpc or MPCConfig()
-        qc = cfg.qcqp
-        qc = qc.replace(xd_max=(m.v_max, m.v_max, m.v_max_z, qc.xd_max[3]),
-                        xdd_max=(m.a_max, m.a_max, m.a_max_z, qc.xdd_max[3]))
-        super().__init__(robot, params, replace(cfg, qcqp=qc), x_target, solver_factory)
+        super().__init__(robot, params, replace(cfg, qcqp=mpc_qcqp(cfg.qcqp, m)), x_target, solver_factory)
         self.axis = axis_problem(params.wn, params.xi, params.L, m)
         self.solvers = (MPCSolver(self.axis), MPCSolver(self.axis))
         self._dp = np.zeros(4)
