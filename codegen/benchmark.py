@@ -368,8 +368,9 @@ def run_steps(cfg: StepBenchConfig, workdir: str | Path | None = None, progress:
     Returns
     -------
     dict
-        ``config``, ``runs`` (per run: times [us], mode, max |du| against the recorded run) and
-        ``controllers`` (all steps of each controller).
+        ``config``, ``runs`` (per run: times [us], mode, max |du| against the recorded run; ``motion``:
+        the times of the steps up to arrival) and ``controllers`` (all steps of each controller, and
+        ``motion``).
     """
     from tqdm import tqdm
 
@@ -388,13 +389,17 @@ def run_steps(cfg: StepBenchConfig, workdir: str | Path | None = None, progress:
             inp = write_step_input(folder / f"step_{ctrl}_{sc}_{lim:g}.bin", res, sim_cfg.controller_config(),
                                    res.params, res.x_target)
             out = run_step_bench(exe, inp, cfg.repeat)
+            T = res.motion_time()  # the steps of the motion (to arrival), beside all of them
+            moving = out["ns"][:int(math.ceil(T / sim_cfg.qcqp_period)) + 1] if math.isfinite(T) else out["ns"]
             rows.append({"controller": ctrl, "scenario": sc, "alpha_lim_deg": lim, "mode": res.attrs["mode"],
                          "max_abs_du": float(np.max(np.abs(out["u"] - res.qdd))), **_stats_us(out["ns"]),
-                         "_ns": out["ns"]})
+                         "motion": _stats_us(moving), "_ns": out["ns"], "_moving": moving})
     summary = {}
     for ctrl in cfg.controllers:
         ns = np.concatenate([r["_ns"] for r in rows if r["controller"] == ctrl])
-        summary[ctrl] = _stats_us(ns)
+        moving = np.concatenate([r["_moving"] for r in rows if r["controller"] == ctrl])
+        summary[ctrl] = {**_stats_us(ns), "motion": _stats_us(moving)}
     for r in rows:
         r.pop("_ns")
+        r.pop("_moving")
     return {"config": asdict(cfg), "runs": rows, "controllers": summary}

@@ -1,7 +1,7 @@
 """The C-loop benchmark of the whole controller step (``codegen/runtime/slosh_step_bench.c``).
 
 One step is what the controller does every cycle: task state, reference (``slosh_ref``: reactive
-or shaped), QCQP step (``slosh_ctrl_step``). The benchmark replays the joint states of a recorded
+or shaped; ``slosh_mpc``: the MPC's), QCQP step (``slosh_ctrl_step``). The benchmark replays the joint states of a recorded
 closed-loop run (:func:`slosh_toolkit.control.simulator.simulate`) in order, REPEAT times, and reports each
 step's command, status and wall time (the minimum and the mean over the replays). The file
 layouts are documented in the C file's header.
@@ -35,7 +35,7 @@ N_REC = 2 * NQ + NP  # q, qd, dp (slosh_step_bench.c's REC)
 N_OUT = NQ + 5  # u, status, ref code, mode + 10 tail, ns_min, ns_mean (its OUT)
 BENCH = "slosh_step_bench"
 BENCH_SOURCES = ("slosh_step_bench.c", "slosh_ref.c", "slosh_ref.h")
-CONTROLLER_CODES = {"reactive": 0, "shaped": 1}
+CONTROLLER_CODES = {"reactive": 0, "shaped": 1, "mpc": 2}
 
 
 class StepBenchError(SloshError):
@@ -63,13 +63,22 @@ def write_step_input(path, sim_result, controller_cfg, params, x_target) -> Path
                              f"{controller_cfg.hold}")
     if controller_cfg.controller not in CONTROLLER_CODES:
         raise ParameterError(f"unknown controller {controller_cfg.controller!r}")
-    cfg = np.asarray(controller_cfg.qcqp.vector(), float)
+    mpc = []
+    qc = controller_cfg.qcqp
+    if controller_cfg.controller == "mpc":  # the MPC's task boxes, configuration and model (as the controller's)
+        from slosh_toolkit.control.mpc import MPCConfig, axis_problem
+        from slosh_toolkit.control.mpc_controller import mpc_qcqp
+
+        m = MPCConfig()
+        qc = mpc_qcqp(qc, m)
+        mpc = [m.c_vector(), axis_problem(params.wn, params.xi, params.L, m).c_model()]
+    cfg = np.asarray(qc.vector(), float)
     target = np.asarray(x_target, float)
     if target.shape != (4,):
         raise ParameterError(f"the target must have 4 task coordinates, got shape {target.shape}")
     conf = np.concatenate([cfg, np.asarray(params.vector(), float), target,
                            [float(CONTROLLER_CODES[controller_cfg.controller]), float(bool(controller_cfg.phase_sync))],
-                           np.asarray(controller_cfg.shaping.vector(), float)])
+                           np.asarray(controller_cfg.shaping.vector(), float), *mpc])
     if sim_result.p is None:
         raise ParameterError("the run has no pendulum state (SimResult.p): record it with slosh_toolkit.control.simulator.simulate")
     P = np.asarray(sim_result.p, float)
@@ -116,7 +125,9 @@ def build_step_bench(folder, robot=None) -> Path:
     srcs = [folder / "slosh_step_bench.c", *srcs]
     if "slosh_ref.c" not in names:  # slosh_toolkit.codegen.hil.target may copy it already
         srcs.append(folder / "slosh_ref.c")
-    return compile_executable(srcs, folder, BENCH, opt="-O2")
+    from slosh_toolkit.codegen.mpc_binding import DAQP_LINK
+
+    return compile_executable(srcs, folder, BENCH, opt="-O2", libs=(*DAQP_LINK, "-lm"))
 
 
 def run_step_bench(exe, input, repeat: int = 1, output=None, timeout: float = 600.0) -> dict:

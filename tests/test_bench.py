@@ -30,4 +30,4 @@ def test_bench_small(capsys, tmp_path):
 def test_bench_bad_input(capsys):
     assert_bad_input(slosh(capsys, "bench", "--instances", "5"), "--instances")
     assert_bad_input(slosh(capsys, "bench", "--skip", "cplex"), "--skip")
-    assert_bad_input(slosh(capsys, "bench", "--controller", "mpc"), "--controller")
+    assert_bad_input(slosh(capsys, "bench", "--controller", "fast"), "--controller")

@@ -190,3 +190,16 @@ def test_the_hil_targets_mpc_stops_on_an_event(target_exe, tmp_path, scenario):
     assert float(np.linalg.norm(x[-1] - sim.x[-1, :3])) <= 1e-3
     goal = np.asarray(scenario[2])[:3]
     assert float(np.linalg.norm(x[-1] - goal)) > 0.2  # short of the goal
+
+
+def test_the_step_benchmark_replays_the_mpc_in_c(tmp_path):
+    """``slosh bench --controller mpc``'s step benchmark: a recorded Python MPC run replayed through
+    the whole C step (task state, slosh_mpc, QCQP) gives the Python commands, deterministically."""
+    from slosh_toolkit.codegen.benchmark import StepBenchConfig, run_steps
+
+    r = run_steps(StepBenchConfig(controllers=("mpc",), runs=(("thesis-sim", 10.0),), repeat=2, t_max=3.0),
+                  workdir=tmp_path)
+    (row,) = r["runs"]
+    assert row["mode"] == "mpc" and row["max_abs_du"] <= 1e-6
+    assert 0 < row["motion"]["median"] <= row["motion"]["max"] and row["motion"]["steps"] > 300
+    assert r["controllers"]["mpc"]["steps"] == row["steps"]

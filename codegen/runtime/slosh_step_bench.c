@@ -3,8 +3,8 @@
  * One step is what the controller does every cycle (slosh_toolkit.control.controller.ReactiveController.step
  * and ShapedController, the HIL target's control()): the task state (x, v) of the joint state
  * (the CasADi Function task_state, SLOSH_HIL_TASK_FN), oz0 unwrapped next to the target, the
- * reference (slosh_ref_update, reactive or shaped; the target at rest when the state is not
- * finite), and the QCQP step (slosh_ctrl_step). Every record is one step, in order, from one
+ * reference (slosh_ref_update, reactive or shaped; or slosh_mpc_update, the MPC's; the target at
+ * rest when the state is not finite), and the QCQP step (slosh_ctrl_step). Every record is one step, in order, from one
  * reference state at the start: the reference has memory (the mode, the nominal motion, the
  * shaper's buffer), so the sequence is replayed as a whole.
  *
@@ -15,11 +15,14 @@
  *   uint32 record doubles = REC (2 SLOSH_CTRL_NQ + SLOSH_CTRL_NP = 16);
  *   then the run's configuration, doubles: cfg (n_cfg: slosh_toolkit.control.qcqp.QCQPConfig.vector(), its Ts
  *   is the step period), prm (3: wn, xi, g), target (4: x, y, z, oz0), controller (1: 0 reactive,
- *   1 shaped), phase (1: nonzero = phase synchronisation), shaping (4: ShapingConfig.vector());
+ *   1 shaped, 2 mpc), phase (1: nonzero = phase synchronisation), shaping (4: ShapingConfig.vector());
+ *   with controller 2 then the MPC's configuration (SLOSH_MPC_NCFG: MPCConfig.c_vector()) and model
+ *   (SLOSH_MPC_NMODEL: AxisProblem.c_model());
  *   then count records of REC doubles: q (NQ), qd (NQ), dp (NP: dtheta, dtheta_dot, dphi, dphi_dot).
  * OUT.bin, little-endian: "SLSO" (4 bytes), uint32 version = 1, uint32 count, uint32 record
  *   doubles = OUT (SLOSH_CTRL_NQ + 5 = 11); then count records of OUT doubles: u (NQ), status (slosh_ctrl_step's), reference
- *   return code (SLOSH_REF_*), reference mode after the step (-1, 0, 1) + 10 * tail flag,
+ *   return code (SLOSH_REF_*, or SLOSH_MPC_*), reference mode after the step (-1, 0, 1; 2 for the
+ *   MPC) + 10 * tail flag,
  *   ns_min, ns_mean: the step's wall time [ns] (CLOCK_MONOTONIC, around the whole step), the
  *   minimum and the mean over the REPEAT replays of the sequence.
  * The sequence is replayed REPEAT times, each from a reset reference; the outputs of every replay
@@ -38,8 +41,10 @@
 #include "slosh_ctrl.h"
 #include "slosh_hil_target_gen.h" /* the task-state Function's name and work sizes */
 #include "slosh_ref.h"
+#include "slosh_mpc.h"
 
 #define NQ SLOSH_CTRL_NQ
+#define MPC 2 /* the controller code of the MPC */
 #define REC (2 * SLOSH_CTRL_NQ + SLOSH_CTRL_NP)
 #define OUT (SLOSH_CTRL_NQ + 5)
 #define PI 3.14159265358979323846
@@ -79,8 +84,8 @@ static int task_state(task_work *t, const double q[NQ], const double qd[NQ], dou
 }
 
 /* One controller step; returns the slosh_ctrl status, writes u and the reference code. */
-static int step(task_work *t, slosh_ref *ref, slosh_ctrl_mem *ctrl, const double target[4], const double *rec,
-                double u[NQ], int *ref_rc)
+static int step(task_work *t, slosh_ref *ref, slosh_mpc *mpc, slosh_ctrl_mem *ctrl, const double target[4],
+                const double *rec, double u[NQ], int *ref_rc)
 {
     double x[6], v[6], x4[4], xref[4], xdref[4];
     const double *q = rec, *qd = rec + NQ, *dp = rec + 2 * NQ;
@@ -90,7 +95,9 @@ static int step(task_work *t, slosh_ref *ref, slosh_ctrl_mem *ctrl, const double
     for (i = 0; i < 4; i++)
         x4[i] = x[i];
     x4[3] = target[3] + remainder(x4[3] - target[3], 2 * PI);
-    if (finite) {
+    if (finite && mpc) {
+        *ref_rc = slosh_mpc_update(mpc, x4, v, dp, ctrl->cfg[SLOSH_CTRL_CFG_ALPHA_LIM], target, xref, xdref);
+    } else if (finite) {
         *ref_rc = slosh_ref_update(ref, x4, v, xref, xdref);
     } else { /* as the controllers: the target at rest, the reference not advanced */
         memcpy(xref, target, sizeof xref);
@@ -140,6 +147,8 @@ int main(int argc, char **argv)
     static task_work tw;                 /* the CasADi work arrays */
     static slosh_ctrl_mem ctrl;
     static slosh_ref ref;
+    static slosh_mpc mpc;                /* the MPC (controller 2): its DAQP workspace inside */
+    double mpc_conf[SLOSH_MPC_NCFG + SLOSH_MPC_NMODEL];
     FILE *in, *out;
     char magic[4];
     uint32_t version, count, n_cfg, n_rec;
@@ -180,18 +189,31 @@ int main(int argc, char **argv)
         fprintf(stderr, "slosh_step_bench: out of memory\n");
         return 2;
     }
-    if (fread(conf, sizeof conf, 1, in) != 1 || fread(recs, sizeof(double) * REC, count, in) != count) {
+    if (fread(conf, sizeof conf, 1, in) != 1) {
+        fprintf(stderr, "%s: truncated\n", argv[1]);
+        return 2;
+    }
+    from_le(conf, sizeof conf / sizeof conf[0]);
+    /* after the target: controller (0/1/2, anything else is refused), phase */
+    controller = target[4] == 0.0 ? SLOSH_REF_REACTIVE : target[4] == 1.0 ? SLOSH_REF_SHAPED : target[4] == 2.0 ? MPC : -1;
+    phase = target[5] != 0.0;
+    if ((controller == MPC && fread(mpc_conf, sizeof mpc_conf, 1, in) != 1) ||
+        fread(recs, sizeof(double) * REC, count, in) != count) {
         fprintf(stderr, "%s: truncated\n", argv[1]);
         return 2;
     }
     fclose(in);
-    from_le(conf, sizeof conf / sizeof conf[0]);
     from_le(recs, (size_t)REC * count);
-    /* after the target: controller (0/1, anything else is refused by slosh_ref_init), phase */
-    controller = target[4] == 0.0 ? SLOSH_REF_REACTIVE : target[4] == 1.0 ? SLOSH_REF_SHAPED : -1;
-    phase = target[5] != 0.0;
+    if (controller == MPC) {
+        from_le(mpc_conf, sizeof mpc_conf / sizeof mpc_conf[0]);
+        if (slosh_mpc_init(&mpc, mpc_conf, mpc_conf + SLOSH_MPC_NCFG, cfg[SLOSH_CTRL_CFG_TS], cfg + SLOSH_CTRL_CFG_XD_MAX,
+                           cfg + SLOSH_CTRL_CFG_XDD_MAX) != SLOSH_MPC_OK) {
+            fprintf(stderr, "%s: the MPC's configuration is not valid (slosh_mpc_init refused it)\n", argv[1]);
+            return 2;
+        }
+    }
     if (slosh_ctrl_init(&ctrl, cfg, prm) != SLOSH_CTRL_SOLVED ||
-        slosh_ref_init(&ref, controller, cfg[SLOSH_CTRL_CFG_TS], cfg + SLOSH_CTRL_CFG_XD_MAX,
+        slosh_ref_init(&ref, controller == MPC ? SLOSH_REF_REACTIVE : controller, cfg[SLOSH_CTRL_CFG_TS], cfg + SLOSH_CTRL_CFG_XD_MAX,
                        cfg + SLOSH_CTRL_CFG_XDD_MAX, cfg[SLOSH_CTRL_CFG_ALPHA_LIM], prm[SLOSH_CTRL_PRM_WN], prm[SLOSH_CTRL_PRM_XI],
                        prm[SLOSH_CTRL_PRM_G], target,
                        shaping, phase) != SLOSH_REF_OK) {
@@ -205,12 +227,13 @@ int main(int argc, char **argv)
     }
     for (rep = 0; rep < repeat; rep++) {
         slosh_ref_reset(&ref);
+        slosh_mpc_reset(&mpc);
         for (k = 0; k < count; k++) {
             double u[NQ], row[NQ + 2];
-            int ref_rc, status, i;
+            int ref_rc, status, i, mode;
             long long t0, t1;
             t0 = now_ns();
-            status = step(&tw, &ref, &ctrl, target, recs + (size_t)k * REC, u, &ref_rc);
+            status = step(&tw, &ref, controller == MPC ? &mpc : NULL, &ctrl, target, recs + (size_t)k * REC, u, &ref_rc);
             t1 = now_ns();
             if ((double)(t1 - t0) < ns_min[k])
                 ns_min[k] = (double)(t1 - t0);
@@ -218,14 +241,15 @@ int main(int argc, char **argv)
             for (i = 0; i < NQ; i++)
                 row[i] = u[i];
             row[NQ] = status;
-            row[NQ + 1] = ref_rc + 16 * (slosh_ref_mode(&ref) + 1) + 256 * slosh_ref_tail(&ref); /* replay check */
+            mode = controller == MPC ? MPC : slosh_ref_mode(&ref);
+            row[NQ + 1] = ref_rc + 16 * (mode + 1) + 256 * slosh_ref_tail(&ref); /* replay check */
             if (rep == 0) {
                 double *o = res + (size_t)k * OUT;
                 memcpy(first + (size_t)k * (NQ + 2), row, sizeof row);
                 memcpy(o, u, sizeof u);
                 o[NQ] = status;
                 o[NQ + 1] = ref_rc;
-                o[NQ + 2] = slosh_ref_mode(&ref) + 10 * slosh_ref_tail(&ref);
+                o[NQ + 2] = mode + 10 * slosh_ref_tail(&ref);
             } else if (memcmp(first + (size_t)k * (NQ + 2), row, sizeof row) != 0) {
                 fprintf(stderr, "slosh_step_bench: replay %ld differs from the first at step %lu\n", rep,
                         (unsigned long)k);

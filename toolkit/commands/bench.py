@@ -29,9 +29,10 @@ def add_parser(sub) -> None:
                    choices=("python_binding", "ipopt", "clarabel", "piqp_fallback", "qocogen"),
                    help="peers to leave out (clarabel and qocogen come with the extra 'bench': without it, "
                         "--skip clarabel qocogen)")
-    p.add_argument("--controller", choices=("reactive", "shaped"), default="shaped",
+    p.add_argument("--controller", choices=("reactive", "shaped", "mpc"), default="shaped",
                    help="also time the whole controller step in C (task state, reference, QCQP step) for this "
-                        "controller, replaying recorded runs (thesis-sim 15/10/7/5 deg, thesis-exp 7 deg)")
+                        "controller, replaying recorded runs (thesis-sim 15/10/7/5 deg, thesis-exp 7 deg); mpc: "
+                        "the MPC's reference in C on DAQP (docs/mpc.md)")
     p.add_argument("--step-repeat", type=arg_int("step_repeat"), default=50, metavar="N",
                    help="replays per run in the step benchmark, 0..100000 (0: skip it)")
     p.add_argument("--task", metavar="FILE.toml",
@@ -93,7 +94,8 @@ def run(args) -> CommandResult:
         st = data["step"]
         lines.append(f"whole step in C, {st['controller']} controller ({st['steps']} steps of "
                      f"{len(st['runs'])} runs): median {st['median']:.2f} us, p99 {st['p99']:.2f} us, "
-                     f"max {st['max']:.2f} us")
+                     f"max {st['max']:.2f} us; during the motions median {st['motion']['median']:.2f} us, max "
+                     f"{st['motion']['max']:.2f} us")
     for mode, v in data.get("estimator", {}).items():
         lines.append(f"estimator in C, {mode}: predict median {v['predict']['median_ns'] / 1000:.2f} us (max "
                      f"{v['predict']['max_ns'] / 1000:.2f}), a frame 12 periods late median "
