@@ -93,6 +93,7 @@ def run(cfg: FrontierConfig, progress=print) -> dict:
             row = {"case": name, "robot": getattr(robot, "name", "robot"), "alpha_lim_deg": deg}
             sh_t, sh_peak, sh_run = _controller(name, params, lim, "shaped", task_path)
             re_t, re_peak, _ = _controller(name, params, lim, "reactive", task_path)
+            mp_t, mp_peak, _ = _controller(name, params, lim, "mpc", task_path)
             warm = None
             if cfg.warm == "shaped" and math.isfinite(sh_t):
                 warm = warm_from_run(sh_run, 0.0, sh_t, pcfg.intervals)
@@ -113,11 +114,12 @@ def run(cfg: FrontierConfig, progress=print) -> dict:
             tp = toppra_leg(robot, q0, qT, qdd_max, lim, params.g, pcfg.Ts)
             row.update(topp_T=tp.T, topp_peak_deg=math.degrees(replay_peak(robot, q0, tp.u, params, pcfg.Ts)),
                        shaped_T=sh_t, shaped_peak_deg=math.degrees(sh_peak),
-                       reactive_T=re_t, reactive_peak_deg=math.degrees(re_peak))
+                       reactive_T=re_t, reactive_peak_deg=math.degrees(re_peak),
+                       mpc_T=mp_t, mpc_peak_deg=math.degrees(mp_peak))
             rows.append(row)
             progress(f"[frontier] {name} {deg:g} deg: plan {row['plan_T']:.3f} s ({row['plan_peak_deg']:.2f} deg, "
                      f"{row['plan_s']:.1f} s to plan), TOPP-RA {row['topp_T']:.3f} s ({row['topp_peak_deg']:.1f} deg), "
-                     f"shaped {sh_t:.3f} s, reactive {re_t:.3f} s")
+                     f"shaped {sh_t:.3f} s, reactive {re_t:.3f} s, mpc {mp_t:.3f} s")
     return {"config": asdict(cfg), "rows": rows, "_alpha": curves}
 
 
@@ -132,9 +134,10 @@ def plot(res: dict, path) -> Path:
     for ax, case in zip(axes, cases):
         rs = [r for r in rows if r["case"] == case and math.isfinite(r["alpha_lim_deg"])]
         x = [r["alpha_lim_deg"] for r in rs]
-        for key, lab, st in (("plan_T", "offline plan", "o-"), ("shaped_T", "shaped (on-line)", "s--"),
+        for key, lab, st in (("plan_T", "offline plan", "o-"), ("mpc_T", "mpc (on-line)", "d-"),
+                             ("shaped_T", "shaped (on-line)", "s--"),
                              ("reactive_T", "reactive (on-line)", "^:"), ("topp_T", "TOPP-RA, g tan(alpha)", "x-.")):
-            ax.plot(x, [r[key] for r in rs], st, label=lab, ms=4)
+            ax.plot(x, [r.get(key, math.nan) for r in rs], st, label=lab, ms=4)
         ax.set_yscale("log")  # the reactive controller's hunting takes many times longer
         ax.set_xlabel("alpha_lim [deg]")
         ax.set_ylabel("motion time [s] (log)")
@@ -165,14 +168,15 @@ def section(res: dict, figure: str):
            "task-space path with the engineers' rule of thumb, the container's horizontal acceleration at most "
            "g tan(alpha_lim): it ignores the liquid's dynamics, so its replay overshoots the limit (a step of "
            "acceleration tilts the pendulum up to twice the quasi-static angle, and the oscillation at the stop is "
-           "free). The on-line controllers react to the liquid but plan one cycle ahead. Peaks are the nonlinear "
+           "free). The on-line controllers react to the liquid; the reactive and shaped ones plan one cycle ahead, the MPC "
+           "(docs/mpc.md) a 1.6 s horizon of the linear pendulum every cycle. Peaks are the nonlinear "
            "plant's; time of the first leg for the task.")
     rows = []
     for r in res["rows"]:
         lim = "none" if not math.isfinite(r["alpha_lim_deg"]) else f"{r['alpha_lim_deg']:g}"
 
         def cell(key, digits=2):
-            v, peak = r[key + "_T"], r[key + "_peak_deg"]
+            v, peak = r.get(key + "_T", math.nan), r.get(key + "_peak_deg", math.nan)
             if math.isnan(v):
                 return "no plan" if key == "plan" else "-"
             if math.isinf(v):
@@ -180,10 +184,10 @@ def section(res: dict, figure: str):
             pct = f" {100 * (v / r['plan_T'] - 1):+.0f} %" if key != "plan" and math.isfinite(r["plan_T"]) else ""
             return f"{v:.3f} ({peak:.{digits}f}){pct}"
 
-        rows.append([r["case"], lim, cell("plan"), f"{r['plan_s']:.1f}", cell("topp", 1), cell("shaped"),
+        rows.append([r["case"], lim, cell("plan"), f"{r['plan_s']:.1f}", cell("topp", 1), cell("mpc"), cell("shaped"),
                      cell("reactive")])
     s.table(["case", "alpha_lim [deg]", "plan: time [s] (peak [deg])", "planning [s]", "TOPP-RA rule of thumb",
-             "shaped (on-line)", "reactive (on-line)"], rows,
+             "mpc (on-line)", "shaped (on-line)", "reactive (on-line)"], rows,
             "Motion time [s], replayed peak angle [deg] in parentheses, and the time against the plan's")
     e = res["config"]["wn_error"]
     mrows = []

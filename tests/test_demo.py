@@ -45,6 +45,8 @@ def test_full_demo_writes_report_with_figures(tmp_path, monkeypatch):
             assert r["plan_peak_deg"] <= lim + 0.05 and r["plan_T"] <= r["shaped_T"]
     assert "Offline minimum-time plans" in report and "The measured liquid in the loop" in report
     assert "On-line events" in report
+    for r in summary["mpc_realtime"]["rows"]:  # the HIL target's C MPC moves as the Python one, within the limit
+        assert r["c_peak_deg"] <= r["alpha_lim_deg"] + 0.05 and abs(r["c_T"] - r["python_T"]) <= 3 * 0.004
     for r in summary["online_frontier"]:  # every stop comes to rest within the limit, where the motion stops at all
         if math.isfinite(r["motion_time"]):
             assert math.isfinite(r["stop_after"]) and r["stop_peak_deg"] <= r["alpha_lim_deg"] + 0.05

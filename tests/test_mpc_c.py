@@ -203,3 +203,15 @@ def test_the_step_benchmark_replays_the_mpc_in_c(tmp_path):
     assert row["mode"] == "mpc" and row["max_abs_du"] <= 1e-6
     assert 0 < row["motion"]["median"] <= row["motion"]["max"] and row["motion"]["steps"] > 300
     assert r["controllers"]["mpc"]["steps"] == row["steps"]
+
+
+def test_the_realtime_experiment_reports_python_and_c(tmp_path):
+    from slosh_toolkit.experiments.mpc_realtime import RealtimeConfig, plot, run, section
+
+    res = run(RealtimeConfig(cases=("thesis-sim",), limits_deg=(15.0,), t_max=2.0), tmp_path, progress=lambda m: None)
+    (r,) = res["rows"]
+    assert r["c_peak_deg"] <= 15.05 and abs(r["c_T"] - r["python_T"]) <= 3 * 0.004
+    assert 0 < r["c_us_median"] <= r["c_us_p99"] <= r["c_us_max"] == res["worst_c_us"] and r["c_cycles"] > 400
+    assert plot(res, tmp_path / "f.png").stat().st_size > 10_000
+    text = "\n".join(section(res, "f.png").blocks)
+    assert "HIL C" in text and "thesis-sim" in text and "f.png" in text

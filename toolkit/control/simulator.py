@@ -310,7 +310,8 @@ def add_mpc_metrics(res: "SimResult", ctrl) -> None:
     ms = getattr(ctrl, "solve_ms", None)
     if not ms:
         return
-    res.attrs["mpc_solve_ms"] = {"median": float(np.median(ms)), "max": float(np.max(ms)), "periods": len(ms)}
+    res.attrs["mpc_solve_ms"] = {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+                                 "max": float(np.max(ms)), "periods": len(ms)}
     res.attrs["mpc_failures"] = int(ctrl.failures)
 
 
