@@ -147,7 +147,7 @@ def section(res: dict, figure: str):
            "braking ends; a new goal is planned from the moving state (the shaped reference with its tail's "
            "liquid-capped acceleration; the MPC replans to the new goal or to the braking point). The spill QCQP "
            "holds the limit in every run. Times from the event. The MPC's compute time per period is in Python "
-           "(CasADi's DAQP, two axes); it has no C implementation yet (docs/mpc.md).")
+           "(CasADi's DAQP, two axes); the section on the MPC in real time has its C figures (docs/mpc.md).")
     rows = []
     for r in res["rows"]:
         if "stop_after" not in r:
