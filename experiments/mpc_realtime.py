@@ -63,13 +63,13 @@ def _hil(case: str, leg: Path | None, deg: float, t_max: float, tries: int = 3):
 
 def run(cfg: RealtimeConfig, out: Path, progress=print) -> dict:
     """One row per case and limit; the target's compute times per cycle (``_compute_us``)."""
-    from slosh_toolkit.experiments.online_frontier import _first_leg
+    from slosh_toolkit.experiments.online_frontier import first_leg
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows, compute = [], {}
     for case in cfg.cases:
-        leg = None if case in ("thesis-sim", "thesis-exp") else _first_leg(out)
+        leg = None if case in ("thesis-sim", "thesis-exp") else first_leg(out)
         for deg in cfg.limits_deg:
             py = _python(case, leg, deg, cfg.t_max)
             hil = _hil(case, leg, deg, cfg.t_max)

@@ -22,7 +22,7 @@ import numpy as np
 from slosh_toolkit.experiments.experiment import Experiment
 from slosh_toolkit.experiments.experiment import main as experiment_main
 
-__all__ = ["EventsConfig", "run", "section", "plot", "HEADING", "EXPERIMENT", "main"]
+__all__ = ["EventsConfig", "first_leg", "run", "section", "plot", "HEADING", "EXPERIMENT", "main"]
 
 HEADING = "On-line events: a new goal while moving, an emergency stop"
 
@@ -43,7 +43,7 @@ class EventsConfig:
     t_max: float = 12.0
 
 
-def _first_leg(out: Path) -> Path:
+def first_leg(out: Path) -> Path:
     """The UR5 task's first leg as a task file of its own (pick pose to the via point)."""
     from slosh_toolkit.robots.task import shipped_task
 
@@ -71,7 +71,7 @@ def run(cfg: EventsConfig, out: Path, progress=print) -> dict:
     out = Path(out)
     rows, curves = [], {}
     for case in cfg.cases:
-        leg = None if case == "thesis-sim" or case == "thesis-exp" else _first_leg(out)
+        leg = None if case == "thesis-sim" or case == "thesis-exp" else first_leg(out)
         for deg in cfg.limits_deg:
             for ctrl in cfg.controllers:
                 base = _simulate(case, leg, deg, ctrl, cfg.t_max)
