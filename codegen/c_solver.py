@@ -64,7 +64,11 @@ def solver_factory(name: str):
 
 def c_controller_factory(factory=c_solver):
     """A ``controller_factory`` for :func:`slosh_toolkit.control.simulator.simulate`: the controller its
-    configuration names, with the generated C solver ``factory`` (for ``solver = "c"``)."""
+    configuration names, with the generated C solver ``factory`` (for ``solver = "c"``) and, for the
+    MPC, the C MPC's axis solvers (:func:`slosh_toolkit.codegen.mpc_binding.c_axis_solvers`: the MPC
+    the HIL target and the C engine run)."""
+    from slosh_toolkit.codegen.mpc_binding import c_axis_solvers
     from slosh_toolkit.control.controller import make_controller
 
-    return functools.partial(make_controller, solver_factory=factory)
+    return functools.partial(make_controller, solver_factory=factory,
+                             mpc_solvers=c_axis_solvers if factory is c_solver else None)

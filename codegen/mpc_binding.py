@@ -20,7 +20,8 @@ from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.codegen.build import BuildError, cached_build, compile_libraries
 from slosh_toolkit.errors import ParameterError
 
-__all__ = ["MPC_SOURCES", "DAQP_CALLS", "DAQP_LINK", "daqp_dirs", "copy_daqp", "build_mpc", "cached_mpc", "CMPC"]
+__all__ = ["MPC_SOURCES", "DAQP_CALLS", "DAQP_LINK", "daqp_dirs", "copy_daqp", "build_mpc", "cached_mpc", "CMPC",
+           "CAxisSolver", "c_axis_solvers"]
 
 # the runtime sources of the C MPC (and the trajectory generator it uses for z and oz0)
 MPC_SOURCES = ("slosh_mpc.c", "slosh_mpc.h", "slosh_otg.c", "slosh_otg.h")
@@ -149,6 +150,10 @@ class CMPC:
                                         keep[3][1], self._xr.ctypes.data_as(_DP), self._xdr.ctypes.data_as(_DP))
         return self._xr.copy(), self._xdr.copy(), int(st)
 
+    def iterations(self, axis: int) -> int:
+        """DAQP's iterations in the axis's last solve."""
+        return int(self._lib.slosh_mpc_iterations(self._mem, int(axis)))
+
     def envelope(self, x0) -> float:
         return float(self._lib.slosh_mpc_envelope(self._mem, self._p(x0)[1]))
 
@@ -157,3 +162,28 @@ class CMPC:
 
     def reset(self) -> None:
         self._lib.slosh_mpc_reset(self._mem)
+
+
+class CAxisSolver:
+    """One axis of a :class:`CMPC` with :class:`slosh_toolkit.control.mpc.MPCSolver`'s interface
+    (``solve(x0, r, overshoot) -> MPCSolution``, ``reset``)."""
+
+    def __init__(self, cmpc: CMPC, axis: int) -> None:
+        self.cmpc, self.axis = cmpc, int(axis)
+
+    def solve(self, x0, r: float, overshoot: float = np.inf):
+        from slosh_toolkit.control.mpc import MPCSolution
+
+        u, st = self.cmpc.solve_axis(self.axis, x0, r, overshoot)
+        return MPCSolution(u, 1 if st == 1 else -1, int(self.cmpc.iterations(self.axis)))
+
+    def reset(self) -> None:
+        self.cmpc.reset()
+
+
+def c_axis_solvers(prob, qcqp_cfg) -> tuple[CAxisSolver, CAxisSolver]:
+    """The MPC controller's axis solvers on the C MPC (``MPCController(axis_solvers=...)``): one
+    :class:`CMPC` for the problem ``prob``, both axes on it (the Python closed loop with the
+    generated C solver then runs the MPC the HIL target and the C engine run)."""
+    c = CMPC(prob, qcqp_cfg.Ts, qcqp_cfg.xd_max, qcqp_cfg.xdd_max)
+    return CAxisSolver(c, 0), CAxisSolver(c, 1)

@@ -21,7 +21,7 @@ import numpy as np
 from slosh_toolkit.experiments.experiment import Experiment
 from slosh_toolkit.experiments.experiment import main as experiment_main
 
-__all__ = ["RealtimeConfig", "run", "section", "plot", "HEADING", "EXPERIMENT", "main"]
+__all__ = ["RealtimeConfig", "model_min_time", "run", "section", "plot", "HEADING", "EXPERIMENT", "main"]
 
 HEADING = "The MPC in real time: Python and the HIL target's C"
 PERIOD_US = 4000.0  # the control period the figures compare against [us]
@@ -35,6 +35,37 @@ class RealtimeConfig:
     cases: tuple = ("thesis-sim", "thesis-exp", "ur5_pick_place")
     limits_deg: tuple = (15.0, 10.0, 7.0, 5.0)
     t_max: float = 4.0
+
+
+def model_min_time(distance: float, deg: float, params, cfg=None, calm_deg: float = 0.5) -> float:
+    """The shortest motion [s] the MPC's own model allows along one axis: from rest ``distance``
+    [m] away to the goal at rest, the envelope within the MPC's along-axis radius of ``deg`` on
+    every node and within ``calm_deg`` at the last, ``|u| <= a_max``, ``|v| <= v_max`` (the MPC's
+    constraints, :mod:`slosh_toolkit.control.mpc`); the first horizon of whole nodes that is
+    feasible (HiGHS). ``inf`` when none up to ``cfg.N`` nodes is."""
+    import casadi as ca
+
+    from slosh_toolkit.control.mpc import MPCConfig, axis_problem
+
+    base = cfg or MPCConfig(N=100)
+    x0 = np.array([-float(distance), 0.0, 0.0, 0.0])
+    r = base.radii(math.radians(deg))[0]
+    for K in range(2, base.N + 1):
+        c = MPCConfig(**{**asdict(base), "N": K})
+        p = axis_problem(params.wn, params.xi, params.L, c)
+        M = c.sides
+        A = np.vstack([p.R, p.S, p.G[-4:-2]])  # polygons, speeds, the last node's error and velocity
+        lo, hi = p.bounds(x0, r, c.v_max)
+        n_rs = p.R.shape[0] + p.S.shape[0]
+        lo, hi = lo[:n_rs].copy(), hi[:n_rs].copy()
+        hi[(K - 1) * M:K * M] = math.radians(calm_deg) - (p.R0 @ x0)[(K - 1) * M:K * M]
+        end = -(p.Phi[-4:-2] @ x0)
+        qp = ca.conic("model_min_time", "highs", {"h": ca.Sparsity.dense(K, K), "a": ca.Sparsity.dense(*A.shape)},
+                      {"error_on_fail": False, "highs": {"output_flag": False}})
+        qp(h=np.eye(K), g=np.zeros(K), a=A, lba=np.r_[lo, end], uba=np.r_[hi, end], lbx=-c.a_max, ubx=c.a_max)
+        if qp.stats()["success"]:
+            return K * c.h
+    return math.inf
 
 
 def _python(case: str, leg: Path | None, deg: float, t_max: float):
@@ -59,6 +90,11 @@ def _hil(case: str, leg: Path | None, deg: float, t_max: float, tries: int = 3):
         if res.summary()["deadline_misses"] == 0:
             break
     return res
+
+
+def _distance(res) -> float:
+    """The horizontal distance [m] from a run's start to its goal."""
+    return float(np.hypot(*(np.asarray(res.x_target, float)[:2] - np.asarray(res.x[0, :2], float))))
 
 
 def run(cfg: RealtimeConfig, out: Path, progress=print) -> dict:
@@ -86,6 +122,7 @@ def run(cfg: RealtimeConfig, out: Path, progress=print) -> dict:
                    "c_us_median": float(np.median(c_us)), "c_us_motion_median": float(np.median(moving)), "c_us_p99": float(np.percentile(c_us, 99)),
                    "c_us_max": float(np.max(c_us)), "c_cycles": int(c_us.size),
                    "deadline_misses": s["deadline_misses"], "c_failures": int(hil.target_counters.get("mpc_failures", 0))}
+            row["model_min_T"] = model_min_time(_distance(py), deg, py.params)
             rows.append(row)
             compute[(case, deg)] = c_us
             progress(f"[mpc real time] {case} {deg:g} deg: Python {row['python_T']:.3f} s ({row['python_peak_deg']:.2f} "
@@ -140,17 +177,22 @@ def section(res: dict, figure: str):
            "mpc`): `slosh_mpc` condenses the problem once and forms DAQP's dual problem once, in its own memory, and "
            "each cycle changes only the vectors; the target's step (task state, MPC, spill QCQP) is timed on every "
            "cycle of a real-time session against the plant over UDP. The C MPC gives the Python MPC's references to "
-           "round-off (tests/test_mpc_c.py). "
+           "round-off (tests/test_mpc_c.py). The shortest motion the MPC's own model allows (one axis, the "
+           "horizontal distance, its constraints on 40 ms nodes, calm at the end: `model_min_time`) shows how much of "
+           "the gap to `slosh plan` is the cost and how much the model (the plan also uses the vertical acceleration "
+           "and the nonlinear pendulum). "
            f"Over every run, the target's worst step took {res['worst_c_us']:.0f} us, against the 4000 us period; "
            f"its median over all cycles was {res['median_c_us']:.0f} us (the runs include the rest after arrival, where a "
            "solve is one iteration; the medians during the motions are in parentheses).")
-    rows = [[r["case"], f"{r['alpha_lim_deg']:g}", f"{r['python_T']:.3f} ({r['python_peak_deg']:.2f})",
+    rows = [[r["case"], f"{r['alpha_lim_deg']:g}", f"{r['model_min_T']:.2f}",
+             f"{r['python_T']:.3f} ({r['python_peak_deg']:.2f})",
              f"{r['c_T']:.3f} ({r['c_peak_deg']:.2f})",
              f"{r['python_ms_median']:.2f} / {r['python_ms_p99']:.2f} / {r['python_ms_max']:.2f}",
              f"{r['c_us_median']:.0f} ({r['c_us_motion_median']:.0f}) / {r['c_us_p99']:.0f} / {r['c_us_max']:.0f}",
              str(r["deadline_misses"]),
              f"{r['python_failures']} / {r['c_failures']}"] for r in res["rows"]]
-    s.table(["motion", "alpha_lim [deg]", "Python: time [s] (peak [deg])", "HIL C: time [s] (peak [deg])",
+    s.table(["motion", "alpha_lim [deg]", "the MPC's model: shortest [s]", "Python: time [s] (peak [deg])",
+             "HIL C: time [s] (peak [deg])",
              "Python MPC [ms]: median / p99 / max", "C step [us]: median (in the motion) / p99 / max",
              "deadline misses",
              "failed solves: Python / C"], rows, "The MPC in Python and in the HIL target (UR5: its task's first leg)")

@@ -72,9 +72,12 @@ def test_every_solve_equals_casadis_daqp_on_random_states(cmpc_lib):
 def test_a_closed_loops_references_equal_the_python_controllers(cmpc_lib):
     """thesis-sim at 10 deg with the Python MPC: every period's inputs replayed through the C MPC
     give the same reference (and the same failed periods)."""
-    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    import functools
+
+    from slosh_toolkit.codegen.c_solver import c_solver
     from slosh_toolkit.codegen.mpc_binding import CMPC
     from slosh_toolkit.control import mpc_controller
+    from slosh_toolkit.control.controller import make_controller
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
     seen = []
@@ -88,9 +91,9 @@ def test_a_closed_loops_references_equal_the_python_controllers(cmpc_lib):
         return xr, xdr
 
     mpc_controller.MPCController.reference = spy
-    try:
+    try:  # the Python MPC on CasADi's DAQP (c_controller_factory would give it the C MPC's solvers)
         simulate(SimConfig(alpha_lim=math.radians(10), controller="mpc", solver="c", t_max=2.0),
-                 controller_factory=c_controller_factory())
+                 controller_factory=functools.partial(make_controller, solver_factory=c_solver))
     finally:
         mpc_controller.MPCController.reference = orig
     ctrl = seen[0][3]

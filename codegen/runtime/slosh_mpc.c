@@ -456,4 +456,9 @@ int slosh_mpc_matrices(const slosh_mpc *m, const double **H, const double **F, c
     return m->N;
 }
 
+int slosh_mpc_iterations(const slosh_mpc *m, int axis)
+{
+    return (m && (axis == 0 || axis == 1)) ? m->iterations[axis] : 0;
+}
+
 unsigned long slosh_mpc_size(void) { return (unsigned long)sizeof(slosh_mpc); }

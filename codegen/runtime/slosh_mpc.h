@@ -144,6 +144,9 @@ double slosh_mpc_envelope(const slosh_mpc *m, const double x0[4]);
 int slosh_mpc_matrices(const slosh_mpc *m, const double **H, const double **F, const double **A, const double **A0,
                        int *nrows);
 
+/* DAQP's iterations in the axis's last solve (0 for NULL or another axis). */
+int slosh_mpc_iterations(const slosh_mpc *m, int axis);
+
 /* sizeof(slosh_mpc), for bindings that allocate the struct themselves. */
 unsigned long slosh_mpc_size(void);
 

@@ -320,12 +320,13 @@ class ShapedController(ReactiveController):
 
 
 def make_controller(robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target,
-                    solver_factory=None) -> ReactiveController:
+                    solver_factory=None, mpc_solvers=None) -> ReactiveController:
     """The controller ``cfg.controller`` names, with the primary solver of ``solver_factory``
-    (see :class:`ReactiveController`)."""
+    (see :class:`ReactiveController`) and, for the MPC, its axes' QP solvers ``mpc_solvers``
+    (:class:`slosh_toolkit.control.mpc_controller.MPCController`'s ``axis_solvers``)."""
     if cfg.controller == "mpc":
         from slosh_toolkit.control.mpc_controller import MPCController
 
-        return MPCController(robot, params, cfg, x_target, solver_factory)
+        return MPCController(robot, params, cfg, x_target, solver_factory, axis_solvers=mpc_solvers)
     cls = ShapedController if cfg.controller == "shaped" else ReactiveController
     return cls(robot, params, cfg, x_target, solver_factory)

@@ -218,9 +218,10 @@ def braking_point(x4, v4, a_lim) -> np.ndarray:
 def task_state(robot, q, qd, oz0_ref: float) -> tuple[np.ndarray, np.ndarray]:
     """The task position (4,) of the joint state ``(q, qd)``, its ``oz0`` unwrapped next to
     ``oz0_ref`` [rad], and the task velocity (4,)."""
-    q = np.asarray(q, dtype=float)
-    x = np.asarray(robot.fk(q)).ravel()
-    v = np.asarray(robot.jac(q)) @ np.asarray(qd, dtype=float)
+    # the robot's task_state Function (fk and J qd): the expressions the generated C evaluates (the HIL
+    # target, the C engine), so that the engines see the same state bit for bit
+    x, v = robot.task_state(np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
+    x, v = np.asarray(x).ravel(), np.asarray(v).ravel()
     x4 = x[:4].copy()
     x4[3] = oz0_ref + math.remainder(x4[3] - oz0_ref, 2 * math.pi)
     return x4, v[:4]

@@ -173,7 +173,7 @@ class AxisProblem:
         """The free-response envelope [rad] of the axis state ``x0`` (4,) (module notes)."""
         wn, xi = self.wn, self.xi
         sigma, wd = xi * wn, wn * math.sqrt(1.0 - xi * xi)
-        return float(math.hypot(x0[2], (x0[3] + sigma * x0[2]) / wd))
+        return float(np.hypot(x0[2], (x0[3] + sigma * x0[2]) / wd))  # the C library's hypot, as slosh_mpc.c
 
     def c_model(self) -> np.ndarray:
         """The C MPC's model vector (22,): ``Ad`` row-major, ``Bd``, wn, xi."""

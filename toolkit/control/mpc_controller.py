@@ -7,7 +7,7 @@ the camera's estimate: ``--feedback``) give each horizontal axis's state in the 
 the two axes' first accelerations ``a0`` give the QCQP's reference at the next sample,
 ``x + Ts v + Ts^2 a0 / 2`` and ``v + Ts a0``. The vertical axis and the orientation ``oz0``
 follow the reactive controller's trajectory generator on their own (time-optimal within the
-MPC's vertical bounds). A failed solve keeps the shifted previous solution.
+MPC's vertical bounds: one generator call each, the other axes at their target at rest). A failed solve keeps the shifted previous solution.
 """
 
 from __future__ import annotations
@@ -49,29 +49,33 @@ def axis_states(x4, v4, goal, dp, frame) -> tuple[np.ndarray, np.ndarray]:
     :mod:`slosh_toolkit.control.mpc`): error [m], velocity [m/s], pendulum deviation [rad] and
     rate [rad/s]; ``dp = [dtheta, dtheta_dot, dphi, dphi_dot]``."""
     c, s = float(frame[0]), float(frame[1])
-    e = np.asarray(x4[:2], float) - np.asarray(goal[:2], float)
-    v = np.asarray(v4[:2], float)
-    w = np.array([-dp[2], dp[0]])  # the deviation along x and y, driven by +a/L
-    wd = np.array([-dp[3], dp[1]])
-    rot = np.array([[c, s], [-s, c]])
-    e, v, w, wd = rot @ e, rot @ v, rot @ w, rot @ wd
-    return np.array([e[0], v[0], w[0], wd[0]]), np.array([e[1], v[1], w[1], wd[1]])
+    e0, e1 = float(x4[0]) - float(goal[0]), float(x4[1]) - float(goal[1])
+    pairs = ((e0, e1), (float(v4[0]), float(v4[1])), (-float(dp[2]), float(dp[0])), (-float(dp[3]), float(dp[1])))
+    # scalar arithmetic in slosh_mpc.c's order (no fused multiply-adds): the C MPC's states bit for bit
+    along = [c * a + s * b for a, b in pairs]
+    across = [-s * a + c * b for a, b in pairs]
+    return np.array(along), np.array(across)
 
 
 class MPCController(ReactiveController):
     """The reactive controller with the MPC's reference (module notes). Parameters as
-    :class:`slosh_toolkit.control.controller.ReactiveController`, and ``mpc`` (:class:`MPCConfig`).
+    :class:`slosh_toolkit.control.controller.ReactiveController`, ``mpc`` (:class:`MPCConfig`) and
+    ``axis_solvers`` (``(AxisProblem, QCQPConfig) -> (along, across)``: each with :class:`MPCSolver`'s
+    ``solve`` and ``reset``; default two :class:`MPCSolver`).
     The QCQP's task boxes become the MPC's bounds: the robot's joint bounds in the QCQP stay
     the limits, as in ``slosh plan``. A new goal or an emergency stop (the inherited
     :meth:`retarget` and :meth:`stop`: the braking point of
     :func:`slosh_toolkit.control.events.stop_goal`) sets the goal the MPC replans to."""
 
     def __init__(self, robot, params, cfg: ControllerConfig, x_target, solver_factory=None,
-                 mpc: MPCConfig | None = None) -> None:
+                 mpc: MPCConfig | None = None, axis_solvers=None) -> None:
         self.mpc_cfg = m = mpc or MPCConfig()
         super().__init__(robot, params, replace(cfg, qcqp=mpc_qcqp(cfg.qcqp, m)), x_target, solver_factory)
         self.axis = axis_problem(params.wn, params.xi, params.L, m)
-        self.solvers = (MPCSolver(self.axis), MPCSolver(self.axis))
+        # the two axes' QP solvers: DAQP through CasADi, or the caller's (the C MPC's:
+        # slosh_toolkit.codegen.mpc_binding.c_axis_solvers, with the generated C solver)
+        self.solvers = (MPCSolver(self.axis), MPCSolver(self.axis)) if axis_solvers is None else \
+            tuple(axis_solvers(self.axis, self.cfg.qcqp))
         self._dp = np.zeros(4)
         self.frame = None
         self.last = None
@@ -81,7 +85,7 @@ class MPCController(ReactiveController):
         self.otg = self._otg()
 
     def _otg(self) -> OTG:
-        return OTG(self.cfg.qcqp_period, self.cfg.qcqp.xd_max, self.cfg.qcqp.xdd_max, phase=False, sync=False)
+        return OTG(self.cfg.qcqp_period, self.cfg.qcqp.xd_max, self.cfg.qcqp.xdd_max, phase=False)
 
     def reset(self) -> None:
         super().reset()
@@ -124,8 +128,12 @@ class MPCController(ReactiveController):
     def reference(self, x4: np.ndarray, v4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Ts = self.cfg.qcqp_period
         a = self.horizontal(x4, v4)
-        r = self.otg.update(np.r_[self.x_target[:2], x4[2:]], np.r_[0.0, 0.0, v4[2:]], self.x_target)
-        xref, xdref = r.position.copy(), r.velocity.copy()
+        xref, xdref = np.empty(4), np.empty(4)
+        for i in (2, 3):  # z and oz0 each on its own: the other axes at their target, at rest (as slosh_mpc.c)
+            x, v = self.x_target.copy(), np.zeros(4)
+            x[i], v[i] = x4[i], v4[i]
+            r = self.otg.update(x, v, self.x_target)
+            xref[i], xdref[i] = r.position[i], r.velocity[i]
         xref[:2] = x4[:2] + Ts * v4[:2] + 0.5 * Ts * Ts * a
         xdref[:2] = v4[:2] + Ts * a
         return xref, xdref
