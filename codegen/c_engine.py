@@ -3,11 +3,12 @@ run in C (:mod:`slosh_toolkit.codegen.loop_binding`), one C call a motion, and b
 
 :func:`simulate_c` takes the simulator's :class:`slosh_toolkit.control.simulator.SimConfig` and
 returns its :class:`slosh_toolkit.control.simulator.SimResult` (the same log fields; equal to the
-Python engine with the generated C solver to round-off, tests/test_c_engine.py). It runs the
-scenarios with the reactive, shaped and MPC controllers, the plant's own liquid or the model's
-(model error: ``plant_params``; initial sloshing). What it does not run yet is refused with the
-reason (:class:`EngineUnsupported`): task files, on-line events, camera feedback, a QCQP slower
-than the plant's period. :func:`simulate_batch` runs many configurations in one process with one
+Python engine with the generated C solver bit for bit, tests/test_c_engine.py). It runs the
+scenarios and task files (any robot: one library per robot's kinematics), with the reactive,
+shaped and MPC controllers, the plant's own liquid or the model's (model error: ``plant_params``;
+initial sloshing). What it does not run yet is refused with the reason
+(:class:`EngineUnsupported`): on-line events, camera feedback, a QCQP slower than the plant's
+period. :func:`simulate_batch` runs many configurations in one process with one
 loop memory and no Python work per cycle, and returns their summary rows.
 """
 
@@ -31,8 +32,6 @@ class EngineUnsupported(ParameterError):
 
 def unsupported(cfg) -> str | None:
     """Why the C engine cannot run the :class:`SimConfig` ``cfg``, or None."""
-    if cfg.task is not None:
-        return "task files (--task) run on the Python engine only so far"
     if cfg.events is not None:
         return "on-line events (--events) run on the Python engine only so far"
     if cfg.feedback == "camera":
@@ -42,64 +41,138 @@ def unsupported(cfg) -> str | None:
     return None
 
 
+_LOOPS: dict = {}
+
+
 def _loop(robot):
+    """The :class:`CLoop` of ``robot``'s library (one per robot's kinematics, kept for the process)."""
+    import hashlib
+
     from slosh_toolkit.codegen.loop_binding import CLoop, cached_loop
 
-    key = id(robot)
+    key = (getattr(robot, "name", "robot"), hashlib.sha1(robot.task_state.serialize().encode()).hexdigest())
     if key not in _LOOPS:
         _LOOPS[key] = CLoop(cached_loop(robot), getattr(robot, "n_joints", 6))
     return _LOOPS[key]
 
 
-_LOOPS: dict = {}
+def _controller(cfg, ccfg, params) -> dict:
+    """The loop's controller arguments of a run: the QCQP vector (the MPC's task boxes with the
+    MPC), the MPC's vectors, the reference's settings."""
+    from slosh_toolkit.control.mpc import MPCConfig, axis_problem
+    from slosh_toolkit.control.mpc_controller import mpc_qcqp
+
+    qc, mpc_cfg, mpc_model = ccfg.qcqp, None, None
+    if cfg.controller == "mpc":
+        m = MPCConfig()
+        qc = mpc_qcqp(qc, m)
+        mpc_cfg, mpc_model = m.c_vector(), axis_problem(params.wn, params.xi, params.L, m).c_model()
+    return {"cfg_vec": qc.vector(), "prm": params.vector(), "controller": cfg.controller, "phase": ccfg.phase_sync,
+            "shaping": ccfg.shaping.vector(), "mpc_cfg": mpc_cfg, "mpc_model": mpc_model}
+
+
+def _feedback(cfg, plant_params) -> str:
+    """The liquid the controller sees (:func:`slosh_toolkit.control.simulator.make_feedback`)."""
+    if cfg.feedback == "model" and plant_params is None and not cfg.initial_alpha_deg:
+        return "plant"  # the model's prediction is the plant's own state
+    return cfg.feedback
+
+
+def _records(r) -> dict:
+    rec = {k: np.array(r[k]) for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "xref", "a_demand", "a", "spill")}
+    rec["status"] = np.asarray(r["status"], int)
+    rec["liquid_seen"] = np.array(r["seen"])
+    rec["ref_us"] = np.array(r["ref_us"])
+    return rec
+
+
+def _mpc_metrics(res, cfg, rec, failures) -> None:
+    if cfg.controller == "mpc":
+        ms = np.asarray(rec, float) * 1e-3
+        res.attrs["mpc_solve_ms"] = {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+                                     "max": float(np.max(ms)), "periods": int(ms.size)}
+        res.attrs["mpc_failures"] = int(failures)
 
 
 def simulate_c(cfg, params=None, robot=None, plant_params=None):
     """The run of ``cfg`` (:class:`slosh_toolkit.control.simulator.SimConfig`) in C; arguments as
     :func:`slosh_toolkit.control.simulator.simulate` (the liquid ``params``, the ``robot``, the plant's
     liquid ``plant_params``). Raises :class:`EngineUnsupported` for what it does not run."""
-    from slosh_toolkit.control.mpc import MPCConfig, axis_problem
-    from slosh_toolkit.control.mpc_controller import mpc_qcqp
     from slosh_toolkit.control.simulator import sim_result
     from slosh_toolkit.liquid.pendulum import rest_state
-    from slosh_toolkit.robots.irb140 import IRB140
     from slosh_toolkit.robots.scenarios import scenario_liquid
 
     why = unsupported(cfg)
     if why is not None:
         raise EngineUnsupported(f"the C engine cannot run this: {why} (use --engine python)")
+    if cfg.task is not None:
+        from slosh_toolkit.robots.task import load_task
+
+        return _simulate_task(cfg, load_task(cfg.task), params, plant_params)
     robot = robot or _default_robot()
     sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
     x_target = np.asarray(sc.target_pose(robot), float)
-    cc = cfg.controller_config()
-    qc = cc.qcqp
-    mpc_cfg = mpc_model = None
-    if cfg.controller == "mpc":
-        m = MPCConfig()
-        qc = mpc_qcqp(qc, m)
-        mpc_cfg, mpc_model = m.c_vector(), axis_problem(params.wn, params.xi, params.L, m).c_model()
-    feedback = cfg.feedback
-    if feedback == "model" and plant_params is None and not cfg.initial_alpha_deg:
-        feedback = "plant"  # the model's prediction is the plant's own state (make_feedback)
     p0 = rest_state() + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
     q0 = sc.q0_array()
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
+    loop = _loop(robot)  # built or found in the cache once per process (outside the run's time)
     t_wall = time.perf_counter()
-    r = _loop(robot).run(qc.vector(), params.vector(), (plant_params or params).vector(), x_target, q0,
-                         np.zeros(q0.size), p0, rest_state(), cfg.Ts, 0.0, max(cfg.free_after, cfg.Ts), n_max,
-                         cfg.controller, feedback, cc.phase_sync, cc.shaping.vector(), mpc_cfg, mpc_model)
+    r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q0, qd0=np.zeros(q0.size),
+                         p0=p0, model_p0=rest_state(), Ts=cfg.Ts, t0=0.0, hold=max(cfg.free_after, cfg.Ts),
+                         n_max=n_max, feedback=_feedback(cfg, plant_params),
+                         **_controller(cfg, cfg.controller_config(), params))
     wall = time.perf_counter() - t_wall
-    rec = {k: np.array(r[k]) for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "xref", "a_demand", "a", "spill")}
-    rec["status"] = np.asarray(r["status"], int)
-    rec["liquid_seen"] = np.array(r["seen"])
+    rec = _records(r)
     res = sim_result(cfg, rec, params, x_target)
-    res.attrs.update({"wall_time_s": wall, "mode": r["mode"] or "reactive", "plant_prm": (plant_params or params).vector(),
-                      "engine": "c"})
-    if cfg.controller == "mpc":
-        ms = np.asarray(r["ref_us"], float) * 1e-3
-        res.attrs["mpc_solve_ms"] = {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
-                                     "max": float(np.max(ms)), "periods": int(ms.size)}
-        res.attrs["mpc_failures"] = r["mpc_failures"]
+    res.attrs.update({"wall_time_s": wall, "mode": r["mode"] or "reactive", "engine": "c",
+                      "plant_prm": (plant_params or params).vector()})
+    _mpc_metrics(res, cfg, rec["ref_us"], r["mpc_failures"])
+    return res
+
+
+def _simulate_task(cfg, task, params, plant_params):
+    """A task's legs in C (:func:`slosh_toolkit.control.task_run.simulate_task`): one loop call a leg,
+    the plant's and the model's liquid carried over."""
+    from slosh_toolkit.control.simulator import motion_time, sim_result
+    from slosh_toolkit.control.task_run import task_controller_config
+    from slosh_toolkit.liquid.pendulum import rest_state
+
+    robot = task.robot_model()
+    Q = task.joint_waypoints()
+    params = params if params is not None else task.params()
+    ccfg = task_controller_config(task, robot, cfg)
+    ctl = _controller(cfg, ccfg, params)
+    loop = _loop(robot)
+    n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1  # per leg
+    q, qd = np.asarray(Q[0], float), np.zeros(len(Q[0]))
+    p, mp = rest_state() + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0]), rest_state()
+    parts, arrivals, t0, r = [], [0.0], 0.0, None
+    t_wall = time.perf_counter()
+    for k in range(1, len(Q)):
+        last = k == len(Q) - 1
+        x_target = robot.fk_np(Q[k])[:4]
+        hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
+        r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q, qd0=qd, p0=p, model_p0=mp,
+                     Ts=cfg.Ts, t0=t0, hold=hold, n_max=n_max, feedback=_feedback(cfg, plant_params), **ctl)
+        rec = _records(r)
+        n = rec["t"].size
+        reached = n < n_max
+        arrivals.append(motion_time(rec["t"], rec["x"], x_target) if reached else math.nan)
+        if not last and reached:  # the leg's last record is the next leg's first
+            rec = {key: v[:-1] for key, v in rec.items()}
+        parts.append(rec)
+        t0 += (n - 1) * cfg.Ts if not last else 0.0
+        q, qd, p, mp = r["q_end"], r["qd_end"], r["p_end"], r["model_p_end"]
+        if not reached or last:
+            break
+    merged = {key: np.concatenate([pt[key] for pt in parts]) for key in parts[0]}
+    res = sim_result(cfg, merged, params, robot.fk_np(Q[-1]))
+    arrivals += [math.nan] * (len(Q) - len(arrivals))
+    res.attrs.update({"wall_time_s": time.perf_counter() - t_wall, "mode": r["mode"] or "reactive", "engine": "c",
+                      "plant_prm": (plant_params or params).vector(), "robot": getattr(robot, "name", "robot"),
+                      "tool": np.asarray(robot.tool), "waypoint_positions": np.array([robot.fk_np(q_)[:3] for q_ in Q]),
+                      "waypoint_times": np.asarray(arrivals), "task": task.name, "n_joints": robot.n_joints})
+    _mpc_metrics(res, cfg, parts[-1]["ref_us"], r["mpc_failures"])
     return res
 
 

@@ -78,8 +78,11 @@ def cached_loop(robot=None) -> Path:
     and source (:func:`slosh_toolkit.codegen.build.cached_build`)."""
     from slosh_toolkit.robots.irb140 import IRB140
 
+    import hashlib
+
     robot = robot or IRB140()
-    return _cached(f"{getattr(robot, 'name', 'robot')}-{id(robot)}", robot)
+    return _cached(f"{getattr(robot, 'name', 'robot')}-"
+                   f"{hashlib.sha1(robot.task_state.serialize().encode()).hexdigest()}", robot)
 
 
 @functools.lru_cache(maxsize=8)
@@ -141,7 +144,7 @@ class CLoop:
             self._buf[name] = np.full((n, w) if w else n, np.nan if dt is float else 0, dtype=dt)
         self._rows = n
 
-    def run(self, cfg_vec, prm, plant_prm, target, q0, qd0, p0, model_p0, Ts: float, t0: float, hold: float,
+    def run(self, *, cfg_vec, prm, plant_prm, target, q0, qd0, p0, model_p0, Ts: float, t0: float, hold: float,
             n_max: int, controller: str, feedback: str, phase: bool, shaping, mpc_cfg=None, mpc_model=None) -> LoopRun:
         """One motion (``slosh_loop_run``; arguments as ``slosh_loop_cfg``'s fields)."""
         if controller not in CONTROLLER_CODES:

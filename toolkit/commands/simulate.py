@@ -24,8 +24,13 @@ def add_parser(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_run_options(p, tasks=True)
-    p.add_argument("--solver", choices=("casadi", "piqp", "c"), default="casadi",
-                   help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver")
+    p.add_argument("--solver", choices=("casadi", "piqp", "c"), default=None,
+                   help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver (default: "
+                        "casadi; c with --engine c)")
+    p.add_argument("--engine", choices=("python", "c"), default="python",
+                   help="python: the closed loop in Python; c: the whole loop in C (plant, reference, generated "
+                        "step, records: about 100 times faster, the same log bit for bit with --solver c; not yet "
+                        "with --events or --feedback camera; docs/c_engine.md)")
     add_controller_option(p, tasks=True, mpc=True)
     p.add_argument("--qcqp-period", type=arg_float("qcqp_period"), default=0.004, metavar="S",
                    help="period of the QCQP [s] in [1e-4, 0.1], a multiple of the 4 ms command period (0.012: the thesis's)")
@@ -64,6 +69,10 @@ def run(args) -> CommandResult:
         get_container(args.container)
     if args.polygon_sides < 3:
         raise InputError(f"--polygon-sides must be at least 3, got {args.polygon_sides}")
+    if args.solver is None:
+        args.solver = "c" if args.engine == "c" else "casadi"
+    if args.engine == "c" and args.solver != "c":
+        raise InputError(f"--engine c runs the generated C solver (--solver c), got --solver {args.solver}")
     factory = None
     if args.solver == "c":  # the generated C solver, passed explicitly to the controller
         from slosh_toolkit.codegen.c_solver import c_controller_factory
@@ -86,12 +95,18 @@ def run(args) -> CommandResult:
               "events": args.events}
     cfg = run_config(SimConfig, args, common)
     cfg.controller_config()  # validates the periods before the run
-    res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory,
-                   plant_params=plant_params)
+    if args.engine == "c":
+        from slosh_toolkit.codegen.c_engine import simulate_c
+
+        res = simulate_c(cfg, params=params, plant_params=plant_params)
+    else:
+        res = simulate(cfg, params=params, progress=sys.stderr.isatty(), controller_factory=factory,
+                       plant_params=plant_params)
     res.write(args.out)
     data = res.summary()
     data["out"] = args.out
     data["mode"] = res.attrs["mode"]
+    data["engine"], data["wall_time_s"] = args.engine, res.attrs["wall_time_s"]
     if "mpc_solve_ms" in res.attrs:
         data["mpc_solve_ms"], data["mpc_failures"] = res.attrs["mpc_solve_ms"], res.attrs["mpc_failures"]
     if args.plot:
@@ -110,7 +125,10 @@ def run(args) -> CommandResult:
              f"{data['fallbacks']} steps with a non-zero status")
     if "mpc_solve_ms" in data:
         m = data["mpc_solve_ms"]
-        text += (f"; MPC {m['median']:.1f} ms median, {m['max']:.1f} ms max per period in Python, "
+        where = "in C" if args.engine == "c" or args.solver == "c" else "in Python"
+        text += (f"; MPC {m['median']:.2f} ms median, {m['max']:.2f} ms max per period {where}, "
                  f"{data['mpc_failures']} failed solves")
+    if args.engine == "c":
+        text += f"; the C engine ran it in {1e3 * res.attrs['wall_time_s']:.1f} ms"
     text += events_text(data) + f"\nwritten {args.out}"
     return CommandResult(data, text)

@@ -1,0 +1,135 @@
+"""The closed loop in C (``slosh simulate --engine c``, codegen/c_engine.py, runtime/slosh_loop.c)
+against the Python engine with the generated C solver: the same log fields, the joints and the
+sloshing angle within 1e-9 rad over whole runs on seeded random cases (controllers, limits,
+initial sloshing, model errors, scenarios and a task's robot); batches; what it refuses; no
+allocator."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from clihelp import slosh
+
+TOL_RAD = 1e-9  # the issue's: joints and sloshing angle, every cycle of the run
+
+
+def _pair(cfg, plant_scale=None):
+    from dataclasses import replace
+
+    from slosh_toolkit.codegen.c_engine import simulate_c
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.control.simulator import simulate
+    from slosh_toolkit.robots.scenarios import scenario_liquid
+
+    plant = None
+    if plant_scale is not None:
+        if cfg.task is None:
+            _, params = scenario_liquid(cfg.scenario)
+        else:
+            from slosh_toolkit.robots.task import load_task
+
+            params = load_task(cfg.task).params()
+        plant = replace(params, wn=params.wn * plant_scale[0], xi=params.xi * plant_scale[1])
+    py = simulate(cfg, controller_factory=c_controller_factory(), plant_params=plant)
+    c = simulate_c(cfg, plant_params=plant)
+    return py, c
+
+
+def _cases(n: int, seed: int):
+    from slosh_toolkit.control.simulator import SimConfig
+    from slosh_toolkit.robots.task import shipped_task
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        ctrl = ("reactive", "shaped", "mpc")[i % 3]
+        deg = float(rng.uniform(5.0, 20.0))
+        init = float(rng.choice([0.0, rng.uniform(-6.0, 6.0)]))
+        err = None if rng.random() < 0.5 else (float(rng.uniform(0.9, 1.1)), float(rng.uniform(0.5, 2.0)))
+        feedback = "model" if err is not None and rng.random() < 0.5 else "plant"
+        kw = {"alpha_lim": math.radians(deg), "controller": ctrl, "solver": "c", "t_max": 5.0,
+              "initial_alpha_deg": init, "feedback": feedback}
+        where = rng.choice(["thesis-sim", "thesis-exp", "ur5"], p=[0.45, 0.35, 0.2])
+        cfg = SimConfig.for_task(shipped_task("ur5_pick_place"), **kw) if where == "ur5" else \
+            SimConfig(scenario=str(where), **kw)
+        out.append((cfg, err))
+    return out
+
+
+@pytest.mark.parametrize("i, case", list(enumerate(_cases(9, seed=32))))
+def test_the_c_engine_gives_the_python_engines_run(i, case):
+    cfg, err = case
+    py, c = _pair(cfg, err)
+    assert c.attrs["engine"] == "c" and c.attrs["mode"] == py.attrs["mode"]
+    assert c.t.shape == py.t.shape, (cfg, err)
+    np.testing.assert_array_equal(c.t, py.t)
+    assert float(np.max(np.abs(c.q - py.q))) <= TOL_RAD
+    assert float(np.max(np.abs(c.qd - py.qd))) <= TOL_RAD
+    assert float(np.max(np.abs(c.alpha - py.alpha))) <= TOL_RAD
+    np.testing.assert_array_equal(c.status, py.status)
+    for name in ("x", "xref", "a_demand", "a", "spill", "liquid_seen", "qdd"):
+        a, b = getattr(c, name), getattr(py, name)
+        assert a.shape == b.shape, name
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-7, equal_nan=True, err_msg=name)
+    assert c.summary().keys() == py.summary().keys()
+    if cfg.task is not None:
+        np.testing.assert_allclose(c.attrs["waypoint_times"], py.attrs["waypoint_times"], equal_nan=True)
+
+
+def test_a_batch_gives_the_single_runs_rows():
+    from slosh_toolkit.codegen.c_engine import simulate_batch, simulate_c
+    from slosh_toolkit.control.simulator import SimConfig
+
+    cfgs = [SimConfig(alpha_lim=math.radians(d), controller=c, solver="c", t_max=4.0)
+            for d in (15.0, 7.0) for c in ("reactive", "shaped")]
+    rows = simulate_batch(cfgs)
+    assert len(rows) == 4 and all("wall_time_s" in r for r in rows)
+    for cfg, r in zip(cfgs, rows):
+        s = simulate_c(cfg).summary()
+        assert r["peak_alpha"] == s["peak_alpha"] and r["motion_time"] == s["motion_time"]
+    logs = simulate_batch(cfgs[:1], keep_logs=True)
+    assert logs[0].q.shape[1] == 6
+
+
+def test_what_the_c_engine_does_not_run_is_refused_with_the_reason(tmp_path):
+    from slosh_toolkit.codegen.c_engine import EngineUnsupported, simulate_c
+    from slosh_toolkit.control.simulator import SimConfig
+
+    ev = tmp_path / "e.toml"
+    ev.write_text("[[events]]\nat = 0.5\nstop = true\n")
+    for kw, word in (({"feedback": "camera"}, "camera"), ({"events": str(ev)}, "events"),
+                     ({"qcqp_period": 0.012}, "qcqp_period")):
+        with pytest.raises(EngineUnsupported, match=word):
+            simulate_c(SimConfig(solver="c", **kw))
+
+
+def test_slosh_simulate_engine_c(tmp_path, capsys):
+    out = tmp_path / "r.h5"
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--engine", "c", "--out", out, "--json")
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["engine"] == "c" and d["solver"] == "c" and out.exists() and math.isfinite(d["motion_time"])
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--engine", "c", "--solver", "piqp",
+              "--out", out)
+    assert r.code == 2 and "--solver c" in r.err
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--engine", "c", "--feedback",
+              "camera", "--out", out)
+    assert r.code == 2 and "camera" in r.err and "--engine python" in r.err
+
+
+def test_the_c_loop_calls_no_allocator():
+    from slosh_toolkit.codegen.loop_binding import cached_loop
+    from slosh_toolkit.codegen.mpc_binding import DAQP_CALLS
+
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("nm not available")
+    undef = {s.split("@")[0] for s in subprocess.run([nm, "-u", str(cached_loop())], capture_output=True,
+                                                     text=True).stdout.split() if s not in ("U", "w")}
+    assert undef and not undef & {"malloc", "calloc", "realloc", "free"}
+    assert {s for s in undef if "daqp" in s or s in {"update_ldp", "activate_constraints"}} <= DAQP_CALLS
