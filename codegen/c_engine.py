@@ -21,7 +21,8 @@ import numpy as np
 
 from slosh_toolkit.errors import ParameterError
 
-__all__ = ["EngineUnsupported", "unsupported", "simulate_c", "simulate_batch", "ENGINES"]
+__all__ = ["EngineUnsupported", "unsupported", "simulate_c", "simulate_batch", "simulate_python_c", "ENGINES",
+           "SWEEP_SIMULATORS"]
 
 ENGINES = ("python", "c")
 
@@ -208,3 +209,16 @@ def simulate_batch(cfgs, params=None, plant_params=None, keep_logs: bool = False
         res = simulate_c(c, p, plant_params=pp)
         out.append(res if keep_logs else {**res.summary(), "wall_time_s": res.attrs["wall_time_s"]})
     return out
+
+
+def simulate_python_c(cfg, params=None, plant_params=None):
+    """The Python engine with the generated C solver (and the C MPC's axis solvers): the reference
+    the C engine equals."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.control.simulator import simulate
+
+    return simulate(cfg, params=params, plant_params=plant_params, controller_factory=c_controller_factory())
+
+
+#: The simulators a sweep's workers run for ``solver = "c"`` (:func:`slosh_toolkit.sweeps.jobs.run_one`).
+SWEEP_SIMULATORS = {"c": simulate_c, "python-c": simulate_python_c}

@@ -58,8 +58,10 @@ def run(args) -> CommandResult:
 
     spec = load_spec(args.spec)
     try:
+        from slosh_toolkit.codegen.c_engine import SWEEP_SIMULATORS  # solver = "c", engine = "c"
+
         res = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                        progress=not args.json)
+                        progress=not args.json, sims=SWEEP_SIMULATORS)
     except KeyboardInterrupt:  # SIGINT, SIGTERM: the rows so far stay in the journal, for --resume
         import sys
         from pathlib import Path

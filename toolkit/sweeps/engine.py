@@ -25,7 +25,7 @@ from pathlib import Path
 
 from slosh_toolkit.errors import InputError
 from slosh_toolkit.extras import require
-from slosh_toolkit.sweeps.jobs import OUTPUTS, run_one
+from slosh_toolkit.sweeps.jobs import OUTPUTS, run_chunk, run_one
 from slosh_toolkit.sweeps.spec import OPTIONS, SweepSpec
 
 __all__ = ["SweepResult", "run_sweep", "read_rows", "parts_dir"]
@@ -33,6 +33,8 @@ __all__ = ["SweepResult", "run_sweep", "read_rows", "parts_dir"]
 #: Rows are flushed to a part file at least this often [s], or every FLUSH_ROWS rows.
 FLUSH_SECONDS = 2.0
 FLUSH_ROWS = 64
+#: The most runs of the C engine in one worker task.
+CHUNK_MAX = 250
 
 
 class SweepResult(dict):
@@ -105,8 +107,16 @@ def _client(scheduler: str, workers: int):
         raise InputError(f"no Dask scheduler answers at {scheduler!r} ({e})") from None
 
 
+def _chunks(todo: list, spec: SweepSpec, workers: int) -> list[list]:
+    """The runs grouped for the workers: one a task, or, for the C engine (runs of milliseconds), chunks
+    of up to CHUNK_MAX runs, several per worker (for the balance and the progress bar)."""
+    fast = spec.job == "simulate" and any(opts.get("engine") == "c" for _, _, opts in todo)
+    size = max(1, min(CHUNK_MAX, -(-len(todo) // (8 * max(workers, 1))))) if fast else 1
+    return [todo[i:i + size] for i in range(0, len(todo), size)]
+
+
 def run_sweep(spec: SweepSpec, out: str | os.PathLike, scheduler: str = "local", workers: int = 2,
-              resume: bool = False, progress: bool = True) -> SweepResult:
+              resume: bool = False, progress: bool = True, sims: dict | None = None) -> SweepResult:
     """Run every point of ``spec`` not yet in ``out`` (module docstring).
 
     Parameters
@@ -123,6 +133,9 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, scheduler: str = "local",
         Continue the sweep whose rows are in ``out``; without it an existing ``out`` is refused.
     progress : bool
         A progress bar on stderr.
+    sims : dict, optional
+        The simulators of the generated C code (:func:`slosh_toolkit.sweeps.jobs.run_one`), for specs with
+        ``solver = "c"`` or ``engine = "c"``; with the C engine each worker takes chunks of runs.
 
     An interruption (KeyboardInterrupt) or a lost scheduler flushes the rows so far to the parts
     and propagates; ``resume=True`` then runs the rest.
@@ -181,22 +194,24 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, scheduler: str = "local",
     try:
         if scheduler == "serial" or not todo:
             for k, rid, opts in todo:
-                take(k, rid, opts, run_one(spec.job, spec.task, opts, spec.folder))
+                take(k, rid, opts, run_one(spec.job, spec.task, opts, spec.folder, sims))
                 bar.update()
         else:
             from dask.distributed import as_completed
 
             client, cluster = _client(scheduler, workers)
-            futs = {client.submit(run_one, spec.job, spec.task, opts, spec.folder, key=f"slosh-run-{rid}",
-                                  pure=False): (k, rid, opts) for k, rid, opts in todo}
+            futs = {client.submit(run_chunk, spec.job, spec.task, [o for _, _, o in chunk], spec.folder, sims,
+                                  key=f"slosh-runs-{chunk[0][1]}-{len(chunk)}", pure=False): chunk
+                    for chunk in _chunks(todo, spec, workers)}
             for f in as_completed(list(futs)):
-                k, rid, opts = futs[f]
+                chunk = futs[f]
                 try:
-                    res = f.result()
-                except Exception as e:  # noqa: BLE001 - a worker that died: the run's row says so
-                    res = {"status": "error", "error": f"{type(e).__name__}: {e}"[:2000]}
-                take(k, rid, opts, res)
-                bar.update()
+                    results = f.result()
+                except Exception as e:  # noqa: BLE001 - a worker that died: the runs' rows say so
+                    results = [{"status": "error", "error": f"{type(e).__name__}: {e}"[:2000]}] * len(chunk)
+                for (k, rid, opts), res in zip(chunk, results):
+                    take(k, rid, opts, res)
+                    bar.update()
     finally:
         bar.close()
         flush()

@@ -19,7 +19,7 @@ import time
 import traceback
 from pathlib import Path
 
-__all__ = ["OUTPUTS", "run_one", "resolve_task"]
+__all__ = ["OUTPUTS", "run_one", "run_chunk", "resolve_task"]
 
 #: The output columns of every row: name -> (type, unit).
 OUTPUTS = {
@@ -85,13 +85,24 @@ def _liquid(scenario, task, opts):
     return params, plant, radius
 
 
-def _simulate(task_name: str, opts: dict, folder: str) -> dict:
+def _simulate(task_name: str, opts: dict, folder: str, sims: dict | None = None) -> dict:
     import numpy as np
 
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
     scenario, path, task = resolve_task(task_name, folder)
-    kw = {"solver": opts.get("solver", "piqp"), "initial_alpha_deg": opts.get("initial_alpha_deg", 0.0)}
+    engine = opts.get("engine", "python")
+    solver = opts.get("solver", "c" if engine == "c" else "piqp")
+    if engine == "c" and solver != "c":
+        raise ValueError(f"engine = \"c\" runs the generated C solver (solver = \"c\"), got solver = {solver!r}")
+    run = simulate
+    if solver == "c":  # the generated C solver (python engine) or the C loop: the caller's simulators
+        key = "c" if engine == "c" else "python-c"
+        if not sims or key not in sims:
+            raise ValueError(f"solver \"c\" (engine {engine!r}) needs the generated C code, which this runner "
+                             "was not given (slosh sweep gives it)")
+        run = sims[key]
+    kw = {"solver": solver, "initial_alpha_deg": opts.get("initial_alpha_deg", 0.0)}
     for k in ("controller", "t_max"):
         if k in opts:
             kw[k] = opts[k]
@@ -102,7 +113,7 @@ def _simulate(task_name: str, opts: dict, folder: str) -> dict:
         kw["events"] = str(e if e.is_absolute() else Path(folder) / e)
     cfg = SimConfig(scenario=scenario, **kw) if scenario is not None else SimConfig.for_task(path, **kw)
     params, plant, radius = _liquid(scenario, task, opts)
-    res = simulate(cfg, params=params, plant_params=plant)
+    res = run(cfg, params=params, plant_params=plant)
     sm = res.summary()
     ev = sm.get("events") or [{}]
     return {**_peak_row(float(np.max(res.alpha)), cfg.alpha_lim, radius), "motion_time": float(res.motion_time()),
@@ -153,14 +164,23 @@ def _predict(opts: dict, folder: str) -> dict:
     return out
 
 
-def run_one(job: str, task: str | None, opts: dict, folder: str) -> dict:
+def run_chunk(job: str, task: str | None, chunk: list[dict], folder: str, sims: dict | None = None) -> list[dict]:
+    """:func:`run_one` for each options dict of ``chunk`` in turn (a worker's share of a sweep whose
+    runs take milliseconds: one task per chunk, not per run)."""
+    return [run_one(job, task, opts, folder, sims) for opts in chunk]
+
+
+def run_one(job: str, task: str | None, opts: dict, folder: str, sims: dict | None = None) -> dict:
     """Run one point; returns the output columns (:data:`OUTPUTS`) and ``elapsed_s``. A failure
-    of the run (an exception) is a row with ``status = "error"`` and its text."""
+    of the run (an exception) is a row with ``status = "error"`` and its text. ``sims``: the
+    simulators of the generated C code, ``{"c": the C engine, "python-c": the Python engine with the
+    generated C solver}`` (``simulate(cfg, params=, plant_params=)`` each; the command line passes
+    :data:`slosh_toolkit.codegen.c_engine.SWEEP_SIMULATORS`), for ``solver = "c"`` and ``engine = "c"``."""
     row = {k: (math.nan if kind == "float" else None if kind == "bool" else "") for k, (kind, _) in OUTPUTS.items()}
     t0 = time.perf_counter()
     try:
         if job == "simulate":
-            out = _simulate(task, opts, folder)
+            out = _simulate(task, opts, folder, sims)
         elif job == "plan":
             out = _plan(task, opts, folder)
         else:
