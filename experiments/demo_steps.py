@@ -43,12 +43,12 @@ from pathlib import Path
 from typing import Sequence
 
 from slosh_toolkit.errors import ParameterError
-from slosh_toolkit.experiments import (closed_loop_camera, constraint_compare, egm_demo, hil_demo, hil_overload,
-                                       hostile_demo, identification_accuracy, identification_demo,
+from slosh_toolkit.experiments import (closed_loop_camera, constraint_compare, egm_demo, engine_benchmark, hil_demo,
+                                       hil_overload, hostile_demo, identification_accuracy, identification_demo,
                                        identify_forced_real, measurement_accuracy, mpc_realtime, offline_frontier,
-                                       online_frontier, predict_demo, solver_benchmark, step_benchmark, sweep_demo,
-                                       thesis_simulations, thesis_tables, tight_limits, validate_models, validate_real,
-                                       your_robot)
+                                       online_frontier, predict_demo, robustness_map, solver_benchmark,
+                                       step_benchmark, sweep_demo, thesis_simulations, thesis_tables, tight_limits,
+                                       validate_models, validate_real, your_robot)
 from slosh_toolkit.experiments.experiment import Experiment, skipped_text
 from slosh_toolkit.experiments.report import Report, Section, save_config
 
@@ -61,7 +61,7 @@ STEPS: tuple[Experiment, ...] = (
     solver_benchmark.EXPERIMENT, step_benchmark.EXPERIMENT, measurement_accuracy.EXPERIMENT, hil_demo.EXPERIMENT,
     hil_overload.EXPERIMENT, hostile_demo.EXPERIMENT, your_robot.EXPERIMENT, offline_frontier.EXPERIMENT,
     online_frontier.EXPERIMENT, mpc_realtime.EXPERIMENT,
-    closed_loop_camera.EXPERIMENT, sweep_demo.EXPERIMENT, egm_demo.EXPERIMENT, validate_real.EXPERIMENT,
+    closed_loop_camera.EXPERIMENT, sweep_demo.EXPERIMENT, engine_benchmark.EXPERIMENT, robustness_map.EXPERIMENT, egm_demo.EXPERIMENT, validate_real.EXPERIMENT,
     validate_models.EXPERIMENT, identify_forced_real.EXPERIMENT,
 )
 

@@ -45,6 +45,9 @@ def test_full_demo_writes_report_with_figures(tmp_path, monkeypatch):
             assert r["plan_peak_deg"] <= lim + 0.05 and r["plan_T"] <= r["shaped_T"]
     assert "Offline minimum-time plans" in report and "The measured liquid in the loop" in report
     assert "On-line events" in report
+    eb = summary["engine_benchmark"]  # the C engine: the same rows serially, on the workers, on the Python engine
+    assert eb["rows_identical"] and eb["python_identical"] and all(r["same"] for r in eb["single"])
+    assert summary["robustness_map"]["errors"] == 0 and summary["robustness_map"]["runs"] >= 10_000
     for r in summary["mpc_realtime"]["rows"]:  # the HIL target's C MPC moves as the Python one, within the limit
         assert r["c_peak_deg"] <= r["alpha_lim_deg"] + 0.05 and abs(r["c_T"] - r["python_T"]) <= 3 * 0.004
     for r in summary["online_frontier"]:  # every stop comes to rest within the limit, where the motion stops at all
@@ -137,7 +140,7 @@ def test_every_step_is_declared_once_with_known_extras():
     assert len(set(keys)) == len(keys)
     assert all(set(s.extras) <= set(EXTRAS) for s in STEPS)
     assert {s.name: s.extras for s in STEPS if s.extras} == {
-        "offline_frontier": ("bench",), "sweep_demo": ("sweep",), "egm_demo": ("egm",)}
+        "offline_frontier": ("bench",), "sweep_demo": ("sweep",), "engine_benchmark": ("sweep",), "egm_demo": ("egm",)}
     assert [s.name for s in STEPS if s.full_only] == ["hil_overload", "identify_forced_real"]
 
 

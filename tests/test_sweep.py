@@ -226,13 +226,13 @@ def test_the_c_engine_sweeps_in_chunks_with_the_python_engines_rows(tmp_path):
     """engine = "c": the workers take chunks of runs; serial and two workers give the rows of the
     Python engine with the generated C solver; without the C simulators the rows say why."""
     from slosh_toolkit.codegen.c_engine import SWEEP_SIMULATORS
-    from slosh_toolkit.sweeps.engine import _chunks, run_sweep
+    from slosh_toolkit.sweeps.engine import chunks, run_sweep
 
     axes = {"alpha_lim_deg": [10.0], "wn_scale": [0.9, 1.1], "controller": ["shaped", "mpc"],
             "initial_alpha_deg": [0.0, 3.0]}
     c = parse_spec({"job": "simulate", "task": "thesis-sim", "base": {"engine": "c", "t_max": 4.0}, "axes": axes})
     py = parse_spec({"job": "simulate", "task": "thesis-sim", "base": {"solver": "c", "t_max": 4.0}, "axes": axes})
-    assert [len(ch) for ch in _chunks(list(c.points()) * 100, c, 2)] == [50] * 16  # 800 runs, 2 workers
+    assert [len(ch) for ch in chunks(list(c.points()) * 100, c, 2)] == [50] * 16  # 800 runs, 2 workers
     keys = ("run", "status", "peak_alpha_deg", "motion_time", "stopped", "within_limit", "final_error")
     out = {}
     for name, spec, sched in (("c2", c, "local"), ("cs", c, "serial"), ("py", py, "serial")):

@@ -28,7 +28,7 @@ from slosh_toolkit.extras import require
 from slosh_toolkit.sweeps.jobs import OUTPUTS, run_chunk, run_one
 from slosh_toolkit.sweeps.spec import OPTIONS, SweepSpec
 
-__all__ = ["SweepResult", "run_sweep", "read_rows", "parts_dir"]
+__all__ = ["SweepResult", "run_sweep", "read_rows", "parts_dir", "chunks", "CHUNK_MAX"]
 
 #: Rows are flushed to a part file at least this often [s], or every FLUSH_ROWS rows.
 FLUSH_SECONDS = 2.0
@@ -107,7 +107,7 @@ def _client(scheduler: str, workers: int):
         raise InputError(f"no Dask scheduler answers at {scheduler!r} ({e})") from None
 
 
-def _chunks(todo: list, spec: SweepSpec, workers: int) -> list[list]:
+def chunks(todo: list, spec: SweepSpec, workers: int) -> list[list]:
     """The runs grouped for the workers: one a task, or, for the C engine (runs of milliseconds), chunks
     of up to CHUNK_MAX runs, several per worker (for the balance and the progress bar)."""
     fast = spec.job == "simulate" and any(opts.get("engine") == "c" for _, _, opts in todo)
@@ -202,7 +202,7 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike, scheduler: str = "local",
             client, cluster = _client(scheduler, workers)
             futs = {client.submit(run_chunk, spec.job, spec.task, [o for _, _, o in chunk], spec.folder, sims,
                                   key=f"slosh-runs-{chunk[0][1]}-{len(chunk)}", pure=False): chunk
-                    for chunk in _chunks(todo, spec, workers)}
+                    for chunk in chunks(todo, spec, workers)}
             for f in as_completed(list(futs)):
                 chunk = futs[f]
                 try:
