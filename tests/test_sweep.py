@@ -231,7 +231,8 @@ def test_the_c_engine_sweeps_in_chunks_with_the_python_engines_rows(tmp_path):
     axes = {"alpha_lim_deg": [10.0], "wn_scale": [0.9, 1.1], "controller": ["shaped", "mpc"],
             "initial_alpha_deg": [0.0, 3.0]}
     c = parse_spec({"job": "simulate", "task": "thesis-sim", "base": {"engine": "c", "t_max": 4.0}, "axes": axes})
-    py = parse_spec({"job": "simulate", "task": "thesis-sim", "base": {"solver": "c", "t_max": 4.0}, "axes": axes})
+    py = parse_spec({"job": "simulate", "task": "thesis-sim", "base": {"solver": "c", "engine": "python", "t_max": 4.0},
+                     "axes": axes})
     assert [len(ch) for ch in chunks(list(c.points()) * 100, c, 2)] == [50] * 16  # 800 runs, 2 workers
     keys = ("run", "status", "peak_alpha_deg", "motion_time", "stopped", "within_limit", "final_error")
     out = {}

@@ -27,10 +27,11 @@ def add_parser(sub) -> None:
     p.add_argument("--solver", choices=("casadi", "piqp", "c"), default=None,
                    help="exact QCQP by ipopt, PIQP with the inscribed polygon, or the generated C solver (default: "
                         "casadi; c with --engine c)")
-    p.add_argument("--engine", choices=("python", "c"), default="python",
+    p.add_argument("--engine", choices=("auto", "python", "c"), default="auto",
                    help="python: the closed loop in Python; c: the whole loop in C (plant, reference, generated "
-                        "step, records: about 100 times faster, the same log bit for bit with --solver c; not yet "
-                        "with --events or --feedback camera; docs/c_engine.md)")
+                        "step, records: about 75 times faster, the same log bit for bit as the Python loop with "
+                        "--solver c; not yet with --events, --feedback camera or a slower --qcqp-period; "
+                        "docs/c_engine.md); auto: c with --solver c wherever it runs the case, else python")
     add_controller_option(p, tasks=True, mpc=True)
     p.add_argument("--qcqp-period", type=arg_float("qcqp_period"), default=0.004, metavar="S",
                    help="period of the QCQP [s] in [1e-4, 0.1], a multiple of the 4 ms command period (0.012: the thesis's)")
@@ -73,6 +74,7 @@ def run(args) -> CommandResult:
         args.solver = "c" if args.engine == "c" else "casadi"
     if args.engine == "c" and args.solver != "c":
         raise InputError(f"--engine c runs the generated C solver (--solver c), got --solver {args.solver}")
+    engine = args.engine
     factory = None
     if args.solver == "c":  # the generated C solver, passed explicitly to the controller
         from slosh_toolkit.codegen.c_solver import c_controller_factory
@@ -95,7 +97,11 @@ def run(args) -> CommandResult:
               "events": args.events}
     cfg = run_config(SimConfig, args, common)
     cfg.controller_config()  # validates the periods before the run
-    if args.engine == "c":
+    if engine == "auto":  # the same run bit for bit, about 75 times faster
+        from slosh_toolkit.codegen.c_engine import unsupported
+
+        engine = "c" if args.solver == "c" and unsupported(cfg) is None else "python"
+    if engine == "c":
         from slosh_toolkit.codegen.c_engine import simulate_c
 
         res = simulate_c(cfg, params=params, plant_params=plant_params)
@@ -106,7 +112,7 @@ def run(args) -> CommandResult:
     data = res.summary()
     data["out"] = args.out
     data["mode"] = res.attrs["mode"]
-    data["engine"], data["wall_time_s"] = args.engine, res.attrs["wall_time_s"]
+    data["engine"], data["wall_time_s"] = engine, res.attrs["wall_time_s"]
     if "mpc_solve_ms" in res.attrs:
         data["mpc_solve_ms"], data["mpc_failures"] = res.attrs["mpc_solve_ms"], res.attrs["mpc_failures"]
     if args.plot:
@@ -125,10 +131,10 @@ def run(args) -> CommandResult:
              f"{data['fallbacks']} steps with a non-zero status")
     if "mpc_solve_ms" in data:
         m = data["mpc_solve_ms"]
-        where = "in C" if args.engine == "c" or args.solver == "c" else "in Python"
+        where = "in C" if engine == "c" or args.solver == "c" else "in Python"
         text += (f"; MPC {m['median']:.2f} ms median, {m['max']:.2f} ms max per period {where}, "
                  f"{data['mpc_failures']} failed solves")
-    if args.engine == "c":
+    if engine == "c":
         text += f"; the C engine ran it in {1e3 * res.attrs['wall_time_s']:.1f} ms"
     text += events_text(data) + f"\nwritten {args.out}"
     return CommandResult(data, text)

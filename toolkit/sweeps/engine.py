@@ -110,7 +110,8 @@ def _client(scheduler: str, workers: int):
 def chunks(todo: list, spec: SweepSpec, workers: int) -> list[list]:
     """The runs grouped for the workers: one a task, or, for the C engine (runs of milliseconds), chunks
     of up to CHUNK_MAX runs, several per worker (for the balance and the progress bar)."""
-    fast = spec.job == "simulate" and any(opts.get("engine") == "c" for _, _, opts in todo)
+    fast = spec.job == "simulate" and any(opts.get("engine") == "c" or (opts.get("engine", "auto") == "auto" and
+                                                                       opts.get("solver") == "c") for _, _, opts in todo)
     size = max(1, min(CHUNK_MAX, -(-len(todo) // (8 * max(workers, 1))))) if fast else 1
     return [todo[i:i + size] for i in range(0, len(todo), size)]
 

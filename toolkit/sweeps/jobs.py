@@ -91,13 +91,13 @@ def _simulate(task_name: str, opts: dict, folder: str, sims: dict | None = None)
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
     scenario, path, task = resolve_task(task_name, folder)
-    engine = opts.get("engine", "python")
+    engine = opts.get("engine", "auto")
     solver = opts.get("solver", "c" if engine == "c" else "piqp")
     if engine == "c" and solver != "c":
         raise ValueError(f"engine = \"c\" runs the generated C solver (solver = \"c\"), got solver = {solver!r}")
     run = simulate
-    if solver == "c":  # the generated C solver (python engine) or the C loop: the caller's simulators
-        key = "c" if engine == "c" else "python-c"
+    if solver == "c":  # the generated C solver (python engine) or the C loop (auto: wherever it runs the case)
+        key = "c" if engine == "c" or (engine == "auto" and "events" not in opts) else "python-c"
         if not sims or key not in sims:
             raise ValueError(f"solver \"c\" (engine {engine!r}) needs the generated C code, which this runner "
                              "was not given (slosh sweep gives it)")

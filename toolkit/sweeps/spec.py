@@ -47,7 +47,7 @@ _SIM = {
     "xi_scale": ("float", 0.0, 20.0, "-"),
     "controller": ("str", None, ("reactive", "shaped", "mpc"), ""),
     "solver": ("str", None, ("piqp", "casadi", "c"), ""),
-    "engine": ("str", None, ("python", "c"), ""),
+    "engine": ("str", None, ("auto", "python", "c"), ""),
     "initial_alpha_deg": ("float", 0.0, 45.0, "deg"),
     "t_max": ("float", 0.1, 120.0, "s"),
     "freeboard": ("float", 0.0, 1.0, "m"),
