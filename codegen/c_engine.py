@@ -51,9 +51,16 @@ def _loop(robot):
 
     from slosh_toolkit.codegen.loop_binding import CLoop, cached_loop
 
+    from slosh_toolkit.codegen import loop_binding
+    from slosh_toolkit.errors import RuntimeFailure
+
     key = (getattr(robot, "name", "robot"), hashlib.sha1(robot.task_state.serialize().encode()).hexdigest())
     if key not in _LOOPS:
-        _LOOPS[key] = CLoop(cached_loop(robot), getattr(robot, "n_joints", 6))
+        shared = loop_binding.cached_loop(robot)
+        try:
+            _LOOPS[key] = CLoop(shared, getattr(robot, "n_joints", 6))
+        except OSError as e:
+            raise RuntimeFailure(f"the C engine's library {shared.name} does not load: {e}") from e
     return _LOOPS[key]
 
 

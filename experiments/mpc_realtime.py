@@ -69,12 +69,17 @@ def model_min_time(distance: float, deg: float, params, cfg=None, calm_deg: floa
 
 
 def _python(case: str, leg: Path | None, deg: float, t_max: float):
-    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    """The Python MPC: its axis QPs on CasADi's DAQP (``c_controller_factory`` would give it the C
+    MPC's), the generated C solver for the QCQP."""
+    import functools
+
+    from slosh_toolkit.codegen.c_solver import c_solver
+    from slosh_toolkit.control.controller import make_controller
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
     kw = {"alpha_lim": math.radians(deg), "controller": "mpc", "solver": "c", "t_max": t_max}
     cfg = SimConfig(scenario=case, **kw) if leg is None else SimConfig.for_task(leg, **kw)
-    return simulate(cfg, controller_factory=c_controller_factory())
+    return simulate(cfg, controller_factory=functools.partial(make_controller, solver_factory=c_solver))
 
 
 def _hil(case: str, leg: Path | None, deg: float, t_max: float, tries: int = 3):

@@ -3,7 +3,7 @@ must stop (``--events``, docs/events.md). For each motion (thesis-sim; the UR5 t
 limit and controller: the motion without events, then a stop at ``stop_fraction`` of that
 motion's time (the stop time and braking distance) and a new goal at the same time (the time to
 the new goal), each with its true peak angle, for the reactive, shaped and MPC controllers (the
-MPC's compute time per period in Python beside; docs/mpc.md). The offline frontier of plan,
+MPC's compute time per period beside; docs/mpc.md). The offline frontier of plan,
 shaped and reactive is the offline_frontier section.
 
     python -m slosh_toolkit.experiments.online_frontier --out out/online_frontier [--quick]
@@ -146,14 +146,15 @@ def section(res: dict, figure: str):
            "A stop brakes along the velocity at the deceleration the task limits and the liquid allow to where that "
            "braking ends; a new goal is planned from the moving state (the shaped reference with its tail's "
            "liquid-capped acceleration; the MPC replans to the new goal or to the braking point). The spill QCQP "
-           "holds the limit in every run. Times from the event. The MPC's compute time per period is in Python "
-           "(CasADi's DAQP, two axes); the section on the MPC in real time has its C figures (docs/mpc.md).")
+           "holds the limit in every run. Times from the event. The MPC's compute time per period is its two axis "
+           "QPs on the C MPC's solver (called from Python); the section on the MPC in real time has CasADi's and the "
+           "HIL target's (docs/mpc.md).")
     rows = []
     for r in res["rows"]:
         if "stop_after" not in r:
             rows.append([r["case"], f"{r['alpha_lim_deg']:g}", r["controller"], "does not stop", "-", "-", "-"])
             continue
-        ctrl = r["controller"] + (f" ({r['mpc_ms_median']:.1f} ms median)" if "mpc_ms_median" in r else "")
+        ctrl = r["controller"] + (f" ({r['mpc_ms_median']:.2f} ms median)" if "mpc_ms_median" in r else "")
         rows.append([r["case"], f"{r['alpha_lim_deg']:g}", ctrl, f"{r['motion_time']:.3f}",
                      f"{_s(r['stop_after'])} ({1e3 * r['stop_distance']:.0f} mm, {r['stop_peak_deg']:.2f} deg)",
                      f"{_s(r['target_after'])} ({r['target_peak_deg']:.2f} deg)", f"{r['stop_at']:.3f}"])

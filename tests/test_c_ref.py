@@ -181,8 +181,9 @@ def runs():
     """Closed loops with the generated C step (the Python reference), and their task states
     (x4 with oz0 unwrapped, v4) as slosh_toolkit.control.controller.ReactiveController.step computes them."""
     from slosh_toolkit.codegen.c_solver import c_controller_factory
-    from slosh_toolkit.robots.irb140 import IRB140
+    from slosh_toolkit.control.events import task_state
     from slosh_toolkit.control.simulator import SimConfig, simulate
+    from slosh_toolkit.robots.irb140 import IRB140
 
     robot = IRB140()
     out = {}
@@ -191,12 +192,8 @@ def runs():
                        controller_factory=c_controller_factory())
         xt = res.x_target
         X4, V4 = np.empty((len(res.t), 4)), np.empty((len(res.t), 4))
-        for k, (q, qd) in enumerate(zip(res.q, res.qd)):
-            x = np.asarray(robot.fk(q)).ravel()
-            v = np.asarray(robot.jac(q)) @ qd
-            x4 = x[:4].copy()
-            x4[3] = xt[3] + math.remainder(x4[3] - xt[3], 2 * math.pi)
-            X4[k], V4[k] = x4, v[:4]
+        for k, (q, qd) in enumerate(zip(res.q, res.qd)):  # the controllers' own task state
+            X4[k], V4[k] = task_state(robot, q, qd, float(xt[3]))
         out[(sc, deg, ctl)] = (res, X4, V4)
     return out
 

@@ -102,11 +102,22 @@ def test_the_c_solver_without_its_factory_is_an_internal_error(robot, scenario):
 def test_a_missing_c_library_exits_1_with_the_reason(capsys, tmp_path, monkeypatch):
     import slosh_toolkit.codegen.ctrl_generator as cg
 
+    import slosh_toolkit.codegen.loop_binding as lb
+
     monkeypatch.setattr(cg, "cached_controller", lambda robot=None: tmp_path / "libslosh_ctrl.so")
-    r = slosh(capsys, "simulate", "--scenario", "thesis-exp", "--alpha-lim", "10", "--solver", "c",
-              "--t-max", "0.1", "--out", tmp_path / "o.h5")
+    r = slosh(capsys, "simulate", "--scenario", "thesis-exp", "--alpha-lim", "10", "--solver", "c", "--engine",
+              "python", "--t-max", "0.1", "--out", tmp_path / "o.h5")
     assert r.code == 1, r.err
     assert "internal error: RuntimeFailure" in r.err and "libslosh_ctrl.so" in r.err and "Traceback" not in r.err
+    assert not (tmp_path / "o.h5").exists()
+    # the C engine's library (--engine auto runs it with --solver c)
+    import slosh_toolkit.codegen.c_engine as ce
+
+    monkeypatch.setattr(ce, "_LOOPS", {})
+    monkeypatch.setattr(lb, "cached_loop", lambda robot=None: tmp_path / "libslosh_loop.so")
+    r = slosh(capsys, "simulate", "--scenario", "thesis-exp", "--alpha-lim", "10", "--solver", "c",
+              "--t-max", "0.1", "--out", tmp_path / "o.h5")
+    assert r.code == 1 and "internal error: RuntimeFailure" in r.err and "libslosh_loop.so" in r.err, r.err
     assert not (tmp_path / "o.h5").exists()
 
 
