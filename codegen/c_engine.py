@@ -21,8 +21,8 @@ import numpy as np
 
 from slosh_toolkit.errors import ParameterError
 
-__all__ = ["EngineUnsupported", "unsupported", "simulate_c", "simulate_batch", "simulate_python_c", "ENGINES",
-           "SWEEP_SIMULATORS"]
+__all__ = ["EngineUnsupported", "unsupported", "simulate_c", "simulate_batch", "simulate_python_c", "simulate_python",
+           "keep_reactive", "keep_reactive_vec", "shaped_mode_oracle", "ENGINES", "SWEEP_SIMULATORS"]
 
 ENGINES = ("python", "c")
 
@@ -79,6 +79,65 @@ def _controller(cfg, ccfg, params) -> dict:
             "shaping": ccfg.shaping.vector(), "mpc_cfg": mpc_cfg, "mpc_model": mpc_model}
 
 
+ORACLE_T_MAX = 20.0  # s: the longest motion the oracle simulates
+ORACLE_HOLD = 0.2  # s at rest that end an oracle's run
+ORACLE_TOL_DEG = 0.05  # deg: the reactive motion must stay this close to the limit
+
+
+def keep_reactive(robot, params, ccfg, x_target, q, qd, dp) -> bool:
+    """Whether the shaped controller should take the reactive reference from the joint state
+    ``(q, qd)`` with the liquid deviation ``dp``: its model (``params``, the plant's own liquid)
+    simulated in C with both references, the reactive motion stops, stays within the limit
+    (+0.05 deg) and arrives no later than the shaped one (where the shaping rule would shape).
+    ``ccfg``: the controller's :class:`slosh_toolkit.control.controller.ControllerConfig`. False where
+    the C engine cannot be built here (the rule decides)."""
+    return keep_reactive_vec(robot, params, ccfg.qcqp.vector(), ccfg.qcqp.alpha_lim, ccfg.qcqp_period,
+                             ccfg.phase_sync, ccfg.shaping.vector(), x_target, q, qd, dp)
+
+
+def keep_reactive_vec(robot, params, cfg_vec, alpha_lim: float, Ts: float, phase: bool, shaping, x_target, q, qd,
+                      dp) -> bool:
+    """:func:`keep_reactive` on the configuration vectors (the QCQP's ``cfg_vec``, its limit
+    ``alpha_lim`` [rad] and period ``Ts`` [s], the shaping vector): the HIL session's form."""
+    from slosh_toolkit.codegen.build import BuildError
+    from slosh_toolkit.control.simulator import motion_time
+    from slosh_toolkit.errors import RuntimeFailure
+    from slosh_toolkit.liquid.pendulum import sloshing_angle
+
+    try:
+        loop = _loop(robot)
+    except (BuildError, RuntimeFailure):
+        return False
+    d = np.asarray(dp, float)
+    base = {"cfg_vec": np.asarray(cfg_vec, float), "prm": params.vector(), "plant_prm": params.vector(),
+            "target": np.asarray(x_target, float), "q0": np.asarray(q, float), "qd0": np.asarray(qd, float),
+            "p0": np.array([d[0] + math.pi / 2, d[1], d[2], d[3]]), "model_p0": np.array([math.pi / 2, 0, 0, 0.0]),
+            "Ts": Ts, "t0": 0.0, "hold": ORACLE_HOLD, "n_max": int(math.ceil(ORACLE_T_MAX / Ts)) + 1,
+            "feedback": "plant", "phase": bool(phase), "shaping": np.asarray(shaping, float)}
+    r = loop.run(controller="shaped", **base)
+    if r["mode"] != "shaped":
+        return False  # the rule takes the reactive reference anyway
+    t_shaped = motion_time(r["t"], r["x"], base["target"])  # (the records are reused by the next run)
+    if math.isfinite(t_shaped):  # the reactive motion only as long as it could still be the faster one
+        base["n_max"] = min(base["n_max"], int(math.ceil((t_shaped + ORACLE_HOLD) / Ts)) + 2)
+    r = loop.run(controller="reactive", **base)
+    t_reactive = motion_time(r["t"], r["x"], base["target"])
+    peak = float(np.max(sloshing_angle(r["p"][:, 0], r["p"][:, 2])))
+    lim = alpha_lim
+    return bool(math.isfinite(t_reactive) and peak <= lim + math.radians(ORACLE_TOL_DEG) and t_reactive <= t_shaped)
+
+
+def shaped_mode_oracle(ctrl, q, qd, dp) -> bool:
+    """The shaped controller's ``mode_oracle`` (:class:`slosh_toolkit.control.controller.ShapedController`):
+    :func:`keep_reactive` on its model, target and configuration."""
+    return keep_reactive(ctrl.robot, ctrl.params, ctrl.cfg, ctrl.x_target, q, qd, dp)
+
+
+def _seen0(feedback: str, p0, model_p0) -> np.ndarray:
+    p = np.asarray(model_p0 if feedback == "model" else p0, float)
+    return np.array([p[0] - math.pi / 2, p[1], p[2], p[3]])
+
+
 def _feedback(cfg, plant_params) -> str:
     """The liquid the controller sees (:func:`slosh_toolkit.control.simulator.make_feedback`)."""
     if cfg.feedback == "model" and plant_params is None and not cfg.initial_alpha_deg:
@@ -124,11 +183,13 @@ def simulate_c(cfg, params=None, robot=None, plant_params=None):
     q0 = sc.q0_array()
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     loop = _loop(robot)  # built or found in the cache once per process (outside the run's time)
+    ccfg, fb = cfg.controller_config(), _feedback(cfg, plant_params)
     t_wall = time.perf_counter()
+    keep = cfg.controller == "shaped" and keep_reactive(robot, params, ccfg, x_target, q0, np.zeros(q0.size),
+                                                        _seen0(fb, p0, rest_state()))
     r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q0, qd0=np.zeros(q0.size),
-                         p0=p0, model_p0=rest_state(), Ts=cfg.Ts, t0=0.0, hold=max(cfg.free_after, cfg.Ts),
-                         n_max=n_max, feedback=_feedback(cfg, plant_params),
-                         **_controller(cfg, cfg.controller_config(), params))
+                 p0=p0, model_p0=rest_state(), Ts=cfg.Ts, t0=0.0, hold=max(cfg.free_after, cfg.Ts),
+                 n_max=n_max, feedback=fb, keep_reactive=keep, **_controller(cfg, ccfg, params))
     wall = time.perf_counter() - t_wall
     rec = _records(r)
     res = sim_result(cfg, rec, params, x_target)
@@ -160,8 +221,10 @@ def _simulate_task(cfg, task, params, plant_params):
         last = k == len(Q) - 1
         x_target = robot.fk_np(Q[k])[:4]
         hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
+        fb = _feedback(cfg, plant_params)
+        keep = cfg.controller == "shaped" and keep_reactive(robot, params, ccfg, x_target, q, qd, _seen0(fb, p, mp))
         r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q, qd0=qd, p0=p, model_p0=mp,
-                     Ts=cfg.Ts, t0=t0, hold=hold, n_max=n_max, feedback=_feedback(cfg, plant_params), **ctl)
+                     Ts=cfg.Ts, t0=t0, hold=hold, n_max=n_max, feedback=fb, keep_reactive=keep, **ctl)
         rec = _records(r)
         n = rec["t"].size
         reached = n < n_max
@@ -219,13 +282,23 @@ def simulate_batch(cfgs, params=None, plant_params=None, keep_logs: bool = False
 
 
 def simulate_python_c(cfg, params=None, plant_params=None):
-    """The Python engine with the generated C solver (and the C MPC's axis solvers): the reference
-    the C engine equals."""
+    """The Python engine with the generated C solver (and the C MPC's axis solvers, the shaped
+    controller's mode oracle): the reference the C engine equals."""
     from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.control.simulator import simulate
 
     return simulate(cfg, params=params, plant_params=plant_params, controller_factory=c_controller_factory())
 
 
-#: The simulators a sweep's workers run for ``solver = "c"`` (:func:`slosh_toolkit.sweeps.jobs.run_one`).
-SWEEP_SIMULATORS = {"c": simulate_c, "python-c": simulate_python_c}
+def simulate_python(cfg, params=None, plant_params=None):
+    """The Python engine with the Python solver ``cfg.solver`` and the shaped controller's mode
+    oracle (:func:`shaped_mode_oracle`)."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.control.simulator import simulate
+
+    return simulate(cfg, params=params, plant_params=plant_params, controller_factory=c_controller_factory(None))
+
+
+#: The simulators a sweep's workers run (:func:`slosh_toolkit.sweeps.jobs.run_one`): the C engine, the
+#: Python engine with the generated C solver, and with a Python solver (each with the mode oracle).
+SWEEP_SIMULATORS = {"c": simulate_c, "python-c": simulate_python_c, "python": simulate_python}

@@ -64,11 +64,16 @@ def solver_factory(name: str):
 
 def c_controller_factory(factory=c_solver):
     """A ``controller_factory`` for :func:`slosh_toolkit.control.simulator.simulate`: the controller its
-    configuration names, with the generated C solver ``factory`` (for ``solver = "c"``) and, for the
-    MPC, the C MPC's axis solvers (:func:`slosh_toolkit.codegen.mpc_binding.c_axis_solvers`: the MPC
-    the HIL target and the C engine run)."""
+    configuration names, with the generated C solver ``factory`` (for ``solver = "c"``; None: the
+    Python solver the configuration names), for the MPC the C MPC's axis solvers
+    (:func:`slosh_toolkit.codegen.mpc_binding.c_axis_solvers`: the MPC the HIL target and the C engine
+    run), and for the shaped controller its mode oracle
+    (:func:`slosh_toolkit.codegen.c_engine.shaped_mode_oracle`: the reactive reference where the model
+    finds it as fast and within the limit)."""
+    from slosh_toolkit.codegen.c_engine import shaped_mode_oracle
     from slosh_toolkit.codegen.mpc_binding import c_axis_solvers
     from slosh_toolkit.control.controller import make_controller
 
     return functools.partial(make_controller, solver_factory=factory,
-                             mpc_solvers=c_axis_solvers if factory is c_solver else None)
+                             mpc_solvers=c_axis_solvers if factory is c_solver else None,
+                             mode_oracle=shaped_mode_oracle)

@@ -93,7 +93,8 @@ def _structs(nq: int):
         _fields_ = [("cfg", _D * ncfg), ("prm", _D * 3), ("plant_prm", _D * 3), ("target", _D * 4),
                     ("q0", _D * nq), ("qd0", _D * nq), ("p0", _D * 4), ("model_p0", _D * 4), ("Ts", _D), ("t0", _D),
                     ("hold", _D), ("n_max", ctypes.c_long), ("controller", ctypes.c_int), ("feedback", ctypes.c_int),
-                    ("phase", ctypes.c_int), ("shaping", _D * 4), ("mpc_cfg", _D * N_MPC_CFG),
+                    ("phase", ctypes.c_int), ("shaping", _D * 4), ("keep_reactive", ctypes.c_int),
+                    ("mpc_cfg", _D * N_MPC_CFG),
                     ("mpc_model", _D * N_MPC_MODEL)]
 
     class Log(ctypes.Structure):
@@ -145,7 +146,8 @@ class CLoop:
         self._rows = n
 
     def run(self, *, cfg_vec, prm, plant_prm, target, q0, qd0, p0, model_p0, Ts: float, t0: float, hold: float,
-            n_max: int, controller: str, feedback: str, phase: bool, shaping, mpc_cfg=None, mpc_model=None) -> LoopRun:
+            n_max: int, controller: str, feedback: str, phase: bool, shaping, mpc_cfg=None, mpc_model=None,
+            keep_reactive: bool = False) -> LoopRun:
         """One motion (``slosh_loop_run``; arguments as ``slosh_loop_cfg``'s fields)."""
         if controller not in CONTROLLER_CODES:
             raise ParameterError(f"the C loop's controller must be one of {', '.join(CONTROLLER_CODES)}, got "
@@ -165,6 +167,7 @@ class CLoop:
             field[:] = arr.tolist()
         c.Ts, c.t0, c.hold, c.n_max = float(Ts), float(t0), float(hold), int(n_max)
         c.controller, c.feedback, c.phase = CONTROLLER_CODES[controller], FEEDBACK_CODES[feedback], int(bool(phase))
+        c.keep_reactive = int(bool(keep_reactive))
         self._grow(int(n_max))
         log = self.Log(**{name: a.ctypes.data_as(_IP if name == "status" else _DP) for name, a in self._buf.items()})
         out = self.Out()

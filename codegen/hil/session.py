@@ -134,6 +134,15 @@ def session_setup(cfg: HILConfig, params=None, robot=None):
         qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
         tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
         q0, x_target = sc.q0_array(), tcfg.target
+    if tcfg.controller == "shaped":  # the first motion's mode, from the model in C (the simulator's oracle)
+        from dataclasses import replace
+
+        from slosh_toolkit.codegen.c_engine import keep_reactive_vec
+
+        dp = np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
+        keep = keep_reactive_vec(robot, params, tcfg.cfg, cfg.alpha_lim, cfg.Ts, True, tcfg.shaping, tcfg.target, q0,
+                                 np.zeros(len(q0)), dp)
+        tcfg = replace(tcfg, keep_reactive=keep)
     if cfg.feedback == "camera":  # the target's filter, set up as the simulator's (its model: params)
         from dataclasses import replace
 

@@ -187,6 +187,10 @@ class TargetConfig:
         The MPC's configuration (:meth:`slosh_toolkit.control.mpc.MPCConfig.c_vector`).
     mpc_model : (22,) array, optional
         The MPC's axis model (:meth:`slosh_toolkit.control.mpc.AxisProblem.c_model`).
+    keep_reactive : bool
+        The shaped controller's first motion takes the reactive reference whatever the shaping rule
+        says (:func:`slosh_toolkit.codegen.c_engine.keep_reactive`, computed by the session from the
+        start); later motions (waypoints, events, camera feedback's start) follow the rule.
     events : (M, 6) array, optional
         On-line events ``(at, kind, x, y, z, oz0)`` [s, -, m, rad] by time (kind 0: a new target,
         the goal; 1: an emergency stop, the goal unused): the target applies each at the first
@@ -207,6 +211,7 @@ class TargetConfig:
     events: np.ndarray | None = None
     mpc: np.ndarray | None = None
     mpc_model: np.ndarray | None = None
+    keep_reactive: bool = False
 
     def __post_init__(self) -> None:
         from slosh_toolkit.codegen.ctrl_binding import joints_of_cfg
@@ -320,6 +325,8 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
         text += f"shaping {nums(c.shaping)}\n"
     if c.mpc is not None:
         text += f"mpc {nums(c.mpc)}\nmpc_model {nums(c.mpc_model)}\n"
+    if c.keep_reactive:
+        text += "keep_reactive 1\n"
     for w in ([] if c.waypoints is None else np.asarray(c.waypoints, float)):
         text += f"waypoint {nums(w)}\n"
     if c.estimator is not None:

@@ -148,6 +148,7 @@ typedef struct {
     /* the MPC (HIL_MPC): MPCConfig.c_vector and AxisProblem.c_model */
     double mpc_cfg[SLOSH_MPC_NCFG], mpc_model[SLOSH_MPC_NMODEL];
     int have_mpc[2];
+    int keep_reactive; /* the first motion's reference reactive whatever the shaping rule says */
     int have[3];
     /* a task's further goals: after wait s at rest at the current target, go to (x, y, z, oz0) */
     double waypoints[HIL_MAX_WAYPOINTS][5];
@@ -317,6 +318,9 @@ static int load_config(const char *path, hil_config *c)
         } else if (strcmp(key, "controller") == 0) {
             ok = read_numbers(line + used, &v, 1) && (v == SLOSH_REF_REACTIVE || v == SLOSH_REF_SHAPED || v == HIL_MPC);
             c->controller = (int)v;
+        } else if (strcmp(key, "keep_reactive") == 0) {
+            ok = read_numbers(line + used, &v, 1) && (v == 0 || v == 1);
+            c->keep_reactive = (int)v;
         } else if (strcmp(key, "mpc") == 0) {
             ok = read_numbers(line + used, c->mpc_cfg, SLOSH_MPC_NCFG);
             c->have_mpc[0] = ok;
@@ -1469,6 +1473,7 @@ int main(int argc, char **argv)
             fprintf(stderr, PROG ": %s: the configuration or the parameters are not valid\n", config);
             return 2;
         }
+        slosh_ref_keep_reactive(&h->ref, h->cfg.keep_reactive); /* the first motion (restarts follow the rule) */
     }
     h->last_rx_seq = -1;
     h->prev_angle_seq = -1;

@@ -77,11 +77,12 @@ static int setup(slosh_loop_mem *m, const slosh_loop_cfg *c)
                               cfg + SLOSH_CTRL_CFG_XDD_MAX) == SLOSH_MPC_OK ? SLOSH_LOOP_OK : SLOSH_LOOP_BAD_INPUT;
     if (c->controller != SLOSH_LOOP_REACTIVE && c->controller != SLOSH_LOOP_SHAPED)
         return SLOSH_LOOP_BAD_INPUT;
-    return slosh_ref_init(&m->ref, c->controller, c->Ts, cfg + SLOSH_CTRL_CFG_XD_MAX, cfg + SLOSH_CTRL_CFG_XDD_MAX,
-                          cfg[SLOSH_CTRL_CFG_ALPHA_LIM], c->prm[SLOSH_CTRL_PRM_WN], c->prm[SLOSH_CTRL_PRM_XI],
-                          c->prm[SLOSH_CTRL_PRM_G], c->target, c->shaping, c->phase) == SLOSH_REF_OK
-               ? SLOSH_LOOP_OK
-               : SLOSH_LOOP_BAD_INPUT;
+    if (slosh_ref_init(&m->ref, c->controller, c->Ts, cfg + SLOSH_CTRL_CFG_XD_MAX, cfg + SLOSH_CTRL_CFG_XDD_MAX,
+                       cfg[SLOSH_CTRL_CFG_ALPHA_LIM], c->prm[SLOSH_CTRL_PRM_WN], c->prm[SLOSH_CTRL_PRM_XI],
+                       c->prm[SLOSH_CTRL_PRM_G], c->target, c->shaping, c->phase) != SLOSH_REF_OK)
+        return SLOSH_LOOP_BAD_INPUT;
+    slosh_ref_keep_reactive(&m->ref, c->keep_reactive);
+    return SLOSH_LOOP_OK;
 }
 
 int slosh_loop_run(slosh_loop_mem *m, const slosh_loop_cfg *c, const slosh_loop_log *log, slosh_loop_out *out)

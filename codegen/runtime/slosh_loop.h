@@ -62,6 +62,8 @@ typedef struct {
     int feedback;                  /* SLOSH_LOOP_FEEDBACK_PLANT or _MODEL */
     int phase;                     /* phase synchronisation of the trajectory generators */
     double shaping[4];             /* ShapingConfig.vector() */
+    int keep_reactive;             /* the shaped controller's reference reactive whatever the rule says
+                                    * (slosh_ref_keep_reactive; codegen/c_engine.keep_reactive) */
     double mpc_cfg[SLOSH_MPC_NCFG], mpc_model[SLOSH_MPC_NMODEL]; /* with SLOSH_LOOP_MPC */
 } slosh_loop_cfg;
 

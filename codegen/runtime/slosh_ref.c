@@ -216,6 +216,7 @@ int slosh_ref_init(slosh_ref *r, int controller, double Ts, const double xd_max[
         return SLOSH_REF_BAD_INPUT;
     r->initialised = 0;
     r->moving_tail = 0;
+    r->keep_reactive = 0;
     r->controller = controller;
     r->phase = phase != 0;
     r->Ts = Ts;
@@ -270,7 +271,7 @@ static void start(slosh_ref *r, const double x4[NAX], const double v4[NAX])
     int i;
     r->predicted_peak = predicted_peak(x4, r->target, r->xdd_max, r->g);
     r->mode = SLOSH_REF_REACTIVE;
-    if (r->controller != SLOSH_REF_SHAPED)
+    if (r->controller != SLOSH_REF_SHAPED || r->keep_reactive)
         return;
     for (i = 0; i < NAX; i++)
         vmax = i == 0 ? fabs(v4[0]) : (fabs(v4[i]) > vmax ? fabs(v4[i]) : vmax);
@@ -382,6 +383,12 @@ void slosh_ref_set_moving_start(slosh_ref *r, int tail)
 {
     if (r != NULL)
         r->moving_tail = tail != 0;
+}
+
+void slosh_ref_keep_reactive(slosh_ref *r, int on)
+{
+    if (r != NULL)
+        r->keep_reactive = on != 0;
 }
 
 int slosh_ref_tail(const slosh_ref *r) { return r ? r->tail : 0; }

@@ -89,6 +89,8 @@ typedef struct {
     int initialised;
     int moving_tail;                         /* a start that is not at rest: the tail where tight (1) or the
                                               * reactive reference (0, after init) */
+    int keep_reactive;                       /* 1: the reactive reference whatever the rule says (the
+                                              * controller's model found it as fast, within the limit) */
     /* generators: reactive (the axes' limits), nominal and tail (set up at the first update) */
     slosh_otg otg, otg_nominal, otg_tail;
     /* state */
@@ -124,6 +126,11 @@ int slosh_ref_update(slosh_ref *r, const double x4[4], const double v4[4], doubl
  * tight, the tail's liquid-capped generator from the actual state (a new target while moving,
  * slosh_toolkit.control.events); 0 (init's), the reactive reference. Kept by reset. */
 void slosh_ref_set_moving_start(slosh_ref *r, int tail);
+
+/* Nonzero: the reference is the reactive one whatever the shaping rule says (ShapedReference's
+ * keep_reactive: the controller's model found the reactive motion at least as fast and within the limit,
+ * codegen/c_engine.shaped_mode_oracle); 0 (init's): the rule. Kept by reset. */
+void slosh_ref_keep_reactive(slosh_ref *r, int on);
 
 /* Back to "undecided", as just after init (the configuration is kept). */
 void slosh_ref_reset(slosh_ref *r);

@@ -75,11 +75,11 @@ def run(args) -> CommandResult:
     if args.engine == "c" and args.solver != "c":
         raise InputError(f"--engine c runs the generated C solver (--solver c), got --solver {args.solver}")
     engine = args.engine
-    factory = None
-    if args.solver == "c":  # the generated C solver, passed explicitly to the controller
-        from slosh_toolkit.codegen.c_solver import c_controller_factory
+    from slosh_toolkit.codegen.c_solver import c_controller_factory, solver_factory
 
-        factory = c_controller_factory()
+    # the generated C solver passed explicitly (--solver c), and with every solver the shaped
+    # controller's mode oracle (its model simulated in C: the reactive reference where as fast)
+    factory = c_controller_factory(solver_factory(args.solver))
     params = None
     if args.params:
         from slosh_toolkit.liquid.params_file import load_params

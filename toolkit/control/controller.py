@@ -265,13 +265,18 @@ class ReactiveController:
 class ShapedController(ReactiveController):
     """The reactive controller with the input-shaped reference of :mod:`slosh_toolkit.control.shaping`: it
     stops at the target under tight limits (7 and 5 deg) and leaves the liquid calm; under
-    loose ones it is the reactive controller. Same parameters."""
+    loose ones it is the reactive controller. Same parameters, and ``mode_oracle``: ``(controller, q,
+    qd, dp) -> bool``, asked before the first step whether the reactive reference is at least as fast
+    and within the limit on the controller's model (then the reference is the reactive one whatever
+    the shaping rule says; :func:`slosh_toolkit.codegen.c_engine.shaped_mode_oracle` simulates both on the
+    model in C). Without it, the rule decides (:class:`slosh_toolkit.control.shaping.ShapedReference`)."""
 
     def __init__(self, robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target,
-                 solver_factory=None) -> None:
+                 solver_factory=None, mode_oracle=None) -> None:
         super().__init__(robot, params, cfg, x_target, solver_factory)
         self.shaped = self._new_reference()
         self._braking = False  # after an emergency stop: the braking generator of ReactiveController.stop
+        self.mode_oracle = mode_oracle
 
     def _new_reference(self, margin: float = 0.0, moving_start: str = "reactive") -> ShapedReference:
         cfg, qc, prm = self.cfg, self.cfg.qcqp, self.params
@@ -308,6 +313,11 @@ class ShapedController(ReactiveController):
         self._braking = True
         return x
 
+    def step(self, q, qd, dp):
+        if self._k == 0 and self.mode_oracle is not None and self.shaped.mode is None:
+            self.shaped.keep_reactive = bool(self.mode_oracle(self, q, qd, dp))
+        return super().step(q, qd, dp)
+
     def reference(self, x4: np.ndarray, v4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._braking:
             return super().reference(x4, v4)
@@ -320,13 +330,16 @@ class ShapedController(ReactiveController):
 
 
 def make_controller(robot: IRB140, params: SloshParams, cfg: ControllerConfig, x_target,
-                    solver_factory=None, mpc_solvers=None) -> ReactiveController:
+                    solver_factory=None, mpc_solvers=None, mode_oracle=None) -> ReactiveController:
     """The controller ``cfg.controller`` names, with the primary solver of ``solver_factory``
-    (see :class:`ReactiveController`) and, for the MPC, its axes' QP solvers ``mpc_solvers``
-    (:class:`slosh_toolkit.control.mpc_controller.MPCController`'s ``axis_solvers``)."""
+    (see :class:`ReactiveController`), for the MPC its axes' QP solvers ``mpc_solvers``
+    (:class:`slosh_toolkit.control.mpc_controller.MPCController`'s ``axis_solvers``) and for the shaped
+    controller its ``mode_oracle`` (:class:`ShapedController`)."""
     if cfg.controller == "mpc":
         from slosh_toolkit.control.mpc_controller import MPCController
 
         return MPCController(robot, params, cfg, x_target, solver_factory, axis_solvers=mpc_solvers)
+    if cfg.controller == "shaped":
+        return ShapedController(robot, params, cfg, x_target, solver_factory, mode_oracle=mode_oracle)
     cls = ShapedController if cfg.controller == "shaped" else ReactiveController
     return cls(robot, params, cfg, x_target, solver_factory)

@@ -178,6 +178,9 @@ class ShapedReference:
         self.mode: str | None = None
         self.tail = False
         self.predicted_peak = math.nan
+        # the reactive reference whatever the rule says (the controller's model found it at least as
+        # fast and within the limit: ShapedController's mode_oracle; slosh_ref_keep_reactive)
+        self.keep_reactive = False
 
     def _tan_lim(self) -> float:
         return math.tan(self.alpha_lim) if math.isfinite(self.alpha_lim) and self.alpha_lim < math.pi / 2 else math.inf
@@ -187,7 +190,7 @@ class ShapedReference:
         at_rest = float(np.max(np.abs(v4))) <= AT_REST
         tl = self._tan_lim()
         tight = math.isfinite(tl) and self.predicted_peak > self.cfg.rho * self.alpha_lim
-        if not (tight and (at_rest or self.moving_start == "tail")):
+        if self.keep_reactive or not (tight and (at_rest or self.moving_start == "tail")):
             self.mode = "reactive"
             return
         self.mode = "shaped"

@@ -95,7 +95,7 @@ def _simulate(task_name: str, opts: dict, folder: str, sims: dict | None = None)
     solver = opts.get("solver", "c" if engine == "c" else "piqp")
     if engine == "c" and solver != "c":
         raise ValueError(f"engine = \"c\" runs the generated C solver (solver = \"c\"), got solver = {solver!r}")
-    run = simulate
+    run = (sims or {}).get("python", simulate)  # with the shaped controller's mode oracle when given
     if solver == "c":  # the generated C solver (python engine) or the C loop (auto: wherever it runs the case)
         key = "c" if engine == "c" or (engine == "auto" and "events" not in opts) else "python-c"
         if not sims or key not in sims:
