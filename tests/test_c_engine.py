@@ -133,3 +133,39 @@ def test_the_c_loop_calls_no_allocator():
                                                      text=True).stdout.split() if s not in ("U", "w")}
     assert undef and not undef & {"malloc", "calloc", "realloc", "free"}
     assert {s for s in undef if "daqp" in s or s in {"update_ldp", "activate_constraints"}} <= DAQP_CALLS
+
+
+@pytest.mark.parametrize("scenario, deg", [("thesis-sim", 15.0), ("thesis-sim", 12.0), ("thesis-sim", 10.0),
+                                           ("thesis-sim", 7.0), ("thesis-exp", 10.0), ("thesis-exp", 7.0)])
+def test_the_default_is_never_slower_than_reactive_where_that_stops(scenario, deg):
+    """Issue 31, 3: the shaped controller's mode oracle keeps the reactive reference where it
+    stops within the limit no later; where it does not stop the shaped one stays."""
+    from slosh_toolkit.codegen.c_engine import simulate_c
+    from slosh_toolkit.control.simulator import SimConfig
+
+    runs = {c: simulate_c(SimConfig(scenario=scenario, alpha_lim=math.radians(deg), controller=c, solver="c"))
+            for c in ("shaped", "reactive")}
+    d, r = runs["shaped"], runs["reactive"]
+    assert math.degrees(float(np.max(d.alpha))) <= deg + 0.05 and math.isfinite(d.motion_time())
+    if math.isfinite(r.motion_time()) and math.degrees(float(np.max(r.alpha))) <= deg + 0.05:
+        assert d.motion_time() <= r.motion_time()
+    if (scenario, deg) == ("thesis-sim", 10.0):
+        assert d.attrs["mode"] == "reactive"  # the shaping rule alone would shape (1.516 s against 1.468)
+    if deg == 7.0:
+        assert d.attrs["mode"] == "shaped"  # the reactive controller does not stop there
+
+
+def test_the_hil_targets_first_motion_takes_the_oracles_mode(target_exe):
+    """slosh hil's session asks the same oracle and tells the target (keep_reactive): thesis-sim at
+    10 deg moves as the simulator's default, the reactive reference."""
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil, session_setup
+
+    cfg = HILConfig(alpha_lim=math.radians(10), t_max=2.5)
+    assert session_setup(cfg)[3].keep_reactive
+    for _ in range(3):  # a loaded machine's deadline misses are not the code's
+        res = run_hil(cfg, exe=target_exe)
+        if res.summary()["deadline_misses"] == 0:
+            break
+    assert res.summary()["motion_time"] == pytest.approx(1.468, abs=0.0045)
+    assert not session_setup(HILConfig(alpha_lim=math.radians(7), t_max=2.5))[3].keep_reactive

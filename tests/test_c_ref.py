@@ -180,7 +180,10 @@ EXPECTED_MODE = {("thesis-sim", 10.0, "shaped"): "shaped", ("thesis-sim", 5.0, "
 def runs():
     """Closed loops with the generated C step (the Python reference), and their task states
     (x4 with oz0 unwrapped, v4) as slosh_toolkit.control.controller.ReactiveController.step computes them."""
-    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    import functools
+
+    from slosh_toolkit.codegen.c_solver import c_solver
+    from slosh_toolkit.control.controller import make_controller
     from slosh_toolkit.control.events import task_state
     from slosh_toolkit.control.simulator import SimConfig, simulate
     from slosh_toolkit.robots.irb140 import IRB140
@@ -188,8 +191,10 @@ def runs():
     robot = IRB140()
     out = {}
     for sc, deg, ctl in RUNS:
+        # the shaping rule alone (no mode oracle, which takes the reactive reference at 10 deg): the twin's
+        # shaped mode is what these runs exercise
         res = simulate(SimConfig(scenario=sc, alpha_lim=math.radians(deg), solver="c", controller=ctl),
-                       controller_factory=c_controller_factory())
+                       controller_factory=functools.partial(make_controller, solver_factory=c_solver))
         xt = res.x_target
         X4, V4 = np.empty((len(res.t), 4)), np.empty((len(res.t), 4))
         for k, (q, qd) in enumerate(zip(res.q, res.qd)):  # the controllers' own task state
