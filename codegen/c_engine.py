@@ -185,8 +185,8 @@ def simulate_c(cfg, params=None, robot=None, plant_params=None):
     loop = _loop(robot)  # built or found in the cache once per process (outside the run's time)
     ccfg, fb = cfg.controller_config(), _feedback(cfg, plant_params)
     t_wall = time.perf_counter()
-    keep = cfg.controller == "shaped" and keep_reactive(robot, params, ccfg, x_target, q0, np.zeros(q0.size),
-                                                        _seen0(fb, p0, rest_state()))
+    keep = cfg.controller == "shaped" and fb == "plant" and keep_reactive(robot, params, ccfg, x_target, q0,
+                                                                          np.zeros(q0.size), _seen0(fb, p0, rest_state()))
     r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q0, qd0=np.zeros(q0.size),
                  p0=p0, model_p0=rest_state(), Ts=cfg.Ts, t0=0.0, hold=max(cfg.free_after, cfg.Ts),
                  n_max=n_max, feedback=fb, keep_reactive=keep, **_controller(cfg, ccfg, params))
@@ -222,7 +222,8 @@ def _simulate_task(cfg, task, params, plant_params):
         x_target = robot.fk_np(Q[k])[:4]
         hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
         fb = _feedback(cfg, plant_params)
-        keep = cfg.controller == "shaped" and keep_reactive(robot, params, ccfg, x_target, q, qd, _seen0(fb, p, mp))
+        keep = cfg.controller == "shaped" and fb == "plant" and keep_reactive(robot, params, ccfg, x_target, q, qd,
+                                                                              _seen0(fb, p, mp))
         r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q, qd0=qd, p0=p, model_p0=mp,
                      Ts=cfg.Ts, t0=t0, hold=hold, n_max=n_max, feedback=fb, keep_reactive=keep, **ctl)
         rec = _records(r)

@@ -58,13 +58,18 @@ def _case(name: str):
 
 
 def _controller(name, params, lim, controller, task_path):
-    """Motion time and peak of an on-line controller's run of the first leg, and the run."""
+    """Motion time and peak of an on-line controller's run of the first leg, and the run (PIQP; the
+    shaped controller with its mode oracle, as the command line runs it)."""
+    from slosh_toolkit.codegen.c_solver import c_controller_factory
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
+    f = c_controller_factory(None)
     if task_path is None:
-        res = simulate(SimConfig(scenario=name, alpha_lim=lim, controller=controller, solver="piqp"), params=params)
+        res = simulate(SimConfig(scenario=name, alpha_lim=lim, controller=controller, solver="piqp"), params=params,
+                       controller_factory=f)
         return res.motion_time(), float(np.max(res.alpha)), res
-    res = simulate(SimConfig.for_task(task_path, alpha_lim=lim, controller=controller, solver="piqp"), params=params)
+    res = simulate(SimConfig.for_task(task_path, alpha_lim=lim, controller=controller, solver="piqp"), params=params,
+                   controller_factory=f)
     t1 = res.attrs["waypoint_times"][1]
     k = int(np.searchsorted(res.t, t1 - 1e-9)) if np.isfinite(t1) else res.t.size - 1
     return float(t1), float(np.max(res.alpha[:k + 1])), res

@@ -134,7 +134,7 @@ def session_setup(cfg: HILConfig, params=None, robot=None):
         qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
         tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
         q0, x_target = sc.q0_array(), tcfg.target
-    if tcfg.controller == "shaped":  # the first motion's mode, from the model in C (the simulator's oracle)
+    if tcfg.controller == "shaped" and cfg.feedback == "state":  # the first motion's mode, from the model in C
         from dataclasses import replace
 
         from slosh_toolkit.codegen.c_engine import keep_reactive_vec

@@ -314,7 +314,9 @@ class ShapedController(ReactiveController):
         return x
 
     def step(self, q, qd, dp):
-        if self._k == 0 and self.mode_oracle is not None and self.shaped.mode is None:
+        # not on an estimated liquid (a back-off: camera feedback), where the reactive motion rides the limit
+        # on the estimate and breaks it (measured: 10.52 deg at 10)
+        if self._k == 0 and self.mode_oracle is not None and self.shaped.mode is None and self._back_off == 0.0:
             self.shaped.keep_reactive = bool(self.mode_oracle(self, q, qd, dp))
         return super().step(q, qd, dp)
 

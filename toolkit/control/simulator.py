@@ -341,6 +341,9 @@ def controller_cycle(ctrl, plant: Plant, rec: Recorder, qps: list | None, qp_qd:
     recorded in ``rec`` (and each solved QCQP in ``qps`` with its joint velocity in ``qp_qd``,
     unless ``qps`` is None)."""
 
+    if feedback is not None and feedback.mode != "plant" and getattr(ctrl, "mode_oracle", None) is not None:
+        ctrl.mode_oracle = None  # the shaped controller's oracle only on the plant's own liquid (docs/controller.md)
+
     def cycle(k: int, x: np.ndarray) -> np.ndarray:
         seen = feedback.seen(plant) if feedback is not None else liquid_deviation(plant.p)
         if feedback is not None and feedback.mode == "camera":
