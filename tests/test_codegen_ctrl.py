@@ -226,6 +226,8 @@ def test_thesis_runs_c_matches_python_reference(deg):
 
     lim = math.radians(deg) if math.isfinite(deg) else math.inf
     rc = simulate(SimConfig(alpha_lim=lim, solver="c", t_max=8.0), controller_factory=c_controller_factory())
-    rp = simulate(SimConfig(alpha_lim=lim, solver="casadi", t_max=8.0))
+    # the same shaped controller (its mode oracle, as the command line runs it) on ipopt
+    rp = simulate(SimConfig(alpha_lim=lim, solver="casadi", t_max=8.0), controller_factory=c_controller_factory(None))
+    assert rc.attrs["mode"] == rp.attrs["mode"]
     assert rc.t.size == rp.t.size
     assert np.max(np.abs(rc.q - rp.q)) <= 1e-6
