@@ -374,8 +374,12 @@ def run_steps(cfg: StepBenchConfig, workdir: str | Path | None = None, progress:
     """
     from tqdm import tqdm
 
-    from slosh_toolkit.codegen.c_solver import c_controller_factory
+    import functools
+
+    from slosh_toolkit.codegen.c_solver import c_solver
+    from slosh_toolkit.codegen.mpc_binding import c_axis_solvers
     from slosh_toolkit.codegen.step_bench import build_step_bench, run_step_bench, write_step_input
+    from slosh_toolkit.control.controller import make_controller
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
     with tempfile.TemporaryDirectory(prefix="slosh-stepbench-") as tmp:
@@ -385,7 +389,10 @@ def run_steps(cfg: StepBenchConfig, workdir: str | Path | None = None, progress:
         combos = [(c, sc, lim) for c in cfg.controllers for sc, lim in cfg.runs]
         for ctrl, sc, lim in tqdm(combos, disable=not progress, leave=False, unit="run"):
             sim_cfg = SimConfig(scenario=sc, alpha_lim=math.radians(lim), solver="c", controller=ctrl, t_max=cfg.t_max)
-            res = simulate(sim_cfg, controller_factory=c_controller_factory())
+            # the shaping rule alone (the per-cycle step the benchmark replays; the mode oracle's start-up
+            # simulation is not part of a cycle)
+            res = simulate(sim_cfg, controller_factory=functools.partial(make_controller, solver_factory=c_solver,
+                                                                         mpc_solvers=c_axis_solvers))
             inp = write_step_input(folder / f"step_{ctrl}_{sc}_{lim:g}.bin", res, sim_cfg.controller_config(),
                                    res.params, res.x_target)
             out = run_step_bench(exe, inp, cfg.repeat)
