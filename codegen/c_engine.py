@@ -202,8 +202,8 @@ def simulate_c(cfg, params=None, robot=None, plant_params=None):
 def _simulate_task(cfg, task, params, plant_params):
     """A task's legs in C (:func:`slosh_toolkit.control.task_run.simulate_task`): one loop call a leg,
     the plant's and the model's liquid carried over."""
-    from slosh_toolkit.control.simulator import motion_time, sim_result
-    from slosh_toolkit.control.task_run import task_controller_config
+    from slosh_toolkit.control.simulator import sim_result
+    from slosh_toolkit.control.task_run import take_leg, task_controller_config
     from slosh_toolkit.liquid.pendulum import rest_state
 
     robot = task.robot_model()
@@ -226,16 +226,10 @@ def _simulate_task(cfg, task, params, plant_params):
                                                                               _seen0(fb, p, mp))
         r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q, qd0=qd, p0=p, model_p0=mp,
                      Ts=cfg.Ts, t0=t0, hold=hold, n_max=n_max, feedback=fb, keep_reactive=keep, **ctl)
-        rec = _records(r)
-        n = rec["t"].size
-        reached = n < n_max
-        arrivals.append(motion_time(rec["t"], rec["x"], x_target) if reached else math.nan)
-        if not last and reached:  # the leg's last record is the next leg's first
-            rec = {key: v[:-1] for key, v in rec.items()}
-        parts.append(rec)
-        t0 += (n - 1) * cfg.Ts if not last else 0.0
+        dt, done = take_leg(parts, arrivals, _records(r), n_max, last, x_target, cfg.Ts)
+        t0 += dt
         q, qd, p, mp = r["q_end"], r["qd_end"], r["p_end"], r["model_p_end"]
-        if not reached or last:
+        if done:
             break
     merged = {key: np.concatenate([pt[key] for pt in parts]) for key in parts[0]}
     res = sim_result(cfg, merged, params, robot.fk_np(Q[-1]))

@@ -20,7 +20,7 @@ from slosh_toolkit.control.closed_loop import Plant, Recorder, progress_bar, run
 from slosh_toolkit.control.controller import ControllerConfig, make_controller
 from slosh_toolkit.control.qcqp import QCQPConfig
 
-__all__ = ["task_controller_config", "simulate_task", "arrival_times"]
+__all__ = ["task_controller_config", "simulate_task", "arrival_times", "take_leg"]
 
 
 def arrival_times(t: np.ndarray, x: np.ndarray, positions: np.ndarray, dwells=None, tol: float = 1e-3) -> np.ndarray:
@@ -54,6 +54,23 @@ def arrival_times(t: np.ndarray, x: np.ndarray, positions: np.ndarray, dwells=No
     return np.asarray(out)
 
 
+def take_leg(parts: list, arrivals: list, r: dict, n_max: int, last: bool, x_target, Ts: float) -> tuple[float, bool]:
+    """A leg's records ``r`` (name -> array of its cycles; at most ``n_max``) into ``parts`` and its
+    arrival time at ``x_target`` into ``arrivals`` (NaN if it never stopped); a leg that is not the
+    ``last`` loses its last record, which is the next leg's first. Returns the time [s] from this
+    leg's start to the next's, and whether the task ends here (the last leg, or one that did not
+    stop)."""
+    from slosh_toolkit.control.simulator import motion_time
+
+    n = r["t"].size
+    reached = n < n_max
+    arrivals.append(motion_time(r["t"], r["x"], x_target) if reached else math.nan)
+    if not last and reached:
+        r = {key: v[:-1] for key, v in r.items()}
+    parts.append(r)
+    return ((n - 1) * Ts if not last else 0.0), (not reached or last)
+
+
 def task_controller_config(task, robot, cfg) -> ControllerConfig:
     """The controller of ``task`` on ``robot`` with the run settings ``cfg``
     (:class:`slosh_toolkit.control.simulator.SimConfig`: limit, controller, solver, periods): the robot's
@@ -71,7 +88,7 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
     limit, controller, solver, periods); returns the :class:`slosh_toolkit.control.simulator.SimResult` of
     all legs."""
     from slosh_toolkit.control.simulator import (SIM_FIELDS, add_event_metrics, add_mpc_metrics, controller_cycle, event_schedule,
-                                                 make_feedback, motion_time, sim_result)
+                                                 make_feedback, sim_result)
 
     robot = task.robot_model()
     Q = task.joint_waypoints()
@@ -102,14 +119,9 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
                 last = last or schedule.fired[-1][0].kind == "stop"  # a stop ends the task
                 if last:
                     x_final = np.r_[x_target, x_final[4:]]
-            r = rec.arrays(n)
-            reached = n < n_max
-            arrivals.append(motion_time(r["t"], r["x"], x_target) if reached else math.nan)
-            if not last and reached:  # the leg's last record is the next leg's first
-                r = {key: v[:-1] for key, v in r.items()}
-            parts.append(r)
-            t0 += (n - 1) * cfg.Ts if not last else 0.0
-            if not reached or last:
+            dt, done = take_leg(parts, arrivals, rec.arrays(n), n_max, last, x_target, cfg.Ts)
+            t0 += dt
+            if done:
                 break
     finally:
         bar.close()
