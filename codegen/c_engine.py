@@ -43,22 +43,28 @@ def unsupported(cfg) -> str | None:
 
 
 _LOOPS: dict = {}
+_KEYS: dict = {}  # id(robot) -> (robot, its loop's key): the robot is held, so its id is not reused
 
 
 def _loop(robot):
     """The :class:`CLoop` of ``robot``'s library (one per robot's kinematics, kept for the process)."""
     import hashlib
 
-    from slosh_toolkit.codegen.loop_binding import CLoop, cached_loop
-
     from slosh_toolkit.codegen import loop_binding
     from slosh_toolkit.errors import RuntimeFailure
 
-    key = (getattr(robot, "name", "robot"), hashlib.sha1(robot.task_state.serialize().encode()).hexdigest())
+    held = _KEYS.get(id(robot))
+    if held is None or held[0] is not robot:  # the kinematics' digest once per robot object (0.3 ms)
+        held = (robot, (getattr(robot, "name", "robot"),
+                        hashlib.sha1(robot.task_state.serialize().encode()).hexdigest()))
+        if len(_KEYS) >= 8:  # a task run builds its robot anew: keep only the recent ones
+            _KEYS.clear()
+        _KEYS[id(robot)] = held
+    key = held[1]
     if key not in _LOOPS:
         shared = loop_binding.cached_loop(robot)
         try:
-            _LOOPS[key] = CLoop(shared, getattr(robot, "n_joints", 6))
+            _LOOPS[key] = loop_binding.CLoop(shared, getattr(robot, "n_joints", 6))
         except OSError as e:
             raise RuntimeFailure(f"the C engine's library {shared.name} does not load: {e}") from e
     return _LOOPS[key]
