@@ -93,6 +93,9 @@ class CController:
         lay = for_joints(self.n_joints)
         self.qdd_max = self._cfg[lay.CFG.slice("qdd_max")].copy()
         self.Ts = float(self._cfg[lay.CFG.offset("Ts")])
+        # slosh_ctrl_mem begins with cfg (NCFG doubles) and prm (NPRM): the run-time limit and liquid
+        self._mem_view = np.frombuffer(self._mem, dtype=np.float64, count=self._cfg.size + self._prm.size)
+        self._i_lim = lay.CFG.offset("alpha_lim")
         # prebuilt buffers and pointers
         self._qp_type = qp_struct(self.n_joints)
         self._qp = self._qp_type()
@@ -172,6 +175,15 @@ class CController:
         return self.to_qcqp_data(np.frombuffer(qp, dtype=np.float64).copy(), x, v, k)
 
     full_step = True
+
+    def tune(self, alpha_lim: float, prm) -> None:
+        """The spill limit ``alpha_lim`` [rad] and the liquid ``prm`` (NPRM,) the next steps use,
+        written into the controller's memory as the HIL target does (``slosh_ctrl_step`` reads
+        them each call): a limit backed off for an estimated liquid and an adapted natural
+        frequency (:meth:`slosh_toolkit.control.controller.ReactiveController.back_off`,
+        ``adapt_wn``)."""
+        self._mem_view[self._i_lim] = float(alpha_lim)
+        self._mem_view[self._cfg.size:] = np.asarray(prm, float)
 
     def full(self, q, qd, dp, xref, xdref):
         """The C step as (Solution, QCQPData), for :class:`slosh_toolkit.control.controller.ReactiveController`."""

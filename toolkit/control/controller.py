@@ -136,6 +136,7 @@ class ReactiveController:
         self._i_lim = for_joints(qc.limits.n).CFG.offset("alpha_lim")
         self._back_off = 0.0
         self._prm = params.vector()
+        self._tuned = False  # back_off or adapt_wn called: the generated C step needs them (tune)
         self._data = data_function(robot)
         self._qdd_max = np.asarray(qc.qdd_max)
         self.otg = OTG(cfg.qcqp_period, qc.xd_max, qc.xdd_max, phase=cfg.phase_sync)
@@ -175,6 +176,7 @@ class ReactiveController:
         if not m >= 0.0:
             raise ParameterError(f"the spill limit's back-off must be >= 0 rad, got {margin!r}")
         self._back_off = m
+        self._tuned = True
 
     def plan_for_back_off(self, margin: float) -> None:
         """Before the first step: plan the reference for the limit lowered by ``margin`` [rad]
@@ -190,6 +192,7 @@ class ReactiveController:
             raise ParameterError(f"the adapted natural frequency must be a positive number of rad/s, got {wn!r}")
         lo, hi = WN_ADAPT_RANGE
         self._prm[0] = min(max(w, lo * self.params.wn), hi * self.params.wn)
+        self._tuned = True
 
     def _set_target(self, x_target, a_max) -> None:
         """The target (4,) [m, rad] and a trajectory generator to it within the task speed limits
@@ -243,6 +246,9 @@ class ReactiveController:
         else:
             xref, xdref = self.x_target.copy(), np.zeros(4)
         if getattr(self.primary, "full_step", False):  # the generated C step: data and solve in C
+            if self._tuned:  # the backed-off limit and the adapted wn, as problem() has them
+                lim = self._cfg_vec[self._i_lim]
+                self.primary.tune(max(lim - self._back_off, 0.0) if self._back_off > 0.0 else lim, self._prm)
             sol, d = self.primary.full(q, qd, dp, xref, xdref)
         else:
             d = self.problem(q, qd, dp, xref, xdref)

@@ -9,6 +9,12 @@ straight segment (thesis Fig. 5.12); ruckig's phase synchronisation is for jerk-
 profiles only, so we obtain it by scaling the axes' limits in proportion to their remaining
 displacement whenever the current velocity is parallel to it (always true from rest). When it
 is not (after the controller deviated from the plan), the axes are synchronised in time.
+
+Every update plans afresh from the state it is given (ruckig's ``reset`` first): ruckig would
+otherwise continue its previous trajectory whenever the state equals the one it predicted bit for
+bit (the shaped reference's nominal generator, fed its own output), whose samples differ from a
+fresh plan's in the last bits. Stateless, it is what its C port ``codegen/runtime/slosh_otg.c``
+computes, so the Python and the C closed loops stay equal bit for bit (docs/c_engine.md).
 """
 
 from __future__ import annotations
@@ -109,6 +115,7 @@ class OTG:
         # to within a microsecond of ramp
         attempts = [(vl, al, math.inf)] if phased else []
         attempts += [(self.v_max, self.a_max, math.inf), (self.v_max, self.a_max, 1e4 * float(np.max(self.a_max)))]
+        self._otg.reset()  # a plan afresh from (x, v) every call, as slosh_otg (not ruckig's continued plan)
         for i, (vm, am, jm) in enumerate(attempts):
             inp.max_velocity = vm.tolist()
             inp.max_acceleration = am.tolist()
