@@ -462,6 +462,17 @@ def test_die_with_parent_refuses_a_parent_that_is_gone(target_exe, tmp_path, sce
     assert p.returncode == 1 and "is gone" in p.stderr
 
 
+def _exe(pid):
+    """The executable of process ``pid`` (None once it has exited: a child of a moment, such as the
+    compiler a build starts, may be gone between the listing and the look)."""
+    from pathlib import Path
+
+    try:
+        return Path(f"/proc/{pid}/exe").resolve(strict=True)
+    except OSError:
+        return None
+
+
 def _children(pid):
     """Process ids whose parent is ``pid`` (from /proc)."""
     from pathlib import Path
@@ -506,7 +517,7 @@ def test_killing_slosh_hil_ends_the_target(target_exe, tmp_path):
         deadline = time.monotonic() + 120
         kids = []
         while not kids and time.monotonic() < deadline and hil.poll() is None:
-            kids = [k for k in _children(hil.pid) if Path(f"/proc/{k}/exe").resolve() == Path(target_exe).resolve()]
+            kids = [k for k in _children(hil.pid) if _exe(k) == Path(target_exe).resolve()]
             time.sleep(0.05)
         assert kids, "slosh hil did not start its target"
         (target,) = kids
