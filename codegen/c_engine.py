@@ -6,9 +6,11 @@ returns its :class:`slosh_toolkit.control.simulator.SimResult` (the same log fie
 Python engine with the generated C solver bit for bit, tests/test_c_engine.py). It runs the
 scenarios and task files (any robot: one library per robot's kinematics), with the reactive,
 shaped and MPC controllers, the plant's own liquid or the model's (model error: ``plant_params``;
-initial sloshing). What it does not run yet is refused with the reason
-(:class:`EngineUnsupported`): on-line events, camera feedback, a QCQP slower than the plant's
-period. :func:`simulate_batch` runs many configurations in one process with one
+initial sloshing), and on-line events (the loop split at their cycles: Python delivers them as
+the simulator does, and each segment goes on from the last). What it does not run is refused
+with the reason (:class:`EngineUnsupported`): a QCQP slower than the plant's period. Camera
+feedback runs the generated C filter on the frames :meth:`slosh_toolkit.control.feedback.CameraFrames.
+schedule` draws (the Python engine's, with the C solver and its C filter, bit for bit). :func:`simulate_batch` runs many configurations in one process with one
 loop memory and no Python work per cycle, and returns their summary rows.
 """
 
@@ -33,10 +35,6 @@ class EngineUnsupported(ParameterError):
 
 def unsupported(cfg) -> str | None:
     """Why the C engine cannot run the :class:`SimConfig` ``cfg``, or None."""
-    if cfg.events is not None:
-        return "on-line events (--events) run on the Python engine only so far"
-    if cfg.feedback == "camera":
-        return "camera feedback (--feedback camera) runs on the Python engine only so far"
     if abs(cfg.qcqp_period - cfg.Ts) > 1e-12:
         return f"the C loop runs the QCQP every period (qcqp_period = Ts), got {cfg.qcqp_period:g} and {cfg.Ts:g} s"
     return None
@@ -151,6 +149,98 @@ def _feedback(cfg, plant_params) -> str:
     return cfg.feedback
 
 
+def _camera(cfg, params, legs: int = 1):
+    """The :class:`slosh_toolkit.codegen.loop_binding.CameraRun` of a run with camera feedback over
+    ``legs`` legs (None without): the filter of :func:`slosh_toolkit.control.feedback.camera_estimator`,
+    the frames of the whole run."""
+    if cfg.feedback != "camera":
+        return None
+    from slosh_toolkit.codegen.est_generator import setup_vector
+    from slosh_toolkit.codegen.loop_binding import CameraRun
+    from slosh_toolkit.control.controller import WN_ADAPT_RANGE
+    from slosh_toolkit.control.feedback import CameraFrames, camera_estimator
+
+    cam = cfg.camera
+    frames = CameraFrames(cam, cfg.Ts)
+    pre = int(round(cam.preroll / cfg.Ts)) if cam.preroll > 0.0 else 0
+    n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
+    ks, noise = frames.schedule(pre + legs * n_max)
+    return CameraRun(setup_vector(camera_estimator(params, cfg.Ts, cam)), cam.kappa, cam.adapt_wn, WN_ADAPT_RANGE,
+                     pre, frames.latency_periods, ks, noise)
+
+
+class _EventTarget:
+    """The controller's side of :meth:`slosh_toolkit.control.events.EventSchedule.deliver` for the C
+    loop: what the Python controller's ``retarget`` and ``stop`` would set (the target, and for a
+    stop the braking's limits: :meth:`slosh_toolkit.control.controller.ReactiveController.stop`),
+    for the next segment of the loop to start from."""
+
+    def __init__(self, robot, ccfg, params, x_target) -> None:
+        from slosh_toolkit.control.events import braking_acceleration
+
+        self.robot, self.xdd_max = robot, np.asarray(ccfg.qcqp.xdd_max, float)
+        self.a_h = braking_acceleration(ccfg.qcqp.alpha_lim, params.g, ccfg.shaping.k_tail)
+        self.x_target = np.asarray(x_target, float)
+        self.start, self.brake = "fresh", None
+
+    def retarget(self, goal) -> None:
+        self.x_target, self.start, self.brake = np.asarray(goal, float).copy(), "retarget", None
+
+    def stop(self, q, qd) -> np.ndarray:
+        from slosh_toolkit.control.events import stop_goal, task_state
+
+        x4, v4 = task_state(self.robot, q, qd, float(self.x_target[3]))
+        self.x_target, self.brake = stop_goal(x4, v4, self.xdd_max, self.a_h)
+        self.start = "brake"
+        return self.x_target.copy()
+
+
+def _event_cycle(schedule, t0: float, Ts: float, k: int, n_max: int) -> int:
+    """The first cycle from ``k`` (before ``n_max``) at which an event of ``schedule`` not yet
+    delivered is due (``at <= t0 + k Ts + 1e-9``, as :meth:`EventSchedule.due`), else ``n_max``."""
+    if schedule is None or schedule._next >= len(schedule.events):
+        return n_max
+    at = schedule.events[schedule._next].at
+    k = max(k, int(math.floor((at - 1e-9 - t0) / Ts)) - 1)
+    while k < n_max and not at <= t0 + k * Ts + 1e-9:
+        k += 1
+    return min(k, n_max)
+
+
+def _run_leg(loop, robot, params, ccfg, schedule, x_target, q, qd, p, mp, *, cfg, t0, hold, n_max, fb, camera, ctl,
+             plant_prm, oracle: bool):
+    """One motion (a task's leg) in C, split at the cycles where on-line events are due: the events
+    delivered in Python as the simulator delivers them (:meth:`EventSchedule.deliver` to
+    :class:`_EventTarget`), each segment a loop call that goes on from the last (the state, the
+    filter, the MPC). Returns (the records, the last loop run, the final target, the mode)."""
+    ev = _EventTarget(robot, ccfg, params, x_target)
+    parts, k, mode, r = [], 0, None, None
+    back_off, wn = 0.0, float(params.wn)
+    while True:
+        k_end = _event_cycle(schedule, t0, cfg.Ts, k, n_max)
+        if k_end == k:  # events due now, before this cycle's step (run_loop)
+            x_pose = np.asarray(robot.task_state(q, qd)[0], float).ravel()
+            schedule.deliver(t0 + k * cfg.Ts, ev, q, qd, x_pose)
+            continue
+        shaped_ref = ev.start != "brake"
+        keep = oracle and k == 0 and shaped_ref and keep_reactive(robot, params, ccfg, ev.x_target, q, qd,
+                                                                    _seen0(fb, p, mp))
+        lim0 = ccfg.qcqp.alpha_lim
+        r = loop.run(plant_prm=plant_prm, target=ev.x_target, q0=q, qd0=qd, p0=p, model_p0=mp, Ts=cfg.Ts, t0=t0,
+                     hold=hold, n_max=k_end, k0=k, feedback=fb, keep_reactive=keep, camera=camera,
+                     ref_start=ev.start, ref_lim=lim0 - back_off if back_off > 0.0 and lim0 - back_off > 0.0 else lim0,
+                     ref_wn=wn, brake_xdd=ev.brake, **ctl)
+        parts.append(_records(r))
+        if shaped_ref or mode is None:
+            mode = r["mode"]
+        q, qd, p, mp = r["q_end"], r["qd_end"], r["p_end"], r["model_p_end"]
+        back_off, wn, k = r["back_off"], r["wn"], r["n"]
+        if r["stopped"] or k >= n_max:
+            break
+    rec = parts[0] if len(parts) == 1 else {key: np.concatenate([pt[key] for pt in parts]) for key in parts[0]}
+    return rec, r, ev.x_target, mode
+
+
 def _records(r) -> dict:
     rec = {k: np.array(r[k]) for k in ("t", "q", "qd", "qdd", "x", "p", "solve_us", "xref", "a_demand", "a", "spill")}
     rec["status"] = np.asarray(r["status"], int)
@@ -171,7 +261,7 @@ def simulate_c(cfg, params=None, robot=None, plant_params=None):
     """The run of ``cfg`` (:class:`slosh_toolkit.control.simulator.SimConfig`) in C; arguments as
     :func:`slosh_toolkit.control.simulator.simulate` (the liquid ``params``, the ``robot``, the plant's
     liquid ``plant_params``). Raises :class:`EngineUnsupported` for what it does not run."""
-    from slosh_toolkit.control.simulator import sim_result
+    from slosh_toolkit.control.simulator import add_event_metrics, sim_result
     from slosh_toolkit.liquid.pendulum import rest_state
     from slosh_toolkit.robots.scenarios import scenario_liquid
 
@@ -190,25 +280,47 @@ def simulate_c(cfg, params=None, robot=None, plant_params=None):
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     loop = _loop(robot)  # built or found in the cache once per process (outside the run's time)
     ccfg, fb = cfg.controller_config(), _feedback(cfg, plant_params)
+    ctl = _controller(cfg, ccfg, params)
+    schedule = _schedule(cfg, robot, q0)
     t_wall = time.perf_counter()
-    keep = cfg.controller == "shaped" and fb == "plant" and keep_reactive(robot, params, ccfg, x_target, q0,
-                                                                          np.zeros(q0.size), _seen0(fb, p0, rest_state()))
-    r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q0, qd0=np.zeros(q0.size),
-                 p0=p0, model_p0=rest_state(), Ts=cfg.Ts, t0=0.0, hold=max(cfg.free_after, cfg.Ts),
-                 n_max=n_max, feedback=fb, keep_reactive=keep, **_controller(cfg, ccfg, params))
+    rec, r, x_target, mode = _run_leg(loop, robot, params, _mpc_config(cfg, ccfg), schedule, x_target, q0,
+                                      np.zeros(q0.size), p0, rest_state(), cfg=cfg, t0=0.0,
+                                      hold=max(cfg.free_after, cfg.Ts), n_max=n_max, fb=fb,
+                                      camera=_camera(cfg, params), ctl=ctl, plant_prm=(plant_params or params).vector(),
+                                      oracle=cfg.controller == "shaped" and fb == "plant")
     wall = time.perf_counter() - t_wall
-    rec = _records(r)
     res = sim_result(cfg, rec, params, x_target)
-    res.attrs.update({"wall_time_s": wall, "mode": r["mode"] or "reactive", "engine": "c",
+    res.attrs.update({"wall_time_s": wall, "mode": mode or "reactive", "engine": "c",
                       "plant_prm": (plant_params or params).vector()})
+    add_event_metrics(res, schedule)
     _mpc_metrics(res, cfg, rec["ref_us"], r["mpc_failures"])
     return res
+
+
+def _schedule(cfg, robot, q_start):
+    """The run's events (:func:`slosh_toolkit.control.simulator.event_schedule`), delivered in Python."""
+    from slosh_toolkit.control.simulator import event_schedule
+
+    return event_schedule(cfg, robot, q_start)
+
+
+def _mpc_config(cfg, ccfg):
+    """The controller configuration the events see: the MPC's task boxes with the MPC
+    (:class:`slosh_toolkit.control.mpc_controller.MPCController`)."""
+    if cfg.controller != "mpc":
+        return ccfg
+    from dataclasses import replace
+
+    from slosh_toolkit.control.mpc import MPCConfig
+    from slosh_toolkit.control.mpc_controller import mpc_qcqp
+
+    return replace(ccfg, qcqp=mpc_qcqp(ccfg.qcqp, MPCConfig()))
 
 
 def _simulate_task(cfg, task, params, plant_params):
     """A task's legs in C (:func:`slosh_toolkit.control.task_run.simulate_task`): one loop call a leg,
     the plant's and the model's liquid carried over."""
-    from slosh_toolkit.control.simulator import sim_result
+    from slosh_toolkit.control.simulator import add_event_metrics, sim_result
     from slosh_toolkit.control.task_run import take_leg, task_controller_config
     from slosh_toolkit.liquid.pendulum import rest_state
 
@@ -222,28 +334,36 @@ def _simulate_task(cfg, task, params, plant_params):
     q, qd = np.asarray(Q[0], float), np.zeros(len(Q[0]))
     p, mp = rest_state() + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0]), rest_state()
     parts, arrivals, t0, r = [], [0.0], 0.0, None
+    camera = _camera(cfg, params, len(Q) - 1)  # one filter and camera over the legs
+    schedule = _schedule(cfg, robot, Q[0])
+    x_final = robot.fk_np(Q[-1])
+    fb, ecfg = _feedback(cfg, plant_params), _mpc_config(cfg, ccfg)
     t_wall = time.perf_counter()
     for k in range(1, len(Q)):
         last = k == len(Q) - 1
-        x_target = robot.fk_np(Q[k])[:4]
         hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
-        fb = _feedback(cfg, plant_params)
-        keep = cfg.controller == "shaped" and fb == "plant" and keep_reactive(robot, params, ccfg, x_target, q, qd,
-                                                                              _seen0(fb, p, mp))
-        r = loop.run(plant_prm=(plant_params or params).vector(), target=x_target, q0=q, qd0=qd, p0=p, model_p0=mp,
-                     Ts=cfg.Ts, t0=t0, hold=hold, n_max=n_max, feedback=fb, keep_reactive=keep, **ctl)
-        dt, done = take_leg(parts, arrivals, _records(r), n_max, last, x_target, cfg.Ts)
+        fired = 0 if schedule is None else len(schedule.fired)
+        rec, r, x_target, mode = _run_leg(loop, robot, params, ecfg, schedule, robot.fk_np(Q[k])[:4], q, qd, p, mp,
+                                          cfg=cfg, t0=t0, hold=hold, n_max=n_max, fb=fb, camera=camera, ctl=ctl,
+                                          plant_prm=(plant_params or params).vector(),
+                                          oracle=cfg.controller == "shaped" and fb == "plant")
+        if schedule is not None and len(schedule.fired) > fired:  # the leg's goal changed on-line (task_run)
+            last = last or schedule.fired[-1][0].kind == "stop"  # a stop ends the task
+            if last:
+                x_final = np.r_[x_target, x_final[4:]]
+        dt, done = take_leg(parts, arrivals, rec, n_max, last, x_target, cfg.Ts)
         t0 += dt
         q, qd, p, mp = r["q_end"], r["qd_end"], r["p_end"], r["model_p_end"]
         if done:
             break
     merged = {key: np.concatenate([pt[key] for pt in parts]) for key in parts[0]}
-    res = sim_result(cfg, merged, params, robot.fk_np(Q[-1]))
+    res = sim_result(cfg, merged, params, x_final)
     arrivals += [math.nan] * (len(Q) - len(arrivals))
-    res.attrs.update({"wall_time_s": time.perf_counter() - t_wall, "mode": r["mode"] or "reactive", "engine": "c",
+    res.attrs.update({"wall_time_s": time.perf_counter() - t_wall, "mode": mode or "reactive", "engine": "c",
                       "plant_prm": (plant_params or params).vector(), "robot": getattr(robot, "name", "robot"),
                       "tool": np.asarray(robot.tool), "waypoint_positions": np.array([robot.fk_np(q_)[:3] for q_ in Q]),
                       "waypoint_times": np.asarray(arrivals), "task": task.name, "n_joints": robot.n_joints})
+    add_event_metrics(res, schedule)
     _mpc_metrics(res, cfg, parts[-1]["ref_us"], r["mpc_failures"])
     return res
 

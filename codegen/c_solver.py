@@ -18,7 +18,7 @@ import functools
 
 from slosh_toolkit.errors import InputError, RuntimeFailure
 
-__all__ = ["c_solver", "c_controller_factory", "solver_factory"]
+__all__ = ["c_solver", "c_filter", "c_controller_factory", "ControllerFactory", "solver_factory"]
 
 
 def c_solver(robot, qcqp_cfg, params):
@@ -62,18 +62,46 @@ def solver_factory(name: str):
     return c_solver if name == "c" else None
 
 
-def c_controller_factory(factory=c_solver):
+def c_filter(robot, est):
+    """The generated C filter (:class:`slosh_toolkit.codegen.est_binding.CEstimator`) set up like the
+    Python one ``est``, from ``robot``'s C-loop library (the very code the C engine runs): the
+    ``c_filter`` of :class:`slosh_toolkit.control.feedback.LiquidFeedback`."""
+    from slosh_toolkit.codegen.est_binding import CEstimator
+    from slosh_toolkit.codegen.loop_binding import cached_loop
+
+    shared = cached_loop(robot)
+    try:
+        return CEstimator(shared, est)
+    except OSError as e:
+        raise RuntimeFailure(f"the generated C filter's library {shared.name} does not load: {e}") from e
+
+
+class ControllerFactory:
+    """The ``controller_factory`` of :func:`c_controller_factory`: called as
+    ``(robot, params, ControllerConfig, x_target) -> controller``; its ``c_filter`` (None or
+    :func:`c_filter`) is the camera feedback's filter the simulator takes with it."""
+
+    def __init__(self, factory) -> None:
+        from slosh_toolkit.codegen.c_engine import shaped_mode_oracle
+        from slosh_toolkit.codegen.mpc_binding import c_axis_solvers
+        from slosh_toolkit.control.controller import make_controller
+
+        self._make = functools.partial(make_controller, solver_factory=factory,
+                                       mpc_solvers=c_axis_solvers if factory is c_solver else None,
+                                       mode_oracle=shaped_mode_oracle)
+        self.c_filter = c_filter if factory is c_solver else None
+
+    def __call__(self, robot, params, cfg, x_target):
+        return self._make(robot, params, cfg, x_target)
+
+
+def c_controller_factory(factory=c_solver) -> ControllerFactory:
     """A ``controller_factory`` for :func:`slosh_toolkit.control.simulator.simulate`: the controller its
     configuration names, with the generated C solver ``factory`` (for ``solver = "c"``; None: the
     Python solver the configuration names), for the MPC the C MPC's axis solvers
     (:func:`slosh_toolkit.codegen.mpc_binding.c_axis_solvers`: the MPC the HIL target and the C engine
-    run), and for the shaped controller its mode oracle
+    run), for the shaped controller its mode oracle
     (:func:`slosh_toolkit.codegen.c_engine.shaped_mode_oracle`: the reactive reference where the model
-    finds it as fast and within the limit)."""
-    from slosh_toolkit.codegen.c_engine import shaped_mode_oracle
-    from slosh_toolkit.codegen.mpc_binding import c_axis_solvers
-    from slosh_toolkit.control.controller import make_controller
-
-    return functools.partial(make_controller, solver_factory=factory,
-                             mpc_solvers=c_axis_solvers if factory is c_solver else None,
-                             mode_oracle=shaped_mode_oracle)
+    finds it as fast and within the limit), and with the C solver the camera feedback's C filter
+    (:func:`c_filter`: the run the C engine equals)."""
+    return ControllerFactory(factory)

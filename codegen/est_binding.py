@@ -10,6 +10,7 @@ import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.codegen.est_generator import N_SETUP, setup_vector
+from slosh_toolkit.control.estimator import SETUP
 from slosh_toolkit.errors import ParameterError
 
 __all__ = ["CEstimator"]
@@ -51,6 +52,7 @@ class CEstimator:
             raise ParameterError("slosh_est_init refused the setup (non-finite values or a history beyond the "
                                  "generated filter's)")
         self.nx = est.x.size
+        self._wn0 = float(setup[dict((n, o) for n, o, _ in SETUP)["prm"]])  # the model's wn
         self._a0, self._a1, self._z = np.zeros(3), np.zeros(3), np.zeros(2)
         self._x, self._P = np.zeros(NXM), np.zeros(NXM * NXM)
         self._pa0, self._pa1, self._pz = (b.ctypes.data_as(_DP) for b in (self._a0, self._a1, self._z))
@@ -94,6 +96,16 @@ class CEstimator:
 
     def amplitude_std(self) -> float:
         return float(self._lib.slosh_est_amplitude_std(self._mem))
+
+    @property
+    def wn(self) -> float:
+        """The estimated natural frequency [rad/s] (the model's without the fifth state)."""
+        x = self.x
+        return float(x[4]) if x.size == 5 else float(self._wn0)
+
+    def std(self) -> np.ndarray:
+        """Standard deviations of the estimate (4,) or (5,)."""
+        return np.sqrt(np.maximum(np.diag(self.P), 0.0))
 
     @property
     def accepted(self) -> int:

@@ -12,18 +12,21 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import math
 from pathlib import Path
 
 import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
+from slosh_toolkit.control.estimator import N_SETUP
 from slosh_toolkit.errors import ParameterError
 
-__all__ = ["LOOP_SOURCES", "build_loop", "cached_loop", "CLoop", "LoopRun", "CONTROLLER_CODES", "FEEDBACK_CODES"]
+__all__ = ["LOOP_SOURCES", "build_loop", "cached_loop", "CLoop", "LoopRun", "CameraRun", "CONTROLLER_CODES", "FEEDBACK_CODES"]
 
 LOOP_SOURCES = ("slosh_loop.c", "slosh_loop.h")
 CONTROLLER_CODES = {"reactive": 0, "shaped": 1, "mpc": 2}
-FEEDBACK_CODES = {"plant": 0, "model": 1}
+FEEDBACK_CODES = {"plant": 0, "model": 1, "camera": 2}
+REF_STARTS = {"fresh": 0, "retarget": 1, "brake": 2}
 MODES = {-1: None, 0: "reactive", 1: "shaped", 2: "mpc"}
 _D = ctypes.c_double
 _DP = ctypes.POINTER(ctypes.c_double)
@@ -92,17 +95,23 @@ def _structs(nq: int):
     class Cfg(ctypes.Structure):
         _fields_ = [("cfg", _D * ncfg), ("prm", _D * 3), ("plant_prm", _D * 3), ("target", _D * 4),
                     ("q0", _D * nq), ("qd0", _D * nq), ("p0", _D * 4), ("model_p0", _D * 4), ("Ts", _D), ("t0", _D),
-                    ("hold", _D), ("n_max", ctypes.c_long), ("controller", ctypes.c_int), ("feedback", ctypes.c_int),
+                    ("hold", _D), ("n_max", ctypes.c_long), ("k0", ctypes.c_long), ("ref_start", ctypes.c_int),
+                    ("ref_lim", _D), ("ref_wn", _D), ("brake_xdd", _D * 4), ("controller", ctypes.c_int), ("feedback", ctypes.c_int),
                     ("phase", ctypes.c_int), ("shaping", _D * 4), ("keep_reactive", ctypes.c_int),
                     ("mpc_cfg", _D * N_MPC_CFG),
-                    ("mpc_model", _D * N_MPC_MODEL)]
+                    ("mpc_model", _D * N_MPC_MODEL), ("est_setup", _D * N_SETUP), ("kappa", _D),
+                    ("adapt_wn", ctypes.c_int), ("wn_range", _D * 2), ("camera_start", ctypes.c_int),
+                    ("preroll", ctypes.c_long), ("latency", ctypes.c_long), ("n_frames", ctypes.c_long),
+                    ("frame_k", ctypes.POINTER(ctypes.c_long)), ("frame_noise", _DP), ("frame_z", _DP),
+                    ("preroll_p", _DP)]
 
     class Log(ctypes.Structure):
         _fields_ = [(n, _DP) for n in ("t", "q", "qd", "qdd", "x", "p", "solve_us")] + [("status", _IP)] + \
                    [(n, _DP) for n in ("xref", "a_demand", "a", "spill", "seen", "ref_us")]
 
     class Out(ctypes.Structure):
-        _fields_ = [("n", ctypes.c_long), ("mode", ctypes.c_int), ("mpc_failures", ctypes.c_long),
+        _fields_ = [("n", ctypes.c_long), ("stopped", ctypes.c_int), ("back_off", _D), ("wn", _D),
+                    ("mode", ctypes.c_int), ("mpc_failures", ctypes.c_long),
                     ("q", _D * nq), ("qd", _D * nq), ("p", _D * 4), ("model_p", _D * 4)]
 
     return Cfg, Log, Out
@@ -113,10 +122,47 @@ RECORDS = {"t": 0, "q": -1, "qd": -1, "qdd": -1, "x": 6, "p": 4, "solve_us": 0, 
            "a": 4, "spill": 0, "seen": 4, "ref_us": 0}
 
 
+class CameraRun:
+    """The camera feedback of a run (or a task's legs) in the C loop: the filter's ``setup``
+    (:meth:`slosh_toolkit.control.estimator.SloshEstimator.setup_vector`), ``kappa`` [-], ``adapt_wn``,
+    the held range ``wn_range`` [-] (2,), the ``preroll`` and ``latency`` [periods] and the frames
+    not lost (:meth:`slosh_toolkit.control.feedback.CameraFrames.schedule`: the periods ``frame_k`` and
+    the noise ``frame_noise`` (n, 2) [rad]). It holds the work arrays the loop writes; ``start``
+    is set for the first call and cleared after it (the next leg goes on with the filter)."""
+
+    def __init__(self, setup, kappa: float, adapt_wn: bool, wn_range, preroll: int, latency: int, frame_k,
+                 frame_noise) -> None:
+        self.setup = np.ascontiguousarray(setup, float)
+        if self.setup.size != N_SETUP:
+            raise ParameterError(f"the camera filter's setup needs {N_SETUP} numbers, got {self.setup.size}")
+        self.kappa, self.adapt_wn, self.wn_range = float(kappa), bool(adapt_wn), tuple(float(w) for w in wn_range)
+        self.preroll, self.latency = int(preroll), int(latency)
+        self.frame_k = np.ascontiguousarray(frame_k, dtype=np.int64)
+        self.frame_noise = np.ascontiguousarray(frame_noise, float).reshape(-1, 2)
+        if self.frame_k.size != self.frame_noise.shape[0]:
+            raise ParameterError(f"the camera needs one noise pair per frame, got {self.frame_k.size} frames and "
+                                 f"{self.frame_noise.shape[0]} pairs")
+        self.frame_z = np.zeros((max(self.frame_k.size, 1), 2))
+        self.preroll_p = np.zeros((max(self.preroll, 1), 4))
+        self.start = True
+
+    def fill(self, c) -> None:
+        c.est_setup[:] = self.setup.tolist()
+        c.kappa, c.adapt_wn, c.camera_start = self.kappa, int(self.adapt_wn), int(self.start)
+        c.wn_range[:] = list(self.wn_range)
+        c.preroll, c.latency, c.n_frames = self.preroll, self.latency, int(self.frame_k.size)
+        c.frame_k = self.frame_k.ctypes.data_as(ctypes.POINTER(ctypes.c_long))
+        c.frame_noise = self.frame_noise.ctypes.data_as(_DP)
+        c.frame_z = self.frame_z.ctypes.data_as(_DP)
+        c.preroll_p = self.preroll_p.ctypes.data_as(_DP)
+        self.start = False
+
+
 class LoopRun(dict):
-    """One run's records (name -> array of its ``n`` cycles; views into the loop's buffers until
-    the next run, unless copied) and ``mode``, ``mpc_failures`` and the state after the last cycle
-    ``q_end``, ``qd_end``, ``p_end``, ``model_p_end``."""
+    """One run's records (name -> array of its cycles ``k0 .. n - 1``; views into the loop's buffers
+    until the next run, unless copied) and ``n``, ``stopped`` (by the stop rule), the last cycle's
+    ``back_off`` [rad] and ``wn`` [rad/s], ``mode``, ``mpc_failures`` and the state after the last
+    cycle ``q_end``, ``qd_end``, ``p_end``, ``model_p_end``."""
 
 
 class CLoop:
@@ -147,8 +193,15 @@ class CLoop:
 
     def run(self, *, cfg_vec, prm, plant_prm, target, q0, qd0, p0, model_p0, Ts: float, t0: float, hold: float,
             n_max: int, controller: str, feedback: str, phase: bool, shaping, mpc_cfg=None, mpc_model=None,
-            keep_reactive: bool = False) -> LoopRun:
-        """One motion (``slosh_loop_run``; arguments as ``slosh_loop_cfg``'s fields)."""
+            keep_reactive: bool = False, camera: "CameraRun | None" = None, k0: int = 0, ref_start: str = "fresh",
+            ref_lim: float = math.nan, ref_wn: float = math.nan, brake_xdd=None) -> LoopRun:
+        """One motion, or its cycles ``k0 .. n_max - 1`` after an on-line event (``slosh_loop_run``;
+        arguments as ``slosh_loop_cfg``'s fields; ``camera``: the camera feedback's settings and
+        frames, :class:`CameraRun`, with ``feedback = "camera"``; ``ref_start`` one of
+        :data:`REF_STARTS`)."""
+        if ref_start not in REF_STARTS:
+            raise ParameterError(f"the C loop's reference start must be one of {', '.join(REF_STARTS)}, got "
+                                 f"{ref_start!r}")
         if controller not in CONTROLLER_CODES:
             raise ParameterError(f"the C loop's controller must be one of {', '.join(CONTROLLER_CODES)}, got "
                                  f"{controller!r}")
@@ -165,10 +218,16 @@ class CLoop:
             if arr.size != len(field):
                 raise ParameterError(f"the C loop's {name} needs {len(field)} numbers, got {arr.size}")
             field[:] = arr.tolist()
-        c.Ts, c.t0, c.hold, c.n_max = float(Ts), float(t0), float(hold), int(n_max)
+        c.Ts, c.t0, c.hold, c.n_max, c.k0 = float(Ts), float(t0), float(hold), int(n_max), int(k0)
+        c.ref_start, c.ref_lim, c.ref_wn = REF_STARTS[ref_start], float(ref_lim), float(ref_wn)
+        c.brake_xdd[:] = [0.0] * 4 if brake_xdd is None else np.asarray(brake_xdd, float).ravel()[:4].tolist()
         c.controller, c.feedback, c.phase = CONTROLLER_CODES[controller], FEEDBACK_CODES[feedback], int(bool(phase))
         c.keep_reactive = int(bool(keep_reactive))
-        self._grow(int(n_max))
+        if feedback == "camera":
+            if camera is None:
+                raise ParameterError("the C loop's camera feedback needs its frames and settings (camera=CameraRun)")
+            camera.fill(c)
+        self._grow(int(n_max) - int(k0))
         log = self.Log(**{name: a.ctypes.data_as(_IP if name == "status" else _DP) for name, a in self._buf.items()})
         out = self.Out()
         st = self._lib.slosh_loop_run(self._mem, ctypes.byref(c), ctypes.byref(log), ctypes.byref(out))
@@ -176,7 +235,8 @@ class CLoop:
             raise ParameterError(f"slosh_loop_run refused the run's configuration (status {st}): the controller's "
                                  f"configuration, its reference or the MPC's was not valid")
         n = int(out.n)
-        r = LoopRun({name: a[:n] for name, a in self._buf.items()})
-        r.update(mode=MODES.get(int(out.mode)), mpc_failures=int(out.mpc_failures), q_end=np.array(out.q[:]),
+        r = LoopRun({name: a[:n - int(k0)] for name, a in self._buf.items()})
+        r.update(n=n, stopped=bool(out.stopped), back_off=float(out.back_off), wn=float(out.wn),
+                 mode=MODES.get(int(out.mode)), mpc_failures=int(out.mpc_failures), q_end=np.array(out.q[:]),
                  qd_end=np.array(out.qd[:]), p_end=np.array(out.p[:]), model_p_end=np.array(out.model_p[:]))
         return r

@@ -44,13 +44,27 @@ class EngineBenchConfig:
     seed: int = 0
 
 
-def _single(cfg: EngineBenchConfig, progress) -> list[dict]:
-    from slosh_toolkit.codegen.c_engine import simulate_c, simulate_python_c
+#: An emergency stop and a new goal while moving (thesis-sim's target is (0.6, -0.3, 0.45) m).
+EVENTS = "[[events]]\nat = 0.5\nstop = true\n[[events]]\nat = 1.5\ntarget = [0.55, -0.2, 0.5]\n"
+
+
+def _cases(out: Path) -> list[tuple[str, object]]:
+    """The single runs: each controller; the shaped one with the camera, and with on-line events."""
     from slosh_toolkit.control.simulator import SimConfig
 
+    ev = out / "engine_events.toml"
+    ev.write_text(EVENTS)
+    base = {"alpha_lim": math.radians(10.0), "solver": "c"}
+    return [*((c, SimConfig(controller=c, **base)) for c in ("reactive", "shaped", "mpc")),
+            ("shaped, camera", SimConfig(controller="shaped", feedback="camera", **base)),
+            ("shaped, events", SimConfig(controller="shaped", events=str(ev), **base))]
+
+
+def _single(cfg: EngineBenchConfig, out: Path, progress) -> list[dict]:
+    from slosh_toolkit.codegen.c_engine import simulate_c, simulate_python_c
+
     rows = []
-    for ctrl in ("reactive", "shaped", "mpc"):
-        sc = SimConfig(alpha_lim=math.radians(10.0), controller=ctrl, solver="c")
+    for ctrl, sc in _cases(out):
         simulate_c(sc), simulate_python_c(sc)  # built, loaded and warm
         tc, tp = [], []
         for _ in range(cfg.repeats):
@@ -123,7 +137,7 @@ def _sweep(cfg: EngineBenchConfig, out: Path, progress) -> dict:
 def run(cfg: EngineBenchConfig, out: Path, progress=print) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    return {"config": asdict(cfg), "single": _single(cfg, progress), "sweep": _sweep(cfg, out, progress)}
+    return {"config": asdict(cfg), "single": _single(cfg, out, progress), "sweep": _sweep(cfg, out, progress)}
 
 
 def plot(res: dict, path) -> Path:
@@ -164,14 +178,15 @@ def section(res: dict, figure: str):
     s.text("`slosh simulate --engine c` runs the whole closed loop in C (`codegen/runtime/slosh_loop.c`): the plant "
            "(the joints' exact integration, the pendulum's RK4 along the joint motion), the reference (`slosh_ref`, "
            "`slosh_mpc`), the generated step and the records, over preallocated memory, one C call a motion. With "
-           "the generated C solver in both, its runs equal the Python engine's bit for bit on every case tested "
-           "(tests/test_c_engine.py asserts 1e-9 rad). Wall times in this process, medians of "
+           "the generated C solver in both, its runs equal the Python engine's bit for bit on every case tested, "
+           "camera feedback and on-line events included (tests/test_c_engine.py asserts 1e-9 rad). Wall times in this process, medians of "
            f"{res['config']['repeats']} runs:")
-    s.table(["controller", "cycles", "C engine [ms]", "Python engine [ms]", "ratio", "times real time (C)",
+    s.table(["controller (feedback, events)", "cycles", "C engine [ms]", "Python engine [ms]", "ratio", "times real time (C)",
              "same run"],
             [[r["controller"], str(r["cycles"]), f"{r['c_ms']:.1f}", f"{r['python_ms']:.0f}", f"{r['ratio']:.0f}",
               f"{r['real_time_factor']:.0f}", "yes" if r["same"] else "no"] for r in res["single"]],
-            "One thesis-sim run at 10 deg (3.4-4.5 s simulated)")
+            "One thesis-sim run at 10 deg (3.4-4.5 s simulated); the camera's defaults; the events: a stop at "
+            "0.5 s, a new goal at 1.5 s")
     sw = res["sweep"]
     s.text(f"A sweep of {sw['runs']} runs of thesis-sim (limit, fill level, the plant's wn and xi, initial sloshing; "
            f"`engine = \"c\"`): {sw['local_wall_s']:.1f} s on {res['config']['workers']} local Dask workers "

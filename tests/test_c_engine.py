@@ -1,7 +1,8 @@
 """The closed loop in C (``slosh simulate --engine c``, codegen/c_engine.py, runtime/slosh_loop.c)
 against the Python engine with the generated C solver: the same log fields, the joints and the
 sloshing angle within 1e-9 rad over whole runs on seeded random cases (controllers, limits,
-initial sloshing, model errors, scenarios and a task's robot); batches; what it refuses; no
+initial sloshing, model errors, scenarios and a task's robot; seeded cameras; seeded on-line
+events); batches; what it refuses; no
 allocator."""
 
 from __future__ import annotations
@@ -61,7 +62,79 @@ def _cases(n: int, seed: int):
     return out
 
 
-@pytest.mark.parametrize("i, case", list(enumerate(_cases(9, seed=32))))
+def _camera_cases(n: int, seed: int):
+    """Camera feedback: seeded cameras (rate, latency, noise, drops, wn estimated or not, preroll)
+    on the scenarios and both shipped arms' tasks, every controller."""
+    from slosh_toolkit.control.feedback import CameraConfig
+    from slosh_toolkit.control.simulator import SimConfig
+    from slosh_toolkit.robots.task import shipped_task
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        cam = CameraConfig(rate=float(rng.choice([15.0, 30.0, 60.0])), latency=float(rng.uniform(0.0, 0.1)),
+                           noise_deg=float(rng.uniform(0.2, 1.5)), drop=float(rng.uniform(0.0, 0.3)),
+                           seed=int(rng.integers(1000)), adapt_wn=bool(i % 2), preroll=float(rng.choice([0.0, 1.0])))
+        kw = {"alpha_lim": math.radians(float(rng.uniform(5.0, 15.0))), "controller": ("shaped", "reactive", "mpc")[i % 3],
+              "solver": "c", "t_max": 5.0, "feedback": "camera", "camera": cam,
+              "initial_alpha_deg": float(rng.choice([0.0, 4.0]))}
+        where = ("thesis-sim", "thesis-exp", "ur5_pick_place", "panda_pick_place")[i % 4]
+        cfg = SimConfig.for_task(shipped_task(where), **kw) if "_" in where else SimConfig(scenario=where, **kw)
+        err = None if i % 3 else (float(rng.uniform(0.9, 1.1)), 1.0)
+        out.append((cfg, err))
+    return out
+
+
+def _event_cases(n: int, seed: int, folder):
+    """On-line events: seeded files of new goals (near the first goal), stops, and both, at seeded
+    times (the first cycle included), on the scenarios and the UR5 task, every controller, with
+    the plant's liquid or a camera."""
+    from slosh_toolkit.control.simulator import SimConfig
+    from slosh_toolkit.robots.scenarios import scenario_liquid
+    from slosh_toolkit.robots.task import load_task, shipped_task
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        where = ("thesis-sim", "thesis-exp", "ur5_pick_place")[i % 3]
+        if where == "ur5_pick_place":
+            task = load_task(shipped_task(where))
+            goal = task.robot_model().fk_np(task.joint_waypoints()[1])[:3]
+        else:
+            from slosh_toolkit.robots.irb140 import IRB140
+
+            goal = np.asarray(scenario_liquid(where)[0].target_pose(IRB140()), float)[:3]
+        lines, t = [], float(rng.choice([0.0, rng.uniform(0.1, 0.8)]))
+        for j in range(int(rng.integers(1, 4))):
+            if rng.random() < 0.4:
+                lines.append(f"[[events]]\nat = {t:.3f}\nstop = true\n")
+            else:
+                g = goal + rng.uniform(-0.06, 0.06, 3)
+                lines.append(f"[[events]]\nat = {t:.3f}\ntarget = [{g[0]:.4f}, {g[1]:.4f}, {g[2]:.4f}]\n")
+            t += float(rng.uniform(0.2, 1.0))
+        path = folder / f"events{i}.toml"
+        path.write_text("".join(lines))
+        kw = {"alpha_lim": math.radians(float(rng.uniform(6.0, 15.0))), "controller": ("shaped", "reactive", "mpc")[i % 3],
+              "solver": "c", "t_max": 5.0, "events": str(path), "feedback": "camera" if i % 4 == 3 else "plant"}
+        cfg = SimConfig.for_task(shipped_task(where), **kw) if "_" in where else SimConfig(scenario=where, **kw)
+        out.append((cfg, None))
+    return out
+
+
+@pytest.mark.parametrize("i", range(6))
+def test_on_line_events_in_the_c_engine_give_the_python_engines_run(i, tmp_path):
+    cfg, _ = _event_cases(6, seed=34, folder=tmp_path)[i]
+    py, c = _pair(cfg)
+    assert c.attrs["engine"] == "c" and c.attrs["mode"] == py.attrs["mode"]
+    np.testing.assert_array_equal(c.t, py.t)
+    assert float(np.max(np.abs(c.q - py.q))) <= TOL_RAD
+    assert float(np.max(np.abs(c.alpha - py.alpha))) <= TOL_RAD
+    np.testing.assert_array_equal(c.status, py.status)
+    assert c.summary()["events"] == py.summary()["events"] and py.summary()["events"]
+    np.testing.assert_array_equal(c.x_target, py.x_target)
+
+
+@pytest.mark.parametrize("i, case", list(enumerate(_cases(9, seed=32) + _camera_cases(6, seed=33))))
 def test_the_c_engine_gives_the_python_engines_run(i, case):
     cfg, err = case
     py, c = _pair(cfg, err)
@@ -96,16 +169,12 @@ def test_a_batch_gives_the_single_runs_rows():
     assert logs[0].q.shape[1] == 6
 
 
-def test_what_the_c_engine_does_not_run_is_refused_with_the_reason(tmp_path):
+def test_what_the_c_engine_does_not_run_is_refused_with_the_reason():
     from slosh_toolkit.codegen.c_engine import EngineUnsupported, simulate_c
     from slosh_toolkit.control.simulator import SimConfig
 
-    ev = tmp_path / "e.toml"
-    ev.write_text("[[events]]\nat = 0.5\nstop = true\n")
-    for kw, word in (({"feedback": "camera"}, "camera"), ({"events": str(ev)}, "events"),
-                     ({"qcqp_period": 0.012}, "qcqp_period")):
-        with pytest.raises(EngineUnsupported, match=word):
-            simulate_c(SimConfig(solver="c", **kw))
+    with pytest.raises(EngineUnsupported, match="qcqp_period"):
+        simulate_c(SimConfig(solver="c", qcqp_period=0.012))
 
 
 def test_slosh_simulate_engine_c(tmp_path, capsys):
@@ -118,8 +187,18 @@ def test_slosh_simulate_engine_c(tmp_path, capsys):
               "--out", out)
     assert r.code == 2 and "--solver c" in r.err
     r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--engine", "c", "--feedback",
-              "camera", "--out", out)
-    assert r.code == 2 and "camera" in r.err and "--engine python" in r.err
+              "camera", "--out", out, "--json")
+    assert r.code == 0, r.err
+    assert r.json()["engine"] == "c"
+    ev = tmp_path / "e.toml"
+    ev.write_text("[[events]]\nat = 0.5\nstop = true\n")
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--engine", "c", "--events", ev,
+              "--out", out, "--json")
+    assert r.code == 0, r.err
+    assert r.json()["engine"] == "c" and r.json()["events"][0]["kind"] == "stop"
+    r = slosh(capsys, "simulate", "--scenario", "thesis-sim", "--alpha-lim", "10", "--engine", "c", "--qcqp-period",
+              "0.012", "--out", out)
+    assert r.code == 2 and "qcqp_period" in r.err and "--engine python" in r.err
 
 
 def test_the_c_loop_calls_no_allocator():

@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
     p.add_argument("--engine", choices=("auto", "python", "c"), default="auto",
                    help="python: the closed loop in Python; c: the whole loop in C (plant, reference, generated "
                         "step, records: about 75 times faster, the same log bit for bit as the Python loop with "
-                        "--solver c; not yet with --events, --feedback camera or a slower --qcqp-period; "
+                        "--solver c, with the camera's filter and on-line events; not with a slower --qcqp-period; "
                         "docs/c_engine.md); auto: c with --solver c wherever it runs the case, else python")
     add_controller_option(p, tasks=True, mpc=True)
     p.add_argument("--qcqp-period", type=arg_float("qcqp_period"), default=0.004, metavar="S",

@@ -83,6 +83,28 @@ class CameraFrames:
         self._next = 0.0
         self.k = 0
 
+    def schedule(self, n_periods: int) -> tuple[np.ndarray, np.ndarray]:
+        """The frames not lost over the periods ``0 .. n_periods - 1`` as :meth:`step` takes them
+        (the same draws of a fresh camera of this seed): the period each is taken at (n,) and its
+        noise (n, 2) [rad]. The angles are the state's at that period plus the noise; a frame is
+        delivered ``round(latency / Ts)`` periods later (the C engine's camera,
+        ``codegen/runtime/slosh_loop.c``)."""
+        cam = self.camera
+        rng, nxt, ks, noise = np.random.default_rng(cam.seed), 0.0, [], []
+        for k in range(int(n_periods)):
+            t = k * self.Ts
+            while nxt <= t + 1e-12:
+                if rng.uniform() >= cam.drop:
+                    ks.append(k)
+                    noise.append(rng.normal(0, math.radians(cam.noise_deg), 2))
+                nxt += 1.0 / cam.rate
+        return np.asarray(ks, dtype=np.int64), np.asarray(noise, float).reshape(-1, 2)
+
+    @property
+    def latency_periods(self) -> int:
+        """The periods from a frame's taking to its delivery."""
+        return int(round(self.camera.latency / self.Ts))
+
     def step(self, p) -> list:
         """The frames delivered at this period (``p``: the plant's ``[theta, theta_dot, phi,
         phi_dot]`` now); advances to the next period."""
@@ -90,7 +112,7 @@ class CameraFrames:
         while self._next <= t + 1e-12:  # a frame is taken now (the plant's angles at this period)
             if self._rng.uniform() >= cam.drop:  # else lost
                 z = np.array([p[0] - math.pi / 2, p[2]]) + self._rng.normal(0, math.radians(cam.noise_deg), 2)
-                self._pending.append((self.k + int(round(cam.latency / self.Ts)), t, z))
+                self._pending.append((self.k + self.latency_periods, t, z))
             self._next += 1.0 / cam.rate
         due = [(tf, z) for d, tf, z in self._pending if d <= self.k]
         self._pending = [f for f in self._pending if f[0] > self.k]
@@ -112,9 +134,15 @@ class LiquidFeedback:
         Command period [s].
     camera : CameraConfig, optional
         The simulated camera of ``camera``.
+    c_filter : callable, optional
+        ``c_filter(robot, est) -> filter``: the generated C filter set up like the Python one
+        ``est`` (:class:`slosh_toolkit.codegen.est_binding.CEstimator`; passed by the caller, the toolkit
+        never imports codegen). With it the filter's accelerations come from the plant's
+        Function, as in the HIL target and the C engine, which this run then equals bit for bit.
     """
 
-    def __init__(self, mode: str, robot, params, Ts: float, camera: CameraConfig | None = None) -> None:
+    def __init__(self, mode: str, robot, params, Ts: float, camera: CameraConfig | None = None,
+                 c_filter=None) -> None:
         if mode not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {mode!r}")
         self.mode, self.robot, self.Ts = mode, robot, Ts
@@ -128,6 +156,12 @@ class LiquidFeedback:
         elif mode == "camera":
             self.est = camera_estimator(params, Ts, self.camera)
             self.cam = CameraFrames(self.camera, Ts)
+            self._acc = None
+            if c_filter is not None:
+                from slosh_toolkit.control.plant import plant_function
+
+                self.est, self._acc = c_filter(robot, self.est), plant_function(robot)
+                self._acc_prm = params.vector()
 
     def seen(self, plant) -> np.ndarray:
         """The liquid deviation ``(dtheta, dtheta_dot, dphi, dphi_dot)`` the controller uses at
@@ -201,7 +235,14 @@ class LiquidFeedback:
 
             u = np.asarray(u, float)
             q1, qd1 = integrate_joints(q, qd, u, self.Ts)
-            a0 = self.robot.jac_np(q) @ u + self.robot.jdot_qd_np(q, qd)
-            a1 = self.robot.jac_np(q1) @ u + self.robot.jdot_qd_np(q1, qd1)
+            if self._acc is not None:  # the plant Function's xdd, as slosh_loop.c has it
+                from slosh_toolkit.liquid.pendulum import rest_state
+
+                p, prm = rest_state(), self._acc_prm
+                a0 = np.asarray(self._acc(p, q, qd, u, prm, self.Ts)[1]).ravel()
+                a1 = np.asarray(self._acc(p, q1, qd1, u, prm, self.Ts)[1]).ravel()
+            else:
+                a0 = self.robot.jac_np(q) @ u + self.robot.jdot_qd_np(q, qd)
+                a1 = self.robot.jac_np(q1) @ u + self.robot.jdot_qd_np(q1, qd1)
             self.est.predict(a0[:3], a1[:3])
         self.k += 1

@@ -230,16 +230,20 @@ SIM_FIELDS = {"solve_us": (0, float, math.nan), "status": (0, int, 0), "xref": (
                "liquid_seen": (4, float, math.nan)}
 
 
-def make_feedback(cfg: SimConfig, robot, params: SloshParams, plant_params, plant: Plant) -> LiquidFeedback:
+def make_feedback(cfg: SimConfig, robot, params: SloshParams, plant_params, plant: Plant,
+                  controller_factory=None) -> LiquidFeedback:
     """The run's :class:`slosh_toolkit.control.feedback.LiquidFeedback`; puts the initial sloshing into
     ``plant``. ``model`` feedback while the plant is the model and starts at rest is the plant's
-    own state (the model's prediction is exactly that), computed once."""
+    own state (the model's prediction is exactly that), computed once. The camera's filter is
+    the ``c_filter`` the ``controller_factory`` carries, if any (the generated C one with the C
+    solver: :func:`slosh_toolkit.codegen.c_solver.c_controller_factory`)."""
     if cfg.initial_alpha_deg:
         plant.p = plant.p + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])
     mode = cfg.feedback
     if mode == "model" and plant_params is None and not cfg.initial_alpha_deg:
         mode = "plant"
-    fb = LiquidFeedback(mode, robot, params, cfg.Ts, cfg.camera)
+    fb = LiquidFeedback(mode, robot, params, cfg.Ts, cfg.camera,
+                        c_filter=getattr(controller_factory, "c_filter", None))
     fb.observe_before(plant)
     return fb
 
@@ -280,7 +284,7 @@ def simulate(cfg: SimConfig, params: SloshParams | None = None, robot: IRB140 | 
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     rec = Recorder(n_max, SIM_FIELDS)
     qps, qp_qd = [], []
-    fb = make_feedback(cfg, robot, params, plant_params, plant)
+    fb = make_feedback(cfg, robot, params, plant_params, plant, controller_factory)
     cycle = controller_cycle(ctrl, plant, rec, qps if record_qp else None, qp_qd, fb)
     schedule = event_schedule(cfg, robot, sc.q0_array())
     events = None if schedule is None else (lambda t, x: schedule.deliver(t, ctrl, plant.q, plant.qd, x))

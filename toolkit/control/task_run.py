@@ -95,7 +95,7 @@ def simulate_task(cfg, task, params=None, progress: bool = False, controller_fac
     params = params if params is not None else task.params()
     ccfg = task_controller_config(task, robot, cfg)
     plant = Plant(robot, (plant_params or params).vector(), cfg.Ts, Q[0])
-    fb = make_feedback(cfg, robot, params, plant_params, plant)
+    fb = make_feedback(cfg, robot, params, plant_params, plant, controller_factory)
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1  # per leg (SimConfig.for_task: the file's t_max)
     schedule = event_schedule(cfg, robot, Q[0])
     x_final = robot.fk_np(Q[-1])

@@ -96,8 +96,8 @@ def _simulate(task_name: str, opts: dict, folder: str, sims: dict | None = None)
     if engine == "c" and solver != "c":
         raise ValueError(f"engine = \"c\" runs the generated C solver (solver = \"c\"), got solver = {solver!r}")
     run = (sims or {}).get("python", simulate)  # with the shaped controller's mode oracle when given
-    if solver == "c":  # the generated C solver (python engine) or the C loop (auto: wherever it runs the case)
-        key = "c" if engine == "c" or (engine == "auto" and "events" not in opts) else "python-c"
+    if solver == "c":  # the generated C solver (python engine) or the C loop (auto: it runs every sweep case)
+        key = "c" if engine in ("c", "auto") else "python-c"
         if not sims or key not in sims:
             raise ValueError(f"solver \"c\" (engine {engine!r}) needs the generated C code, which this runner "
                              "was not given (slosh sweep gives it)")
