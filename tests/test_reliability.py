@@ -302,7 +302,7 @@ def _read(path: Path) -> str:
         return ""
 
 
-# ------------------------------------------------------------------ 5. a tilted path is not predicted as upright
+# ------------------------------------------------------------------ 5. a tilted path: its own model, never the upright one
 def _tilted_path(name: str, tilt_deg: float) -> str:
     """A path whose container turns about x up to ``tilt_deg`` (columns t; x; y; z; qx; qy; qz; qw)."""
     t = np.linspace(0.0, 2.0, 401)
@@ -312,14 +312,25 @@ def _tilted_path(name: str, tilt_deg: float) -> str:
     return name
 
 
-@pytest.mark.parametrize("argv", [
-    ["predict", "tilt.csv", "--params", "mug.json", "--out", "o.h5"],
-    ["predict", "tilt.csv", "--params", "mug.json", "--out", "o.h5", "--model", "rotating", "--radius", "0.03", "--fill", "0.05"],
-    ["identify", "path.csv", "--motion", "tilt.csv"],
-], ids=["predict", "predict rotating", "identify --motion"])
-def test_a_tilted_path_is_refused_not_predicted_as_upright(capsys, ws, argv):
+def test_identify_refuses_a_tilted_motion_not_taking_it_as_upright(capsys, ws):
     _tilted_path("tilt.csv", 5.0)
-    refused(capsys, ws, argv, "tilts the container by 5 deg", "within 1 deg of upright")
+    refused(capsys, ws, ["identify", "path.csv", "--motion", "tilt.csv"], "tilts the container by 5 deg",
+            "within 1 deg of upright")
+
+
+@pytest.mark.parametrize("extra", [[], ["--model", "rotating", "--radius", "0.03", "--fill", "0.05"]],
+                         ids=["predict", "predict rotating"])
+def test_a_tilted_path_is_predicted_with_the_tilting_model_and_refused_beyond_its_domain(capsys, ws, extra):
+    """Issue 33: slosh predict no longer ignores (nor refuses) a path's tilt; beyond 45 deg it refuses."""
+    _tilted_path("tilt.csv", 5.0)
+    r = slosh(capsys, "predict", "tilt.csv", "--params", "mug.json", "--out", "o.h5", "--json", *extra)
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["tilt_used"] and d["max_tilt_deg"] == pytest.approx(5.0, abs=0.01)
+    assert d["peak_alpha_deg"] >= 4.9  # the liquid stays level while the container leans: 5 deg from its axis
+    _tilted_path("tilt.csv", 50.0)
+    refused(capsys, ws, ["predict", "tilt.csv", "--params", "mug.json", "--out", "o.h5", *extra],
+            "tilts the container by 50 deg", "within 45 deg of upright")
 
 
 def test_a_path_within_a_degree_of_upright_is_predicted(capsys, ws):

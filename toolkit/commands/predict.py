@@ -19,7 +19,10 @@ def add_parser(sub) -> None:
                     "= R tan(alpha) [m] to an HDF5 file. TRAJECTORY is a CSV whose first four columns are "
                     "t [s], x, y, z [m] (header optional, ',' or ';'), or an HDF5 file with 't' and "
                     "'position' (N, 3); columns 5-8 (or dataset 'orientation') may hold the container's "
-                    "orientation quaternion qx, qy, qz, qw, which --model modal/nonlinear use for the yaw rate. "
+                    "orientation quaternion qx, qy, qz, qw in the world frame: the yaw rate of --model rotating, and "
+                    "where the container tilts, the tilting container's model (the pendulum's pivot on the container's "
+                    "axis, --pivot-height; alpha and the wall height from the container's axis; refused beyond 45 deg "
+                    "of tilt; docs/validation.md). "
                     "--model selects the liquid model: pendulum (the thesis's: linear damping, a planar surface, "
                     "wall height R tan(alpha)), modal (the wall height from the first mode's shape with the "
                     "quasi-static rest planar; needs --fill), rotating (modal plus the yaw rate's paraboloid), nonlinear (modal "
@@ -42,6 +45,10 @@ def add_parser(sub) -> None:
     p.add_argument("--freeboard", type=arg_float("freeboard"), metavar="M",
                    help="height of the wall above the rest level [m] (default: the params file's freeboard): the "
                         "report says whether the predicted wall height spills over it")
+    p.add_argument("--pivot-height", type=arg_float("pivot_height"), metavar="M",
+                   help="a tilting container: the pendulum's pivot on the container's axis, M [m] above the path's "
+                        "point (default: the fill depth when known, the pivot at the free surface with the path's "
+                        "point at the bottom, as validated on the real tilted recordings; else 0)")
     p.add_argument("--out", required=True, metavar="OUT.h5", help="output HDF5 file")
     p.add_argument("--plot", metavar="PNG", help="also draw the path's acceleration and the angle")
     add_json_flag(p)
@@ -59,7 +66,7 @@ def run(args) -> CommandResult:
     from slosh_toolkit.errors import ParameterError
     from slosh_toolkit.liquid.models import get_model
     from slosh_toolkit.files.logs import read_container_path, write_prediction
-    from slosh_toolkit.liquid.paths import read_upright_orientation
+    from slosh_toolkit.liquid.paths import read_orientation
     from slosh_toolkit.liquid.prediction import predict
 
     params, extra = params_from_args(args)
@@ -75,14 +82,19 @@ def run(args) -> CommandResult:
     if freeboard is not None and radius is None:
         raise ParameterError("--freeboard needs the container radius (--radius or a params file with 'radius')")
     t, pos = read_container_path(args.trajectory)
-    quat = read_upright_orientation(args.trajectory, t, required=model.rotation)
-    quat = quat if model.rotation else None
+    quat = read_orientation(args.trajectory, t, required=model.rotation)
+    pivot = args.pivot_height if args.pivot_height is not None else (fill if fill is not None else 0.0)
     pred = predict(t, pos, params, radius=radius, settle=args.settle, smooth=args.smooth, model=model, fill=fill,
-                   quat=quat)
+                   quat=quat, pivot_height=pivot)
     write_prediction(args.out, pred)
     data = pred.summary()
     data["out"] = args.out
-    data["rotation_used"] = quat is not None
+    data["rotation_used"] = quat is not None and model.rotation
+    tilted = "max_tilt" in pred.settings
+    data["tilt_used"] = tilted
+    if tilted:
+        data["max_tilt_deg"] = math.degrees(pred.settings["max_tilt"])
+        data["pivot_height"] = float(pivot)
     if freeboard is not None:
         data["freeboard"] = float(freeboard)
         data["spills"] = bool(data["peak_wall_height"] > freeboard)
@@ -93,7 +105,9 @@ def run(args) -> CommandResult:
         plot_prediction(pred, args.plot, title=str(args.trajectory))
         data["plot"] = args.plot
     lines = [f"peak sloshing angle {math.degrees(data['peak_alpha']):.2f} deg at t = {data['t_peak_alpha']:.3f} s "
-             f"(path ends at {data['t_end_of_motion']:.3f} s)"]
+             f"(path ends at {data['t_end_of_motion']:.3f} s)"
+             + (f"; from the container's axis, which tilts up to {data['max_tilt_deg']:.1f} deg (pivot "
+                f"{1e3 * pivot:.0f} mm up the axis)" if tilted else "")]
     if radius is not None:
         lines.append(f"peak wall height {data['peak_wall_height'] * 1e3:.1f} mm above rest at t = "
                      f"{data['t_peak_wall_height']:.3f} s (R = {radius * 1e3:.1f} mm, model {model.name})")

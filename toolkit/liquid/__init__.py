@@ -8,6 +8,8 @@ theory, the liquid model options, predictions along a container path, and the sp
   rotation, amplitude-dependent damping), CasADi expressions like the pendulum's;
 - :mod:`~slosh_toolkit.liquid.paths`: container paths (the check every path passes, straight lines
   under a trapezoidal profile, the orientation columns and the upright check);
+- :mod:`~slosh_toolkit.liquid.tilt`: the liquid in a tilting container (the pendulum's pivot on the
+  container's axis; the angle and the wall height from that axis);
 - :mod:`~slosh_toolkit.liquid.prediction`: the sloshing a container path causes (``slosh predict``);
 - :mod:`~slosh_toolkit.liquid.spill_constraint`: the spill constraint's coefficients t0..p2 derived
   symbolically (Sec. 4.3, docs/errata.md 7-8), :mod:`~slosh_toolkit.liquid.constraint_truth` its

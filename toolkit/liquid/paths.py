@@ -13,7 +13,7 @@ import numpy as np
 from slosh_toolkit.errors import DataError, ParameterError, check_positive
 
 __all__ = ["check_path", "trapezoid_profile", "straight_line_path", "read_container_orientation", "container_tilt",
-           "read_upright_orientation", "MAX_UPRIGHT_TILT"]
+           "read_upright_orientation", "read_orientation", "MAX_UPRIGHT_TILT"]
 
 #: The largest tilt of the container's axis from the vertical that a prediction of the upright
 #: liquid models [rad]: a path that tilts the container more is refused, not predicted as upright.
@@ -148,6 +148,19 @@ def container_tilt(quat: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(quat, float)
     return np.arccos(np.clip(1.0 - 2.0 * (q[:, 0] ** 2 + q[:, 1] ** 2), -1.0, 1.0))
+
+
+def read_orientation(path: str | os.PathLike, t: np.ndarray, required: bool = False) -> np.ndarray | None:
+    """The orientation of a path (:func:`read_container_orientation`) for ``slosh predict``: upright or
+    tilted (the tilting container's model, :mod:`slosh_toolkit.liquid.tilt`, checks the tilt); None
+    when the path carries none. Columns 5-8 of a CSV that are no orientation (not unit quaternions)
+    are other data, ignored, unless the orientation is ``required`` (then their :class:`DataError`)."""
+    try:
+        return read_container_orientation(path, t.size)
+    except DataError:
+        if required:
+            raise
+        return None
 
 
 def read_upright_orientation(path: str | os.PathLike, t: np.ndarray, required: bool = False) -> np.ndarray | None:

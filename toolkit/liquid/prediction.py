@@ -232,7 +232,8 @@ def settle_samples(budget: float, step: float) -> int:
 
 def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float | None = None,
             settle: float | None = None, smooth: float = 0.02, max_step: float = 0.005,
-            model=None, fill: float | None = None, quat: np.ndarray | None = None) -> Prediction:
+            model=None, fill: float | None = None, quat: np.ndarray | None = None,
+            pivot_height: float = 0.0) -> Prediction:
     """Predict the sloshing caused by a container path.
 
     Parameters
@@ -256,8 +257,14 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
     fill : float, optional
         Fill depth [m] (the ``modal`` wall height needs it).
     quat : (N, 4) ndarray, optional
-        The container's orientation quaternions ``(qx, qy, qz, qw)`` at ``t`` (the yaw rate of a
-        model with ``rotation``).
+        The container's orientation quaternions ``(qx, qy, qz, qw)`` at ``t``: the yaw rate of a
+        model with ``rotation``, and, where the container's axis leaves the vertical by more than
+        :data:`slosh_toolkit.liquid.paths.MAX_UPRIGHT_TILT`, the tilting container's model
+        (:mod:`slosh_toolkit.liquid.tilt`: ``alpha`` and the wall height from the container's axis;
+        a tilt beyond :data:`slosh_toolkit.liquid.tilt.MAX_TILT` is refused).
+    pivot_height : float
+        [m] where the pendulum's pivot sits on the container's axis above the path's point (the
+        tilting container's model only; chosen on the real tilted recordings, docs/validation.md).
 
     Returns
     -------
@@ -292,9 +299,14 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
     T[:m] = tu
     _derivative(tu, pu, smooth, 2, out=A[:m])
     del pu
+    tilt = _tilting(t, tu, quat, step, smooth, A[:m], pivot_height)  # the pivot's acceleration into A
     integrate(T[:m], A[:m], rest_state(), out=P[:m])
     t_end = float(tu[-1])
     T, A, P = _settle(T, A, P, m, params, settle, step, integrate)
+    if tilt is not None:
+        return _tilted_prediction(T, A, P, m, tilt, t_end, params, radius, lm, fill,
+                                  {"smooth": smooth, "step": step, "substeps": substeps, "settle": settle, "fill": fill,
+                                   "pivot_height": pivot_height})
     alpha = np.empty(T.size)
     for s in range(0, T.size, 1 << 16):  # in blocks: the memory of a block's temporaries
         alpha[s:s + (1 << 16)] = sloshing_angle(P[s:s + (1 << 16), 0], P[s:s + (1 << 16), 2])
@@ -312,6 +324,57 @@ def predict(t: np.ndarray, pos: np.ndarray, params: SloshParams, radius: float |
                       params=params, radius=radius,
                       settings={"smooth": smooth, "step": step, "substeps": substeps,
                                 "settle": settle, "fill": fill}, wall=wall, model=lm.name)
+
+
+def _tilting(t, tu, quat, step: float, smooth: float, acc: np.ndarray, h: float):
+    """For a path whose container tilts (beyond MAX_UPRIGHT_TILT): its orientations ``Rm`` and axial
+    spin on the uniform grid ``tu``, with ``acc`` (the path point's acceleration) replaced in place
+    by the pivot's (:mod:`slosh_toolkit.liquid.tilt`); None for an upright one (today's model)."""
+    from slosh_toolkit.liquid.paths import MAX_UPRIGHT_TILT, container_tilt
+    from slosh_toolkit.liquid import tilt as tl
+
+    if quat is None:
+        return None
+    q = np.asarray(quat, float)
+    if q.shape != (t.size, 4) or not np.all(np.isfinite(q)):
+        raise DataError(f"the orientation must be (N, 4) finite quaternions at the path's {t.size} times, "
+                        f"got shape {q.shape}")
+    beta = container_tilt(q / np.linalg.norm(q, axis=1, keepdims=True))
+    if not float(np.max(beta)) > MAX_UPRIGHT_TILT:
+        return None
+    tl.check_tilt(t, beta)
+    _, qu = resample_uniform(t, tl.continuous_quaternions(q), step)
+    qu /= np.linalg.norm(qu, axis=1, keepdims=True)
+    om, omd = tl.angular_rates(qu, _derivative(tu, qu, smooth, 1), _derivative(tu, qu, smooth, 2))
+    Rm = tl.rotation_matrices(qu)
+    acc[:] = tl.pivot_acceleration(acc, Rm, om, omd, float(h))
+    return {"Rm": Rm, "spin": np.sum(om * Rm[:, :, 2], axis=1), "max_tilt": float(np.max(beta))}
+
+
+def _tilted_prediction(T, A, P, m: int, tilt: dict, t_end: float, params, radius, lm, fill, settings) -> Prediction:
+    """The :class:`Prediction` of a tilting container (:mod:`slosh_toolkit.liquid.tilt`): the angle and
+    the wall height from the container's axis; at rest in its last orientation after the path."""
+    from slosh_toolkit.liquid.models import modal_gain
+    from slosh_toolkit.liquid.tilt import tilted_wall
+
+    n = T.size
+    Rm = np.empty((n, 3, 3))
+    Rm[:m], Rm[m:] = tilt["Rm"], tilt["Rm"][-1]
+    spin = np.zeros(n)
+    spin[:m] = tilt["spin"]
+    K = 1.0
+    if lm.wall == "modal" and radius is not None:
+        if fill is None:
+            raise ParameterError(f"the {lm.name!r} model's wall height needs the fill depth (--fill or the params "
+                                 "file's fill)")
+        K = modal_gain(params.wn, radius, fill, params.g)
+    wall, alpha = tilted_wall(P, A, Rm, spin if lm.rotation else None, K, 1.0 if radius is None else radius,
+                              lm.rotation, params.g)
+    if not np.all(np.isfinite(alpha)):
+        raise DataError("the predicted sloshing diverged (is the path's acceleration physical?)")
+    return Prediction(t=T, alpha=alpha, theta=P[:, 0], phi=P[:, 2], acc=A, t_end=t_end, params=params, radius=radius,
+                      settings={**settings, "max_tilt": tilt["max_tilt"]}, wall=wall if radius is not None else None,
+                      model=lm.name)
 
 
 def _yaw(quat, n: int) -> np.ndarray:

@@ -143,7 +143,7 @@ def _plan(task_name: str, opts: dict, folder: str) -> dict:
 
 def _predict(opts: dict, folder: str) -> dict:
     from slosh_toolkit.files.logs import read_container_path
-    from slosh_toolkit.liquid.paths import read_upright_orientation
+    from slosh_toolkit.liquid.paths import read_orientation
     from slosh_toolkit.liquid.prediction import predict
     from slosh_toolkit.liquid.pendulum import SloshParams
 
@@ -151,12 +151,12 @@ def _predict(opts: dict, folder: str) -> dict:
     p = p if p.is_absolute() else Path(folder) / p
     t, pos = read_container_path(p)
     model = opts.get("model", "pendulum")
-    quat = read_upright_orientation(p, t, required=model == "rotating")
-    quat = quat if model == "rotating" else None
+    quat = read_orientation(p, t, required=model == "rotating")  # a tilting container: its model (slosh predict)
     wn = opts["wn"] * opts.get("wn_scale", 1.0)
     params = SloshParams(wn, opts.get("xi", 0.01))
+    fill = opts.get("fill")
     pred = predict(t, pos, params, radius=opts.get("radius"), settle=opts.get("settle"), model=model,
-                   fill=opts.get("fill"), quat=quat)
+                   fill=fill, quat=quat, pivot_height=fill if fill is not None else 0.0)
     s = pred.summary()
     out = {"peak_alpha_deg": s["peak_alpha_deg"], "motion_time": float(pred.t_end - pred.t[0])}
     if "peak_wall_height" in s:
