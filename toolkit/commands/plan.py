@@ -26,6 +26,10 @@ def add_parser(sub) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_run_options(p, tasks=True)
+    p.add_argument("--max-tilt", type=arg_float("max_tilt_deg"), default=None, metavar="DEG",
+                   help="let the container lean up to DEG [deg] from upright on the way, in [0, 45] (default: the "
+                        "task file's max_tilt_deg, else 0: upright); the limit then bounds the liquid's angle to "
+                        "the container's axis, and every waypoint is reached upright and calm")
     p.add_argument("--residual-deg", type=arg_float("residual_deg"), default=1.0, metavar="DEG",
                    help="calm arrival: the sloshing left at each arrival [deg], in (0, 90)")
     p.add_argument("--robust-wn", type=arg_float("robust_wn"), default=0.0, metavar="FRAC",
@@ -68,8 +72,9 @@ def run(args) -> CommandResult:
         task = load_task(args.task)
     alpha_lim = args.alpha_lim if args.alpha_lim is not None else task.alpha_lim
     scales = (1.0,) if args.robust_wn == 0 else (1.0 - args.robust_wn, 1.0, 1.0 + args.robust_wn)
+    tilt = args.max_tilt if args.max_tilt is not None else (math.degrees(task.max_tilt) if task is not None else 0.0)
     cfg = PlanConfig(alpha_lim=alpha_lim, residual=math.radians(args.residual_deg), intervals=args.intervals,
-                     wn_scales=scales)
+                     wn_scales=scales, max_tilt=math.radians(tilt))
     params = None
     if args.params:
         from slosh_toolkit.liquid.params_file import load_params
@@ -100,5 +105,8 @@ def run(args) -> CommandResult:
     if math.isfinite(data["shaped_moving_time"]):
         text += (f"; moving {data['moving_time']:.3f} s where the shaped controller moves "
                  f"{data['shaped_moving_time']:.3f} s")
+    if tilt > 0.0:
+        text += (f"; the container leans up to {data['peak_tilt_deg']:.1f} deg (of {tilt:g}), the angle is the "
+                 f"liquid's to its axis, upright within {max(data['arrival_tilt_deg']):.2f} deg at the arrivals")
     text += f"\nwritten {args.out}" + (f", {args.export}" if args.export else "")
     return CommandResult(data, text)

@@ -83,6 +83,7 @@ LIMITS: dict[str, Limit] = {
     "density": _L("liquid density", 1.0, 1e5, "kg/m^3"),
     "freeboard": _L("freeboard", 0.0, 10.0, "m", lo_open=True),
     "alpha_lim_deg": _L("sloshing limit", 0.0, 90.0, "deg", lo_open=True, hi_open=True, allow_inf=True),
+    "max_tilt_deg": _L("container tilt", 0.0, 45.0, "deg"),
     # periods and durations
     "Ts": _L("period Ts", 1e-4, 0.1, "s"),
     "qcqp_period": _L("QCQP period", 1e-4, 0.1, "s"),
@@ -225,7 +226,7 @@ WHERE: dict[str, str] = {
     "wn": "`--wn`; params file `wn`", "xi": "`--xi`; params file `xi`", "mass": "params file `M`",
     "g": "(Python API)", "radius": "`--radius`; params file `radius`", "fill": "`--fill` (params, measure); params file `fill`",
     "viscosity": "`params --viscosity`", "density": "`params --density`", "freeboard": "`params --freeboard`",
-    "alpha_lim_deg": "`--alpha-lim`", "Ts": "`--Ts` (constraint, codegen)", "qcqp_period": "`simulate --qcqp-period`",
+    "alpha_lim_deg": "`--alpha-lim`", "max_tilt_deg": "`plan --max-tilt`; task file `max_tilt_deg`", "Ts": "`--Ts` (constraint, codegen)", "qcqp_period": "`simulate --qcqp-period`",
     "t_max": "`--t-max` (simulate, hil)", "settle": "`predict --settle`", "pivot_height": "`predict --pivot-height`", "smooth": "`predict --smooth`",
     "crop_time": "`identify --start/--end`", "free_sloshing": "`identify --motion --free`", "angle_scale": "`identify --angle-scale`", "lag": "`hil --lag`", "delay_ms": "`hil --delay-ms`",
     "grace_us": "`hil --grace-us`", "drop_rate": "`hil --drop-rate`",

@@ -53,7 +53,19 @@ class MotionPlan:
 
     @property
     def alpha(self) -> np.ndarray:
+        """The sloshing angle [rad]; of a plan that tilts the container, the angle to its axis."""
+        if self.cfg.max_tilt > 0.0:
+            from slosh_toolkit.planning.axis import axis_angle
+
+            return axis_angle(self.robot, self.q, self.p)
         return sloshing_angle(self.p[:, 0], self.p[:, 2])
+
+    @property
+    def tilt(self) -> np.ndarray:
+        """The container's tilt from the vertical [rad] (K,)."""
+        from slosh_toolkit.planning.axis import tilt_angle
+
+        return tilt_angle(self.robot, self.q)
 
     @property
     def motion_time(self) -> float:
@@ -66,8 +78,8 @@ class MotionPlan:
     def model_error_peaks(self, scales=(0.9, 1.1)) -> dict:
         """The replayed peak angle [rad] with the plant's ``wn`` at each of ``scales`` times the
         model's (the same joint motion)."""
-        return {float(s): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, s)
-                for s in scales}
+        return {float(s): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, s,
+                                      tilted=self.cfg.max_tilt > 0.0) for s in scales}
 
     def summary(self) -> dict:
         lim = self.cfg.alpha_lim
@@ -78,9 +90,20 @@ class MotionPlan:
         return {**self.source, "robot": getattr(self.robot, "name", "robot"),
                 "alpha_lim_deg": math.degrees(lim) if math.isfinite(lim) else math.inf,
                 "motion_time": self.motion_time, "peak_alpha_deg": math.degrees(float(np.max(self.alpha))),
+                "max_tilt_deg": math.degrees(self.cfg.max_tilt), **self._tilt_summary(),
                 "moving_time": float(sum(lp.T for lp in self.legs)), "planning_s": self.wall_s, "legs": legs,
                 "shaped_moving_time": float(np.sum(self.shaped_times)) if np.all(np.isfinite(self.shaped_times))
                 else math.nan, **self.attrs}
+
+    def _tilt_summary(self) -> dict:
+        """The tilt a plan used: its largest [deg] and at each arrival (upright within 0.1 deg is the
+        target of issue 33)."""
+        if self.cfg.max_tilt == 0.0:
+            return {}
+        tilt = self.tilt
+        at = [int(round(a / self.cfg.Ts)) for a in self.arrivals]
+        return {"peak_tilt_deg": math.degrees(float(np.max(tilt))),
+                "arrival_tilt_deg": [math.degrees(float(tilt[min(k, tilt.size - 1)])) for k in at]}
 
     def write(self, path) -> None:
         """The trajectory log (docs/formats.md): ``solver = "plan"``, ``solve_us`` NaN, ``status``

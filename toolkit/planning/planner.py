@@ -45,11 +45,13 @@ import casadi as ca
 import numpy as np
 
 from slosh_toolkit.errors import InputError, ParameterError, RuntimeFailure, raise_if_interrupted
+from slosh_toolkit.planning.axis import axis_angle, axis_function, tilt_angle
+from slosh_toolkit.planning.replay import grid_accelerations, replay, replay_peak, warm_from_run
 from slosh_toolkit.planning.plan_nlp import Block, BlockNLP
 from slosh_toolkit.liquid.pendulum import pendulum_rhs
 
 __all__ = ["PlanConfig", "LegPlan", "PlanError", "PlanInfeasible", "plan_leg", "replay", "replay_peak",
-           "warm_from_run", "grid_accelerations", "ACCEPT_DEG"]
+           "warm_from_run", "grid_accelerations", "axis_angle", "tilt_angle", "ACCEPT_DEG", "MAX_PLAN_TILT"]
 
 ACCEPT_DEG = 0.05  # a plan's replay may exceed the limit by at most this [deg]
 UPRIGHT_TOL = 1e-3  # |cos(oy)|, |sin(oz1)| along the plan [-] (0.06 deg), or the ends' own tilt if larger
@@ -57,6 +59,8 @@ MAX_END_TILT = math.sin(math.radians(1.0))  # an end may be tilted this much (ta
 HEADROOM = 1e-3  # stage 1 plans within (1 - HEADROOM) of the speed and acceleration limits [-]
 MODEL_MAX = math.radians(60.0)  # with no limit, alpha stays in the pendulum model's domain [rad]
 ABS_A = 1e3  # bound of the lifted container accelerations [m/s^2] (never active)
+MAX_PLAN_TILT = math.radians(45.0)  # the tilting liquid's domain (slosh_toolkit.liquid.tilt.MAX_TILT)
+TILT_MARGIN = math.radians(0.02)  # the tilt is planned this far within max_tilt at the nodes and midpoints
 
 
 class PlanInfeasible(InputError):
@@ -97,6 +101,10 @@ class PlanConfig:
     wn_scales : tuple of float
         The constraint imposed for the liquid's ``wn`` at each of these multiples of the model's
         at once (the robust option); ``(1.0,)`` is the nominal plan [-].
+    max_tilt : float
+        [rad] how far the container's axis may lean from the vertical along the way (0: upright,
+        the thesis's). With a tilt the limit bounds the liquid's angle to the container's axis
+        (:mod:`slosh_toolkit.liquid.tilt`); the ends stay upright.
     """
 
     alpha_lim: float = math.radians(10.0)
@@ -108,8 +116,12 @@ class PlanConfig:
     max_iter: int = 300
     margin: float | None = None
     wn_scales: tuple = (1.0,)
+    max_tilt: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.max_tilt <= MAX_PLAN_TILT):
+            raise ParameterError(f"max_tilt must be in [0, {math.degrees(MAX_PLAN_TILT):g}] deg, got "
+                                 f"{math.degrees(self.max_tilt)!r} deg")
         if not (self.alpha_lim > 0):
             raise ParameterError(f"alpha_lim must be positive or inf, got {self.alpha_lim!r} rad")
         if math.isfinite(self.alpha_lim) and not self.alpha_lim < math.pi / 2:
@@ -176,17 +188,26 @@ def upright_function(robot_key: int, robot) -> ca.Function:
     return ca.Function("upright", [q], [ca.vertcat(ca.cos(x[4]), ca.sin(x[5]))])
 
 
-def _pendulum_steps(p, A, h, prm, steps: int, checks: int, ends: list | None = None):
+def _pendulum_steps(p, A, h, prm, steps: int, checks: int, ends: list | None = None, C=None):
     """RK4 ``steps`` of the pendulum over an interval of length ``h`` whose container acceleration
     is the quadratic through ``A = (a(0), a(h/2), a(h))``. Returns the end state and
     ``sin(theta) cos(phi)`` at ``checks`` evenly spaced points of each step (the last at its
     end; inside it, the cubic Hermite of the step's ends and slopes), where the limit holds;
-    each step's end state is appended to ``ends`` when given."""
+    each step's end state is appended to ``ends`` when given. With the container's axis ``C`` at
+    the interval's start, middle and end (9; a tilting container) the rows are ``1 - n . c`` of the
+    surface's normal ``n`` and the axis (quadratic in time): the angle to the axis."""
     f = pendulum_rhs()
     a0, am, a1 = A[0:3], A[3:6], A[6:9]
 
     def a_at(s):
         return a0 * ((2 * s - 3) * s + 1) + am * (4 * s * (1 - s)) + a1 * (s * (2 * s - 1))
+
+    def row(x, s):
+        if C is None:
+            return 1.0 - ca.sin(x[0]) * ca.cos(x[2])
+        c = C[0:3] * ((2 * s - 3) * s + 1) + C[3:6] * (4 * s * (1 - s)) + C[6:9] * (s * (2 * s - 1))
+        n = ca.vertcat(-ca.sin(x[0]) * ca.sin(x[2]), -ca.cos(x[0]), ca.sin(x[0]) * ca.cos(x[2]))
+        return 1.0 - ca.dot(n, c) / ca.norm_2(c)
 
     dt, x, cs = h / steps, p, []
     for j in range(steps):
@@ -202,8 +223,8 @@ def _pendulum_steps(p, A, h, prm, steps: int, checks: int, ends: list | None = N
             s = i / checks
             xs = ((1 + 2 * s) * (1 - s) ** 2) * x + (s * (1 - s) ** 2 * dt) * k1 \
                 + (s * s * (3 - 2 * s)) * xn - (s * s * (1 - s) * dt) * f1
-            cs.append(1.0 - ca.sin(xs[0]) * ca.cos(xs[2]))
-        cs.append(1.0 - ca.sin(xn[0]) * ca.cos(xn[2]))
+            cs.append(row(xs, s0 + s / steps))
+        cs.append(row(xn, s0 + 1.0 / steps))
         if ends is not None:
             ends.append(xn)
         x = xn
@@ -223,6 +244,7 @@ class LegProblem:
     reg: float  # weight of sum |u|^2 / N in the objective
     N: int
     envelope: bool = False  # also the spill QCQP's bound: the free response's envelope <= alpha_lim
+    max_tilt: float = 0.0  # [rad] the container may lean this far; the limit then bounds the angle to its axis
 
     @staticmethod
     def envelope_sq(d, wn: float, xi: float):
@@ -261,9 +283,14 @@ class LegProblem:
         kin = _kinematics(id(self.robot), self.robot)
         up = upright_function(id(self.robot), self.robot)
         ends, cs, env = [], [], []
+        tilt = self.max_tilt > 0.0
+        C = None
+        if tilt:
+            ax = axis_function(id(self.robot), self.robot)
+            C = ca.vertcat(*(ax(q + qd * tau + 0.5 * u * tau ** 2) for tau in (0.0, 0.5 * h, h)))
         for k, prm in enumerate(self.prms):
             states = [] if self.envelope else None
-            e, c = _pendulum_steps(p[4 * k:4 * k + 4], A, h, ca.DM(prm), steps, checks, states)
+            e, c = _pendulum_steps(p[4 * k:4 * k + 4], A, h, ca.DM(prm), steps, checks, states, C)
             ends.append(e)
             cs += c
             env += [self.envelope_sq(x, prm[0], prm[1]) / self.alpha_lim ** 2 for x in (states or [])]
@@ -281,10 +308,17 @@ class LegProblem:
                 lb.append(np.full(len(env), -np.inf))
                 ub.append(np.ones(len(env)))
                 labels += ["envelope"] * len(env)
-        rows += [up(q), up(q + 0.5 * h * qd + 0.125 * h * h * u)]
-        lb += [np.full(2, -node_tol), np.full(2, -node_tol)]
-        ub += [np.full(2, node_tol), np.full(2, node_tol)]
-        labels += ["upright"] * 4
+        if tilt:  # the axis within max_tilt of the vertical at the node and the interval's middle
+            scale = 1.0 - math.cos(self.max_tilt)
+            rows += [ca.vertcat(1.0 - C[2] / ca.norm_2(C[0:3]), 1.0 - C[5] / ca.norm_2(C[3:6])) / scale]
+            lb.append(np.full(2, -np.inf))
+            ub.append(np.full(2, (1.0 - math.cos(self.max_tilt - TILT_MARGIN)) / scale))  # room between nodes
+            labels += ["tilt"] * 2
+        else:
+            rows += [up(q), up(q + 0.5 * h * qd + 0.125 * h * h * u)]
+            lb += [np.full(2, -node_tol), np.full(2, -node_tol)]
+            ub += [np.full(2, node_tol), np.full(2, node_tol)]
+            labels += ["upright"] * 4
         fn = ca.Function(f"interval{steps}", [w, zn, T], [ca.vertcat(*rows), self.reg * ca.sumsqr(u) / self.N])
         return fn, np.concatenate(lb), np.concatenate(ub), tuple(labels)
 
@@ -421,7 +455,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         raise PlanInfeasible(f"{label}: the liquid starts at {math.degrees(a0):.3f} deg, above the limit "
                              f"{math.degrees(cfg.alpha_lim):.3g} deg")
     prms = tuple((params.wn * s, params.xi, params.g) for s in cfg.wn_scales)
-    pb = LegProblem(robot, prms, n, cfg.alpha_lim if limited else MODEL_MAX, 1e-6, N)
+    pb = LegProblem(robot, prms, n, cfg.alpha_lim if limited else MODEL_MAX, 1e-6, N, max_tilt=cfg.max_tilt)
     z0 = np.concatenate([q0, np.zeros(n), *[np.asarray(p0, float)] * pb.nl])
     Z, U, T = initial_guess(warm, q0, qT, z0, pb, N)
     steps = max(1, int(math.ceil(T / N / cfg.step - 1e-9)))
@@ -451,7 +485,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         _, U1 = unpack_solution(pb, sol[1:], N)
         u, T2 = _command_grid(T1, U1, q0, qT, cfg.Ts)
         Q, QD, P = replay(robot, q0, p0, u, params, cfg.Ts)
-        peak = float(np.max(_alpha(P)))
+        peak = float(np.max(_alpha(P) if cfg.max_tilt == 0.0 else axis_angle(robot, Q, P)))
         if progress is not None:
             progress(f"{label}: T = {T2:.3f} s ({u.shape[0]} periods of {cfg.Ts * 1e3:g} ms), replayed peak "
                      f"{math.degrees(peak):.3f} deg, {iters} iterations, {time.perf_counter() - t_wall:.2f} s")
@@ -521,63 +555,3 @@ def _command_grid(T1, U1, q0, qT, Ts):
     tk = np.arange(K + 1) * Ts
     dqd = np.column_stack([np.interp(tk, edges, Icum[:, i]) for i in range(n)])
     return grid_accelerations(dqd, q0, qT, Ts), K * Ts
-
-
-def grid_accelerations(dqd, q0, qT, Ts: float) -> np.ndarray:
-    """Piecewise-constant joint accelerations ``u (K, n)`` [rad/s^2] of a motion from rest at
-    ``q0`` whose velocity change at the period boundaries ``k Ts`` is ``dqd (K+1, n)`` [rad/s]
-    (``dqd[0] = 0``), with the arrival at ``qT`` at rest made exact by the least-norm change of
-    the accelerations (the joints are linear in them: ``q_K = q0 + sum_j (K - j - 1/2) Ts^2 u_j``,
-    ``qd_K = Ts sum_j u_j``; the change is of the order of the velocity samples' own error)."""
-    u = np.diff(np.asarray(dqd, float), axis=0) / Ts
-    K = u.shape[0]
-    a = np.full(K, Ts)
-    b = (K - np.arange(K) - 0.5) * Ts ** 2
-    M = np.vstack([a, b])  # (2, K)
-    rhs = np.vstack([-(a @ u), (np.asarray(qT, float) - np.asarray(q0, float)) - (b @ u)])  # (2, n)
-    return u + M.T @ np.linalg.solve(M @ M.T, rhs)
-
-
-def replay(robot, q0, p0, u, params, Ts: float):
-    """Integrate the piecewise-constant joint accelerations ``u`` (K, n) through the simulator's
-    plant (:class:`slosh_toolkit.control.closed_loop.Plant`) from rest at ``q0`` with the liquid at ``p0``;
-    returns ``(q, qd, p)`` (K+1 rows each)."""
-    from slosh_toolkit.control.closed_loop import Plant
-
-    plant = Plant(robot, params.vector(), Ts, q0)
-    plant.p = np.asarray(p0, float).copy()
-    Q, QD, P = [plant.q.copy()], [plant.qd.copy()], [plant.p.copy()]
-    for uk in np.asarray(u, float):
-        plant.step(uk)
-        Q.append(plant.q.copy())
-        QD.append(plant.qd.copy())
-        P.append(plant.p.copy())
-    return np.array(Q), np.array(QD), np.array(P)
-
-
-def replay_peak(robot, q0, u, params, Ts: float, wn_scale: float = 1.0, rest: int = 0) -> float:
-    """The peak sloshing angle [rad] of :func:`replay` from rest with the liquid at rest, the
-    plant's ``wn`` at ``wn_scale`` times ``params``' (model error) and ``rest`` periods at rest
-    after ``u``."""
-    from slosh_toolkit.liquid.pendulum import SloshParams, rest_state
-
-    u = np.asarray(u, float)
-    if rest:
-        u = np.vstack([u, np.zeros((int(rest), u.shape[1]))])
-    prm = params if wn_scale == 1.0 else SloshParams(wn=params.wn * wn_scale, xi=params.xi, g=params.g)
-    _, _, P = replay(robot, q0, rest_state(), u, prm, Ts)
-    return float(np.max(_alpha(P)))
-
-
-def warm_from_run(res, t0: float, t1: float, N: int):
-    """A stage-1 warm start from a closed-loop run's samples between ``t0`` and ``t1`` [s]:
-    ``(T, Q, QD, P, U)`` on ``N`` intervals."""
-    if not (t1 > t0):
-        raise InputError(f"the warm start needs a leg of positive duration, got {t0} .. {t1} s")
-    tn = np.linspace(t0, t1, N + 1)
-    tm = 0.5 * (tn[1:] + tn[:-1])
-
-    def at(a, tt):
-        return np.array([np.interp(tt, res.t, a[:, i]) for i in range(a.shape[1])]).T
-
-    return t1 - t0, at(res.q, tn), at(res.qd, tn), at(res.p, tn), at(res.qdd, tm)

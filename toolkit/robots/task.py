@@ -6,6 +6,7 @@
     tool_xyz = [0.0, 0.0, 0.10]    # container frame in the flange frame [m]
     tool_rpy_deg = [0.0, 0.0, 0.0] # its roll, pitch, yaw [deg]; its z axis is the container's axis
     alpha_lim_deg = 10             # sloshing limit [deg]; "inf" for none
+    max_tilt_deg = 0               # optional: the container may lean this far on the way [deg] (slosh plan)
     controller = "shaped"          # optional: "shaped" (default) or "reactive"
     [container]                    # radius and fill [m] (tank theory), params = "file.json", or name = "mug"
     radius = 0.033
@@ -53,7 +54,7 @@ def shipped_task(name: str) -> Path:
         raise InputError(f"no shipped task {name!r} (shipped: {names})")
     return p
 
-TASK_KEYS = {"robot", "base_link", "tip_link", "tool_xyz", "tool_rpy_deg", "alpha_lim_deg", "controller", "container",
+TASK_KEYS = {"robot", "base_link", "tip_link", "tool_xyz", "tool_rpy_deg", "alpha_lim_deg", "max_tilt_deg", "controller", "container",
              "limits", "waypoints", "name", "t_max"}
 _CONTROLLERS = ("shaped", "reactive", "mpc")
 MAX_TASK_BYTES = 1 << 20  # a task file is a few hundred bytes
@@ -100,6 +101,9 @@ class Task:
         Longest simulated time per leg [s].
     source : str
         The file.
+    max_tilt : float
+        How far the container may lean from upright along the way [rad] (0: upright; ``slosh plan``
+        then bounds the liquid's angle to the container's axis).
     """
 
     name: str
@@ -116,6 +120,7 @@ class Task:
     waypoints: tuple[Waypoint, ...]
     t_max: float = 20.0
     source: str = ""
+    max_tilt: float = 0.0
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def tool(self) -> np.ndarray:
@@ -301,7 +306,8 @@ def load_task(path: str | Path) -> Task:
                                      bound=1000.0)
                 if "acceleration" in lim else None,
                 velocity_scale=read_number(lim, "velocity_scale", f"{where} [limits]", 1e-3, 1.0, default=1.0),
-                waypoints=waypoints, t_max=read_number(d, "t_max", where, 1.0, 600.0, default=20.0), source=str(p))
+                waypoints=waypoints, t_max=read_number(d, "t_max", where, 1.0, 600.0, default=20.0), source=str(p),
+                max_tilt=math.radians(read_number(d, "max_tilt_deg", where, 0.0, 45.0, default=0.0)))
 
 
 def task_inputs(path: str | Path) -> list[str]:

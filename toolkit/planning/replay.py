@@ -1,0 +1,78 @@
+"""A plan's joint motion through the simulator's plant, and the joint-space pieces the planners
+share: the replay (:func:`replay`, :func:`replay_peak`), the command grid's accelerations
+(:func:`grid_accelerations`) and the warm start from a closed-loop run (:func:`warm_from_run`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slosh_toolkit.errors import InputError
+from slosh_toolkit.planning.axis import axis_angle
+
+__all__ = ["grid_accelerations", "replay", "replay_peak", "warm_from_run"]
+
+
+def _alpha(P):
+    from slosh_toolkit.liquid.pendulum import sloshing_angle
+
+    return sloshing_angle(P[:, 0], P[:, 2])
+
+
+def grid_accelerations(dqd, q0, qT, Ts: float) -> np.ndarray:
+    """Piecewise-constant joint accelerations ``u (K, n)`` [rad/s^2] of a motion from rest at
+    ``q0`` whose velocity change at the period boundaries ``k Ts`` is ``dqd (K+1, n)`` [rad/s]
+    (``dqd[0] = 0``), with the arrival at ``qT`` at rest made exact by the least-norm change of
+    the accelerations (the joints are linear in them: ``q_K = q0 + sum_j (K - j - 1/2) Ts^2 u_j``,
+    ``qd_K = Ts sum_j u_j``; the change is of the order of the velocity samples' own error)."""
+    u = np.diff(np.asarray(dqd, float), axis=0) / Ts
+    K = u.shape[0]
+    a = np.full(K, Ts)
+    b = (K - np.arange(K) - 0.5) * Ts ** 2
+    M = np.vstack([a, b])  # (2, K)
+    rhs = np.vstack([-(a @ u), (np.asarray(qT, float) - np.asarray(q0, float)) - (b @ u)])  # (2, n)
+    return u + M.T @ np.linalg.solve(M @ M.T, rhs)
+
+
+def replay(robot, q0, p0, u, params, Ts: float):
+    """Integrate the piecewise-constant joint accelerations ``u`` (K, n) through the simulator's
+    plant (:class:`slosh_toolkit.control.closed_loop.Plant`) from rest at ``q0`` with the liquid at ``p0``;
+    returns ``(q, qd, p)`` (K+1 rows each)."""
+    from slosh_toolkit.control.closed_loop import Plant
+
+    plant = Plant(robot, params.vector(), Ts, q0)
+    plant.p = np.asarray(p0, float).copy()
+    Q, QD, P = [plant.q.copy()], [plant.qd.copy()], [plant.p.copy()]
+    for uk in np.asarray(u, float):
+        plant.step(uk)
+        Q.append(plant.q.copy())
+        QD.append(plant.qd.copy())
+        P.append(plant.p.copy())
+    return np.array(Q), np.array(QD), np.array(P)
+
+
+def replay_peak(robot, q0, u, params, Ts: float, wn_scale: float = 1.0, rest: int = 0, tilted: bool = False) -> float:
+    """The peak sloshing angle [rad] of :func:`replay` from rest with the liquid at rest, the
+    plant's ``wn`` at ``wn_scale`` times ``params``' (model error) and ``rest`` periods at rest
+    after ``u``; ``tilted``: the angle to the container's axis (:func:`axis_angle`)."""
+    from slosh_toolkit.liquid.pendulum import SloshParams, rest_state
+
+    u = np.asarray(u, float)
+    if rest:
+        u = np.vstack([u, np.zeros((int(rest), u.shape[1]))])
+    prm = params if wn_scale == 1.0 else SloshParams(wn=params.wn * wn_scale, xi=params.xi, g=params.g)
+    Q, _, P = replay(robot, q0, rest_state(), u, prm, Ts)
+    return float(np.max(axis_angle(robot, Q, P) if tilted else _alpha(P)))
+
+
+def warm_from_run(res, t0: float, t1: float, N: int):
+    """A stage-1 warm start from a closed-loop run's samples between ``t0`` and ``t1`` [s]:
+    ``(T, Q, QD, P, U)`` on ``N`` intervals."""
+    if not (t1 > t0):
+        raise InputError(f"the warm start needs a leg of positive duration, got {t0} .. {t1} s")
+    tn = np.linspace(t0, t1, N + 1)
+    tm = 0.5 * (tn[1:] + tn[:-1])
+
+    def at(a, tt):
+        return np.array([np.interp(tt, res.t, a[:, i]) for i in range(a.shape[1])]).T
+
+    return t1 - t0, at(res.q, tn), at(res.qd, tn), at(res.p, tn), at(res.qdd, tm)
