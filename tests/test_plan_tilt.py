@@ -94,3 +94,55 @@ def test_the_geometric_rule_levels_a_steady_acceleration():
     rel, tilt = rule_angles(Robot(), np.zeros((5, 6)), np.zeros((5, 6)), qdd, p, g)
     np.testing.assert_allclose(rel, 0.0, atol=1e-9)
     np.testing.assert_allclose(tilt, math.atan(a / g), atol=1e-12)
+
+
+def test_slosh_predict_reads_a_trajectory_logs_pose_and_its_tilt(plans, tmp_path, capsys):
+    """A log of slosh plan (or simulate) is a path: its pose's origin and, from its task angles, the
+    container's orientation; the tilted plan's log is predicted with the tilting container's model,
+    the upright one as a path without orientation, bit for bit."""
+    import h5py
+
+    up, tp = plans
+    up.write(tmp_path / "up.h5")
+    tp.write(tmp_path / "tp.h5")
+    args = ["--wn", f"{up.params.wn!r}", "--xi", f"{up.params.xi!r}", "--json"]
+    r = slosh(capsys, "predict", str(tmp_path / "tp.h5"), "--out", str(tmp_path / "p1.h5"), *args)
+    assert r.code == 0, r.err
+    d = r.json()
+    assert d["tilt_used"] and abs(d["max_tilt_deg"] - tp.summary()["peak_tilt_deg"]) < 1e-6
+    r = slosh(capsys, "predict", str(tmp_path / "up.h5"), "--out", str(tmp_path / "p2.h5"), *args)
+    assert r.code == 0 and not r.json()["tilt_used"], r.err
+    with h5py.File(tmp_path / "up.h5") as f:
+        t, x = f["t"][()], f["x"][()]
+    np.savetxt(tmp_path / "up.csv", np.column_stack([t, x[:, :3]]), delimiter=",", fmt="%.17g")
+    r = slosh(capsys, "predict", str(tmp_path / "up.csv"), "--out", str(tmp_path / "p3.h5"), *args)
+    assert r.code == 0, r.err
+    with h5py.File(tmp_path / "p2.h5") as a, h5py.File(tmp_path / "p3.h5") as b:
+        np.testing.assert_array_equal(a["alpha"][()], b["alpha"][()])
+
+
+def test_the_task_angles_give_the_containers_axis():
+    from slosh_toolkit.liquid.paths import container_tilt, task_angles_quaternions
+    from slosh_toolkit.liquid.tilt import rotation_matrices
+    from slosh_toolkit.planning.axis import axis_function
+    from slosh_toolkit.robots.irb140 import IRB140
+
+    robot = IRB140()
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(-1.0, 1.0, (50, 6))
+    x = robot.fk_batch(Q)
+    axes = np.asarray(axis_function(id(robot), robot).map(50)(Q.T)).T
+    Rm = rotation_matrices(task_angles_quaternions(x[:, 3:6]))
+    np.testing.assert_allclose(Rm[:, :, 2], axes, atol=1e-12)
+    up = task_angles_quaternions(np.tile([0.3, math.pi / 2, math.pi], (3, 1)))
+    np.testing.assert_allclose(container_tilt(up), 0.0, atol=1e-7)
+
+
+def test_slosh_simulate_says_the_on_line_controllers_keep_the_container_upright(tmp_path, capsys):
+    from slosh_toolkit.robots.task import shipped_task
+
+    t = tmp_path / "t.toml"
+    t.write_text("max_tilt_deg = 20\n" + shipped_task("ur5_pick_place").read_text())
+    r = slosh(capsys, "simulate", "--task", str(t), "--solver", "c", "--out", str(tmp_path / "o.h5"), "--json")
+    assert r.code == 0, r.err
+    assert r.json()["max_tilt_ignored_deg"] == 20.0

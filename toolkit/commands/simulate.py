@@ -136,5 +136,13 @@ def run(args) -> CommandResult:
                  f"{data['mpc_failures']} failed solves")
     if engine == "c":
         text += f"; the C engine ran it in {1e3 * res.attrs['wall_time_s']:.1f} ms"
+    if args.task is not None:
+        from slosh_toolkit.robots.task import load_task
+
+        tilt = load_task(args.task).max_tilt
+        if tilt > 0.0:  # the on-line controllers keep the container upright (issue 33: the plan tilts)
+            data["max_tilt_ignored_deg"] = math.degrees(tilt)
+            text += (f"\nnote: the task allows a tilt of {math.degrees(tilt):g} deg; the on-line controllers keep "
+                     f"the container upright (slosh plan --task tilts it)")
     text += events_text(data) + f"\nwritten {args.out}"
     return CommandResult(data, text)

@@ -324,7 +324,8 @@ def _bad_global_heap(path: str) -> int | None:
 
 
 def read_container_path(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a container trajectory: CSV ``t, x, y, z, ...`` or HDF5 ``t`` + ``position`` (N, 3): at most
+    """Read a container trajectory: CSV ``t, x, y, z, ...``, HDF5 ``t`` + ``position`` (N, 3), or a
+    trajectory log's ``t`` + ``x`` (N, 6: the container frame's origin first): at most
     MAX_PATH_SAMPLES samples (also at the prediction's step), finite, within MAX_PATH_TIME and
     MAX_PATH_POSITION (:func:`slosh_toolkit.liquid.prediction.predict` checks that time increases strictly).
 
@@ -336,7 +337,14 @@ def read_container_path(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
     if is_hdf5(p):
         with open_h5(p, "trajectory") as f:
             t = h5_dataset(f, "t", "trajectory", 1)
-            pos = h5_dataset(f, "position", "trajectory", 2)
+            # a trajectory log (slosh simulate, hil, plan): its pose
+            log = h5_call(f"trajectory {str(p)!r}: its members cannot be listed",
+                          lambda: "position" not in f and "x" in f)
+            pos = h5_dataset(f, "x" if log else "position", "trajectory", 2)
+        if log:
+            if pos.ndim != 2 or pos.shape != (t.size, 6):
+                raise DataError(f"trajectory log dataset 'x' must have shape ({t.size}, 6), got {pos.shape}")
+            pos = pos[:, :3]
         if pos.shape != (t.size, 3):
             raise DataError(f"trajectory dataset 'position' must have shape ({t.size}, 3), got {pos.shape}")
     else:

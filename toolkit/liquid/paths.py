@@ -13,7 +13,7 @@ import numpy as np
 from slosh_toolkit.errors import DataError, ParameterError, check_positive
 
 __all__ = ["check_path", "trapezoid_profile", "straight_line_path", "read_container_orientation", "container_tilt",
-           "read_upright_orientation", "read_orientation", "MAX_UPRIGHT_TILT"]
+           "read_upright_orientation", "read_orientation", "task_angles_quaternions", "MAX_UPRIGHT_TILT"]
 
 #: The largest tilt of the container's axis from the vertical that a prediction of the upright
 #: liquid models [rad]: a path that tilts the container more is refused, not predicted as upright.
@@ -120,8 +120,16 @@ def read_container_orientation(path: str | os.PathLike, n: int) -> np.ndarray | 
 
     p = existing_file(path, "trajectory")
     if is_hdf5(p):
+        from slosh_toolkit.files.logs import h5_call
+
         with open_h5(p, "trajectory") as f:
-            if "orientation" not in f:
+            if not h5_call(f"trajectory {str(p)!r}: its members cannot be listed", lambda: "orientation" in f):
+                if h5_call(f"trajectory {str(p)!r}: its members cannot be listed",
+                           lambda: "position" not in f and "x" in f):  # a trajectory log: its pose's task angles
+                    x = h5_dataset(f, "x", "trajectory", 2)
+                    if x.shape != (n, 6):
+                        raise DataError(f"trajectory log {str(p)!r}: 'x' must have shape ({n}, 6), got {x.shape}")
+                    return task_angles_quaternions(x[:, 3:6])
                 return None
             q = h5_dataset(f, "orientation", "trajectory", 2)
     else:
@@ -138,6 +146,30 @@ def read_container_orientation(path: str | os.PathLike, n: int) -> np.ndarray | 
         raise DataError(f"trajectory {str(p)!r}: sample {k + 1}'s orientation (columns 5-8, qx qy qz qw) is not a "
                         f"unit quaternion (norm {norm[k]:.6g})")
     return q / norm[:, None]
+
+
+def task_angles_quaternions(angles: np.ndarray) -> np.ndarray:
+    """The container's orientation quaternions ``(qx, qy, qz, qw)`` (N, 4), their frame's z axis the
+    container's, of the task angles ``(oz0, oy, oz1)`` (N, 3) [rad] of a trajectory log's pose
+    (``R_z(oz0) R_y(oy) R_z(oz1)``, whose x axis is the container's axis: upright at ``oy = pi/2,
+    oz1 = pi``), turned by 90 deg about its y axis so that z is the axis."""
+    a = np.asarray(angles, float)
+    if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
+        raise DataError(f"the task angles must be finite (N, 3), got shape {a.shape}")
+
+    def qz(t):
+        return np.column_stack([0 * t, 0 * t, np.sin(t / 2), np.cos(t / 2)])
+
+    def qy(t):
+        return np.column_stack([0 * t, np.sin(t / 2), 0 * t, np.cos(t / 2)])
+
+    def mul(p, q):  # Hamilton product of (x, y, z, w) rows
+        pv, pw, qv, qw = p[:, :3], p[:, 3:], q[:, :3], q[:, 3:]
+        return np.column_stack([pw * qv + qw * pv + np.cross(pv, qv), pw * qw - np.sum(pv * qv, axis=1, keepdims=True)])
+
+    n = a.shape[0]
+    q = mul(mul(mul(qz(a[:, 0]), qy(a[:, 1])), qz(a[:, 2])), qy(np.full(n, np.pi / 2)))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def container_tilt(quat: np.ndarray) -> np.ndarray:
