@@ -115,13 +115,11 @@ def read_container_orientation(path: str | os.PathLike, n: int) -> np.ndarray | 
     :func:`slosh_toolkit.files.logs.read_container_path`: CSV columns 5-8 (``t; x; y; z; qx; qy; qz; qw``, as the Bologna
     files) or HDF5 dataset ``orientation`` (n, 4); None when the file has none. The quaternions
     must be finite with norms in [0.9, 1.1]."""
-    from slosh_toolkit.files.logs import existing_file, h5_dataset, is_hdf5, open_h5
+    from slosh_toolkit.files.logs import existing_file, h5_call, h5_dataset, is_hdf5, open_h5
     from slosh_toolkit.files.tables import read_table
 
     p = existing_file(path, "trajectory")
     if is_hdf5(p):
-        from slosh_toolkit.files.logs import h5_call
-
         with open_h5(p, "trajectory") as f:
             if not h5_call(f"trajectory {str(p)!r}: its members cannot be listed", lambda: "orientation" in f):
                 if h5_call(f"trajectory {str(p)!r}: its members cannot be listed",
