@@ -198,9 +198,9 @@ class _EventTarget:
 def _event_cycle(schedule, t0: float, Ts: float, k: int, n_max: int) -> int:
     """The first cycle from ``k`` (before ``n_max``) at which an event of ``schedule`` not yet
     delivered is due (``at <= t0 + k Ts + 1e-9``, as :meth:`EventSchedule.due`), else ``n_max``."""
-    if schedule is None or schedule._next >= len(schedule.events):
+    at = None if schedule is None else schedule.next_at()
+    if at is None:
         return n_max
-    at = schedule.events[schedule._next].at
     k = max(k, int(math.floor((at - 1e-9 - t0) / Ts)) - 1)
     while k < n_max and not at <= t0 + k * Ts + 1e-9:
         k += 1

@@ -155,6 +155,10 @@ class EventSchedule:
         self._next = 0
         self.fired: list[tuple] = []
 
+    def next_at(self) -> float | None:
+        """The time [s] of the first event not delivered yet, or None."""
+        return self.events[self._next].at if self._next < len(self.events) else None
+
     def due(self, t: float) -> list[tuple[Event, np.ndarray | None]]:
         """The events whose time has come at ``t`` [s] and were not delivered yet, with their goals."""
         out = []
