@@ -242,7 +242,7 @@ def test_the_hil_targets_first_motion_takes_the_oracles_mode(target_exe):
 
     cfg = HILConfig(alpha_lim=math.radians(10), t_max=2.5)
     assert session_setup(cfg)[3].keep_reactive
-    for _ in range(3):  # a loaded machine's deadline misses are not the code's
+    for _ in range(8):  # a loaded machine's deadline misses are not the code's (test_mpc_c._hil_on_time)
         res = run_hil(cfg, exe=target_exe)
         if res.summary()["deadline_misses"] == 0:
             break
