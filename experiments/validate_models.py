@@ -37,7 +37,7 @@ from slosh_toolkit.liquid.paths import read_container_orientation
 from slosh_toolkit.liquid.prediction import predict
 from slosh_toolkit.liquid.pendulum import SloshParams
 
-__all__ = ["ModelsConfig", "TARGETS", "run", "plot", "section", "EXPERIMENT", "main"]
+__all__ = ["ModelsConfig", "TARGETS", "compare_prediction", "run", "plot", "section", "EXPERIMENT", "main"]
 
 #: The targets on the leave-one-out results (docs/validation.md).
 TARGETS = {"median_correlation": 0.92, "max_abs_peak_error": 0.15, "max_under_prediction": 0.05}
@@ -70,7 +70,9 @@ def _case_data(data_dir: Path, case: str, cfg: ModelsConfig) -> dict:
     return {"t": t, "pos": pos, "quat": quat, "tv": tv, "hv": hv, "t_start": t_start}
 
 
-def _compare(d: dict, pred, offset: float) -> dict:
+def compare_prediction(d: dict, pred, offset: float) -> dict:
+    """A prediction against the filmed heights of a case ``d`` (its ``t_start``, ``tv``, ``hv``) at the
+    clock ``offset`` [s]: correlation, peaks, relative peak error, RMS error, and the curves."""
     keep = (pred.t >= d["t_start"] - 0.2) & (pred.t + offset >= d["tv"][0]) & (pred.t + offset <= d["tv"][-1])
     hp = pred.wall_height[keep]
     meas = np.interp(pred.t[keep] + offset, d["tv"], d["hv"])
@@ -114,7 +116,7 @@ def run(data_dir: str | Path, cfg: ModelsConfig = ModelsConfig(), progress=print
         keep = p.t >= data[c]["t_start"] - 0.2
         offsets[c], _ = estimate_offset(p.t[keep], p.wall_height[keep], data[c]["tv"], data[c]["hv"])
         for m in FIXED:
-            res[m.name][c] = _compare(data[c], p if m is FIXED[0] else pred(c, m), offsets[c])
+            res[m.name][c] = compare_prediction(data[c], p if m is FIXED[0] else pred(c, m), offsets[c])
         a, o, d = p.acc, offsets[c], data[c]
         hq = cfg.radius * np.hypot(a[:, 0], a[:, 1]) / (params.g + a[:, 2])
         w = (p.t >= d["t_start"] - 0.2) & (p.t + o >= d["tv"][0]) & (p.t + o <= d["tv"][-1])
@@ -125,7 +127,7 @@ def run(data_dir: str | Path, cfg: ModelsConfig = ModelsConfig(), progress=print
     fits = {}
     for xi2, soft in grid:
         m = LiquidModel("nonlinear", wall="modal", xi2=xi2, soft=soft)
-        fits[(xi2, soft)] = {c: _compare(data[c], pred(c, m), offsets[c]) for c in cases}
+        fits[(xi2, soft)] = {c: compare_prediction(data[c], pred(c, m), offsets[c]) for c in cases}
         progress(f"[models] nonlinear xi2 {xi2:g}, soft {soft:g}: " + ", ".join(
             f"{100 * fits[(xi2, soft)][c]['peak_error']:+.0f}" for c in cases) + " %")
     loo, chosen = {}, {}

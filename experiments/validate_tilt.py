@@ -37,6 +37,7 @@ import numpy as np
 
 from slosh_toolkit.experiments.experiment import Experiment
 from slosh_toolkit.experiments.experiment import main as experiment_main
+from slosh_toolkit.experiments.validate_models import compare_prediction
 from slosh_toolkit.experiments.validate_real import estimate_offset
 from slosh_toolkit.files.logs import read_container_path
 from slosh_toolkit.identification.recordings import find_cases, load_heights
@@ -104,16 +105,6 @@ def _case_data(data_dir: Path, case: str) -> dict:
             "max_tilt_deg": math.degrees(float(np.max(container_tilt(quat))))}
 
 
-def _compare(d: dict, pred, offset: float) -> dict:
-    keep = (pred.t >= d["t_start"] - 0.2) & (pred.t + offset >= d["tv"][0]) & (pred.t + offset <= d["tv"][-1])
-    hp = pred.wall_height[keep]
-    meas = np.interp(pred.t[keep] + offset, d["tv"], d["hv"])
-    return {"correlation": float(np.corrcoef(hp, meas)[0, 1]), "peak_predicted": float(hp.max()),
-            "peak_measured": float(meas.max()), "peak_error": float((hp.max() - meas.max()) / meas.max()),
-            "rms_error": float(np.sqrt(np.mean((hp - meas) ** 2))), "t": pred.t[keep], "predicted": hp,
-            "measured": meas}
-
-
 #: The leave-one-out loss weighs an under-predicted peak this many times an over-predicted one: a spill
 #: check that under-predicts calls a spilling motion safe (the targets are asymmetric too).
 UNDER_WEIGHT = 4.0
@@ -159,12 +150,13 @@ def run(data_dir: str | Path, cfg: TiltConfig = TiltConfig(), progress=print) ->
         offsets[c], _ = estimate_offset(p.t[keep], p.wall_height[keep], data[c]["tv"], data[c]["hv"])
     d0 = {c: data[c] for c in cases}
     res["upright model (tilt ignored)"] = {
-        c: _compare(d0[c], predict(d0[c]["t"], d0[c]["pos"], params, radius=cfg.radius, settle=cfg.settle),
+        c: compare_prediction(d0[c], predict(d0[c]["t"], d0[c]["pos"], params, radius=cfg.radius, settle=cfg.settle),
                     offsets[c]) for c in cases}
     fits, chosen = {}, {}
     for name in MODEL_NAMES:
         m = MODELS[name]
-        fits[name] = {h: {c: _compare(data[c], pred(c, m, h), offsets[c]) for c in cases} for h in cfg.pivot_grid}
+        fits[name] = {h: {c: compare_prediction(data[c], pred(c, m, h), offsets[c]) for c in cases}
+                      for h in cfg.pivot_grid}
         progress(f"[tilt] {name}: " + "; ".join(
             f"h {h:.2f} m: {100 * np.mean([abs(r['peak_error']) for r in fits[name][h].values()]):.0f} %"
             for h in cfg.pivot_grid))
@@ -178,7 +170,7 @@ def run(data_dir: str | Path, cfg: TiltConfig = TiltConfig(), progress=print) ->
     best_name = min((n for n in res if n.endswith("(leave-one-out)")), key=lambda n: _loss(list(res[n].values())))
     best_model = best_name.split(" ")[0]
     h_all = {n: min(cfg.pivot_grid, key=lambda h: _loss(list(fits[n][h].values()))) for n in MODEL_NAMES}
-    raw = {c: _compare(data[c], pred(c, MODELS[best_model], h_all[best_model], frames="recorded"), offsets[c])
+    raw = {c: compare_prediction(data[c], pred(c, MODELS[best_model], h_all[best_model], frames="recorded"), offsets[c])
            for c in cases}
     res[f"{best_model}, quaternions read as world"] = raw
     summaries[f"{best_model}, quaternions read as world"] = _summary(list(raw.values()))

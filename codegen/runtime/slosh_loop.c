@@ -36,11 +36,11 @@ static int task_state(slosh_loop_mem *m, const double q[NQ], const double qd[NQ]
     return SLOSH_HIL_TASK_FN(m->arg, m->res, m->iw, m->w, 0);
 }
 
-/* plant_step(p, q, qd, u, prm, Ts) -> p_next (the liquid after one step along the joint motion). */
-static void liquid_step(slosh_loop_mem *m, double p[4], const double q[NQ], const double qd[NQ], const double u[NQ],
-                        const double prm[SLOSH_CTRL_NPRM], double Ts)
+/* plant_step(p, q, qd, u, prm, Ts) -> (p_next, xdd): the liquid after one step along the joint motion
+ * and the container acceleration at its start; 0 when the Function succeeded. */
+static int plant_call(slosh_loop_mem *m, const double p[4], const double q[NQ], const double qd[NQ],
+                      const double u[NQ], const double prm[SLOSH_CTRL_NPRM], double Ts, double p_next[4], double xdd[6])
 {
-    double p_next[4], xdd[6];
     m->arg[0] = p;
     m->arg[1] = q;
     m->arg[2] = qd;
@@ -49,7 +49,15 @@ static void liquid_step(slosh_loop_mem *m, double p[4], const double q[NQ], cons
     m->arg[5] = &Ts;
     m->res[0] = p_next;
     m->res[1] = xdd;
-    if (SLOSH_HIL_PLANT_FN(m->arg, m->res, m->iw, m->w, 0) != 0) {
+    return SLOSH_HIL_PLANT_FN(m->arg, m->res, m->iw, m->w, 0);
+}
+
+/* The liquid p (4) one step on along the joint motion (NaN where plant_step fails). */
+static void liquid_step(slosh_loop_mem *m, double p[4], const double q[NQ], const double qd[NQ], const double u[NQ],
+                        const double prm[SLOSH_CTRL_NPRM], double Ts)
+{
+    double p_next[4], xdd[6];
+    if (plant_call(m, p, q, qd, u, prm, Ts, p_next, xdd) != 0) {
         p_next[0] = p_next[1] = p_next[2] = p_next[3] = (double)NAN;
     }
     memcpy(p, p_next, sizeof p_next);
@@ -72,16 +80,9 @@ static void put1(double *rows, long k, double v)
 static void container_accel(slosh_loop_mem *m, const double q[NQ], const double qd[NQ], const double u[NQ],
                             const double prm[SLOSH_CTRL_NPRM], double Ts, double a[3])
 {
-    double p[4] = {PI / 2, 0.0, 0.0, 0.0}, p_next[4], xdd[6];
-    m->arg[0] = p;
-    m->arg[1] = q;
-    m->arg[2] = qd;
-    m->arg[3] = u;
-    m->arg[4] = prm;
-    m->arg[5] = &Ts;
-    m->res[0] = p_next;
-    m->res[1] = xdd;
-    if (SLOSH_HIL_PLANT_FN(m->arg, m->res, m->iw, m->w, 0) != 0)
+    const double p[4] = {PI / 2, 0.0, 0.0, 0.0};
+    double p_next[4], xdd[6];
+    if (plant_call(m, p, q, qd, u, prm, Ts, p_next, xdd) != 0)
         xdd[0] = xdd[1] = xdd[2] = (double)NAN; /* unknown: the filter predicts without it */
     memcpy(a, xdd, 3 * sizeof(double));
 }
