@@ -69,17 +69,15 @@ def _loop(robot):
 
 
 def _controller(cfg, ccfg, params) -> dict:
-    """The loop's controller arguments of a run: the QCQP vector (the MPC's task boxes with the
-    MPC), the MPC's vectors, the reference's settings."""
+    """The loop's controller arguments of a run: the QCQP vector of ``ccfg`` (:func:`_mpc_config`'s:
+    the MPC's task boxes with the MPC), the MPC's vectors, the reference's settings."""
     from slosh_toolkit.control.mpc import MPCConfig, axis_problem
-    from slosh_toolkit.control.mpc_controller import mpc_qcqp
 
-    qc, mpc_cfg, mpc_model = ccfg.qcqp, None, None
+    mpc_cfg, mpc_model = None, None
     if cfg.controller == "mpc":
         m = MPCConfig()
-        qc = mpc_qcqp(qc, m)
         mpc_cfg, mpc_model = m.c_vector(), axis_problem(params.wn, params.xi, params.L, m).c_model()
-    return {"cfg_vec": qc.vector(), "prm": params.vector(), "controller": cfg.controller, "phase": ccfg.phase_sync,
+    return {"cfg_vec": ccfg.qcqp.vector(), "prm": params.vector(), "controller": cfg.controller, "phase": ccfg.phase_sync,
             "shaping": ccfg.shaping.vector(), "mpc_cfg": mpc_cfg, "mpc_model": mpc_model}
 
 
@@ -279,11 +277,11 @@ def simulate_c(cfg, params=None, robot=None, plant_params=None):
     q0 = sc.q0_array()
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
     loop = _loop(robot)  # built or found in the cache once per process (outside the run's time)
-    ccfg, fb = cfg.controller_config(), _feedback(cfg, plant_params)
+    ccfg, fb = _mpc_config(cfg, cfg.controller_config()), _feedback(cfg, plant_params)
     ctl = _controller(cfg, ccfg, params)
     schedule = _schedule(cfg, robot, q0)
     t_wall = time.perf_counter()
-    rec, r, x_target, mode = _run_leg(loop, robot, params, _mpc_config(cfg, ccfg), schedule, x_target, q0,
+    rec, r, x_target, mode = _run_leg(loop, robot, params, ccfg, schedule, x_target, q0,
                                       np.zeros(q0.size), p0, rest_state(), cfg=cfg, t0=0.0,
                                       hold=max(cfg.free_after, cfg.Ts), n_max=n_max, fb=fb,
                                       camera=_camera(cfg, params), ctl=ctl, plant_prm=(plant_params or params).vector(),
@@ -305,8 +303,8 @@ def _schedule(cfg, robot, q_start):
 
 
 def _mpc_config(cfg, ccfg):
-    """The controller configuration the events see: the MPC's task boxes with the MPC
-    (:class:`slosh_toolkit.control.mpc_controller.MPCController`)."""
+    """The controller configuration of the C loop and of the events: the MPC's task boxes with the
+    MPC (:class:`slosh_toolkit.control.mpc_controller.MPCController`)."""
     if cfg.controller != "mpc":
         return ccfg
     from dataclasses import replace
@@ -327,7 +325,7 @@ def _simulate_task(cfg, task, params, plant_params):
     robot = task.robot_model()
     Q = task.joint_waypoints()
     params = params if params is not None else task.params()
-    ccfg = task_controller_config(task, robot, cfg)
+    ccfg = _mpc_config(cfg, task_controller_config(task, robot, cfg))
     ctl = _controller(cfg, ccfg, params)
     loop = _loop(robot)
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1  # per leg
@@ -337,13 +335,13 @@ def _simulate_task(cfg, task, params, plant_params):
     camera = _camera(cfg, params, len(Q) - 1)  # one filter and camera over the legs
     schedule = _schedule(cfg, robot, Q[0])
     x_final = robot.fk_np(Q[-1])
-    fb, ecfg = _feedback(cfg, plant_params), _mpc_config(cfg, ccfg)
+    fb = _feedback(cfg, plant_params)
     t_wall = time.perf_counter()
     for k in range(1, len(Q)):
         last = k == len(Q) - 1
         hold = max(cfg.free_after, cfg.Ts) if last else max(task.waypoints[k].dwell, cfg.Ts)
         fired = 0 if schedule is None else len(schedule.fired)
-        rec, r, x_target, mode = _run_leg(loop, robot, params, ecfg, schedule, robot.fk_np(Q[k])[:4], q, qd, p, mp,
+        rec, r, x_target, mode = _run_leg(loop, robot, params, ccfg, schedule, robot.fk_np(Q[k])[:4], q, qd, p, mp,
                                           cfg=cfg, t0=t0, hold=hold, n_max=n_max, fb=fb, camera=camera, ctl=ctl,
                                           plant_prm=(plant_params or params).vector(),
                                           oracle=cfg.controller == "shaped" and fb == "plant")
