@@ -42,14 +42,16 @@ TARGET_SPEEDUP = 0.30
 @dataclass(frozen=True)
 class TiltFrontierConfig:
     """Attributes: the ``cases`` (a scenario name or a shipped task's), the limits ``limits_deg``
-    [deg], the tilt allowed ``max_tilt_deg`` [deg], the target limits ``target_deg`` [deg] and the
-    planner's ``intervals`` per leg."""
+    [deg], the tilt allowed ``max_tilt_deg`` [deg], the target limits ``target_deg`` [deg], the
+    planner's ``intervals`` per leg and, at the target limits, the plan robust to a pivot known to
+    ``robust_pivot_mm`` [mm] (0: none)."""
 
     cases: tuple = ("thesis-sim", "ur5_pick_place")
     limits_deg: tuple = (15.0, 10.0, 7.0, 5.0)
     max_tilt_deg: float = 20.0
     target_deg: tuple = (10.0, 5.0)
     intervals: int = 40
+    robust_pivot_mm: float = 10.0
 
 
 def rule_angles(robot, q, qd, qdd, p, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -64,13 +66,13 @@ def rule_angles(robot, q, qd, qdd, p, g: float) -> tuple[np.ndarray, np.ndarray]
     return np.arccos(np.clip(d, -1.0, 1.0)), np.arccos(np.clip(c[:, 2], -1.0, 1.0))
 
 
-def _plan(case: str, deg: float, tilt_deg: float, intervals: int):
+def _plan(case: str, deg: float, tilt_deg: float, intervals: int, robust_pivot: float = 0.0):
     from slosh_toolkit.planning.plan_run import plan_motion
     from slosh_toolkit.planning.planner import PlanConfig
     from slosh_toolkit.robots.task import load_task, shipped_task
 
     cfg = PlanConfig(alpha_lim=math.radians(deg) if math.isfinite(deg) else math.inf,
-                     max_tilt=math.radians(tilt_deg), intervals=intervals)
+                     max_tilt=math.radians(tilt_deg), intervals=intervals, robust_pivot=robust_pivot)
     if case.startswith("thesis"):
         return plan_motion(scenario=case, cfg=cfg)
     path = shipped_task(case)
@@ -152,6 +154,12 @@ def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
                "geometric_T": rule_time(legs, deg, cfg.max_tilt_deg, up.params, up.params.g) + dwell,
                "robot_bound_T": bound, "target": deg in cfg.target_deg, "_tilt": tp.tilt, "_alpha": tp.alpha,
                "_t": tp.t}
+        row["pivot_5mm_peak_deg"] = math.degrees(max(tp.pivot_error_peaks((-0.005, 0.005)).values()))
+        if cfg.robust_pivot_mm > 0.0 and deg in cfg.target_deg:  # the plan robust to the pivot
+            d = 1e-3 * cfg.robust_pivot_mm
+            rp = _plan(case, deg, cfg.max_tilt_deg, cfg.intervals, d)
+            row.update(robust_T=rp.motion_time,
+                       robust_peak_deg=math.degrees(max(rp.pivot_error_peaks((-d, 0.0, d)).values())))
         row["within_limit_upright_calm"] = bool(row["tilted_peak_deg"] <= deg + TOL_DEG and row["arrival_tilt_deg"] <= 0.1
                                                 and calm <= 1.0 + 1e-6)
         row["met"] = bool(row["speedup"] >= TARGET_SPEEDUP and row["within_limit_upright_calm"])
@@ -209,22 +217,30 @@ def section(res: dict, figure: str):
     s.text(f"`slosh plan --max-tilt {mt:g}` lets the container lean up to {mt:g} deg on the way; the limit then "
            "bounds the liquid's angle to the container's axis, and each waypoint is reached upright and calm. "
            "The geometric baseline tilts the container along the apparent gravity of an upright plan, with no spill "
-           "constraint (module notes). The on-line controllers still keep the container upright.")
+           "constraint (module notes). The pendulum's pivot is the container's fill depth up its axis (the "
+           "validated tilting model's; a plan for another pivot spills far beyond the limit: docs/plan.md). The "
+           "on-line controllers still keep the container upright (two tilting designs measured and not merged: "
+           "docs/controller.md).")
     rows = []
     for c, d in res["cases"].items():
         for r in d["rows"]:
             rows.append([c, f"{r['limit_deg']:g}", f"{r['upright_T']:.3f}", f"{r['tilted_T']:.3f}",
                          f"{100 * r['speedup']:.0f} %", f"{r['tilted_peak_deg']:.3f}", f"{r['peak_tilt_deg']:.1f}",
                          f"{r['arrival_tilt_deg']:.3f}", f"{r['shaped_T']:.3f}", f"{r['geometric_T']:.3f}",
+                         f"{r['pivot_5mm_peak_deg']:.1f}",
+                         f"{r['robust_T']:.3f} ({r['robust_peak_deg']:.2f})" if "robust_T" in r else "",
                          f"{r['robot_bound_T']:.3f}", ("met" if r["met"] else "missed") if r["target"] else ""])
     s.table(["case", "limit [deg]", "upright plan [s]", "tilted plan [s]", "faster by", "angle to the axis [deg]",
              "tilt [deg]", "arrival tilt [deg]", "shaped controller [s]", "geometric rule [s]",
+             "pivot 5 mm off [deg]", f"robust to {res['config']['robust_pivot_mm']:g} mm [s] (peak [deg])",
              "robot's bound [s]", "target"], rows,
             "The target (issue 33): at 10 and 5 deg, at least 30 % faster than the upright plan, within the limit "
             "+0.05 deg, the arrival upright within 0.1 deg and calm. The robot's bound: the upright plan with no "
             "limit, the fastest the robot moves at all; the geometric rule's time: the shortest quintic straight "
             "legs whose tilted prediction holds the limit and the tilt (module notes; the robot's limits not "
-            "imposed on it).")
+            "imposed on it). Pivot 5 mm off: the tilted plan's largest replayed angle to the axis with the pendulum's "
+            "pivot 5 mm below or above the planned one; robust: `slosh plan --robust-pivot`, its time and its largest "
+            "angle over the three pivots.")
     s.figure(figure, "Motion time against the limit (top); the tilted plan's angle to the axis and tilt at 10 deg "
                      "(bottom)")
     return s
@@ -239,7 +255,7 @@ def _summary(res: dict) -> dict:
 
 EXPERIMENT = Experiment(
     name="tilt_frontier", title="the container tilted: plan, controllers and the geometric rule", heading=HEADING,
-    config=TiltFrontierConfig(), quick=TiltFrontierConfig(cases=("thesis-sim",), limits_deg=(10.0, 5.0)),
+    config=TiltFrontierConfig(), quick=TiltFrontierConfig(cases=("thesis-sim",), limits_deg=(10.0, 5.0), robust_pivot_mm=0.0),
     run=lambda cfg, out, context: run(cfg, out, progress=context["log"]),
     figures=lambda res, out: [plot(res, Path(out) / "tilt_frontier.png").name],
     section=lambda res, figures: section(res, figures[0]), summary=_summary,

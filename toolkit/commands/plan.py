@@ -30,6 +30,14 @@ def add_parser(sub) -> None:
                    help="let the container lean up to DEG [deg] from upright on the way, in [0, 45] (default: the "
                         "task file's max_tilt_deg, else 0: upright); the limit then bounds the liquid's angle to "
                         "the container's axis, and every waypoint is reached upright and calm")
+    p.add_argument("--pivot-height", type=arg_float("pivot_height"), default=None, metavar="M",
+                   help="with --max-tilt: the pendulum's pivot M [m] up the container's axis from the task point, "
+                        "driven by the container's rotation too (default: the container's fill depth, the free "
+                        "surface of a container held at its bottom, where the real tilted recordings put it; "
+                        "docs/validation.md). The tilted plan depends on it: plan for your container's")
+    p.add_argument("--robust-pivot", type=arg_float("robust_pivot"), default=0.0, metavar="M",
+                   help="with --max-tilt: the limit held for the pivot M [m] below and above --pivot-height at once, "
+                        "M in [0, 0.1] (a pivot known to M; 0: the nominal plan)")
     p.add_argument("--residual-deg", type=arg_float("residual_deg"), default=1.0, metavar="DEG",
                    help="calm arrival: the sloshing left at each arrival [deg], in (0, 90)")
     p.add_argument("--robust-wn", type=arg_float("robust_wn"), default=0.0, metavar="FRAC",
@@ -74,7 +82,8 @@ def run(args) -> CommandResult:
     scales = (1.0,) if args.robust_wn == 0 else (1.0 - args.robust_wn, 1.0, 1.0 + args.robust_wn)
     tilt = args.max_tilt if args.max_tilt is not None else (math.degrees(task.max_tilt) if task is not None else 0.0)
     cfg = PlanConfig(alpha_lim=alpha_lim, residual=math.radians(args.residual_deg), intervals=args.intervals,
-                     wn_scales=scales, max_tilt=math.radians(tilt))
+                     wn_scales=scales, max_tilt=math.radians(tilt), pivot_height=args.pivot_height,
+                     robust_pivot=args.robust_pivot)
     params = None
     if args.params:
         from slosh_toolkit.liquid.params_file import load_params
@@ -87,6 +96,10 @@ def run(args) -> CommandResult:
     mp = plan_motion(scenario=args.scenario, task=task, task_path=args.task, cfg=cfg, params=params, warm=args.warm,
                      progress=progress)
     mp.attrs["model_error_peak_deg"] = {f"{s:g}": math.degrees(v) for s, v in mp.model_error_peaks().items()}
+    if tilt > 0.0:  # the peak with the pivot off by the robust spread, or 5 mm
+        dp = args.robust_pivot if args.robust_pivot > 0.0 else 0.005
+        mp.attrs["pivot_error_peak_deg"] = {f"{1e3 * d:+g} mm": math.degrees(v)
+                                            for d, v in mp.pivot_error_peaks((-dp, dp)).items()}
     mp.write(args.out)
     data = mp.summary()
     data["out"] = args.out
@@ -106,7 +119,9 @@ def run(args) -> CommandResult:
         text += (f"; moving {data['moving_time']:.3f} s where the shaped controller moves "
                  f"{data['shaped_moving_time']:.3f} s")
     if tilt > 0.0:
+        pe = ", ".join(f"{k}: {v:.2f} deg" for k, v in data["pivot_error_peak_deg"].items())
         text += (f"; the container leans up to {data['peak_tilt_deg']:.1f} deg (of {tilt:g}), the angle is the "
-                 f"liquid's to its axis, upright within {max(data['arrival_tilt_deg']):.2f} deg at the arrivals")
+                 f"liquid's to its axis (the pendulum's pivot {1e3 * data['pivot_height']:.0f} mm up it; the pivot "
+                 f"{pe}), upright within {max(data['arrival_tilt_deg']):.2f} deg at the arrivals")
     text += f"\nwritten {args.out}" + (f", {args.export}" if args.export else "")
     return CommandResult(data, text)

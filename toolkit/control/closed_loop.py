@@ -86,6 +86,9 @@ class Plant:
         Step [s].
     q0 : numpy.ndarray, shape (6,)
         Initial joint position [rad]; the robot starts at rest and the liquid at rest.
+    pivot : float
+        The pendulum's pivot this far up the container's axis [m] (:func:`slosh_toolkit.control.
+        plant.plant_function`; 0: the task point).
 
     Attributes
     ----------
@@ -95,11 +98,11 @@ class Plant:
         Pendulum state [rad, rad/s, rad, rad/s].
     """
 
-    def __init__(self, robot, prm: np.ndarray, Ts: float, q0: np.ndarray) -> None:
+    def __init__(self, robot, prm: np.ndarray, Ts: float, q0: np.ndarray, pivot: float = 0.0) -> None:
         if not (math.isfinite(Ts) and Ts > 0):
             raise ParameterError(f"plant step Ts must be positive and finite, got {Ts!r} s")
         self.robot, self.prm, self.Ts = robot, prm, Ts
-        self._f = plant_function(robot)
+        self._f = plant_function(robot, pivot=pivot)
         self.q = np.asarray(q0, float).copy()
         self.qd = np.zeros(self.q.size)
         self.p = rest_state()

@@ -17,14 +17,15 @@ import functools
 import casadi as ca
 import numpy as np
 
+from slosh_toolkit.robots.container_axis import axis_acceleration
 from slosh_toolkit.robots.irb140 import IRB140
 from slosh_toolkit.liquid.pendulum import pendulum_rhs
 
 __all__ = ["plant_function", "integrate_joints"]
 
 
-@functools.lru_cache(maxsize=4)
-def _plant(robot_key: int, robot: IRB140, substeps: int) -> ca.Function:
+@functools.lru_cache(maxsize=8)
+def _plant(robot_key: int, robot: IRB140, substeps: int, pivot: float = 0.0) -> ca.Function:
     n = getattr(robot, "n_joints", 6)
     p = ca.SX.sym("p", 4)
     q = ca.SX.sym("q", n)
@@ -38,6 +39,8 @@ def _plant(robot_key: int, robot: IRB140, substeps: int) -> ca.Function:
         qt = q + qd * tau + 0.5 * u * tau**2
         qdt = qd + u * tau
         xdd = ca.mtimes(robot.jac(qt), u) + robot.jdot_qd(qt, qdt)
+        if pivot != 0.0:  # the pivot up the container's axis (a tilting container)
+            return xdd[0:3] + pivot * axis_acceleration(robot, qt, qdt, u)
         return xdd[0:3]
 
     h = Ts / substeps
@@ -55,11 +58,13 @@ def _plant(robot_key: int, robot: IRB140, substeps: int) -> ca.Function:
                        ["p", "q", "qd", "u", "prm", "Ts"], ["p_next", "xdd"])
 
 
-def plant_function(robot: IRB140, substeps: int = 4) -> ca.Function:
+def plant_function(robot: IRB140, substeps: int = 4, pivot: float = 0.0) -> ca.Function:
     """``plant_step(p[4], q[n], qd[n], u[n], prm[3], Ts) -> p_next[4], xdd[6]``: the pendulum
     state after one step (RK4 with ``substeps`` sub-steps) and the task acceleration at its
-    start."""
-    return _plant(id(robot), robot, substeps)
+    start. ``pivot`` [m]: the pendulum's pivot that far up the container's axis from the task
+    point, driven by its acceleration ``a + pivot c''`` (:mod:`slosh_toolkit.liquid.tilt`; 0, the
+    default, the task point: the thesis's, and the same for an upright container)."""
+    return _plant(id(robot), robot, substeps, float(pivot))
 
 
 def integrate_joints(q: np.ndarray, qd: np.ndarray, u: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,8 +1,8 @@
 """The container's axis along a joint motion, for plans that let the container tilt
-(:class:`slosh_toolkit.planning.planner.PlanConfig` ``max_tilt``): the axis as a CasADi Function of
-the joints, the liquid's angle to it and the axis' tilt from the vertical
-(:mod:`slosh_toolkit.liquid.tilt` is the model; the pendulum's pivot here is the task point, the
-simulator's plant's fulcrum)."""
+(:class:`slosh_toolkit.planning.planner.PlanConfig` ``max_tilt``): the liquid's angle to the axis and
+the axis' tilt from the vertical (the axis itself: :func:`slosh_toolkit.robots.container_axis.axis_function`;
+:mod:`slosh_toolkit.liquid.tilt` is the model; the pendulum's pivot sits ``pivot_height`` up the
+axis, :func:`slosh_toolkit.control.plant.plant_function`)."""
 
 from __future__ import annotations
 
@@ -11,20 +11,9 @@ import functools
 import casadi as ca
 import numpy as np
 
-__all__ = ["axis_function", "axis_angle", "tilt_angle"]
+from slosh_toolkit.robots.container_axis import axis_acceleration, axis_function
 
-
-@functools.lru_cache(maxsize=8)
-def axis_function(robot_key: int, robot) -> ca.Function:
-    """``q -> c (3)``: the container's axis in the world frame, from the task vector's ZYZ angles
-    ``(oz0, oy, oz1)`` (``R_z(oz0) R_y(oy) R_z(oz1) e_x``: the task frame's x axis, vertical when
-    upright, ``oy = pi/2, oz1 = pi``, on every robot)."""
-    q = ca.SX.sym("q", robot.n_joints)
-    x = robot.fk(q)
-    a, b, c = x[3], x[4], x[5]
-    v = ca.vertcat(ca.cos(b) * ca.cos(c), ca.sin(c), -ca.sin(b) * ca.cos(c))
-    return ca.Function("axis", [q], [ca.vertcat(ca.cos(a) * v[0] - ca.sin(a) * v[1],
-                                                ca.sin(a) * v[0] + ca.cos(a) * v[1], v[2])])
+__all__ = ["axis_function", "axis_angle", "tilt_angle", "pivot_kinematics", "upright_function"]
 
 
 def axis_angle(robot, Q, P) -> np.ndarray:
@@ -41,3 +30,27 @@ def tilt_angle(robot, Q) -> np.ndarray:
     """The container's tilt from the vertical [rad] (K,) of joint positions ``Q`` (K, n)."""
     C = np.asarray(axis_function(id(robot), robot).map(Q.shape[0])(np.asarray(Q, float).T)).T
     return np.arccos(np.clip(C[:, 2] / np.linalg.norm(C, axis=1), -1.0, 1.0))
+
+
+@functools.lru_cache(maxsize=8)
+def pivot_kinematics(robot_key: int, robot, pivot: float = 0.0) -> ca.Function:
+    """``(q, qd, u, h) -> A (9)``: the acceleration (x, y, z) of the pendulum's pivot, ``pivot`` [m]
+    up the container's axis from the task point, at ``tau = 0, h/2, h`` of the exact motion
+    ``q + qd tau + u tau^2 / 2`` (the plant's, :mod:`slosh_toolkit.control.plant`)."""
+    n = robot.n_joints
+    q, qd, u, h = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("u", n), ca.SX.sym("h")
+
+    def acc(tau):
+        qt = q + qd * tau + 0.5 * u * tau ** 2
+        a = (ca.mtimes(robot.jac(qt), u) + robot.jdot_qd(qt, qd + u * tau))[0:3]
+        return a + pivot * axis_acceleration(robot, qt, qd + u * tau, u) if pivot != 0.0 else a
+
+    return ca.Function("kin", [q, qd, u, h], [ca.vertcat(acc(0.0), acc(0.5 * h), acc(h))])
+
+
+@functools.lru_cache(maxsize=8)
+def upright_function(robot_key: int, robot) -> ca.Function:
+    """``q -> (cos(oy), sin(oz1))``: zero when the container is upright."""
+    q = ca.SX.sym("q", robot.n_joints)
+    x = robot.fk(q)
+    return ca.Function("upright", [q], [ca.vertcat(ca.cos(x[4]), ca.sin(x[5]))])

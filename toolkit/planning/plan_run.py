@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -79,7 +79,17 @@ class MotionPlan:
         """The replayed peak angle [rad] with the plant's ``wn`` at each of ``scales`` times the
         model's (the same joint motion)."""
         return {float(s): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, s,
-                                      tilted=self.cfg.max_tilt > 0.0) for s in scales}
+                                      tilted=self.cfg.max_tilt > 0.0, pivot=lp_pivot(self.cfg)) for s in scales}
+
+    def pivot_error_peaks(self, deltas=(-0.005, 0.005)) -> dict:
+        """A tilted plan's replayed peak angle to the axis [rad] with the pendulum's pivot ``deltas``
+        [m] off the plan's (the same joint motion, 1 s at rest after); {} for an upright plan."""
+        if self.cfg.max_tilt == 0.0:
+            return {}
+        h = lp_pivot(self.cfg)
+        rest = int(round(1.0 / self.cfg.Ts))
+        return {float(d): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, rest=rest,
+                                      tilted=True, pivot=h + d) for d in deltas}
 
     def summary(self) -> dict:
         lim = self.cfg.alpha_lim
@@ -102,7 +112,7 @@ class MotionPlan:
             return {}
         tilt = self.tilt
         at = [int(round(a / self.cfg.Ts)) for a in self.arrivals]
-        return {"peak_tilt_deg": math.degrees(float(np.max(tilt))),
+        return {"pivot_height": lp_pivot(self.cfg), "peak_tilt_deg": math.degrees(float(np.max(tilt))),
                 "arrival_tilt_deg": [math.degrees(float(tilt[min(k, tilt.size - 1)])) for k in at]}
 
     def write(self, path) -> None:
@@ -176,6 +186,8 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         qdd_max = np.asarray(QCQPConfig().qdd_max, float)
         dwells = [cfg.Ts]
         source = {"kind": "scenario", "scenario": scenario}
+    if cfg.max_tilt > 0.0 and cfg.pivot_height is None:  # the pivot at the fill depth where known
+        cfg = replace(cfg, pivot_height=container_fill(task, None if task is not None else sc) or 0.0)
     shaped = None
     shaped_times = np.full(len(Q) - 1, np.nan)
     if warm == "shaped":
@@ -186,14 +198,14 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         shaped_times = np.array([wt[k + 1] - (wt[k] + (dwells[k - 1] if k else 0.0)) for k in range(len(Q) - 1)])
     legs, starts, arrivals = [], [], []
     pieces = []  # (q, qd, qdd, p) of each leg and each stay, their last row dropped (the next one's first)
-    p, t = rest_state(), 0.0
+    p, t, spread = rest_state(), 0.0, {}
     for k in range(len(Q) - 1):
         label = f"leg {k + 1}/{len(Q) - 1}"
         w = None
         if shaped is not None and np.isfinite(shaped_times[k]) and shaped_times[k] > 0:
             t0 = wt[k] + (dwells[k - 1] if k else 0.0)
             w = warm_from_run(shaped, t0, t0 + shaped_times[k], cfg.intervals)
-        lp = plan_leg(robot, Q[k], Q[k + 1], p, params, qdd_max, cfg, w, label, progress)
+        lp = plan_leg(robot, Q[k], Q[k + 1], p, params, qdd_max, cfg, w, label, progress, spread)
         if np.isfinite(shaped_times[k]) and lp.T > shaped_times[k] + cfg.Ts / 2:
             warnings.warn(f"{label}: the plan ({lp.T:.3f} s) is slower than the shaped controller "
                           f"({shaped_times[k]:.3f} s): ipopt stopped in a worse local optimum", stacklevel=2)
@@ -203,9 +215,11 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         stay = FREE_AFTER if k == len(Q) - 2 else dwells[k]
         n_stay = max(1, int(round(stay / cfg.Ts)))
         rest = np.zeros((n_stay, robot.n_joints))
-        Qs, QDs, Ps = replay(robot, Q[k + 1], lp.p[-1], rest, params, cfg.Ts)  # the stay, from the leg's replay
+        Qs, QDs, Ps = replay(robot, Q[k + 1], lp.p[-1], rest, params, cfg.Ts, lp_pivot(cfg))  # the stay
         pieces += [(lp.q[:-1], lp.qd[:-1], lp.u, lp.p[:-1]), (Qs[:-1], QDs[:-1], rest, Ps[:-1])]
         p = Ps[-1]
+        spread = {d: replay(robot, Q[k + 1], pd, rest, params, cfg.Ts, lp_pivot(cfg) + d)[2][-1]  # each pivot's liquid
+                  for d, pd in lp.p_spread.items()}
         t += lp.T + n_stay * cfg.Ts
     last = (Qs[-1:], QDs[-1:], np.zeros((1, robot.n_joints)), Ps[-1:])
     q, qd, qdd, P = (np.vstack([pc[i] for pc in pieces] + [last[i]]) for i in range(4))
@@ -214,6 +228,31 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
                     arrivals=np.array(arrivals), robot=robot, params=params, cfg=cfg, source=source,
                     shaped_times=shaped_times, wall_s=time.perf_counter() - t_wall)
     return mp
+
+
+def lp_pivot(cfg: PlanConfig) -> float:
+    """The pendulum's pivot up the container's axis [m] of a plan under ``cfg``: its
+    ``pivot_height`` with a tilt, 0 upright (where it does not matter)."""
+    return cfg.pivot if cfg.max_tilt > 0.0 else 0.0
+
+
+def container_fill(task=None, scenario=None) -> float | None:
+    """The fill depth [m] of a task's container (its ``fill``, its params file's, or its named
+    container's) or of a scenario's (:class:`slosh_toolkit.robots.scenarios.Scenario`); None
+    where unknown."""
+    from slosh_toolkit.robots.scenarios import get_container
+
+    if scenario is not None:
+        return float(get_container(scenario.container).fill)
+    c = task.container
+    if "fill" in c:
+        return float(c["fill"])
+    if "name" in c:
+        return float(get_container(c["name"]).fill)
+    from slosh_toolkit.liquid.params_file import load_params
+
+    fill = load_params(c["params"])[1].get("fill")
+    return None if fill is None else float(fill)
 
 
 def export_csv(mp: MotionPlan, path, period: float | None = None, degrees: bool = False) -> int:

@@ -36,18 +36,18 @@ from the interval blocks (:mod:`slosh_toolkit.planning.plan_nlp`).
 
 from __future__ import annotations
 
-import functools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from slosh_toolkit.errors import InputError, ParameterError, RuntimeFailure, raise_if_interrupted
-from slosh_toolkit.planning.axis import axis_angle, axis_function, tilt_angle
+from slosh_toolkit.planning.axis import axis_angle, axis_function, pivot_kinematics, tilt_angle, upright_function
 from slosh_toolkit.planning.replay import grid_accelerations, replay, replay_peak, warm_from_run
 from slosh_toolkit.planning.plan_nlp import Block, BlockNLP
+from slosh_toolkit.robots.container_axis import axis_acceleration
 from slosh_toolkit.liquid.pendulum import pendulum_rhs
 
 __all__ = ["PlanConfig", "LegPlan", "PlanError", "PlanInfeasible", "plan_leg", "replay", "replay_peak",
@@ -105,6 +105,16 @@ class PlanConfig:
         [rad] how far the container's axis may lean from the vertical along the way (0: upright,
         the thesis's). With a tilt the limit bounds the liquid's angle to the container's axis
         (:mod:`slosh_toolkit.liquid.tilt`); the ends stay upright.
+    pivot_height : float or None
+        [m] with a tilt: the pendulum's pivot this far up the container's axis from the task
+        point, driven by the container's rotation too (``a + h c''``); None: the container's fill
+        depth where known (the free surface of a container held at its bottom, where the real
+        tilted recordings put it: docs/validation.md), else 0 (the task point). Upright it does
+        not matter.
+    robust_pivot : float
+        [m] with a tilt: the limit held for the pivot at ``pivot_height - robust_pivot``, at it
+        and at ``+ robust_pivot`` at once (the robust option for a pivot known to that much; 0: the
+        nominal plan).
     """
 
     alpha_lim: float = math.radians(10.0)
@@ -117,8 +127,21 @@ class PlanConfig:
     margin: float | None = None
     wn_scales: tuple = (1.0,)
     max_tilt: float = 0.0
+    pivot_height: float | None = None
+    robust_pivot: float = 0.0
+
+    @property
+    def pivot(self) -> float:
+        """The pendulum's pivot up the container's axis [m] the plan uses (0 until
+        :func:`slosh_toolkit.planning.plan_run.plan_motion` resolves ``pivot_height``)."""
+        return 0.0 if self.pivot_height is None else float(self.pivot_height)
 
     def __post_init__(self) -> None:
+        from slosh_toolkit.files.limits import check
+
+        if self.pivot_height is not None:
+            check("pivot_height", self.pivot_height, name="pivot_height")
+        check("robust_pivot", self.robust_pivot, name="robust_pivot")
         if not (0.0 <= self.max_tilt <= MAX_PLAN_TILT):
             raise ParameterError(f"max_tilt must be in [0, {math.degrees(MAX_PLAN_TILT):g}] deg, got "
                                  f"{math.degrees(self.max_tilt)!r} deg")
@@ -150,7 +173,8 @@ class LegPlan:
     ``T = K Ts`` [s], the free-time optimum ``T_free`` [s], ipopt's iterations, the wall time [s];
     its replay through the simulator's plant ``q``, ``qd`` (K+1, n) [rad, rad/s] and ``p``
     (K+1, 4), the replay's ``peak`` angle [rad], the oscillation ``residual`` left at the
-    arrival [rad], and the ``margin`` planned below the limit [rad]."""
+    arrival [rad], and the ``margin`` planned below the limit [rad]; with ``robust_pivot`` the
+    liquid's state at the arrival for each pivot offset of the spread [m] (``p_spread``)."""
 
     u: np.ndarray
     T: float
@@ -163,31 +187,10 @@ class LegPlan:
     peak: float
     residual: float
     margin: float
+    p_spread: dict = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------ the blocks' SX functions
-@functools.lru_cache(maxsize=8)
-def _kinematics(robot_key: int, robot) -> ca.Function:
-    """``(q, qd, u, h) -> A (9)``: the container's acceleration (x, y, z) at ``tau = 0, h/2, h``
-    of the exact motion ``q + qd tau + u tau^2 / 2`` (the plant's, :mod:`slosh_toolkit.control.plant`)."""
-    n = robot.n_joints
-    q, qd, u, h = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("u", n), ca.SX.sym("h")
-
-    def acc(tau):
-        qt = q + qd * tau + 0.5 * u * tau ** 2
-        return (ca.mtimes(robot.jac(qt), u) + robot.jdot_qd(qt, qd + u * tau))[0:3]
-
-    return ca.Function("kin", [q, qd, u, h], [ca.vertcat(acc(0.0), acc(0.5 * h), acc(h))])
-
-
-@functools.lru_cache(maxsize=8)
-def upright_function(robot_key: int, robot) -> ca.Function:
-    """``q -> (cos(oy), sin(oz1))``: zero when the container is upright."""
-    q = ca.SX.sym("q", robot.n_joints)
-    x = robot.fk(q)
-    return ca.Function("upright", [q], [ca.vertcat(ca.cos(x[4]), ca.sin(x[5]))])
-
-
 def _pendulum_steps(p, A, h, prm, steps: int, checks: int, ends: list | None = None, C=None):
     """RK4 ``steps`` of the pendulum over an interval of length ``h`` whose container acceleration
     is the quadratic through ``A = (a(0), a(h/2), a(h))``. Returns the end state and
@@ -245,6 +248,8 @@ class LegProblem:
     N: int
     envelope: bool = False  # also the spill QCQP's bound: the free response's envelope <= alpha_lim
     max_tilt: float = 0.0  # [rad] the container may lean this far; the limit then bounds the angle to its axis
+    pivot: float = 0.0  # [m] the pendulum's pivot up the container's axis (a tilting container)
+    offsets: tuple = ()  # [m] per liquid, its pivot this far above ``pivot`` (the robust-pivot plan; () none)
 
     @staticmethod
     def envelope_sq(d, wn: float, xi: float):
@@ -280,7 +285,7 @@ class LegProblem:
         w, zn, T = ca.SX.sym("w", self.nw), ca.SX.sym("zn", nz), ca.SX.sym("T")
         q, qd, p, u, A = w[:n], w[n:2 * n], w[2 * n:nz], w[nz:nz + n], w[nz + n:]
         h = share * T
-        kin = _kinematics(id(self.robot), self.robot)
+        kin = pivot_kinematics(id(self.robot), self.robot, self.pivot)
         up = upright_function(id(self.robot), self.robot)
         ends, cs, env = [], [], []
         tilt = self.max_tilt > 0.0
@@ -288,9 +293,14 @@ class LegProblem:
         if tilt:
             ax = axis_function(id(self.robot), self.robot)
             C = ca.vertcat(*(ax(q + qd * tau + 0.5 * u * tau ** 2) for tau in (0.0, 0.5 * h, h)))
+        C2 = None
+        if any(self.offsets):  # each liquid's pivot acceleration: A + offset c'' (the axis' at the 3 times)
+            C2 = ca.vertcat(*(axis_acceleration(self.robot, q + qd * tau + 0.5 * u * tau ** 2, qd + u * tau, u)
+                              for tau in (0.0, 0.5 * h, h)))
         for k, prm in enumerate(self.prms):
             states = [] if self.envelope else None
-            e, c = _pendulum_steps(p[4 * k:4 * k + 4], A, h, ca.DM(prm), steps, checks, states, C)
+            Ak = A if C2 is None or self.offsets[k] == 0.0 else A + self.offsets[k] * C2
+            e, c = _pendulum_steps(p[4 * k:4 * k + 4], Ak, h, ca.DM(prm), steps, checks, states, C)
             ends.append(e)
             cs += c
             env += [self.envelope_sq(x, prm[0], prm[1]) / self.alpha_lim ** 2 for x in (states or [])]
@@ -335,7 +345,7 @@ class LegProblem:
     def accelerations(self, Z, U, h):
         """Lifted ``A`` (N, 9) consistent with nodes ``Z`` (N+1, nz), controls ``U`` (N, n) and
         interval lengths ``h`` (N,)."""
-        kin = _kinematics(id(self.robot), self.robot)
+        kin = pivot_kinematics(id(self.robot), self.robot, self.pivot)
         n, N = self.n, U.shape[0]
         return np.asarray(kin.map(N)(Z[:-1, :n].T, Z[:-1, n:2 * n].T, U.T, ca.DM(np.asarray(h, float)).T)).T
 
@@ -414,7 +424,7 @@ def _failure(nlp: BlockNLP, x, status: str, label: str, cfg: PlanConfig) -> Exce
 
 
 def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, label: str = "leg",
-             progress=None) -> LegPlan:
+             progress=None, p_spread=None) -> LegPlan:
     """The minimum-time leg from rest at ``q0`` (liquid state ``p0``) to rest at ``qT`` (module
     docstring), replayed and accepted.
 
@@ -425,6 +435,9 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         Start and end joint positions [rad].
     p0 : array (4,)
         The liquid's pendulum state at the start [rad, rad/s].
+    p_spread : dict, optional
+        With ``cfg.robust_pivot``: the start state (4,) of the liquid of each pivot offset [m] of the
+        spread (the previous leg's :attr:`LegPlan.p_spread` after the stay); ``p0`` where missing.
     params : SloshParams
         The liquid model.
     qdd_max : array (n,)
@@ -454,9 +467,14 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
     if limited and a0 > cfg.alpha_lim:
         raise PlanInfeasible(f"{label}: the liquid starts at {math.degrees(a0):.3f} deg, above the limit "
                              f"{math.degrees(cfg.alpha_lim):.3g} deg")
-    prms = tuple((params.wn * s, params.xi, params.g) for s in cfg.wn_scales)
-    pb = LegProblem(robot, prms, n, cfg.alpha_lim if limited else MODEL_MAX, 1e-6, N, max_tilt=cfg.max_tilt)
-    z0 = np.concatenate([q0, np.zeros(n), *[np.asarray(p0, float)] * pb.nl])
+    pivot = cfg.pivot if cfg.max_tilt > 0.0 else 0.0
+    offs = (0.0,) if cfg.max_tilt == 0.0 or cfg.robust_pivot == 0.0 else (-cfg.robust_pivot, 0.0, cfg.robust_pivot)
+    prms = tuple((params.wn * s, params.xi, params.g) for s in cfg.wn_scales for _ in offs)
+    offsets = tuple(d for _ in cfg.wn_scales for d in offs) if len(offs) > 1 else ()
+    pb = LegProblem(robot, prms, n, cfg.alpha_lim if limited else MODEL_MAX, 1e-6, N, max_tilt=cfg.max_tilt, pivot=pivot,
+                    offsets=offsets)
+    starts = {d: np.asarray((p_spread or {}).get(d, p0) if d != 0.0 else p0, float) for d in offs}
+    z0 = np.concatenate([q0, np.zeros(n), *[starts[d] for _ in cfg.wn_scales for d in offs]])
     Z, U, T = initial_guess(warm, q0, qT, z0, pb, N)
     steps = max(1, int(math.ceil(T / N / cfg.step - 1e-9)))
     checks = max(1, int(math.ceil(T / N / steps / cfg.check - 1e-9)))
@@ -484,8 +502,13 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         T1 = float(sol[0])
         _, U1 = unpack_solution(pb, sol[1:], N)
         u, T2 = _command_grid(T1, U1, q0, qT, cfg.Ts)
-        Q, QD, P = replay(robot, q0, p0, u, params, cfg.Ts)
+        Q, QD, P = replay(robot, q0, p0, u, params, cfg.Ts, pivot)
         peak = float(np.max(_alpha(P) if cfg.max_tilt == 0.0 else axis_angle(robot, Q, P)))
+        ends = {}
+        for d in offs if len(offs) > 1 else ():  # the robust pivot: the limit at every pivot of the spread
+            Qd, _, Pd = replay(robot, q0, starts[d], u, params, cfg.Ts, pivot + d)
+            peak = max(peak, float(np.max(axis_angle(robot, Qd, Pd))))
+            ends[d] = Pd[-1]
         if progress is not None:
             progress(f"{label}: T = {T2:.3f} s ({u.shape[0]} periods of {cfg.Ts * 1e3:g} ms), replayed peak "
                      f"{math.degrees(peak):.3f} deg, {iters} iterations, {time.perf_counter() - t_wall:.2f} s")
@@ -512,7 +535,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         raise PlanError(f"{label}: the replay does not arrive calm: {math.degrees(calm):.3f} deg left > "
                         f"{math.degrees(cfg.residual):.3g} deg")
     return LegPlan(u=u, T=T2, T_free=T1, iterations=iters, wall_s=time.perf_counter() - t_wall, q=Q, qd=QD, p=P,
-                   peak=peak, residual=calm, margin=margin)
+                   peak=peak, residual=calm, margin=margin, p_spread=ends)
 
 
 def _alpha(P):

@@ -36,10 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from slosh_toolkit.errors import ParameterError, raise_if_interrupted
+from slosh_toolkit.planning.axis import upright_function
 from slosh_toolkit.planning.plan_nlp import Block, BlockNLP
 from slosh_toolkit.planning.planner import (IPOPT_OPTIONS, MODEL_MAX, UPRIGHT_TOL, WARM_OPTIONS, LegProblem,
-                                            initial_guess, pack_guess, unpack_solution, upright_function,
-                                            var_bounds)
+                                            initial_guess, pack_guess, unpack_solution, var_bounds)
 
 __all__ = ["RecedingPlan", "RecedingPlanner"]
 

@@ -33,13 +33,14 @@ def grid_accelerations(dqd, q0, qT, Ts: float) -> np.ndarray:
     return u + M.T @ np.linalg.solve(M @ M.T, rhs)
 
 
-def replay(robot, q0, p0, u, params, Ts: float):
+def replay(robot, q0, p0, u, params, Ts: float, pivot: float = 0.0):
     """Integrate the piecewise-constant joint accelerations ``u`` (K, n) through the simulator's
-    plant (:class:`slosh_toolkit.control.closed_loop.Plant`) from rest at ``q0`` with the liquid at ``p0``;
-    returns ``(q, qd, p)`` (K+1 rows each)."""
+    plant (:class:`slosh_toolkit.control.closed_loop.Plant`, its pendulum's pivot ``pivot`` [m] up the
+    container's axis) from rest at ``q0`` with the liquid at ``p0``; returns ``(q, qd, p)`` (K+1
+    rows each)."""
     from slosh_toolkit.control.closed_loop import Plant
 
-    plant = Plant(robot, params.vector(), Ts, q0)
+    plant = Plant(robot, params.vector(), Ts, q0, pivot=pivot)
     plant.p = np.asarray(p0, float).copy()
     Q, QD, P = [plant.q.copy()], [plant.qd.copy()], [plant.p.copy()]
     for uk in np.asarray(u, float):
@@ -50,17 +51,19 @@ def replay(robot, q0, p0, u, params, Ts: float):
     return np.array(Q), np.array(QD), np.array(P)
 
 
-def replay_peak(robot, q0, u, params, Ts: float, wn_scale: float = 1.0, rest: int = 0, tilted: bool = False) -> float:
+def replay_peak(robot, q0, u, params, Ts: float, wn_scale: float = 1.0, rest: int = 0, tilted: bool = False,
+                pivot: float = 0.0) -> float:
     """The peak sloshing angle [rad] of :func:`replay` from rest with the liquid at rest, the
     plant's ``wn`` at ``wn_scale`` times ``params``' (model error) and ``rest`` periods at rest
-    after ``u``; ``tilted``: the angle to the container's axis (:func:`axis_angle`)."""
+    after ``u``; ``tilted``: the angle to the container's axis (:func:`axis_angle`), the pendulum's
+    pivot ``pivot`` [m] up the axis."""
     from slosh_toolkit.liquid.pendulum import SloshParams, rest_state
 
     u = np.asarray(u, float)
     if rest:
         u = np.vstack([u, np.zeros((int(rest), u.shape[1]))])
     prm = params if wn_scale == 1.0 else SloshParams(wn=params.wn * wn_scale, xi=params.xi, g=params.g)
-    Q, _, P = replay(robot, q0, rest_state(), u, prm, Ts)
+    Q, _, P = replay(robot, q0, rest_state(), u, prm, Ts, pivot)
     return float(np.max(axis_angle(robot, Q, P) if tilted else _alpha(P)))
 
 
