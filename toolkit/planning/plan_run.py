@@ -79,14 +79,14 @@ class MotionPlan:
         """The replayed peak angle [rad] with the plant's ``wn`` at each of ``scales`` times the
         model's (the same joint motion)."""
         return {float(s): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, s,
-                                      tilted=self.cfg.max_tilt > 0.0, pivot=lp_pivot(self.cfg)) for s in scales}
+                                      tilted=self.cfg.max_tilt > 0.0, pivot=self.cfg.pivot) for s in scales}
 
     def pivot_error_peaks(self, deltas=(-0.005, 0.005)) -> dict:
         """A tilted plan's replayed peak angle to the axis [rad] with the pendulum's pivot ``deltas``
         [m] off the plan's (the same joint motion, 1 s at rest after); {} for an upright plan."""
         if self.cfg.max_tilt == 0.0:
             return {}
-        h = lp_pivot(self.cfg)
+        h = self.cfg.pivot
         rest = int(round(1.0 / self.cfg.Ts))
         return {float(d): replay_peak(self.robot, self.q[0], self.qdd[:-1], self.params, self.cfg.Ts, rest=rest,
                                       tilted=True, pivot=h + d) for d in deltas}
@@ -112,7 +112,7 @@ class MotionPlan:
             return {}
         tilt = self.tilt
         at = [int(round(a / self.cfg.Ts)) for a in self.arrivals]
-        return {"pivot_height": lp_pivot(self.cfg), "peak_tilt_deg": math.degrees(float(np.max(tilt))),
+        return {"pivot_height": self.cfg.pivot, "peak_tilt_deg": math.degrees(float(np.max(tilt))),
                 "arrival_tilt_deg": [math.degrees(float(tilt[min(k, tilt.size - 1)])) for k in at]}
 
     def write(self, path) -> None:
@@ -215,10 +215,10 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         stay = FREE_AFTER if k == len(Q) - 2 else dwells[k]
         n_stay = max(1, int(round(stay / cfg.Ts)))
         rest = np.zeros((n_stay, robot.n_joints))
-        Qs, QDs, Ps = replay(robot, Q[k + 1], lp.p[-1], rest, params, cfg.Ts, lp_pivot(cfg))  # the stay
+        Qs, QDs, Ps = replay(robot, Q[k + 1], lp.p[-1], rest, params, cfg.Ts, cfg.pivot)  # the stay
         pieces += [(lp.q[:-1], lp.qd[:-1], lp.u, lp.p[:-1]), (Qs[:-1], QDs[:-1], rest, Ps[:-1])]
         p = Ps[-1]
-        spread = {d: replay(robot, Q[k + 1], pd, rest, params, cfg.Ts, lp_pivot(cfg) + d)[2][-1]  # each pivot's liquid
+        spread = {d: replay(robot, Q[k + 1], pd, rest, params, cfg.Ts, cfg.pivot + d)[2][-1]  # each pivot's liquid
                   for d, pd in lp.p_spread.items()}
         t += lp.T + n_stay * cfg.Ts
     last = (Qs[-1:], QDs[-1:], np.zeros((1, robot.n_joints)), Ps[-1:])
@@ -228,12 +228,6 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
                     arrivals=np.array(arrivals), robot=robot, params=params, cfg=cfg, source=source,
                     shaped_times=shaped_times, wall_s=time.perf_counter() - t_wall)
     return mp
-
-
-def lp_pivot(cfg: PlanConfig) -> float:
-    """The pendulum's pivot up the container's axis [m] of a plan under ``cfg``: its
-    ``pivot_height`` with a tilt, 0 upright (where it does not matter)."""
-    return cfg.pivot if cfg.max_tilt > 0.0 else 0.0
 
 
 def container_fill(task=None, scenario=None) -> float | None:

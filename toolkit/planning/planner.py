@@ -132,9 +132,10 @@ class PlanConfig:
 
     @property
     def pivot(self) -> float:
-        """The pendulum's pivot up the container's axis [m] the plan uses (0 until
-        :func:`slosh_toolkit.planning.plan_run.plan_motion` resolves ``pivot_height``)."""
-        return 0.0 if self.pivot_height is None else float(self.pivot_height)
+        """The pendulum's pivot up the container's axis [m] the plan uses: ``pivot_height`` with a
+        tilt; 0 upright (where it does not matter) and until
+        :func:`slosh_toolkit.planning.plan_run.plan_motion` resolves ``pivot_height``."""
+        return 0.0 if self.pivot_height is None or self.max_tilt == 0.0 else float(self.pivot_height)
 
     def __post_init__(self) -> None:
         from slosh_toolkit.files.limits import check
@@ -467,7 +468,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
     if limited and a0 > cfg.alpha_lim:
         raise PlanInfeasible(f"{label}: the liquid starts at {math.degrees(a0):.3f} deg, above the limit "
                              f"{math.degrees(cfg.alpha_lim):.3g} deg")
-    pivot = cfg.pivot if cfg.max_tilt > 0.0 else 0.0
+    pivot = cfg.pivot
     offs = (0.0,) if cfg.max_tilt == 0.0 or cfg.robust_pivot == 0.0 else (-cfg.robust_pivot, 0.0, cfg.robust_pivot)
     prms = tuple((params.wn * s, params.xi, params.g) for s in cfg.wn_scales for _ in offs)
     offsets = tuple(d for _ in cfg.wn_scales for d in offs) if len(offs) > 1 else ()
