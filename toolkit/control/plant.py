@@ -17,7 +17,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from slosh_toolkit.robots.container_axis import axis_acceleration
+from slosh_toolkit.robots.container_axis import pivot_acceleration
 from slosh_toolkit.robots.irb140 import IRB140
 from slosh_toolkit.liquid.pendulum import pendulum_rhs
 
@@ -37,11 +37,7 @@ def _plant(robot_key: int, robot: IRB140, substeps: int, pivot: float = 0.0) -> 
 
     def acc(tau):
         qt = q + qd * tau + 0.5 * u * tau**2
-        qdt = qd + u * tau
-        xdd = ca.mtimes(robot.jac(qt), u) + robot.jdot_qd(qt, qdt)
-        if pivot != 0.0:  # the pivot up the container's axis (a tilting container)
-            return xdd[0:3] + pivot * axis_acceleration(robot, qt, qdt, u)
-        return xdd[0:3]
+        return pivot_acceleration(robot, qt, qd + u * tau, u, pivot)  # up the axis when tilting
 
     h = Ts / substeps
     x = p

@@ -11,7 +11,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from slosh_toolkit.robots.container_axis import axis_acceleration, axis_function
+from slosh_toolkit.robots.container_axis import axis_function, pivot_acceleration
 
 __all__ = ["axis_function", "axis_angle", "tilt_angle", "pivot_kinematics", "upright_function"]
 
@@ -40,12 +40,9 @@ def pivot_kinematics(robot_key: int, robot, pivot: float = 0.0) -> ca.Function:
     n = robot.n_joints
     q, qd, u, h = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("u", n), ca.SX.sym("h")
 
-    def acc(tau):
-        qt = q + qd * tau + 0.5 * u * tau ** 2
-        a = (ca.mtimes(robot.jac(qt), u) + robot.jdot_qd(qt, qd + u * tau))[0:3]
-        return a + pivot * axis_acceleration(robot, qt, qd + u * tau, u) if pivot != 0.0 else a
-
-    return ca.Function("kin", [q, qd, u, h], [ca.vertcat(acc(0.0), acc(0.5 * h), acc(h))])
+    taus = (0.0, 0.5 * h, h)
+    return ca.Function("kin", [q, qd, u, h], [ca.vertcat(*(
+        pivot_acceleration(robot, q + qd * t + 0.5 * u * t ** 2, qd + u * t, u, pivot) for t in taus))])
 
 
 @functools.lru_cache(maxsize=8)

@@ -306,7 +306,11 @@ class LegProblem:
             cs += c
             env += [self.envelope_sq(x, prm[0], prm[1]) / self.alpha_lim ** 2 for x in (states or [])]
         cont = ca.vertcat(q + h * qd + 0.5 * h * h * u, qd + h * u, *ends) - zn
-        rows = [cont, A - kin(q, qd, u, h)]
+        if C2 is None:
+            A_kin = kin(q, qd, u, h)
+        else:  # c'' built once: the nominal pivot's row from the task point's, as each offset's
+            A_kin = pivot_kinematics(id(self.robot), self.robot, 0.0)(q, qd, u, h) + self.pivot * C2
+        rows = [cont, A - A_kin]
         lb, ub = [np.zeros(nz + 9)], [np.zeros(nz + 9)]
         labels = ["dynamics"] * (nz + 9)
         if math.isfinite(self.alpha_lim):

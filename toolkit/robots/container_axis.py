@@ -9,7 +9,7 @@ import functools
 
 import casadi as ca
 
-__all__ = ["axis_function", "axis_acceleration"]
+__all__ = ["axis_function", "axis_acceleration", "pivot_acceleration"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -35,3 +35,19 @@ def axis_acceleration(robot, q, qd, u):
     f = ca.Function("axis_acc", [qs, qds], [Jc, ca.mtimes(ca.jacobian(ca.mtimes(Jc, qds), qs), qds)])
     J, b = f(q, qd)
     return ca.mtimes(J, u) + b
+
+
+def pivot_acceleration(robot, q, qd, u, pivot: float = 0.0, axis_acc=None):
+    r"""The acceleration (3,) [m/s^2] of the pendulum's pivot ``pivot`` [m] up the container's axis
+    from the task point, along the motion ``(q, qd, u)`` (SX):
+
+    .. math:: a_p = J(q)_{xyz}\, u + \dot J(q, \dot q)_{xyz}\, \dot q + h\, \ddot c
+
+    (:mod:`slosh_toolkit.liquid.tilt`; ``pivot`` 0, the task point, gives the thesis's ``J u +
+    Jdot qd`` without building ``c''``). ``axis_acc``: ``c''`` when the caller has it already. The
+    one formula of the plant (:mod:`slosh_toolkit.control.plant`) and the planner
+    (:func:`slosh_toolkit.planning.axis.pivot_kinematics`)."""
+    a = (ca.mtimes(robot.jac(q), u) + robot.jdot_qd(q, qd))[0:3]
+    if pivot == 0.0:
+        return a
+    return a + pivot * (axis_acceleration(robot, q, qd, u) if axis_acc is None else axis_acc)
