@@ -44,7 +44,8 @@ class TiltFrontierConfig:
     """Attributes: the ``cases`` (a scenario name or a shipped task's), the limits ``limits_deg``
     [deg], the tilt allowed ``max_tilt_deg`` [deg], the target limits ``target_deg`` [deg], the
     planner's ``intervals`` per leg and, at the target limits, the plan robust to a pivot known to
-    ``robust_pivot_mm`` [mm] (0: none)."""
+    ``robust_pivot_mm`` [mm] (0: none) and the tilted plan's emergency stops planned ahead every
+    ``stops_every_s`` [s] (``slosh plan --stops``; 0: none)."""
 
     cases: tuple = ("thesis-sim", "ur5_pick_place")
     limits_deg: tuple = (15.0, 10.0, 7.0, 5.0)
@@ -52,6 +53,7 @@ class TiltFrontierConfig:
     target_deg: tuple = (10.0, 5.0)
     intervals: int = 40
     robust_pivot_mm: float = 10.0
+    stops_every_s: float = 0.1
 
 
 def rule_angles(robot, q, qd, qdd, p, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -132,6 +134,30 @@ def _legs(mp) -> tuple[list, float]:
     return list(zip(pts[:-1], pts[1:])), mp.motion_time - float(sum(lp.T for lp in mp.legs))
 
 
+def _stops(tp, every: float) -> dict:
+    """The tilted plan's stops every ``every`` [s] (:func:`slosh_toolkit.planning.stops.plan_stops`):
+    their number, the longest [s], the farthest [mm], the highest peak to the axis [deg] and the
+    median planning time of one [s], the warnings of those left out (``stops_skipped``); ``stops_failed``
+    with the reason when none can be planned."""
+    from slosh_toolkit.planning.planner import PlanError
+    from slosh_toolkit.planning.stops import plan_stops
+
+    import warnings
+
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            st = plan_stops(tp, every)
+    except PlanError as e:
+        return {"stops_failed": str(e)}
+    skipped = [str(w.message) for w in caught if "no stop stored there" in str(w.message)]
+    return {"stops_n": len(st), "stops_skipped": skipped, "stops_longest_T": max(s.T for s in st),
+            "stops_farthest_mm": 1e3 * max(s.distance for s in st),
+            "stops_peak_deg": math.degrees(max(s.peak for s in st)),
+            "stops_end_tilt_deg": math.degrees(max(s.end_tilt for s in st)),
+            "stops_solve_s": float(np.median([s.wall_s for s in st]))}
+
+
 def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
     from slosh_toolkit.planning.planner import amplitude
 
@@ -160,6 +186,8 @@ def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
             rp = _plan(case, deg, cfg.max_tilt_deg, cfg.intervals, d)
             row.update(robust_T=rp.motion_time,
                        robust_peak_deg=math.degrees(max(rp.pivot_error_peaks((-d, 0.0, d)).values())))
+        if cfg.stops_every_s > 0.0 and deg in cfg.target_deg:  # the tilted plan's stops, planned ahead
+            row.update(_stops(tp, cfg.stops_every_s))
         row["within_limit_upright_calm"] = bool(row["tilted_peak_deg"] <= deg + TOL_DEG and row["arrival_tilt_deg"] <= 0.1
                                                 and calm <= 1.0 + 1e-6)
         row["met"] = bool(row["speedup"] >= TARGET_SPEEDUP and row["within_limit_upright_calm"])
@@ -220,7 +248,8 @@ def section(res: dict, figure: str):
            "constraint (module notes). The pendulum's pivot is the container's fill depth up its axis (the "
            "validated tilting model's; a plan for another pivot spills far beyond the limit: docs/plan.md). The "
            "on-line controllers still keep the container upright (two tilting designs measured and not merged: "
-           "docs/controller.md).")
+           "docs/controller.md); a tilted plan is stopped on-line by the stops planned ahead beside it "
+           "(`slosh plan --stops`: the next stored stop, table look-ups at run time).")
     rows = []
     for c, d in res["cases"].items():
         for r in d["rows"]:
@@ -229,10 +258,12 @@ def section(res: dict, figure: str):
                          f"{r['arrival_tilt_deg']:.3f}", f"{r['shaped_T']:.3f}", f"{r['geometric_T']:.3f}",
                          f"{r['pivot_5mm_peak_deg']:.1f}",
                          f"{r['robust_T']:.3f} ({r['robust_peak_deg']:.2f})" if "robust_T" in r else "",
+                         _stops_cell(r),
                          f"{r['robot_bound_T']:.3f}", ("met" if r["met"] else "missed") if r["target"] else ""])
     s.table(["case", "limit [deg]", "upright plan [s]", "tilted plan [s]", "faster by", "angle to the axis [deg]",
              "tilt [deg]", "arrival tilt [deg]", "shaped controller [s]", "geometric rule [s]",
              "pivot 5 mm off [deg]", f"robust to {res['config']['robust_pivot_mm']:g} mm [s] (peak [deg])",
+             f"stops every {res['config']['stops_every_s']:g} s: longest [s] (peak [deg])",
              "robot's bound [s]", "target"], rows,
             "The target (issue 33): at 10 and 5 deg, at least 30 % faster than the upright plan, within the limit "
             "+0.05 deg, the arrival upright within 0.1 deg and calm. The robot's bound: the upright plan with no "
@@ -240,10 +271,21 @@ def section(res: dict, figure: str):
             "legs whose tilted prediction holds the limit and the tilt (module notes; the robot's limits not "
             "imposed on it). Pivot 5 mm off: the tilted plan's largest replayed angle to the axis with the pendulum's "
             "pivot 5 mm below or above the planned one; robust: `slosh plan --robust-pivot`, its time and its largest "
-            "angle over the three pivots.")
+            "angle over the three pivots. Stops: `slosh plan --stops`, the tilted plan's emergency stops planned ahead "
+            "from its state every so often (to rest, upright and calm, within the limit to the axis): the longest and "
+            "the highest angle over them.")
     s.figure(figure, "Motion time against the limit (top); the tilted plan's angle to the axis and tilt at 10 deg "
                      "(bottom)")
     return s
+
+
+def _stops_cell(r: dict) -> str:
+    if "stops_failed" in r:
+        return "failed"
+    if "stops_n" not in r:
+        return ""
+    skipped = f", {len(r['stops_skipped'])} left out" if r.get("stops_skipped") else ""
+    return f"{r['stops_longest_T']:.3f} ({r['stops_peak_deg']:.2f}), {r['stops_n']} stops{skipped}"
 
 
 def _summary(res: dict) -> dict:
@@ -255,7 +297,8 @@ def _summary(res: dict) -> dict:
 
 EXPERIMENT = Experiment(
     name="tilt_frontier", title="the container tilted: plan, controllers and the geometric rule", heading=HEADING,
-    config=TiltFrontierConfig(), quick=TiltFrontierConfig(cases=("thesis-sim",), limits_deg=(10.0, 5.0), robust_pivot_mm=0.0),
+    config=TiltFrontierConfig(), quick=TiltFrontierConfig(cases=("thesis-sim",), limits_deg=(10.0, 5.0), robust_pivot_mm=0.0,
+                             stops_every_s=0.2),
     run=lambda cfg, out, context: run(cfg, out, progress=context["log"]),
     figures=lambda res, out: [plot(res, Path(out) / "tilt_frontier.png").name],
     section=lambda res, figures: section(res, figures[0]), summary=_summary,

@@ -229,3 +229,15 @@ def test_slosh_simulate_says_the_on_line_controllers_keep_the_container_upright(
     r = slosh(capsys, "simulate", "--task", str(t), "--solver", "c", "--out", str(tmp_path / "o.h5"), "--json")
     assert r.code == 0, r.err
     assert r.json()["max_tilt_ignored_deg"] == 20.0
+
+
+def test_a_tilted_plan_without_a_known_fill_warns_that_its_pivot_is_the_task_point(monkeypatch):
+    from slosh_toolkit.planning import plan_run
+    from slosh_toolkit.planning.planner import PlanConfig
+
+    monkeypatch.setattr(plan_run, "container_fill", lambda task=None, scenario=None: None)
+    with pytest.warns(UserWarning, match="--pivot-height"):
+        mp = plan_run.plan_motion(scenario="thesis-sim", cfg=PlanConfig(alpha_lim=math.radians(15.0),
+                                                                       max_tilt=math.radians(10.0), intervals=8),
+                                  warm="guess")
+    assert mp.summary()["pivot_height"] == 0.0

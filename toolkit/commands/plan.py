@@ -38,6 +38,13 @@ def add_parser(sub) -> None:
     p.add_argument("--robust-pivot", type=arg_float("robust_pivot"), default=0.0, metavar="M",
                    help="with --max-tilt: the limit held for the pivot M [m] below and above --pivot-height at once, "
                         "M in [0, 0.1] (a pivot known to M; 0: the nominal plan)")
+    p.add_argument("--stops", type=arg_float("stops"), default=0.0, metavar="S",
+                   help="also plan emergency stops ahead: every S [s] of the motion (a multiple of the 4 ms command "
+                        "period, at most 10 s) the fastest motion to rest from the plan's state there, within the "
+                        "limit, upright and calm, stored in --out (group stops, docs/formats.md). A stop requested "
+                        "on-line follows the plan to the next stored one (at most S later), then it: the way to stop "
+                        "a tilted plan, which the on-line controllers cannot take over (docs/plan.md). Each stop "
+                        "takes a few seconds to plan; 0: none")
     p.add_argument("--residual-deg", type=arg_float("residual_deg"), default=1.0, metavar="DEG",
                    help="calm arrival: the sloshing left at each arrival [deg], in (0, 90)")
     p.add_argument("--robust-wn", type=arg_float("robust_wn"), default=0.0, metavar="FRAC",
@@ -53,9 +60,12 @@ def add_parser(sub) -> None:
     p.add_argument("--export-period", type=arg_float("export_period"), default=None, metavar="S",
                    help="period of the exported positions [s] in [1e-4, 1] (default: the 4 ms command period)")
     p.add_argument("--export-deg", action="store_true", help="export the joint positions in degrees (default rad)")
+    p.add_argument("--export-stops", metavar="FILE.csv",
+                   help="with --stops: the stops' joint positions for upload: stop, t [s] on the plan's time, q1..qn, "
+                        "at --export-period from each stop's start to its rest (docs/formats.md)")
     p.add_argument("--plot", metavar="DIR", help="write a figure of the plan (angle, joint accelerations)")
     add_json_flag(p)
-    declare_io(p, inputs=("params", "task"), files=("out", "export"), dirs=("plot",))
+    declare_io(p, inputs=("params", "task"), files=("out", "export", "export_stops"), dirs=("plot",))
     p.set_defaults(run=run)
 
 
@@ -93,8 +103,18 @@ def run(args) -> CommandResult:
     def progress(msg: str) -> None:
         print(f"slosh plan: {msg}", file=sys.stderr, flush=True)
 
+    if args.export_stops and not args.stops > 0.0:
+        raise InputError("--export-stops needs the stops: give --stops S too")
+    if args.stops > 0.0:
+        from slosh_toolkit.planning.stops import check_spacing
+
+        check_spacing(args.stops, cfg.Ts)  # before any work
     mp = plan_motion(scenario=args.scenario, task=task, task_path=args.task, cfg=cfg, params=params, warm=args.warm,
                      progress=progress)
+    if args.stops > 0.0:
+        from slosh_toolkit.planning.stops import plan_stops
+
+        mp.stops, mp.stops_every = plan_stops(mp, args.stops, progress=progress), args.stops
     mp.attrs["model_error_peak_deg"] = {f"{s:g}": math.degrees(v) for s, v in mp.model_error_peaks().items()}
     if tilt > 0.0:  # the peak with the pivot off by the robust spread, or 5 mm
         dp = args.robust_pivot if args.robust_pivot > 0.0 else 0.005
@@ -106,10 +126,21 @@ def run(args) -> CommandResult:
     if args.export:
         data["export_rows"] = export_csv(mp, args.export, args.export_period, args.export_deg)
         data["export"] = args.export
+    if args.export_stops:
+        from slosh_toolkit.planning.stops import export_stops_csv
+
+        data["export_stops_rows"] = export_stops_csv(mp, args.export_stops, args.export_period, args.export_deg)
+        data["export_stops"] = args.export_stops
     if args.plot:
         from slosh_toolkit.files.plotting import plot_plan
 
         data["figures"] = [str(f) for f in plot_plan(mp, args.plot)]
+        if mp.stops:
+            from slosh_toolkit.files.plotting import plot_stops
+            from slosh_toolkit.planning.stops import stopped_motion
+
+            data["figures"] += [str(plot_stops(mp, [stopped_motion(mp, mp.stops, s.t0) for s in mp.stops],
+                                               args.plot))]
     what = args.scenario if task is None else f"task {task.name}"
     lim = "no limit" if not math.isfinite(alpha_lim) else f"alpha_lim {math.degrees(alpha_lim):g} deg"
     text = (f"{what}, {lim}: motion time {data['motion_time']:.3f} s, replayed peak {data['peak_alpha_deg']:.3f} deg "
@@ -123,5 +154,11 @@ def run(args) -> CommandResult:
         text += (f"; the container leans up to {data['peak_tilt_deg']:.1f} deg (of {tilt:g}), the angle is the "
                  f"liquid's to its axis (the pendulum's pivot {1e3 * data['pivot_height']:.0f} mm up it; the pivot "
                  f"{pe}), upright within {max(data['arrival_tilt_deg']):.2f} deg at the arrivals")
-    text += f"\nwritten {args.out}" + (f", {args.export}" if args.export else "")
+    if "stops" in data:
+        sd = data["stops"]
+        text += (f"; {sd['count']} stops stored (every {sd['every_s']:g} s, the longest wait "
+                 f"{sd['longest_wait_s']:g} s): to rest within {sd['longest_s']:.3f} s and "
+                 f"{1e3 * sd['farthest_m']:.0f} mm, peak {sd['peak_deg']:.3f} deg, planned in "
+                 f"{sd['planning_s']:.1f} s")
+    text += f"\nwritten {args.out}" + "".join(f", {f}" for f in (args.export, args.export_stops) if f)
     return CommandResult(data, text)

@@ -17,7 +17,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from slosh_toolkit.robots.container_axis import pivot_acceleration
+from slosh_toolkit.robots.container_axis import joint_pivot_acceleration
 from slosh_toolkit.robots.irb140 import IRB140
 from slosh_toolkit.liquid.pendulum import pendulum_rhs
 
@@ -37,7 +37,7 @@ def _plant(robot_key: int, robot: IRB140, substeps: int, pivot: float = 0.0) -> 
 
     def acc(tau):
         qt = q + qd * tau + 0.5 * u * tau**2
-        return pivot_acceleration(robot, qt, qd + u * tau, u, pivot)  # up the axis when tilting
+        return joint_pivot_acceleration(robot, qt, qd + u * tau, u, pivot)  # up the axis when tilting
 
     h = Ts / substeps
     x = p

@@ -134,3 +134,34 @@ def plot_plan(mp, folder: str | os.PathLike) -> list:
     f = Path(folder) / f"{name}.png"
     save_figure(fig, f)
     return [f]
+
+
+def plot_stops(mp, motions: list, folder: str | os.PathLike):
+    """A plan's stored stops (``slosh plan --stops``): for each stop the angle [deg] (to the axis
+    when tilted) and the container's tilt [deg] of the stopped motion (``motions``, the dicts of
+    :func:`slosh_toolkit.planning.stops.stopped_motion`) over the plan's own. Returns the file."""
+    from pathlib import Path
+
+    lim = mp.cfg.alpha_lim
+    name = f"stops_{mp.source.get('scenario') or mp.source.get('task')}_{'inf' if not math.isfinite(lim) else f'{math.degrees(lim):g}'}"
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
+    axes[0].plot(mp.t, np.degrees(mp.alpha), color="k", lw=1.6, label="the plan")
+    axes[1].plot(mp.t, np.degrees(mp.tilt), color="k", lw=1.6, label="the plan")
+    for k, m in enumerate(motions):
+        if not math.isfinite(m["switch"]):
+            continue
+        sel = m["t"] >= m["switch"]
+        lab = "stopped at a stored stop" if k == 0 else None
+        axes[0].plot(m["t"][sel], np.degrees(m["alpha"][sel]), lw=0.9, label=lab)
+        axes[1].plot(m["t"][sel], np.degrees(m["tilt"][sel]), lw=0.9, label=lab)
+    if math.isfinite(lim):
+        axes[0].axhline(math.degrees(lim), color="C3", ls="--", lw=1, label="limit")
+    axes[0].set_ylabel("alpha to the axis [deg]" if mp.cfg.max_tilt > 0.0 else "alpha [deg]")
+    axes[1].set_ylabel("container tilt [deg]")
+    axes[1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    f = Path(folder) / f"{name}.png"
+    save_figure(fig, f)
+    return f

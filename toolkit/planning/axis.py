@@ -11,7 +11,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from slosh_toolkit.robots.container_axis import axis_function, pivot_acceleration
+from slosh_toolkit.robots.container_axis import axis_function, joint_pivot_acceleration
 
 __all__ = ["axis_function", "axis_angle", "tilt_angle", "pivot_kinematics", "upright_function"]
 
@@ -42,7 +42,7 @@ def pivot_kinematics(robot_key: int, robot, pivot: float = 0.0) -> ca.Function:
 
     taus = (0.0, 0.5 * h, h)
     return ca.Function("kin", [q, qd, u, h], [ca.vertcat(*(
-        pivot_acceleration(robot, q + qd * t + 0.5 * u * t ** 2, qd + u * t, u, pivot) for t in taus))])
+        joint_pivot_acceleration(robot, q + qd * t + 0.5 * u * t ** 2, qd + u * t, u, pivot) for t in taus))])
 
 
 @functools.lru_cache(maxsize=8)

@@ -33,7 +33,8 @@ class MotionPlan:
     """A planned motion: per command period ``t`` (K,) [s], ``q``, ``qd``, ``qdd`` (K, n), the
     replayed liquid ``p`` (K, 4); the ``legs`` (:class:`slosh_toolkit.planning.planner.LegPlan`), their start
     and arrival times [s]; the robot, liquid and configuration; the shaped controller's motion
-    time of each leg (NaN without that warm start) and the wall time [s]."""
+    time of each leg (NaN without that warm start), the wall time [s] and the joint acceleration
+    limits ``qdd_max`` (n,) [rad/s^2] it was planned for."""
 
     t: np.ndarray
     q: np.ndarray
@@ -50,6 +51,9 @@ class MotionPlan:
     shaped_times: np.ndarray
     wall_s: float
     attrs: dict = field(default_factory=dict)
+    qdd_max: np.ndarray | None = None  # (n,) [rad/s^2] the joint acceleration limits it was planned for
+    stops: list = field(default_factory=list)  # its stored emergency stops (slosh_toolkit.planning.stops)
+    stops_every: float = 0.0  # [s] their spacing (0: none)
 
     @property
     def alpha(self) -> np.ndarray:
@@ -103,7 +107,24 @@ class MotionPlan:
                 "max_tilt_deg": math.degrees(self.cfg.max_tilt), **self._tilt_summary(),
                 "moving_time": float(sum(lp.T for lp in self.legs)), "planning_s": self.wall_s, "legs": legs,
                 "shaped_moving_time": float(np.sum(self.shaped_times)) if np.all(np.isfinite(self.shaped_times))
-                else math.nan, **self.attrs}
+                else math.nan, **self._stops_summary(), **self.attrs}
+
+    def _stops_summary(self) -> dict:
+        """The stored stops (``slosh plan --stops``): their spacing [s], count, the longest wait for
+        one [s] (the spacing, or more where a stop could not be planned), the longest stop [s], the
+        farthest [m], the highest peak [deg] and their planning time [s]."""
+        if not self.stops_every:
+            return {}
+        st = self.stops
+        moving = np.flatnonzero(np.max(np.abs(self.qd), axis=1) > 0.0)
+        starts = [float(self.t[moving[0]]) if moving.size else 0.0] + [s.t0 for s in st]
+        return {"stops": {"every_s": self.stops_every, "count": len(st),
+                          "longest_wait_s": float(np.max(np.diff(starts))) if len(starts) > 1 else 0.0,
+                          "longest_s": max((s.T for s in st), default=0.0),
+                          "farthest_m": max((s.distance for s in st), default=0.0),
+                          "peak_deg": math.degrees(max((s.peak for s in st), default=0.0)),
+                          "end_tilt_deg": math.degrees(max((s.end_tilt for s in st), default=0.0)),
+                          "planning_s": float(sum(s.wall_s for s in st))}}
 
     def _tilt_summary(self) -> dict:
         """The tilt a plan used: its largest [deg] and at each arrival (upright within 0.1 deg is the
@@ -139,7 +160,15 @@ class MotionPlan:
                  "shaped_leg_times": np.asarray(self.shaped_times, float)}
         if self.source.get("task"):
             attrs["task"] = self.source["task"]
-        write_trajectory_log(path, data, attrs)
+        extra = {}
+        if self.stops_every:  # the stored stops: their starts, lengths and accelerations end to end
+            st = self.stops
+            attrs["stops_every"] = self.stops_every
+            extra = {"stops/t0": np.array([s.t0 for s in st], float),
+                     "stops/periods": np.array([s.u.shape[0] for s in st], int),
+                     "stops/peak": np.array([s.peak for s in st], float),
+                     "stops/qdd": np.vstack([s.u for s in st]) if st else np.zeros((0, self.robot.n_joints))}
+        write_trajectory_log(path, data, attrs, extra)
 
     def attrs_waypoints(self):
         return [self.q[0]] + [self.q[int(round(a / self.cfg.Ts))] for a in self.arrivals]
@@ -187,7 +216,13 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         dwells = [cfg.Ts]
         source = {"kind": "scenario", "scenario": scenario}
     if cfg.max_tilt > 0.0 and cfg.pivot_height is None:  # the pivot at the fill depth where known
-        cfg = replace(cfg, pivot_height=container_fill(task, None if task is not None else sc) or 0.0)
+        fill = container_fill(task, None if task is not None else sc)
+        if fill is None:
+            warnings.warn("the container's fill depth is not known (no fill in the task or its params file): the "
+                          "tilted plan's pendulum pivots at the task point (0 mm up the axis); a pivot 5 mm off "
+                          "spills at 10-18 deg on a 5-10 deg limit (docs/plan.md): give --pivot-height",
+                          stacklevel=2)
+        cfg = replace(cfg, pivot_height=fill or 0.0)
     shaped = None
     shaped_times = np.full(len(Q) - 1, np.nan)
     if warm == "shaped":
@@ -226,7 +261,7 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
     K = qdd.shape[0]
     mp = MotionPlan(t=np.arange(K) * cfg.Ts, q=q, qd=qd, qdd=qdd, p=P, legs=legs, starts=np.array(starts),
                     arrivals=np.array(arrivals), robot=robot, params=params, cfg=cfg, source=source,
-                    shaped_times=shaped_times, wall_s=time.perf_counter() - t_wall)
+                    shaped_times=shaped_times, wall_s=time.perf_counter() - t_wall, qdd_max=qdd_max)
     return mp
 
 

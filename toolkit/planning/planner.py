@@ -24,9 +24,9 @@ from the interval blocks (:mod:`slosh_toolkit.planning.plan_nlp`).
 
 1. Free final time ``T``, ``h = T / N``, solved by ipopt, warm-started from a controller's run
    (:func:`warm_from_run`) or a smooth joint-space guess.
-2. The command grid (:func:`_command_grid`): ``K = ceil(T / Ts)`` periods, each with the plan's
-   average acceleration over it, the arrival corrected exactly (the joints are linear in the
-   accelerations). The averaging moves the acceleration's jumps inside a period, which the liquid
+2. The command grid (:func:`slosh_toolkit.planning.replay.command_grid`): ``K = ceil(T / Ts)``
+   periods, each with the plan's average acceleration over it, the arrival corrected exactly (the
+   joints are linear in the accelerations). The averaging moves the acceleration's jumps inside a period, which the liquid
    feels (about 0.3 % of the limit on the thesis scenarios): the plan is therefore solved
    ``margin`` below the limit, replayed through the simulator's plant (:func:`replay`), and solved
    again from its own optimum with the margin grown by the replay's excess when it still exceeds
@@ -45,7 +45,7 @@ import numpy as np
 
 from slosh_toolkit.errors import InputError, ParameterError, RuntimeFailure, raise_if_interrupted
 from slosh_toolkit.planning.axis import axis_angle, axis_function, pivot_kinematics, tilt_angle, upright_function
-from slosh_toolkit.planning.replay import grid_accelerations, replay, replay_peak, warm_from_run
+from slosh_toolkit.planning.replay import command_grid, grid_accelerations, replay, replay_peak, warm_from_run
 from slosh_toolkit.planning.plan_nlp import Block, BlockNLP
 from slosh_toolkit.robots.container_axis import axis_acceleration
 from slosh_toolkit.liquid.pendulum import pendulum_rhs
@@ -136,6 +136,15 @@ class PlanConfig:
         tilt; 0 upright (where it does not matter) and until
         :func:`slosh_toolkit.planning.plan_run.plan_motion` resolves ``pivot_height``."""
         return 0.0 if self.pivot_height is None or self.max_tilt == 0.0 else float(self.pivot_height)
+
+    @property
+    def members(self) -> tuple:
+        """The liquids the limit is held for, ``((wn_scale, pivot_offset [m]), ...)``: each of
+        ``wn_scales`` with each pivot of the robust spread (``-robust_pivot, 0, +robust_pivot``
+        with a tilt, else 0), in the planner's order."""
+        offs = (0.0,) if self.max_tilt == 0.0 or self.robust_pivot == 0.0 else (-self.robust_pivot, 0.0,
+                                                                                 self.robust_pivot)
+        return tuple((s, d) for s in self.wn_scales for d in offs)
 
     def __post_init__(self) -> None:
         from slosh_toolkit.files.limits import check
@@ -473,13 +482,14 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         raise PlanInfeasible(f"{label}: the liquid starts at {math.degrees(a0):.3f} deg, above the limit "
                              f"{math.degrees(cfg.alpha_lim):.3g} deg")
     pivot = cfg.pivot
-    offs = (0.0,) if cfg.max_tilt == 0.0 or cfg.robust_pivot == 0.0 else (-cfg.robust_pivot, 0.0, cfg.robust_pivot)
-    prms = tuple((params.wn * s, params.xi, params.g) for s in cfg.wn_scales for _ in offs)
-    offsets = tuple(d for _ in cfg.wn_scales for d in offs) if len(offs) > 1 else ()
+    members = cfg.members
+    offs = tuple(dict.fromkeys(d for _, d in members))
+    prms = tuple((params.wn * s, params.xi, params.g) for s, _ in members)
+    offsets = tuple(d for _, d in members) if len(offs) > 1 else ()
     pb = LegProblem(robot, prms, n, cfg.alpha_lim if limited else MODEL_MAX, 1e-6, N, max_tilt=cfg.max_tilt, pivot=pivot,
                     offsets=offsets)
     starts = {d: np.asarray((p_spread or {}).get(d, p0) if d != 0.0 else p0, float) for d in offs}
-    z0 = np.concatenate([q0, np.zeros(n), *[starts[d] for _ in cfg.wn_scales for d in offs]])
+    z0 = np.concatenate([q0, np.zeros(n), *[starts[d] for _, d in members]])
     Z, U, T = initial_guess(warm, q0, qT, z0, pb, N)
     steps = max(1, int(math.ceil(T / N / cfg.step - 1e-9)))
     checks = max(1, int(math.ceil(T / N / steps / cfg.check - 1e-9)))
@@ -506,7 +516,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
         sol = np.asarray(r["x"]).ravel()
         T1 = float(sol[0])
         _, U1 = unpack_solution(pb, sol[1:], N)
-        u, T2 = _command_grid(T1, U1, q0, qT, cfg.Ts)
+        u, T2 = command_grid(T1, U1, q0, qT, cfg.Ts)
         Q, QD, P = replay(robot, q0, p0, u, params, cfg.Ts, pivot)
         peak = float(np.max(_alpha(P) if cfg.max_tilt == 0.0 else axis_angle(robot, Q, P)))
         ends = {}
@@ -569,17 +579,3 @@ def initial_guess(warm, q0, qT, z0, pb: LegProblem, N):
     sm = 0.5 * (s[1:] + s[:-1])
     U = ((6 - 12 * sm) / T ** 2)[:, None] * (qT - q0)
     return Z, U, T
-
-
-def _command_grid(T1, U1, q0, qT, Ts):
-    """Stage 2: the stage-1 plan on the command grid of ``K = ceil(T1 / Ts)`` periods. Each
-    period's acceleration is the stage-1 plan's average over it (zero after ``T1``), so the joint
-    velocity at every period boundary is the stage-1 plan's (:func:`grid_accelerations`). Returns
-    ``u (K, n)`` and ``K Ts``."""
-    N, n = U1.shape
-    K = max(1, int(math.ceil(T1 / Ts - 1e-9)))
-    edges = np.linspace(0.0, T1, N + 1)
-    Icum = np.vstack([np.zeros((1, n)), np.cumsum(U1 * (T1 / N), axis=0)])  # integral of u at the edges
-    tk = np.arange(K + 1) * Ts
-    dqd = np.column_stack([np.interp(tk, edges, Icum[:, i]) for i in range(n)])
-    return grid_accelerations(dqd, q0, qT, Ts), K * Ts

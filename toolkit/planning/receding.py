@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slosh_toolkit.errors import ParameterError, raise_if_interrupted
-from slosh_toolkit.planning.axis import upright_function
+from slosh_toolkit.planning.axis import tilt_angle, upright_function
 from slosh_toolkit.planning.plan_nlp import Block, BlockNLP
 from slosh_toolkit.planning.planner import (IPOPT_OPTIONS, MODEL_MAX, UPRIGHT_TOL, WARM_OPTIONS, LegProblem,
                                             initial_guess, pack_guess, unpack_solution, var_bounds)
@@ -111,11 +111,42 @@ class RecedingPlanner:
         interpolation need room).
     max_iter : int
         ipopt iterations of a warm re-solve [-].
+    max_tilt : float
+        The container may lean this far from upright [rad], in [0, 45 deg] (a tilted plan's, issue
+        33; 0, the default, keeps it upright). The limit then bounds the liquid's angle to the
+        container's axis, the start may be tilted (a tilted plan's state), and the end is upright
+        and calm. No envelope bound: a tilted plan is not tracked through the upright QCQP.
+    pivot : float
+        With ``max_tilt``: the pendulum's pivot [m] up the container's axis (the tilted plan's
+        :attr:`slosh_toolkit.planning.planner.PlanConfig.pivot`), in [-10, 10] m.
+    members : tuple
+        The liquids the limit is held for, ``((wn_scale, pivot_offset [m]), ...)`` (a robust
+        plan's :attr:`slosh_toolkit.planning.planner.PlanConfig.members`; the default: the model
+        alone). The state ``z0`` then carries one pendulum state per member, in this order.
+    envelope : bool
+        Upright: also bound the spill QCQP's envelope (the plan is tracked through the QCQP, the
+        MPC's case); False for a motion replayed as planned (a plan's stored stops).
     """
 
     def __init__(self, robot, params, qdd_max, alpha_lim: float, N: int = 20, T_ref: float = 1.5,
                  residual: float = math.radians(1.0), margin: float = math.radians(0.2), max_iter: int = 30,
-                 step: float = 0.015, check: float = 0.004) -> None:
+                 step: float = 0.015, check: float = 0.004, max_tilt: float = 0.0, pivot: float = 0.0,
+                 members: tuple = ((1.0, 0.0),), envelope: bool = True) -> None:
+        from slosh_toolkit.liquid.tilt import MAX_TILT
+
+        if not (0.0 <= max_tilt <= MAX_TILT):
+            raise ParameterError(f"max_tilt must be in [0, {math.degrees(MAX_TILT):g}] deg, got "
+                                 f"{math.degrees(max_tilt)!r} deg")
+        if not (math.isfinite(pivot) and abs(pivot) <= 10.0):
+            raise ParameterError(f"pivot must be in [-10, 10] m, got {pivot!r}")
+        self.max_tilt, self.pivot = float(max_tilt), float(pivot) if max_tilt > 0.0 else 0.0
+        members = tuple((float(s), float(d)) for s, d in members)
+        if not members or not all(0.5 <= s <= 2.0 and abs(d) <= 0.1 for s, d in members) or \
+                (max_tilt == 0.0 and any(d != 0.0 for _, d in members)):
+            raise ParameterError(f"members must be (wn_scale in [0.5, 2], pivot_offset in [-0.1, 0.1] m, 0 upright) "
+                                 f"pairs, got {members!r}")
+        self.members = members
+        self.envelope = bool(envelope)
         if not 8 <= N <= 200:
             raise ParameterError(f"the MPC's intervals must be 8..200, got {N!r}")
         if not (0.05 <= T_ref <= 60.0):
@@ -142,43 +173,82 @@ class RecedingPlanner:
             return self._problems[N]
         params, alpha_lim, margin = self.params, self.alpha_lim, self.margin
         limited = math.isfinite(alpha_lim)
-        pb = LegProblem(self.robot, ((params.wn, params.xi, params.g),), self.n,
-                        alpha_lim if limited else MODEL_MAX, 1e-6, N, envelope=limited)
+        tilted = self.max_tilt > 0.0
+        offsets = tuple(d for _, d in self.members)
+        prms = tuple((params.wn * s, params.xi, params.g) for s, _ in self.members)
+        pb = LegProblem(self.robot, prms, self.n, alpha_lim if limited else MODEL_MAX, 1e-6, N,
+                        envelope=self.envelope and limited and not tilted, max_tilt=self.max_tilt, pivot=self.pivot,
+                        offsets=offsets if any(offsets) else ())
         fn, lbc, ubc, labels = pb.interval(self.steps, self.checks, 1.0 / N, UPRIGHT_TOL)
         ff, lbf, ubf, flabels = pb.final(params.wn, 0.9 * self.residual, UPRIGHT_TOL)
         nlp = BlockNLP([Block(N, fn, lbc, ubc, labels)], ff, lbf, ubf, pb.nz, pb.nw, final_labels=flabels)
         lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
         ubg[nlp.rows("limit")] = pb.limit_bound(margin if limited else 0.0)
-        if limited:  # the QCQP's own bound, so that the last line does not cut into the plan
+        if self.envelope and limited and not tilted:  # the QCQP's bound, so that the last line does not cut in
             ubg[nlp.rows("envelope")] = ((alpha_lim - margin) / alpha_lim) ** 2
         cold = nlp.solver(f"mpc_cold_{N}", dict(IPOPT_OPTIONS, **{"ipopt.max_iter": 500}))
         warm = nlp.solver(f"mpc_warm_{N}", dict(IPOPT_OPTIONS, **WARM_OPTIONS, **{"ipopt.max_iter": self.max_iter}))
         self._problems[N] = (pb, nlp, lbg, ubg, cold, warm)
         return self._problems[N]
 
+    def braking_guess(self, z0, pb, N: int):
+        """``(Z, U, T)``: the cold guess of an emergency stop from the moving state ``z0``: every joint
+        brakes along its velocity at one constant deceleration, the slowest at half its limit,
+        ``T = max_j 2 |qd_j| / qdd_max_j`` (within [0.05, 5] s), held inside the joint range; the
+        liquid held at its start."""
+        n = self.n
+        qd0 = z0[n:2 * n]
+        T = float(np.clip(np.max(2.0 * np.abs(qd0) / self.amax), 0.05, 5.0))
+        s = np.linspace(0.0, 1.0, N + 1)
+        Z = np.tile(z0, (N + 1, 1))
+        Z[:, :n] = np.clip(z0[:n] + T * (s - 0.5 * s ** 2)[:, None] * qd0, self.qmin, self.qmax)
+        Z[:, n:2 * n] = (1.0 - s)[:, None] * qd0
+        Z[0] = z0
+        return Z, np.tile(-qd0 / T, (N, 1)), T
+
     def solve(self, z0, qT, previous: RecedingPlan | None = None, dt: float = 0.0,
-              N: int | None = None) -> RecedingPlan:
+              N: int | None = None, qdd_max=None, margin: float | None = None,
+              residual: float | None = None) -> RecedingPlan:
         """The plan on ``N`` intervals (the planner's by default) from the state ``z0 = (q, qd, p)``
         (nz,) to rest at ``qT`` (n,) (None: anywhere at rest, an emergency stop), warm-started from
-        ``previous`` shifted by ``dt`` [s] (cold from a smooth guess when None)."""
+        ``previous`` shifted by ``dt`` [s] (cold from a smooth guess when None), within the joint
+        accelerations ``qdd_max`` (n,) [rad/s^2] (the planner's by default) and ``margin`` [rad] below
+        the limit (the planner's by default), arriving with at most ``residual`` [rad] of sloshing
+        (0.9 of the planner's by default)."""
         N = self.N if N is None else int(N)
         pb, nlp, lbg0, ubg0, cold, warm_solver = self.problem(N)
         n = self.n
         z0 = np.asarray(z0, float)
+        if z0.shape != (pb.nz,):
+            raise ParameterError(f"the start state must have {pb.nz} entries (q, qd and {pb.nl} pendulum state(s)), "
+                                 f"got shape {z0.shape}")
         q0 = z0[:n]
         lbx, ubx = var_bounds(pb, N, z0, None if qT is None else np.asarray(qT, float), self.qmin, self.qmax,
-                              self.qdmax, self.amax)
+                              self.qdmax, self.amax if qdd_max is None else np.asarray(qdd_max, float))
         lbx = np.concatenate([[self.T_min], lbx])
         ubx = np.concatenate([[60.0], ubx])
         # the node state is held, even when the start is outside a bound (tracking error)
         lbx[1:1 + pb.nz] = np.minimum(lbx[1:1 + pb.nz], z0)
         ubx[1:1 + pb.nz] = np.maximum(ubx[1:1 + pb.nz], z0)
         lbg, ubg = lbg0.copy(), ubg0.copy()
-        tilt = float(np.max(np.abs(np.asarray(upright_function(id(self.robot), self.robot)(q0)))))  # the start's
-        if tilt > UPRIGHT_TOL:
-            up = nlp.rows("upright")
-            lbg[up], ubg[up] = -1.01 * tilt, 1.01 * tilt
-        if previous is None:
+        if margin is not None and math.isfinite(self.alpha_lim):
+            ubg[nlp.rows("limit")] = pb.limit_bound(float(margin))
+        if residual is not None:
+            ubg[nlp.rows("calm arrival")] = float(residual) ** 2
+        if self.max_tilt > 0.0:  # a start tilted beyond the plan's bound (tracking error) may come back
+            tilt = float(tilt_angle(self.robot, q0[None, :])[0])
+            rows = nlp.rows("tilt")
+            own = (1.0 - math.cos(min(1.01 * tilt, math.pi / 2))) / (1.0 - math.cos(self.max_tilt))
+            ubg[rows] = np.maximum(ubg[rows], own)
+        else:
+            tilt = float(np.max(np.abs(np.asarray(upright_function(id(self.robot), self.robot)(q0)))))  # the start's
+            if tilt > UPRIGHT_TOL:
+                up = nlp.rows("upright")
+                lbg[up], ubg[up] = -1.01 * tilt, 1.01 * tilt
+        if previous is None and qT is None and np.any(z0[n:2 * n] != 0.0):
+            Z, U, T = self.braking_guess(z0, pb, N)  # a moving start to rest anywhere: brake along qd
+            solver, kw = cold, {}
+        elif previous is None:
             goal = q0 if qT is None else np.asarray(qT, float)
             Z, U, T = initial_guess(None, q0, goal, z0, pb, N)
             Z[0] = z0

@@ -4,12 +4,14 @@ share: the replay (:func:`replay`, :func:`replay_peak`), the command grid's acce
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from slosh_toolkit.errors import InputError
 from slosh_toolkit.planning.axis import axis_angle
 
-__all__ = ["grid_accelerations", "replay", "replay_peak", "warm_from_run"]
+__all__ = ["command_grid", "grid_accelerations", "replay", "replay_peak", "warm_from_run"]
 
 
 def _alpha(P):
@@ -18,19 +20,40 @@ def _alpha(P):
     return sloshing_angle(P[:, 0], P[:, 2])
 
 
-def grid_accelerations(dqd, q0, qT, Ts: float) -> np.ndarray:
+def grid_accelerations(dqd, q0, qT, Ts: float, qd0=None) -> np.ndarray:
     """Piecewise-constant joint accelerations ``u (K, n)`` [rad/s^2] of a motion from rest at
     ``q0`` whose velocity change at the period boundaries ``k Ts`` is ``dqd (K+1, n)`` [rad/s]
     (``dqd[0] = 0``), with the arrival at ``qT`` at rest made exact by the least-norm change of
-    the accelerations (the joints are linear in them: ``q_K = q0 + sum_j (K - j - 1/2) Ts^2 u_j``,
-    ``qd_K = Ts sum_j u_j``; the change is of the order of the velocity samples' own error)."""
+    the accelerations (the joints are linear in them: ``q_K = q0 + K Ts qd0 + sum_j (K - j - 1/2)
+    Ts^2 u_j``, ``qd_K = qd0 + Ts sum_j u_j``; the change is of the order of the velocity samples'
+    own error). ``qd0`` (n,) [rad/s]: a moving start's joint velocity (an emergency stop's,
+    :mod:`slosh_toolkit.planning.stops`; None: from rest)."""
     u = np.diff(np.asarray(dqd, float), axis=0) / Ts
     K = u.shape[0]
     a = np.full(K, Ts)
     b = (K - np.arange(K) - 0.5) * Ts ** 2
     M = np.vstack([a, b])  # (2, K)
-    rhs = np.vstack([-(a @ u), (np.asarray(qT, float) - np.asarray(q0, float)) - (b @ u)])  # (2, n)
+    dq = np.asarray(qT, float) - np.asarray(q0, float)
+    if qd0 is None:
+        rhs = np.vstack([-(a @ u), dq - (b @ u)])  # (2, n)
+    else:
+        v0 = np.asarray(qd0, float)
+        rhs = np.vstack([-v0 - (a @ u), dq - K * Ts * v0 - (b @ u)])
     return u + M.T @ np.linalg.solve(M @ M.T, rhs)
+
+
+def command_grid(T1, U1, q0, qT, Ts: float, qd0=None):
+    """Stage 2: the stage-1 plan on the command grid of ``K = ceil(T1 / Ts)`` periods. Each
+    period's acceleration is the stage-1 plan's average over it (zero after ``T1``), so the joint
+    velocity at every period boundary is the stage-1 plan's (:func:`grid_accelerations`; ``qd0``
+    (n,) [rad/s], a moving start's). Returns ``u (K, n)`` and ``K Ts``."""
+    N, n = U1.shape
+    K = max(1, int(math.ceil(T1 / Ts - 1e-9)))
+    edges = np.linspace(0.0, T1, N + 1)
+    Icum = np.vstack([np.zeros((1, n)), np.cumsum(U1 * (T1 / N), axis=0)])  # integral of u at the edges
+    tk = np.arange(K + 1) * Ts
+    dqd = np.column_stack([np.interp(tk, edges, Icum[:, i]) for i in range(n)])
+    return grid_accelerations(dqd, q0, qT, Ts, qd0), K * Ts
 
 
 def replay(robot, q0, p0, u, params, Ts: float, pivot: float = 0.0):

@@ -9,7 +9,7 @@ import functools
 
 import casadi as ca
 
-__all__ = ["axis_function", "axis_acceleration", "pivot_acceleration"]
+__all__ = ["axis_function", "axis_acceleration", "joint_pivot_acceleration"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -37,7 +37,7 @@ def axis_acceleration(robot, q, qd, u):
     return ca.mtimes(J, u) + b
 
 
-def pivot_acceleration(robot, q, qd, u, pivot: float = 0.0, axis_acc=None):
+def joint_pivot_acceleration(robot, q, qd, u, pivot: float = 0.0, axis_acc=None):
     r"""The acceleration (3,) [m/s^2] of the pendulum's pivot ``pivot`` [m] up the container's axis
     from the task point, along the motion ``(q, qd, u)`` (SX):
 
@@ -46,7 +46,8 @@ def pivot_acceleration(robot, q, qd, u, pivot: float = 0.0, axis_acc=None):
     (:mod:`slosh_toolkit.liquid.tilt`; ``pivot`` 0, the task point, gives the thesis's ``J u +
     Jdot qd`` without building ``c''``). ``axis_acc``: ``c''`` when the caller has it already. The
     one formula of the plant (:mod:`slosh_toolkit.control.plant`) and the planner
-    (:func:`slosh_toolkit.planning.axis.pivot_kinematics`)."""
+    (:func:`slosh_toolkit.planning.axis.pivot_kinematics`); the joint-space form of
+    :func:`slosh_toolkit.liquid.tilt.pivot_acceleration`."""
     a = (ca.mtimes(robot.jac(q), u) + robot.jdot_qd(q, qd))[0:3]
     if pivot == 0.0:
         return a

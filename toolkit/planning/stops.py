@@ -1,0 +1,331 @@
+"""Emergency stops of a planned motion, planned ahead (``slosh plan --stops``; issue 33).
+
+A tilted plan leans the container into its acceleration; none of the on-line controllers can
+take over from a tilted, moving state (they keep the container upright: docs/controller.md,
+"Tilting on-line"). And the stop itself is an optimal control problem: from a state moving at
+up to 1.6 m/s with the container 20 deg over, the fastest motion to rest that keeps the liquid's
+angle to the axis within the limit and arrives upright and calm. Solved on-line it takes seconds
+(ipopt, 30-130 iterations, 3-17 s measured on thesis-sim and the UR5 task), far beyond a command
+period.
+
+So the stops are planned *ahead*, offline, beside the plan: every ``every`` seconds of the
+motion a stop from the plan's state there (:class:`slosh_toolkit.planning.receding.RecedingPlanner`
+with the plan's tilt and pivot, to rest anywhere: ``qT = None``), put on the command grid
+(:func:`slosh_toolkit.planning.replay.command_grid` from the moving start) and replayed through
+the simulator's plant from that state. At run time a stop requested at ``t`` follows the plan to
+the next stored stop (at most ``every`` later) and then that stop: table look-ups, real time on
+any target (:func:`stopped_motion`). Samples at rest (the dwells, the end) need no stop: the
+robot holds still.
+
+A stop is accepted only when its replay holds the limit within ``ACCEPT_DEG``, arrives calm
+(``residual``) and upright within 0.1 deg; otherwise
+:class:`slosh_toolkit.planning.planner.PlanError` names the stop and what it broke.
+
+A stop is the *fastest* to rest, not the shortest: its travel (``distance``) is reported, and where
+the plan itself comes to rest no later (near an arrival), :func:`stopped_motion` follows the plan.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from slosh_toolkit.errors import ParameterError, raise_if_interrupted
+from slosh_toolkit.planning.axis import axis_angle, tilt_angle
+from slosh_toolkit.planning.planner import ACCEPT_DEG, PlanError, amplitude
+from slosh_toolkit.planning.replay import command_grid
+
+__all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv",
+           "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS", "STOP_STEP", "MOVING_SPEED", "UPRIGHT_ARRIVAL"]
+
+STOP_INTERVALS = 20  # shooting intervals of a stop [-]
+STOP_HEADROOM = 2e-3  # a stop is planned within (1 - this) of the acceleration limits [-], then more if needed
+STOP_ATTEMPTS = 5  # solves of one stop, each with the room its command grid's replay asked for
+STOP_STEP = 0.015  # [s] the longest RK4 step of a stop's liquid (the planner's ``step``)
+MOVING_SPEED = 1e-6  # [rad/s] a sample with every joint slower than this is at rest: no stop
+UPRIGHT_ARRIVAL = math.radians(0.1)  # [rad] a stop ends upright within this (issue 33's arrival)
+
+
+@dataclass(frozen=True)
+class StopPlan:
+    """One stored stop: it starts at the plan's time ``t0`` [s] (a command period, sample ``k0``)
+    with the joint accelerations ``u`` (K, n) [rad/s^2] at the command period, ``T = K Ts`` [s]
+    long; its replayed peak angle ``peak`` [rad] (to the container's axis for a tilted plan), the
+    sloshing ``residual`` [rad] and the tilt ``end_tilt`` [rad] at rest, the task point's travel
+    ``distance`` [m], and ipopt's ``iterations`` and ``wall_s`` [s]."""
+
+    t0: float
+    k0: int
+    u: np.ndarray
+    T: float
+    peak: float
+    residual: float
+    end_tilt: float
+    distance: float
+    iterations: int
+    wall_s: float
+
+
+def _moving(qd) -> bool:
+    return bool(np.max(np.abs(qd)) > MOVING_SPEED)
+
+
+def _replay_from(robot, q, qd, p, u, params, Ts, pivot):
+    """``(Q, QD, P)`` (K+1 rows) of ``u`` through the simulator's plant from a moving state."""
+    from slosh_toolkit.control.closed_loop import Plant
+
+    plant = Plant(robot, params.vector(), Ts, q, pivot=pivot)
+    plant.qd, plant.p = np.asarray(qd, float).copy(), np.asarray(p, float).copy()
+    Q, QD, P = [plant.q.copy()], [plant.qd.copy()], [plant.p.copy()]
+    for uk in u:
+        plant.step(uk)
+        Q.append(plant.q.copy())
+        QD.append(plant.qd.copy())
+        P.append(plant.p.copy())
+    return np.array(Q), np.array(QD), np.array(P)
+
+
+def _angle(mp, Q, P) -> np.ndarray:
+    from slosh_toolkit.liquid.pendulum import sloshing_angle
+
+    return axis_angle(mp.robot, Q, P) if mp.cfg.max_tilt > 0.0 else sloshing_angle(P[:, 0], P[:, 2])
+
+
+def check_spacing(every: float, Ts: float) -> int:
+    """The stops' spacing ``every`` [s] in command periods of ``Ts`` [s]; ParameterError unless it
+    is a multiple of ``Ts`` in [Ts, 10 s]."""
+    m = every / Ts
+    if not (math.isfinite(every) and 1.0 - 1e-9 <= m <= 10.0 / Ts + 1e-9 and abs(m - round(m)) < 1e-6):
+        raise ParameterError(f"the stops' spacing must be a multiple of the command period {Ts:g} s in "
+                             f"[{Ts:g}, 10] s, got {every!r} s")
+    return int(round(m))
+
+
+def _member(mp, member):
+    """``(P (K, 4), params, pivot [m])`` of one liquid of a robust plan's spread along the plan:
+    ``wn`` scaled by ``member[0]``, the pivot ``member[1]`` [m] above the plan's (the nominal one:
+    the plan's own replay)."""
+    from slosh_toolkit.liquid.pendulum import SloshParams, rest_state
+    from slosh_toolkit.planning.replay import replay
+
+    s, d = member
+    h = mp.cfg.pivot + d
+    if member == (1.0, 0.0):
+        return mp.p, mp.params, h
+    prm = SloshParams(wn=mp.params.wn * s, xi=mp.params.xi, g=mp.params.g)
+    return replay(mp.robot, mp.q[0], rest_state(), mp.qdd[:-1], prm, mp.cfg.Ts, h)[2], prm, h
+
+
+def plan_stops(mp, every: float, intervals: int = STOP_INTERVALS, progress=None) -> list[StopPlan]:
+    """The stops of the planned motion ``mp`` (:class:`slosh_toolkit.planning.plan_run.MotionPlan`)
+    from every ``every`` [s] of it (module notes), in time order.
+
+    Parameters
+    ----------
+    mp : MotionPlan
+        The plan: its robot, liquid, limit, tilt and pivot are the stops'.
+    every : float
+        [s] the stops' spacing, a multiple of the command period in [Ts, 10 s]: the longest a stop
+        waits for its start.
+    intervals : int
+        Shooting intervals of each stop (8..200).
+    progress : callable or None
+        Called with a one-line message after each stop.
+
+    Returns
+    -------
+    list of StopPlan
+        A robust plan's stops hold the limit for the same liquids
+        (:attr:`slosh_toolkit.planning.planner.PlanConfig.members`: ``wn`` and the pivot of its
+        spread), each from its own liquid along the plan; their ``peak`` is the highest over them.
+
+    Raises
+    ------
+    ParameterError
+        ``every`` out of range.
+    PlanError
+        No stop at all could be planned. A single stop that cannot be planned, or whose replay
+        breaks the limit, is not calm or not upright, is left out with a warning that names it
+        (a stop asked for before it takes the next one: the summary's ``longest_wait_s``).
+    """
+    from slosh_toolkit.planning.receding import RecedingPlanner
+
+    cfg = mp.cfg
+    Ts = cfg.Ts
+    step = check_spacing(every, Ts)
+    robot, params, lim = mp.robot, mp.params, cfg.alpha_lim
+    T_ref = max(0.2, min(float(mp.motion_time), 5.0) / 2.0)  # a first guess of a stop's length
+    if mp.qdd_max is None:
+        raise ParameterError("the plan does not say its joint acceleration limits (MotionPlan.qdd_max)")
+    amax = np.asarray(mp.qdd_max, float)
+    members = cfg.members  # a robust plan's stops hold the limit for the same liquids
+    built: dict = {}
+
+    def planner(T: float):
+        """The stop problem whose RK4 steps suit a stop of ``T`` [s] (built once per step count)."""
+        steps = max(1, int(math.ceil(T / intervals / STOP_STEP - 1e-9)))
+        if steps not in built:
+            built[steps] = RecedingPlanner(robot, params, amax, lim, N=intervals, T_ref=steps * intervals * STOP_STEP,
+                                           residual=cfg.residual, max_tilt=cfg.max_tilt, pivot=cfg.pivot,
+                                           members=members, step=STOP_STEP,
+                                           envelope=False)  # replayed as planned: no QCQP's envelope to respect
+        return built[steps]
+
+    liquids = {m: _member(mp, m) for m in members}  # each member's liquid along the plan
+    stops = []
+    ks = [k for k in range(0, mp.t.size - 1, step) if _moving(mp.qd[k])]
+    for k in ks:
+        try:
+            stops.append(_plan_stop(mp, planner, T_ref, k, liquids, progress))
+        except StopFailure as e:  # this sample goes without: a stop there waits for the next one
+            warnings.warn(f"{e}; no stop stored there (a stop asked for before it takes the next one)", stacklevel=2)
+    if ks and not stops:
+        raise PlanError(f"no stop could be planned from any of the {len(ks)} samples (every {every:g} s)")
+    return stops
+
+
+class StopFailure(PlanError):
+    """One stop could not be planned or accepted (:func:`plan_stops` skips it, with a warning)."""
+
+
+def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> StopPlan:
+    """The stop from the plan's sample ``k`` (:func:`plan_stops`): ``planner(T)`` gives the
+    problem for a stop of about ``T`` [s], ``T_ref`` the first guess. A stop longer than its
+    problem's RK4 steps suit is solved again on finer steps (the liquid's integration error would
+    show in the replay)."""
+    cfg, robot, params, n = mp.cfg, mp.robot, mp.params, mp.robot.n_joints
+    Ts, lim, members = cfg.Ts, cfg.alpha_lim, cfg.members
+    amax = np.asarray(mp.qdd_max, float)
+    z0 = np.concatenate([mp.q[k], mp.qd[k], *[liquids[m][0][k] for m in members]])
+    label = f"the stop at {k * Ts:.3f} s"
+    pl = planner(T_ref)
+    head, margin, calm_to, iters, wall = STOP_HEADROOM, pl.margin, 0.9 * cfg.residual, 0, 0.0
+    excess, P = 0.0, None
+    for _ in range(STOP_ATTEMPTS):  # the command grid's own error, measured, gives room
+        sol = pl.solve(z0, None, None, qdd_max=(1.0 - head) * amax, margin=margin, residual=calm_to)
+        raise_if_interrupted()
+        iters += sol.iterations
+        wall += sol.wall_s
+        if not sol.ok:
+            raise StopFailure(f"{label}: ipopt found no stop within the limits ({sol.iterations} iterations)")
+        if planner(sol.T).steps > pl.steps:  # longer than its steps suit: again on the steps for its length
+            pl = planner(sol.T)
+            continue
+        u, T = command_grid(sol.T, sol.U, mp.q[k], sol.Z[-1, :n], Ts, qd0=mp.qd[k])
+        excess = float(np.max(np.abs(u) / amax)) - 1.0
+        if excess > 0.0:
+            head += 2.0 * excess
+            continue
+        Q, QD, P = _replay_from(robot, mp.q[k], mp.qd[k], mp.p[k], u, params, Ts, cfg.pivot)
+        peak = float(np.max(_angle(mp, Q, P)))
+        for m in members:  # the robust plan's other liquids
+            if m != (1.0, 0.0):
+                prm, h = liquids[m][1:]
+                Pm = _replay_from(robot, mp.q[k], mp.qd[k], liquids[m][0][k], u, prm, Ts, h)[2]
+                peak = max(peak, float(np.max(_angle(mp, Q, Pm))))
+        calm = amplitude(P[-1], params.wn)
+        if (not math.isfinite(lim) or peak <= lim) and calm <= cfg.residual:
+            break
+        if math.isfinite(lim) and peak > lim:
+            margin += peak - lim + math.radians(0.005)
+        if calm > cfg.residual:
+            calm_to *= 0.95 * cfg.residual / calm
+    if P is None:
+        raise StopFailure(f"{label}: no stop on steps fine enough for its length within {STOP_ATTEMPTS} solves")
+    if excess > 0.0:
+        raise StopFailure(f"{label}: the command-grid stop exceeds the joint acceleration limits by "
+                          f"{100 * excess:.3g} %")
+    end_tilt = float(tilt_angle(robot, Q[-1:])[0])
+    if math.isfinite(lim) and peak > lim + math.radians(ACCEPT_DEG):
+        raise StopFailure(f"{label}: the replay breaks the limit: peak {math.degrees(peak):.3f} deg > "
+                          f"{math.degrees(lim):.3g} + {ACCEPT_DEG} deg")
+    if calm > cfg.residual * (1 + 1e-6) or end_tilt > UPRIGHT_ARRIVAL:
+        raise StopFailure(f"{label}: the replay does not end calm and upright: {math.degrees(calm):.3f} deg of "
+                          f"sloshing (at most {math.degrees(cfg.residual):.3g}), tilt {math.degrees(end_tilt):.3f} "
+                          f"deg (at most {math.degrees(UPRIGHT_ARRIVAL):.3g})")
+    x = robot.fk_batch(np.vstack([mp.q[k], Q[-1]]))
+    stop = StopPlan(t0=k * Ts, k0=k, u=u, T=T, peak=peak, residual=calm, end_tilt=end_tilt,
+                    distance=float(np.linalg.norm(x[1, :3] - x[0, :3])), iterations=iters, wall_s=wall)
+    if progress is not None:
+        progress(f"{label}: {T:.3f} s to rest, {stop.distance * 1e3:.0f} mm on, peak "
+                 f"{math.degrees(peak):.3f} deg, {iters} iterations, {wall:.2f} s")
+    return stop
+
+
+def stopped_motion(mp, stops, t_stop: float):
+    """The motion when a stop is requested at ``t_stop`` [s]: the plan up to the first stored stop
+    at or after ``t_stop``, then that stop, replayed through the plant; or the plan up to its
+    first sample at rest, held there, when the plan comes to rest (a dwell, the end) no later than
+    that stop would (near an arrival the plan's own braking is the faster stop: measured on
+    thesis-sim, the stored stop takes about as long as the rest of the plan at the median, and
+    up to 5 times as long near the arrival).
+
+    Returns
+    -------
+    dict
+        ``t`` (K,) [s], ``q``, ``qd`` (K, n), ``qdd`` (K, n) (the last row 0), ``p`` (K, 4), ``alpha``
+        (K,) [rad] (to the axis when tilted), ``tilt`` (K,) [rad] the container's, ``switch`` [s]
+        (the stop's start; NaN: no stop was needed), ``rest`` [s] (the time the robot came to rest).
+    """
+    Ts = mp.cfg.Ts
+    last = mp.t.size - 1
+    k_req = min(int(math.ceil(max(float(t_stop), 0.0) / Ts - 1e-9)), last)
+    still = [k for k in range(k_req, last + 1) if not _moving(mp.qd[k])]  # the plan at rest on its own
+    after = [s for s in stops if s.k0 >= k_req]
+    if not after or still[0] <= after[0].k0 + after[0].u.shape[0]:  # the plan at rest first: follow it, hold
+        k_at = j = still[0]
+        while j > 0 and not _moving(mp.qd[j - 1]):  # the start of that rest
+            j -= 1
+        q, qd, p = mp.q[:k_at + 1], mp.qd[:k_at + 1], mp.p[:k_at + 1]
+        qdd = np.vstack([mp.qdd[:k_at], np.zeros((1, q.shape[1]))])
+        return {"t": np.arange(q.shape[0]) * Ts, "q": q, "qd": qd, "qdd": qdd, "p": p,
+                "alpha": _angle(mp, q, p), "tilt": tilt_angle(mp.robot, q), "switch": math.nan, "rest": j * Ts}
+    s = after[0]
+    k = s.k0
+    Q, QD, P = _replay_from(mp.robot, mp.q[k], mp.qd[k], mp.p[k], s.u, mp.params, Ts, mp.cfg.pivot)
+    q = np.vstack([mp.q[:k], Q])
+    qd = np.vstack([mp.qd[:k], QD])
+    p = np.vstack([mp.p[:k], P])
+    qdd = np.vstack([mp.qdd[:k], s.u, np.zeros((1, q.shape[1]))])
+    return {"t": np.arange(q.shape[0]) * Ts, "q": q, "qd": qd, "qdd": qdd, "p": p, "alpha": _angle(mp, q, p),
+            "tilt": tilt_angle(mp.robot, q), "switch": k * Ts, "rest": (k + s.u.shape[0]) * Ts}
+
+
+def export_stops_csv(mp, path, period: float | None = None, degrees: bool = False) -> int:
+    """Write the stored stops' joint positions (``slosh plan --export-stops``): a header
+    ``stop,t_s,q1_rad,...`` (``_deg`` with ``degrees``), then for each stop m (0, 1, ...) a row
+    every ``period`` [s] (the command period by default) from its start ``t0`` (the plan's state
+    there: where the robot leaves the plan) to its rest, ``t_s`` on the plan's time; exact (the
+    joints are piecewise quadratic), ``%.17g``. Returns the number of rows."""
+    from slosh_toolkit.errors import InputError
+    from slosh_toolkit.files.outputs import atomic_output
+
+    Ts = mp.cfg.Ts
+    period = Ts if period is None else float(period)
+    if not (1e-4 <= period <= 1.0):
+        raise InputError(f"the export period must be in [1e-4, 1] s, got {period!r}")
+    rows = []
+    for m, st in enumerate(mp.stops):
+        K = st.u.shape[0]
+        q = [mp.q[st.k0]]
+        qd = [mp.qd[st.k0]]
+        for uk in st.u:  # eq. 4.2, the plant's joints
+            q.append(q[-1] + Ts * qd[-1] + 0.5 * Ts * Ts * uk)
+            qd.append(qd[-1] + Ts * uk)
+        q, qd = np.array(q), np.array(qd)
+        u = np.vstack([st.u, np.zeros((1, q.shape[1]))])
+        tau = np.arange(0.0, K * Ts + 1e-12, period)
+        k = np.minimum((tau / Ts + 1e-9).astype(int), K)
+        d = tau - k * Ts
+        Q = q[k] + qd[k] * d[:, None] + 0.5 * u[k] * (d ** 2)[:, None]
+        rows.append(np.column_stack([np.full(tau.size, m), st.t0 + tau, np.degrees(Q) if degrees else Q]))
+    n = mp.robot.n_joints
+    unit = "deg" if degrees else "rad"
+    header = "stop,t_s," + ",".join(f"q{j + 1}_{unit}" for j in range(n))
+    table = np.vstack(rows) if rows else np.zeros((0, n + 2))
+    with atomic_output(path) as tmp:
+        np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt=["%d", "%.17g"] + ["%.17g"] * n)
+    return int(table.shape[0])
