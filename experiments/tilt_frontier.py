@@ -44,8 +44,8 @@ class TiltFrontierConfig:
     """Attributes: the ``cases`` (a scenario name or a shipped task's), the limits ``limits_deg``
     [deg], the tilt allowed ``max_tilt_deg`` [deg], the target limits ``target_deg`` [deg], the
     planner's ``intervals`` per leg and, at the target limits, the plan robust to a pivot known to
-    ``robust_pivot_mm`` [mm] (0: none) and the tilted plan's emergency stops planned ahead every
-    ``stops_every_s`` [s] (``slosh plan --stops``; 0: none)."""
+    ``robust_pivot_mm`` [mm] (0: none), and at the limits ``stops_deg`` [deg] the tilted plan's
+    emergency stops planned ahead every ``stops_every_s`` [s] (``slosh plan --stops``; 0: none)."""
 
     cases: tuple = ("thesis-sim", "ur5_pick_place")
     limits_deg: tuple = (15.0, 10.0, 7.0, 5.0)
@@ -53,7 +53,8 @@ class TiltFrontierConfig:
     target_deg: tuple = (10.0, 5.0)
     intervals: int = 40
     robust_pivot_mm: float = 10.0
-    stops_every_s: float = 0.1
+    stops_every_s: float = 0.2
+    stops_deg: tuple = (10.0,)
 
 
 def rule_angles(robot, q, qd, qdd, p, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -186,7 +187,7 @@ def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
             rp = _plan(case, deg, cfg.max_tilt_deg, cfg.intervals, d)
             row.update(robust_T=rp.motion_time,
                        robust_peak_deg=math.degrees(max(rp.pivot_error_peaks((-d, 0.0, d)).values())))
-        if cfg.stops_every_s > 0.0 and deg in cfg.target_deg:  # the tilted plan's stops, planned ahead
+        if cfg.stops_every_s > 0.0 and deg in cfg.stops_deg:  # the tilted plan's stops, planned ahead
             row.update(_stops(tp, cfg.stops_every_s))
         row["within_limit_upright_calm"] = bool(row["tilted_peak_deg"] <= deg + TOL_DEG and row["arrival_tilt_deg"] <= 0.1
                                                 and calm <= 1.0 + 1e-6)
@@ -298,7 +299,7 @@ def _summary(res: dict) -> dict:
 EXPERIMENT = Experiment(
     name="tilt_frontier", title="the container tilted: plan, controllers and the geometric rule", heading=HEADING,
     config=TiltFrontierConfig(), quick=TiltFrontierConfig(cases=("thesis-sim",), limits_deg=(10.0, 5.0), robust_pivot_mm=0.0,
-                             stops_every_s=0.2),
+                             stops_every_s=0.4, stops_deg=(10.0,)),
     run=lambda cfg, out, context: run(cfg, out, progress=context["log"]),
     figures=lambda res, out: [plot(res, Path(out) / "tilt_frontier.png").name],
     section=lambda res, figures: section(res, figures[0]), summary=_summary,

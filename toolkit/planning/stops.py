@@ -193,9 +193,10 @@ class StopFailure(PlanError):
 
 def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> StopPlan:
     """The stop from the plan's sample ``k`` (:func:`plan_stops`): ``planner(T)`` gives the
-    problem for a stop of about ``T`` [s], ``T_ref`` the first guess. A stop longer than its
-    problem's RK4 steps suit is solved again on finer steps (the liquid's integration error would
-    show in the replay)."""
+    problem for a stop of about ``T`` [s], ``T_ref`` the first guess. A stop whose replay is not
+    accepted is solved again: on finer RK4 steps when it is longer than its problem's steps suit
+    (the liquid's integration error shows in the replay), else with the room the replay asked for
+    (the margin below the limit, the calm arrival's bound)."""
     cfg, robot, params, n = mp.cfg, mp.robot, mp.params, mp.robot.n_joints
     Ts, lim, members = cfg.Ts, cfg.alpha_lim, cfg.members
     amax = np.asarray(mp.qdd_max, float)
@@ -203,17 +204,17 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
     label = f"the stop at {k * Ts:.3f} s"
     pl = planner(T_ref)
     head, margin, calm_to, iters, wall = STOP_HEADROOM, pl.margin, 0.9 * cfg.residual, 0, 0.0
-    excess, P = 0.0, None
+    excess, P, peak, calm = 0.0, None, math.inf, math.inf
     for _ in range(STOP_ATTEMPTS):  # the command grid's own error, measured, gives room
         sol = pl.solve(z0, None, None, qdd_max=(1.0 - head) * amax, margin=margin, residual=calm_to)
         raise_if_interrupted()
         iters += sol.iterations
         wall += sol.wall_s
         if not sol.ok:
+            if P is not None and excess <= 0.0 and calm <= cfg.residual and \
+                    (not math.isfinite(lim) or peak <= lim + math.radians(ACCEPT_DEG)):
+                break  # the last replayed stop is within the acceptance: keep it
             raise StopFailure(f"{label}: ipopt found no stop within the limits ({sol.iterations} iterations)")
-        if planner(sol.T).steps > pl.steps:  # longer than its steps suit: again on the steps for its length
-            pl = planner(sol.T)
-            continue
         u, T = command_grid(sol.T, sol.U, mp.q[k], sol.Z[-1, :n], Ts, qd0=mp.qd[k])
         excess = float(np.max(np.abs(u) / amax)) - 1.0
         if excess > 0.0:
@@ -229,12 +230,15 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
         calm = amplitude(P[-1], params.wn)
         if (not math.isfinite(lim) or peak <= lim) and calm <= cfg.residual:
             break
+        if planner(sol.T).steps > pl.steps:  # longer than its steps suit: first the steps for its length
+            pl = planner(sol.T)
+            continue
         if math.isfinite(lim) and peak > lim:
             margin += peak - lim + math.radians(0.005)
         if calm > cfg.residual:
             calm_to *= 0.95 * cfg.residual / calm
     if P is None:
-        raise StopFailure(f"{label}: no stop on steps fine enough for its length within {STOP_ATTEMPTS} solves")
+        raise StopFailure(f"{label}: no stop within the joint limits in {STOP_ATTEMPTS} solves")
     if excess > 0.0:
         raise StopFailure(f"{label}: the command-grid stop exceeds the joint acceleration limits by "
                           f"{100 * excess:.3g} %")
