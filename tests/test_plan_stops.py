@@ -148,7 +148,6 @@ def test_export_stops_needs_the_stops(capsys, tmp_path, monkeypatch):
 
 @pytest.mark.slow  # a robust tilted plan and its stops: about a minute
 def test_a_robust_plans_stops_hold_the_limit_for_every_pivot_of_its_spread():
-    from slosh_toolkit.control.closed_loop import Plant
     from slosh_toolkit.liquid.pendulum import rest_state
     from slosh_toolkit.planning.axis import axis_angle
     from slosh_toolkit.planning.plan_run import plan_motion
@@ -163,14 +162,8 @@ def test_a_robust_plans_stops_hold_the_limit_for_every_pivot_of_its_spread():
     for d in (-0.01, 0.0, 0.01):  # each pivot's liquid along the plan, then through each stop
         P = replay(mp.robot, mp.q[0], rest_state(), mp.qdd[:-1], mp.params, mp.cfg.Ts, h + d)[2]
         for s in stops:
-            plant = Plant(mp.robot, mp.params.vector(), mp.cfg.Ts, mp.q[s.k0], pivot=h + d)
-            plant.qd, plant.p = mp.qd[s.k0].copy(), P[s.k0].copy()
-            Q, Ps = [plant.q.copy()], [plant.p.copy()]
-            for u in s.u:
-                plant.step(u)
-                Q.append(plant.q.copy())
-                Ps.append(plant.p.copy())
-            assert np.max(axis_angle(mp.robot, np.array(Q), np.array(Ps))) <= LIM + math.radians(0.05), (d, s.t0)
+            Q, _, Ps = replay(mp.robot, mp.q[s.k0], P[s.k0], s.u, mp.params, mp.cfg.Ts, h + d, mp.qd[s.k0])
+            assert np.max(axis_angle(mp.robot, Q, Ps)) <= LIM + math.radians(0.05), (d, s.t0)
 
 
 def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkeypatch):

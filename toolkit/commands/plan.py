@@ -63,7 +63,8 @@ def add_parser(sub) -> None:
     p.add_argument("--export-stops", metavar="FILE.csv",
                    help="with --stops: the stops' joint positions for upload: stop, t [s] on the plan's time, q1..qn, "
                         "at --export-period from each stop's start to its rest (docs/formats.md)")
-    p.add_argument("--plot", metavar="DIR", help="write a figure of the plan (angle, joint accelerations)")
+    p.add_argument("--plot", metavar="DIR",
+                   help="write a figure of the plan (angle, joint accelerations), and one of its stops with --stops")
     add_json_flag(p)
     declare_io(p, inputs=("params", "task"), files=("out", "export", "export_stops"), dirs=("plot",))
     p.set_defaults(run=run)

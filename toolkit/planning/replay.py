@@ -56,15 +56,17 @@ def command_grid(T1, U1, q0, qT, Ts: float, qd0=None):
     return grid_accelerations(dqd, q0, qT, Ts, qd0), K * Ts
 
 
-def replay(robot, q0, p0, u, params, Ts: float, pivot: float = 0.0):
+def replay(robot, q0, p0, u, params, Ts: float, pivot: float = 0.0, qd0=None):
     """Integrate the piecewise-constant joint accelerations ``u`` (K, n) through the simulator's
     plant (:class:`slosh_toolkit.control.closed_loop.Plant`, its pendulum's pivot ``pivot`` [m] up the
-    container's axis) from rest at ``q0`` with the liquid at ``p0``; returns ``(q, qd, p)`` (K+1
-    rows each)."""
+    container's axis) from rest at ``q0`` (moving at ``qd0`` (n,) [rad/s] when given: an emergency
+    stop's start) with the liquid at ``p0``; returns ``(q, qd, p)`` (K+1 rows each)."""
     from slosh_toolkit.control.closed_loop import Plant
 
     plant = Plant(robot, params.vector(), Ts, q0, pivot=pivot)
     plant.p = np.asarray(p0, float).copy()
+    if qd0 is not None:
+        plant.qd = np.asarray(qd0, float).copy()
     Q, QD, P = [plant.q.copy()], [plant.qd.copy()], [plant.p.copy()]
     for uk in np.asarray(u, float):
         plant.step(uk)

@@ -36,7 +36,7 @@ import numpy as np
 from slosh_toolkit.errors import ParameterError, raise_if_interrupted
 from slosh_toolkit.planning.axis import axis_angle, tilt_angle
 from slosh_toolkit.planning.planner import ACCEPT_DEG, PlanError, amplitude
-from slosh_toolkit.planning.replay import command_grid
+from slosh_toolkit.planning.replay import command_grid, replay
 
 __all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv",
            "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS", "STOP_STEP", "MOVING_SPEED", "UPRIGHT_ARRIVAL"]
@@ -73,21 +73,6 @@ def _moving(qd) -> bool:
     return bool(np.max(np.abs(qd)) > MOVING_SPEED)
 
 
-def _replay_from(robot, q, qd, p, u, params, Ts, pivot):
-    """``(Q, QD, P)`` (K+1 rows) of ``u`` through the simulator's plant from a moving state."""
-    from slosh_toolkit.control.closed_loop import Plant
-
-    plant = Plant(robot, params.vector(), Ts, q, pivot=pivot)
-    plant.qd, plant.p = np.asarray(qd, float).copy(), np.asarray(p, float).copy()
-    Q, QD, P = [plant.q.copy()], [plant.qd.copy()], [plant.p.copy()]
-    for uk in u:
-        plant.step(uk)
-        Q.append(plant.q.copy())
-        QD.append(plant.qd.copy())
-        P.append(plant.p.copy())
-    return np.array(Q), np.array(QD), np.array(P)
-
-
 def _angle(mp, Q, P) -> np.ndarray:
     from slosh_toolkit.liquid.pendulum import sloshing_angle
 
@@ -109,7 +94,6 @@ def _member(mp, member):
     ``wn`` scaled by ``member[0]``, the pivot ``member[1]`` [m] above the plan's (the nominal one:
     the plan's own replay)."""
     from slosh_toolkit.liquid.pendulum import SloshParams, rest_state
-    from slosh_toolkit.planning.replay import replay
 
     s, d = member
     h = mp.cfg.pivot + d
@@ -220,12 +204,12 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
         if excess > 0.0:
             head += 2.0 * excess
             continue
-        Q, QD, P = _replay_from(robot, mp.q[k], mp.qd[k], mp.p[k], u, params, Ts, cfg.pivot)
+        Q, QD, P = replay(robot, mp.q[k], mp.p[k], u, params, Ts, cfg.pivot, mp.qd[k])
         peak = float(np.max(_angle(mp, Q, P)))
         for m in members:  # the robust plan's other liquids
             if m != (1.0, 0.0):
                 prm, h = liquids[m][1:]
-                Pm = _replay_from(robot, mp.q[k], mp.qd[k], liquids[m][0][k], u, prm, Ts, h)[2]
+                Pm = replay(robot, mp.q[k], liquids[m][0][k], u, prm, Ts, h, mp.qd[k])[2]
                 peak = max(peak, float(np.max(_angle(mp, Q, Pm))))
         calm = amplitude(P[-1], params.wn)
         if (not math.isfinite(lim) or peak <= lim) and calm <= cfg.residual:
@@ -289,7 +273,7 @@ def stopped_motion(mp, stops, t_stop: float):
                 "alpha": _angle(mp, q, p), "tilt": tilt_angle(mp.robot, q), "switch": math.nan, "rest": j * Ts}
     s = after[0]
     k = s.k0
-    Q, QD, P = _replay_from(mp.robot, mp.q[k], mp.qd[k], mp.p[k], s.u, mp.params, Ts, mp.cfg.pivot)
+    Q, QD, P = replay(mp.robot, mp.q[k], mp.p[k], s.u, mp.params, Ts, mp.cfg.pivot, mp.qd[k])
     q = np.vstack([mp.q[:k], Q])
     qd = np.vstack([mp.qd[:k], QD])
     p = np.vstack([mp.p[:k], P])
