@@ -166,7 +166,9 @@ def test_a_robust_plans_stops_hold_the_limit_for_every_pivot_of_its_spread():
             assert np.max(axis_angle(mp.robot, Q, Ps)) <= LIM + math.radians(0.05), (d, s.t0)
 
 
-def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkeypatch):
+def test_a_stop_ipopt_cannot_find_is_the_plans_own_way_to_rest(tilted, monkeypatch):
+    """Where no stop is found, the plan's own way to rest (to the leg's arrival) is stored there,
+    accepted as any other: the plan's accelerations, within the limit, calm and upright."""
     from slosh_toolkit.planning import stops as stops_mod
 
     mp = tilted
@@ -179,6 +181,35 @@ def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkey
         return by_k[k]
 
     monkeypatch.setattr(stops_mod, "_plan_stop", fake)
+    said = []
+    st = stops_mod.plan_stops(mp, EVERY, progress=said.append)
+    assert [s.k0 for s in st] == [s.k0 for s in mp.stops]
+    own = st[1]
+    j = int(round(mp.arrivals[0] / mp.cfg.Ts))
+    assert own.guess == "plan" and own.T == pytest.approx(mp.arrivals[0] - own.t0, abs=mp.cfg.Ts)
+    np.testing.assert_array_equal(own.u, mp.qdd[bad:j])
+    assert own.peak <= LIM + math.radians(0.05) and own.end_tilt <= math.radians(0.1)
+    assert own.residual <= math.radians(1.0) * (1 + 1e-6)
+    assert any("the plan's own way to rest is stored" in m for m in said)
+
+
+def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkeypatch):
+    from slosh_toolkit.planning import stops as stops_mod
+
+    mp = tilted
+    by_k = {s.k0: s for s in mp.stops}
+    bad = mp.stops[1].k0
+
+    def fake(mp_, planner, T_ref, k, liquids, progress):  # the stored stops again, one of them failing
+        if k == bad:
+            raise stops_mod.StopFailure(f"the stop at {k * mp.cfg.Ts:.3f} s: ipopt found no stop")
+        return by_k[k]
+
+    def no_own(mp_, k, liquids):
+        raise stops_mod.StopFailure("the plan's own way to rest: not accepted")
+
+    monkeypatch.setattr(stops_mod, "_plan_stop", fake)
+    monkeypatch.setattr(stops_mod, "own_rest", no_own)
     with pytest.warns(UserWarning, match="no stop stored there"):
         st = stops_mod.plan_stops(mp, EVERY)
     assert [s.k0 for s in st] == [s.k0 for s in mp.stops if s.k0 != bad]
@@ -194,3 +225,78 @@ def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkey
     with pytest.raises(stops_mod.PlanError, match="no stop could be planned"), pytest.warns(UserWarning):
         stops_mod.plan_stops(mp, EVERY)
 
+
+
+def test_the_plans_own_way_to_rest_is_a_guess_from_which_ipopt_finds_a_stop(tilted):
+    """remainder_guess: the plan's rest of the leg on the stop's nodes, starting at the plan's
+    state and at rest at its end; the receding planner solved cold from it finds a stop no slower
+    than that rest of the leg."""
+    from slosh_toolkit.errors import ParameterError
+    from slosh_toolkit.planning.receding import RecedingPlanner
+    from slosh_toolkit.planning.stops import STOP_INTERVALS, remainder_guess
+
+    mp = tilted
+    n, Ts = mp.robot.n_joints, mp.cfg.Ts
+    k = int(round(0.3 / Ts))
+    liquids = {(1.0, 0.0): (mp.p, mp.params, mp.cfg.pivot)}
+    Z, U, T = remainder_guess(mp, k, liquids, STOP_INTERVALS)
+    assert T == pytest.approx(mp.arrivals[0] - k * Ts, abs=Ts)
+    assert Z.shape == (STOP_INTERVALS + 1, 2 * n + 4) and U.shape == (STOP_INTERVALS, n)
+    np.testing.assert_allclose(Z[0], np.concatenate([mp.q[k], mp.qd[k], mp.p[k]]), atol=1e-12)
+    np.testing.assert_allclose(Z[-1, n:2 * n], 0.0, atol=1e-12)
+    np.testing.assert_allclose(Z[:-1, n:2 * n] + U * (T / STOP_INTERVALS), Z[1:, n:2 * n], atol=1e-12)
+    pl = RecedingPlanner(mp.robot, mp.params, np.asarray(mp.qdd_max), mp.cfg.alpha_lim, N=STOP_INTERVALS,
+                         T_ref=T, residual=mp.cfg.residual, max_tilt=mp.cfg.max_tilt, pivot=mp.cfg.pivot,
+                         envelope=False)
+    sol = pl.solve(Z[0], None, None, guess=(Z, U, T))
+    assert sol.ok and 0.0 < sol.T <= T + 1e-6
+    np.testing.assert_allclose(sol.Z[-1, n:2 * n], 0.0, atol=1e-6)
+    with pytest.raises(ParameterError, match="the guess must be Z"):
+        pl.solve(Z[0], None, None, guess=(Z[1:], U, T))
+    with pytest.raises(ParameterError, match="either previous or guess"):
+        pl.solve(Z[0], None, sol, guess=(Z, U, T))
+    with pytest.raises(ParameterError, match="a sample 0 <= k"):
+        remainder_guess(mp, mp.t.size - 1, liquids, STOP_INTERVALS)
+
+
+def test_a_stop_braking_cannot_find_is_solved_from_the_plans_own_way_to_rest(tilted, monkeypatch):
+    """When ipopt finds no stop from the braking guess (here: made to fail), the stop is solved
+    again from the plan's own way to rest, and accepted as any other."""
+    from slosh_toolkit.planning import receding
+    from slosh_toolkit.planning.stops import plan_stops
+
+    mp = tilted
+    solve = receding.RecedingPlanner.solve
+    tried = []
+
+    def braking_fails(self, z0, qT, previous=None, guess=None, **kw):
+        tried.append(guess is not None)
+        if guess is None:
+            n = self.N
+            return receding.RecedingPlan(1.0, np.zeros((n + 1, z0.size)), np.zeros((n, self.n)), np.zeros(1),
+                                         np.zeros(1), False, 500, 0.0)
+        return solve(self, z0, qT, previous, guess=guess, **kw)
+
+    monkeypatch.setattr(receding.RecedingPlanner, "solve", braking_fails)
+    st = plan_stops(mp, 0.4)
+    assert any(s.guess == "remainder" for s in st) and all(s.guess in ("remainder", "plan") for s in st)
+    assert any(tried) and not all(tried)
+    for s in st:
+        assert s.peak <= LIM + math.radians(0.05) and s.end_tilt <= math.radians(0.1)
+        assert s.residual <= math.radians(1.0) * (1 + 1e-6)
+        on_its_own = next(a for a in mp.arrivals if a > s.t0)
+        assert s.T <= on_its_own - s.t0 + 2 * mp.cfg.Ts  # no slower than the plan's own rest
+    assert all(s.guess == "braking" for s in mp.stops)  # the fixture's: braking found them all
+
+
+def test_the_stops_peaks_with_a_liquid_not_the_models(tilted):
+    """stops_error_peaks: at the model's own wn it is the stored stops' peak; off it, finite and of
+    the same order; no stops, nothing."""
+    from slosh_toolkit.planning.stops import stops_error_peaks
+
+    mp = tilted
+    at = stops_error_peaks(mp, mp.stops, (1.0, 0.9, 1.1))
+    assert at[1.0] == pytest.approx(max(s.peak for s in mp.stops), abs=1e-9)
+    for sc in (0.9, 1.1):
+        assert math.isfinite(at[sc]) and 0.5 * LIM < at[sc] < 3.0 * LIM  # measured: up to 21 deg at x1.1
+    assert stops_error_peaks(mp, [], (0.9,)) == {}

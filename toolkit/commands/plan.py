@@ -115,7 +115,11 @@ def run(args) -> CommandResult:
     if args.stops > 0.0:
         from slosh_toolkit.planning.stops import plan_stops
 
+        from slosh_toolkit.planning.stops import stops_error_peaks
+
         mp.stops, mp.stops_every = plan_stops(mp, args.stops, progress=progress), args.stops
+        mp.attrs["stops_model_error_peak_deg"] = {f"{s:g}": math.degrees(v)
+                                                  for s, v in stops_error_peaks(mp, mp.stops).items()}
     mp.attrs["model_error_peak_deg"] = {f"{s:g}": math.degrees(v) for s, v in mp.model_error_peaks().items()}
     if tilt > 0.0:  # the peak with the pivot off by the robust spread, or 5 mm
         dp = args.robust_pivot if args.robust_pivot > 0.0 else 0.005
@@ -159,7 +163,10 @@ def run(args) -> CommandResult:
         sd = data["stops"]
         text += (f"; {sd['count']} stops stored (every {sd['every_s']:g} s, the longest wait "
                  f"{sd['longest_wait_s']:g} s): to rest within {sd['longest_s']:.3f} s and "
-                 f"{1e3 * sd['farthest_m']:.0f} mm, peak {sd['peak_deg']:.3f} deg, planned in "
-                 f"{sd['planning_s']:.1f} s")
+                 f"{1e3 * sd['farthest_m']:.0f} mm, peak {sd['peak_deg']:.3f} deg")
+        se = data.get("stops_model_error_peak_deg") or {}
+        if se:
+            text += f" (wn x0.9: {se['0.9']:.2f} deg, x1.1: {se['1.1']:.2f} deg)"
+        text += f", planned in {sd['planning_s']:.1f} s"
     text += f"\nwritten {args.out}" + "".join(f", {f}" for f in (args.export, args.export_stops) if f)
     return CommandResult(data, text)

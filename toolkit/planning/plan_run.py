@@ -21,6 +21,7 @@ import numpy as np
 from slosh_toolkit.control.closed_loop import FREE_AFTER
 from slosh_toolkit.errors import InputError
 from slosh_toolkit.planning.planner import PlanConfig, plan_leg, replay, replay_peak, warm_from_run
+from slosh_toolkit.planning.replay import moving
 from slosh_toolkit.liquid.pendulum import SloshParams, rest_state, sloshing_angle
 
 __all__ = ["MotionPlan", "plan_motion", "export_csv", "WARM_STARTS"]
@@ -116,8 +117,8 @@ class MotionPlan:
         if not self.stops_every:
             return {}
         st = self.stops
-        moving = np.flatnonzero(np.max(np.abs(self.qd), axis=1) > 0.0)
-        starts = [float(self.t[moving[0]]) if moving.size else 0.0] + [s.t0 for s in st]
+        going = np.flatnonzero(moving(self.qd))  # the same rule as the stops' (planning/replay.moving)
+        starts = [float(self.t[going[0]]) if going.size else 0.0] + [s.t0 for s in st]
         return {"stops": {"every_s": self.stops_every, "count": len(st),
                           "longest_wait_s": float(np.max(np.diff(starts))) if len(starts) > 1 else 0.0,
                           "longest_s": max((s.T for s in st), default=0.0),

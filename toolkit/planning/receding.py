@@ -208,13 +208,16 @@ class RecedingPlanner:
 
     def solve(self, z0, qT, previous: RecedingPlan | None = None, dt: float = 0.0,
               N: int | None = None, qdd_max=None, margin: float | None = None,
-              residual: float | None = None) -> RecedingPlan:
+              residual: float | None = None, guess=None, T_max: float = 60.0) -> RecedingPlan:
         """The plan on ``N`` intervals (the planner's by default) from the state ``z0 = (q, qd, p)``
         (nz,) to rest at ``qT`` (n,) (None: anywhere at rest, an emergency stop), warm-started from
         ``previous`` shifted by ``dt`` [s] (cold from a smooth guess when None), within the joint
         accelerations ``qdd_max`` (n,) [rad/s^2] (the planner's by default) and ``margin`` [rad] below
         the limit (the planner's by default), arriving with at most ``residual`` [rad] of sloshing
-        (0.9 of the planner's by default)."""
+        (0.9 of the planner's by default). ``guess = (Z (N+1, nz), U (N, n), T)``: a cold start from
+        this guess instead (``previous`` must then be None), as :meth:`braking_guess` gives.
+        ``T_max`` [s]: the longest plan allowed (an emergency stop no slower than the motion's own
+        way to rest)."""
         N = self.N if N is None else int(N)
         pb, nlp, lbg0, ubg0, cold, warm_solver = self.problem(N)
         n = self.n
@@ -226,7 +229,9 @@ class RecedingPlanner:
         lbx, ubx = var_bounds(pb, N, z0, None if qT is None else np.asarray(qT, float), self.qmin, self.qmax,
                               self.qdmax, self.amax if qdd_max is None else np.asarray(qdd_max, float))
         lbx = np.concatenate([[self.T_min], lbx])
-        ubx = np.concatenate([[60.0], ubx])
+        if not (math.isfinite(T_max) and T_max > self.T_min):
+            raise ParameterError(f"T_max must be finite and above {self.T_min:g} s, got {T_max!r}")
+        ubx = np.concatenate([[min(60.0, float(T_max))], ubx])
         # the node state is held, even when the start is outside a bound (tracking error)
         lbx[1:1 + pb.nz] = np.minimum(lbx[1:1 + pb.nz], z0)
         ubx[1:1 + pb.nz] = np.maximum(ubx[1:1 + pb.nz], z0)
@@ -245,7 +250,16 @@ class RecedingPlanner:
             if tilt > UPRIGHT_TOL:
                 up = nlp.rows("upright")
                 lbg[up], ubg[up] = -1.01 * tilt, 1.01 * tilt
-        if previous is None and qT is None and np.any(z0[n:2 * n] != 0.0):
+        if guess is not None:
+            if previous is not None:
+                raise ParameterError("a guess is a cold start: give either previous or guess, not both")
+            Z, U, T = np.array(guess[0], float), np.asarray(guess[1], float), float(guess[2])
+            if Z.shape != (N + 1, pb.nz) or U.shape != (N, n) or not (math.isfinite(T) and T > 0.0):
+                raise ParameterError(f"the guess must be Z ({N + 1}, {pb.nz}), U ({N}, {n}) and T > 0 [s], got Z "
+                                     f"{Z.shape}, U {U.shape}, T {T!r}")
+            Z[0] = z0
+            solver, kw = cold, {}
+        elif previous is None and qT is None and np.any(z0[n:2 * n] != 0.0):
             Z, U, T = self.braking_guess(z0, pb, N)  # a moving start to rest anywhere: brake along qd
             solver, kw = cold, {}
         elif previous is None:

@@ -1,6 +1,7 @@
 """A plan's joint motion through the simulator's plant, and the joint-space pieces the planners
 share: the replay (:func:`replay`, :func:`replay_peak`), the command grid's accelerations
-(:func:`grid_accelerations`) and the warm start from a closed-loop run (:func:`warm_from_run`)."""
+(:func:`grid_accelerations`), the warm start from a closed-loop run (:func:`warm_from_run`) and
+the rule of a sample at rest (:func:`moving`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,27 @@ import numpy as np
 from slosh_toolkit.errors import InputError
 from slosh_toolkit.planning.axis import axis_angle
 
-__all__ = ["command_grid", "grid_accelerations", "replay", "replay_peak", "warm_from_run"]
+__all__ = ["command_grid", "grid_accelerations", "replay", "replay_peak", "warm_from_run", "moving", "MOVING_SPEED"]
+
+MOVING_SPEED = 1e-6  # [rad/s] a sample with every joint slower than this is at rest
+
+
+def moving(qd):
+    """Whether the robot moves: some joint faster than :data:`MOVING_SPEED` [rad/s].
+
+    Parameters
+    ----------
+    qd : array_like, shape (n,) or (K, n)
+        Joint velocities [rad/s] of one sample or of K.
+
+    Returns
+    -------
+    bool or numpy.ndarray of bool, shape (K,)
+    """
+    qd = np.abs(np.asarray(qd, float))
+    if qd.ndim == 1:
+        return bool(np.max(qd) > MOVING_SPEED)
+    return np.max(qd, axis=1) > MOVING_SPEED
 
 
 def _alpha(P):

@@ -21,6 +21,12 @@ A stop is accepted only when its replay holds the limit within ``ACCEPT_DEG``, a
 (``residual``) and upright within 0.1 deg; otherwise
 :class:`slosh_toolkit.planning.planner.PlanError` names the stop and what it broke.
 
+Each stop is solved from a guess that brakes every joint along its velocity
+(:meth:`slosh_toolkit.planning.receding.RecedingPlanner.braking_guess`). Where ipopt finds no stop
+from it, the stop is solved again from the plan's own way to rest (:func:`remainder_guess`: the
+rest of the leg, to its arrival), a point that already holds the limit and arrives upright and
+calm, so ipopt starts inside the feasible set.
+
 A stop is the *fastest* to rest, not the shortest: its travel (``distance``) is reported, and where
 the plan itself comes to rest no later (near an arrival), :func:`stopped_motion` follows the plan.
 """
@@ -36,16 +42,17 @@ import numpy as np
 from slosh_toolkit.errors import ParameterError, raise_if_interrupted
 from slosh_toolkit.planning.axis import axis_angle, tilt_angle
 from slosh_toolkit.planning.planner import ACCEPT_DEG, PlanError, amplitude
-from slosh_toolkit.planning.replay import command_grid, replay
+from slosh_toolkit.planning.replay import MOVING_SPEED, command_grid, moving, replay
 
-__all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv",
+__all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv", "remainder_guess", "own_rest",
+           "stops_error_peaks",
            "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS", "STOP_STEP", "MOVING_SPEED", "UPRIGHT_ARRIVAL"]
 
 STOP_INTERVALS = 20  # shooting intervals of a stop [-]
 STOP_HEADROOM = 2e-3  # a stop is planned within (1 - this) of the acceleration limits [-], then more if needed
-STOP_ATTEMPTS = 5  # solves of one stop, each with the room its command grid's replay asked for
+STOP_ATTEMPTS = 5  # solves of one stop, each with the room its command grid's replay asked for (one more from
+# the plan's own way to rest when braking finds none)
 STOP_STEP = 0.015  # [s] the longest RK4 step of a stop's liquid (the planner's ``step``)
-MOVING_SPEED = 1e-6  # [rad/s] a sample with every joint slower than this is at rest: no stop
 UPRIGHT_ARRIVAL = math.radians(0.1)  # [rad] a stop ends upright within this (issue 33's arrival)
 
 
@@ -67,10 +74,7 @@ class StopPlan:
     distance: float
     iterations: int
     wall_s: float
-
-
-def _moving(qd) -> bool:
-    return bool(np.max(np.abs(qd)) > MOVING_SPEED)
+    guess: str = "braking"  # ipopt's guess, "braking" or "remainder" (remainder_guess); "plan": own_rest
 
 
 def _angle(mp, Q, P) -> np.ndarray:
@@ -160,15 +164,53 @@ def plan_stops(mp, every: float, intervals: int = STOP_INTERVALS, progress=None)
 
     liquids = {m: _member(mp, m) for m in members}  # each member's liquid along the plan
     stops = []
-    ks = [k for k in range(0, mp.t.size - 1, step) if _moving(mp.qd[k])]
+    ks = [k for k in range(0, mp.t.size - 1, step) if moving(mp.qd[k])]
     for k in ks:
         try:
             stops.append(_plan_stop(mp, planner, T_ref, k, liquids, progress))
-        except StopFailure as e:  # this sample goes without: a stop there waits for the next one
-            warnings.warn(f"{e}; no stop stored there (a stop asked for before it takes the next one)", stacklevel=2)
+        except StopFailure as e:
+            try:  # the plan's own way to rest is a stop too (near an arrival often the only one)
+                stops.append(own_rest(mp, k, liquids))
+            except StopFailure as e_own:  # this sample goes without: a stop there waits for the next one
+                warnings.warn(f"{e}; {e_own}; no stop stored there (a stop asked for before it takes the next one)",
+                              stacklevel=2)
+                continue
+            if progress is not None:
+                progress(f"{e}; the plan's own way to rest is stored there: {stops[-1].T:.3f} s to rest, peak "
+                         f"{math.degrees(stops[-1].peak):.3f} deg")
     if ks and not stops:
         raise PlanError(f"no stop could be planned from any of the {len(ks)} samples (every {every:g} s)")
     return stops
+
+
+def remainder_guess(mp, k: int, liquids: dict, N: int):
+    """The plan's own way to rest from its sample ``k`` as a stop's guess ``(Z, U, T)``.
+
+    The plan from ``k`` to its first sample at rest after it (the leg's arrival), ``T`` [s] long,
+    on ``N`` equal intervals: the nodes ``Z`` (N+1, nz) are the plan's joint positions and velocities
+    and each of its liquids' states (``liquids``: :func:`plan_stops`'s, in the order of
+    ``mp.cfg.members``), linearly interpolated on the command grid; the controls ``U`` (N, n)
+    [rad/s^2] are the velocity changes of the intervals over their length. The plan holds the limit
+    and arrives upright and calm, so the guess is (up to the interpolation) a feasible stop.
+
+    Raises
+    ------
+    ParameterError
+        ``k`` is not a sample of the plan before its last, or ``N < 1``.
+    """
+    last = mp.t.size - 1
+    if not 0 <= k < last or N < 1:
+        raise ParameterError(f"a stop's guess needs a sample 0 <= k < {last} and N >= 1, got k = {k}, N = {N}")
+    Ts = mp.cfg.Ts
+    j = _rest_after(mp, k)
+    T = (j - k) * Ts
+    tn = np.linspace(0.0, T, N + 1) / Ts + k  # the nodes in command periods
+    cols = [mp.q, mp.qd, *[liquids[m][0] for m in mp.cfg.members]]
+    grid = np.arange(mp.t.size, dtype=float)
+    Z = np.column_stack([np.interp(tn, grid, c[:, i]) for c in cols for i in range(c.shape[1])])
+    n = mp.q.shape[1]
+    U = np.diff(Z[:, n:2 * n], axis=0) / (T / N)
+    return Z, U, T
 
 
 class StopFailure(PlanError):
@@ -181,16 +223,18 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
     accepted is solved again: on finer RK4 steps when it is longer than its problem's steps suit
     (the liquid's integration error shows in the replay), else with the room the replay asked for
     (the margin below the limit, the calm arrival's bound)."""
-    cfg, robot, params, n = mp.cfg, mp.robot, mp.params, mp.robot.n_joints
+    cfg, n = mp.cfg, mp.robot.n_joints
     Ts, lim, members = cfg.Ts, cfg.alpha_lim, cfg.members
     amax = np.asarray(mp.qdd_max, float)
     z0 = np.concatenate([mp.q[k], mp.qd[k], *[liquids[m][0][k] for m in members]])
     label = f"the stop at {k * Ts:.3f} s"
-    pl = planner(T_ref)
+    T_own = (_rest_after(mp, k) - k) * Ts  # no slower than the plan's own way to rest
+    pl = planner(min(T_ref, T_own))
     head, margin, calm_to, iters, wall = STOP_HEADROOM, pl.margin, 0.9 * cfg.residual, 0, 0.0
-    excess, P, peak, calm = 0.0, None, math.inf, math.inf
-    for _ in range(STOP_ATTEMPTS):  # the command grid's own error, measured, gives room
-        sol = pl.solve(z0, None, None, qdd_max=(1.0 - head) * amax, margin=margin, residual=calm_to)
+    excess, P, peak, calm, guess = 0.0, None, math.inf, math.inf, None
+    for _ in range(STOP_ATTEMPTS + 1):  # the command grid's own error, measured, gives room
+        sol = pl.solve(z0, None, None, qdd_max=(1.0 - head) * amax, margin=margin, residual=calm_to, guess=guess,
+                       T_max=T_own)
         raise_if_interrupted()
         iters += sol.iterations
         wall += sol.wall_s
@@ -198,20 +242,18 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
             if P is not None and excess <= 0.0 and calm <= cfg.residual and \
                     (not math.isfinite(lim) or peak <= lim + math.radians(ACCEPT_DEG)):
                 break  # the last replayed stop is within the acceptance: keep it
-            raise StopFailure(f"{label}: ipopt found no stop within the limits ({sol.iterations} iterations)")
+            if guess is None and P is None:  # none from braking: from the plan's own way to rest
+                guess = remainder_guess(mp, k, liquids, pl.N)
+                pl = planner(guess[2])
+                continue
+            raise StopFailure(f"{label}: ipopt found no stop within the limits, from braking nor from the plan's "
+                              f"own way to rest ({sol.iterations} iterations)")
         u, T = command_grid(sol.T, sol.U, mp.q[k], sol.Z[-1, :n], Ts, qd0=mp.qd[k])
         excess = float(np.max(np.abs(u) / amax)) - 1.0
         if excess > 0.0:
             head += 2.0 * excess
             continue
-        Q, QD, P = replay(robot, mp.q[k], mp.p[k], u, params, Ts, cfg.pivot, mp.qd[k])
-        peak = float(np.max(_angle(mp, Q, P)))
-        for m in members:  # the robust plan's other liquids
-            if m != (1.0, 0.0):
-                prm, h = liquids[m][1:]
-                Pm = replay(robot, mp.q[k], liquids[m][0][k], u, prm, Ts, h, mp.qd[k])[2]
-                peak = max(peak, float(np.max(_angle(mp, Q, Pm))))
-        calm = amplitude(P[-1], params.wn)
+        Q, P, peak, calm = _judge(mp, k, u, liquids)
         if (not math.isfinite(lim) or peak <= lim) and calm <= cfg.residual:
             break
         if planner(sol.T).steps > pl.steps:  # longer than its steps suit: first the steps for its length
@@ -222,10 +264,44 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
         if calm > cfg.residual:
             calm_to *= 0.95 * cfg.residual / calm
     if P is None:
-        raise StopFailure(f"{label}: no stop within the joint limits in {STOP_ATTEMPTS} solves")
+        raise StopFailure(f"{label}: no stop within the joint limits in {STOP_ATTEMPTS + 1} solves")
     if excess > 0.0:
         raise StopFailure(f"{label}: the command-grid stop exceeds the joint acceleration limits by "
                           f"{100 * excess:.3g} %")
+    stop = _accepted(mp, k, u, Q, P, peak, calm, iters, wall, "braking" if guess is None else "remainder", label)
+    if progress is not None:
+        progress(f"{label}: {T:.3f} s to rest, {stop.distance * 1e3:.0f} mm on, peak "
+                 f"{math.degrees(peak):.3f} deg, {iters} iterations, {wall:.2f} s"
+                 + (" (from the plan's own way to rest)" if guess is not None else ""))
+    return stop
+
+
+def _rest_after(mp, k: int) -> int:
+    """The plan's first sample at rest after ``k`` (its last if none)."""
+    last = mp.t.size - 1
+    return next((i for i in range(k + 1, last + 1) if not moving(mp.qd[i])), last)
+
+
+def _judge(mp, k: int, u, liquids: dict):
+    """The commands ``u`` (K, n) from the plan's sample ``k`` replayed through the plant:
+    ``(Q, P, peak, calm)``, the peak [rad] the highest over the plan's liquids
+    (:attr:`slosh_toolkit.planning.planner.PlanConfig.members`), the sloshing left [rad] the
+    model's."""
+    cfg, robot, Ts = mp.cfg, mp.robot, mp.cfg.Ts
+    Q, _, P = replay(robot, mp.q[k], mp.p[k], u, mp.params, Ts, cfg.pivot, mp.qd[k])
+    peak = float(np.max(_angle(mp, Q, P)))
+    for m in cfg.members:  # the robust plan's other liquids
+        if m != (1.0, 0.0):
+            prm, h = liquids[m][1:]
+            Pm = replay(robot, mp.q[k], liquids[m][0][k], u, prm, Ts, h, mp.qd[k])[2]
+            peak = max(peak, float(np.max(_angle(mp, Q, Pm))))
+    return Q, P, peak, amplitude(P[-1], mp.params.wn)
+
+
+def _accepted(mp, k, u, Q, P, peak, calm, iters, wall, guess, label) -> StopPlan:
+    """The stop from sample ``k`` once its replay is within the acceptance (the module notes),
+    else :class:`StopFailure` naming what it broke."""
+    cfg, robot, lim = mp.cfg, mp.robot, mp.cfg.alpha_lim
     end_tilt = float(tilt_angle(robot, Q[-1:])[0])
     if math.isfinite(lim) and peak > lim + math.radians(ACCEPT_DEG):
         raise StopFailure(f"{label}: the replay breaks the limit: peak {math.degrees(peak):.3f} deg > "
@@ -235,12 +311,20 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
                           f"sloshing (at most {math.degrees(cfg.residual):.3g}), tilt {math.degrees(end_tilt):.3f} "
                           f"deg (at most {math.degrees(UPRIGHT_ARRIVAL):.3g})")
     x = robot.fk_batch(np.vstack([mp.q[k], Q[-1]]))
-    stop = StopPlan(t0=k * Ts, k0=k, u=u, T=T, peak=peak, residual=calm, end_tilt=end_tilt,
-                    distance=float(np.linalg.norm(x[1, :3] - x[0, :3])), iterations=iters, wall_s=wall)
-    if progress is not None:
-        progress(f"{label}: {T:.3f} s to rest, {stop.distance * 1e3:.0f} mm on, peak "
-                 f"{math.degrees(peak):.3f} deg, {iters} iterations, {wall:.2f} s")
-    return stop
+    return StopPlan(t0=k * cfg.Ts, k0=k, u=np.asarray(u, float), T=u.shape[0] * cfg.Ts, peak=peak, residual=calm,
+                    end_tilt=end_tilt, distance=float(np.linalg.norm(x[1, :3] - x[0, :3])), iterations=iters,
+                    wall_s=wall, guess=guess)
+
+
+def own_rest(mp, k: int, liquids: dict) -> StopPlan:
+    """The plan's own way to rest from its sample ``k`` (the rest of the leg, to its arrival) as a
+    stored stop (``guess = "plan"``), accepted as any other: :func:`plan_stops` stores it where
+    ipopt finds no faster stop (near an arrival, the only one). ``liquids`` as in
+    :func:`remainder_guess`. Raises :class:`StopFailure` when its replay is not accepted."""
+    j = _rest_after(mp, k)
+    u = mp.qdd[k:j]
+    Q, P, peak, calm = _judge(mp, k, u, liquids)
+    return _accepted(mp, k, u, Q, P, peak, calm, 0, 0.0, "plan", f"the plan's own way to rest from {k * mp.cfg.Ts:.3f} s")
 
 
 def stopped_motion(mp, stops, t_stop: float):
@@ -261,11 +345,11 @@ def stopped_motion(mp, stops, t_stop: float):
     Ts = mp.cfg.Ts
     last = mp.t.size - 1
     k_req = min(int(math.ceil(max(float(t_stop), 0.0) / Ts - 1e-9)), last)
-    still = [k for k in range(k_req, last + 1) if not _moving(mp.qd[k])]  # the plan at rest on its own
+    still = [k for k in range(k_req, last + 1) if not moving(mp.qd[k])]  # the plan at rest on its own
     after = [s for s in stops if s.k0 >= k_req]
     if not after or still[0] <= after[0].k0 + after[0].u.shape[0]:  # the plan at rest first: follow it, hold
         k_at = j = still[0]
-        while j > 0 and not _moving(mp.qd[j - 1]):  # the start of that rest
+        while j > 0 and not moving(mp.qd[j - 1]):  # the start of that rest
             j -= 1
         q, qd, p = mp.q[:k_at + 1], mp.qd[:k_at + 1], mp.p[:k_at + 1]
         qdd = np.vstack([mp.qdd[:k_at], np.zeros((1, q.shape[1]))])
@@ -280,6 +364,25 @@ def stopped_motion(mp, stops, t_stop: float):
     qdd = np.vstack([mp.qdd[:k], s.u, np.zeros((1, q.shape[1]))])
     return {"t": np.arange(q.shape[0]) * Ts, "q": q, "qd": qd, "qdd": qdd, "p": p, "alpha": _angle(mp, q, p),
             "tilt": tilt_angle(mp.robot, q), "switch": k * Ts, "rest": (k + s.u.shape[0]) * Ts}
+
+
+def stops_error_peaks(mp, stops, scales=(0.9, 1.1)) -> dict:
+    """The stops with a liquid that is not the model's: for each of ``scales``, the highest angle
+    [rad] over ``stops`` (to the axis when tilted) with the plant's ``wn`` that many times the
+    model's, the liquid driven along the plan to each stop's start and then through the stop (the
+    same joint motion: :meth:`slosh_toolkit.planning.plan_run.MotionPlan.model_error_peaks` for
+    the stops). {} without stops."""
+    if not stops:
+        return {}
+    Ts, out = mp.cfg.Ts, {}
+    for sc in scales:
+        P_plan, prm, h = _member(mp, (float(sc), 0.0))
+        peak = 0.0
+        for st in stops:
+            Q, _, P = replay(mp.robot, mp.q[st.k0], P_plan[st.k0], st.u, prm, Ts, h, mp.qd[st.k0])
+            peak = max(peak, float(np.max(_angle(mp, Q, P))))
+        out[float(sc)] = peak
+    return out
 
 
 def export_stops_csv(mp, path, period: float | None = None, degrees: bool = False) -> int:
