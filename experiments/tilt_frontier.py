@@ -137,8 +137,8 @@ def _legs(mp) -> tuple[list, float]:
 
 def _stops(tp, every: float) -> dict:
     """The tilted plan's stops every ``every`` [s] (:func:`slosh_toolkit.planning.stops.plan_stops`):
-    their number, the longest [s], the farthest [mm], the highest peak to the axis [deg] and the
-    median planning time of one [s], the warnings of those left out (``stops_skipped``); ``stops_failed``
+    their number (``stops_own`` of them the plan's own way to rest), the longest [s], the farthest
+    [mm], the highest peak to the axis [deg] and the median planning time of one solved [s], the warnings of those left out (``stops_skipped``); ``stops_failed``
     with the reason when none can be planned."""
     from slosh_toolkit.planning.planner import PlanError
     from slosh_toolkit.planning.stops import plan_stops
@@ -156,7 +156,8 @@ def _stops(tp, every: float) -> dict:
             "stops_farthest_mm": 1e3 * max(s.distance for s in st),
             "stops_peak_deg": math.degrees(max(s.peak for s in st)),
             "stops_end_tilt_deg": math.degrees(max(s.end_tilt for s in st)),
-            "stops_solve_s": float(np.median([s.wall_s for s in st]))}
+            "stops_own": sum(1 for s in st if s.guess == "plan"),
+            "stops_solve_s": float(np.median([s.wall_s for s in st if s.guess != "plan"] or [0.0]))}
 
 
 def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
@@ -286,7 +287,8 @@ def _stops_cell(r: dict) -> str:
     if "stops_n" not in r:
         return ""
     skipped = f", {len(r['stops_skipped'])} left out" if r.get("stops_skipped") else ""
-    return f"{r['stops_longest_T']:.3f} ({r['stops_peak_deg']:.2f}), {r['stops_n']} stops{skipped}"
+    own = f" ({r['stops_own']} the plan's own)" if r.get("stops_own") else ""
+    return f"{r['stops_longest_T']:.3f} ({r['stops_peak_deg']:.2f}), {r['stops_n']} stops{own}{skipped}"
 
 
 def _summary(res: dict) -> dict:

@@ -88,6 +88,7 @@ def test_the_stops_are_stored_in_the_trajectory_log_and_summarised(tilted, tmp_p
         np.testing.assert_allclose(f["stops/qdd"][:periods[0]], mp.stops[0].u)
     sd = mp.summary()["stops"]
     assert sd["count"] == len(mp.stops) and sd["peak_deg"] <= 10.05 and sd["longest_s"] == max(s.T for s in mp.stops)
+    assert sd["plans_own"] == sum(1 for s in mp.stops if s.guess == "plan")
 
 
 def test_an_upright_plans_stops_are_planned_the_same_way():
@@ -205,7 +206,7 @@ def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkey
             raise stops_mod.StopFailure(f"the stop at {k * mp.cfg.Ts:.3f} s: ipopt found no stop")
         return by_k[k]
 
-    def no_own(mp_, k, liquids):
+    def no_own(mp_, k, liquids, *spent):
         raise stops_mod.StopFailure("the plan's own way to rest: not accepted")
 
     monkeypatch.setattr(stops_mod, "_plan_stop", fake)

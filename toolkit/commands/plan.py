@@ -161,7 +161,8 @@ def run(args) -> CommandResult:
                  f"{pe}), upright within {max(data['arrival_tilt_deg']):.2f} deg at the arrivals")
     if "stops" in data:
         sd = data["stops"]
-        text += (f"; {sd['count']} stops stored (every {sd['every_s']:g} s, the longest wait "
+        own = f", {sd['plans_own']} of them the plan's own way to rest" if sd["plans_own"] else ""
+        text += (f"; {sd['count']} stops stored (every {sd['every_s']:g} s{own}, the longest wait "
                  f"{sd['longest_wait_s']:g} s): to rest within {sd['longest_s']:.3f} s and "
                  f"{1e3 * sd['farthest_m']:.0f} mm, peak {sd['peak_deg']:.3f} deg")
         se = data.get("stops_model_error_peak_deg") or {}

@@ -111,7 +111,8 @@ class MotionPlan:
                 else math.nan, **self._stops_summary(), **self.attrs}
 
     def _stops_summary(self) -> dict:
-        """The stored stops (``slosh plan --stops``): their spacing [s], count, the longest wait for
+        """The stored stops (``slosh plan --stops``): their spacing [s], count (``plans_own`` of them the
+        plan's own way to rest, where ipopt found no stop), the longest wait for
         one [s] (the spacing, or more where a stop could not be planned), the longest stop [s], the
         farthest [m], the highest peak [deg] and their planning time [s]."""
         if not self.stops_every:
@@ -120,6 +121,7 @@ class MotionPlan:
         going = np.flatnonzero(moving(self.qd))  # the same rule as the stops' (planning/replay.moving)
         starts = [float(self.t[going[0]]) if going.size else 0.0] + [s.t0 for s in st]
         return {"stops": {"every_s": self.stops_every, "count": len(st),
+                          "plans_own": sum(1 for s in st if s.guess == "plan"),
                           "longest_wait_s": float(np.max(np.diff(starts))) if len(starts) > 1 else 0.0,
                           "longest_s": max((s.T for s in st), default=0.0),
                           "farthest_m": max((s.distance for s in st), default=0.0),

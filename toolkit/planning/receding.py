@@ -126,12 +126,14 @@ class RecedingPlanner:
     envelope : bool
         Upright: also bound the spill QCQP's envelope (the plan is tracked through the QCQP, the
         MPC's case); False for a motion replayed as planned (a plan's stored stops).
+    cold_iter : int
+        ipopt iterations of a cold solve (no ``previous``) [-].
     """
 
     def __init__(self, robot, params, qdd_max, alpha_lim: float, N: int = 20, T_ref: float = 1.5,
                  residual: float = math.radians(1.0), margin: float = math.radians(0.2), max_iter: int = 30,
                  step: float = 0.015, check: float = 0.004, max_tilt: float = 0.0, pivot: float = 0.0,
-                 members: tuple = ((1.0, 0.0),), envelope: bool = True) -> None:
+                 members: tuple = ((1.0, 0.0),), envelope: bool = True, cold_iter: int = 500) -> None:
         from slosh_toolkit.liquid.tilt import MAX_TILT
 
         if not (0.0 <= max_tilt <= MAX_TILT):
@@ -153,6 +155,9 @@ class RecedingPlanner:
             raise ParameterError(f"T_ref must be in [0.05, 60] s, got {T_ref!r}")
         if not 1 <= max_iter <= 1000:
             raise ParameterError(f"max_iter must be 1..1000, got {max_iter!r}")
+        if not 1 <= cold_iter <= 3000:
+            raise ParameterError(f"cold_iter must be 1..3000, got {cold_iter!r}")
+        self.cold_iter = int(cold_iter)
         self.robot, self.params, self.N = robot, params, N
         self.n = n = robot.n_joints
         lim = robot.limits
@@ -186,7 +191,7 @@ class RecedingPlanner:
         ubg[nlp.rows("limit")] = pb.limit_bound(margin if limited else 0.0)
         if self.envelope and limited and not tilted:  # the QCQP's bound, so that the last line does not cut in
             ubg[nlp.rows("envelope")] = ((alpha_lim - margin) / alpha_lim) ** 2
-        cold = nlp.solver(f"mpc_cold_{N}", dict(IPOPT_OPTIONS, **{"ipopt.max_iter": 500}))
+        cold = nlp.solver(f"mpc_cold_{N}", dict(IPOPT_OPTIONS, **{"ipopt.max_iter": self.cold_iter}))
         warm = nlp.solver(f"mpc_warm_{N}", dict(IPOPT_OPTIONS, **WARM_OPTIONS, **{"ipopt.max_iter": self.max_iter}))
         self._problems[N] = (pb, nlp, lbg, ubg, cold, warm)
         return self._problems[N]

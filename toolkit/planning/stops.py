@@ -46,13 +46,15 @@ from slosh_toolkit.planning.replay import MOVING_SPEED, command_grid, moving, re
 
 __all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv", "remainder_guess", "own_rest",
            "stops_error_peaks",
-           "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS", "STOP_STEP", "MOVING_SPEED", "UPRIGHT_ARRIVAL"]
+           "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS", "STOP_STEP", "STOP_MAX_ITER", "MOVING_SPEED",
+           "UPRIGHT_ARRIVAL"]
 
 STOP_INTERVALS = 20  # shooting intervals of a stop [-]
 STOP_HEADROOM = 2e-3  # a stop is planned within (1 - this) of the acceleration limits [-], then more if needed
 STOP_ATTEMPTS = 5  # solves of one stop, each with the room its command grid's replay asked for (one more from
 # the plan's own way to rest when braking finds none)
 STOP_STEP = 0.015  # [s] the longest RK4 step of a stop's liquid (the planner's ``step``)
+STOP_MAX_ITER = 150  # ipopt iterations of one stop's solve: the stops found took 30-130 (measured), a failure 500
 UPRIGHT_ARRIVAL = math.radians(0.1)  # [rad] a stop ends upright within this (issue 33's arrival)
 
 
@@ -158,7 +160,7 @@ def plan_stops(mp, every: float, intervals: int = STOP_INTERVALS, progress=None)
         if steps not in built:
             built[steps] = RecedingPlanner(robot, params, amax, lim, N=intervals, T_ref=steps * intervals * STOP_STEP,
                                            residual=cfg.residual, max_tilt=cfg.max_tilt, pivot=cfg.pivot,
-                                           members=members, step=STOP_STEP,
+                                           members=members, step=STOP_STEP, cold_iter=STOP_MAX_ITER,
                                            envelope=False)  # replayed as planned: no QCQP's envelope to respect
         return built[steps]
 
@@ -170,7 +172,7 @@ def plan_stops(mp, every: float, intervals: int = STOP_INTERVALS, progress=None)
             stops.append(_plan_stop(mp, planner, T_ref, k, liquids, progress))
         except StopFailure as e:
             try:  # the plan's own way to rest is a stop too (near an arrival often the only one)
-                stops.append(own_rest(mp, k, liquids))
+                stops.append(own_rest(mp, k, liquids, e.iterations, e.wall_s))
             except StopFailure as e_own:  # this sample goes without: a stop there waits for the next one
                 warnings.warn(f"{e}; {e_own}; no stop stored there (a stop asked for before it takes the next one)",
                               stacklevel=2)
@@ -214,7 +216,13 @@ def remainder_guess(mp, k: int, liquids: dict, N: int):
 
 
 class StopFailure(PlanError):
-    """One stop could not be planned or accepted (:func:`plan_stops` skips it, with a warning)."""
+    """One stop could not be planned or accepted (:func:`plan_stops` then stores the plan's own
+    way to rest, or skips the sample with a warning); ``iterations`` and ``wall_s`` [s]: ipopt's
+    spent on it."""
+
+    def __init__(self, message: str, iterations: int = 0, wall_s: float = 0.0) -> None:
+        super().__init__(message)
+        self.iterations, self.wall_s = int(iterations), float(wall_s)
 
 
 def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> StopPlan:
@@ -247,7 +255,7 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
                 pl = planner(guess[2])
                 continue
             raise StopFailure(f"{label}: ipopt found no stop within the limits, from braking nor from the plan's "
-                              f"own way to rest ({sol.iterations} iterations)")
+                              f"own way to rest ({sol.iterations} iterations)", iters, wall)
         u, T = command_grid(sol.T, sol.U, mp.q[k], sol.Z[-1, :n], Ts, qd0=mp.qd[k])
         excess = float(np.max(np.abs(u) / amax)) - 1.0
         if excess > 0.0:
@@ -264,11 +272,14 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
         if calm > cfg.residual:
             calm_to *= 0.95 * cfg.residual / calm
     if P is None:
-        raise StopFailure(f"{label}: no stop within the joint limits in {STOP_ATTEMPTS + 1} solves")
+        raise StopFailure(f"{label}: no stop within the joint limits in {STOP_ATTEMPTS + 1} solves", iters, wall)
     if excess > 0.0:
         raise StopFailure(f"{label}: the command-grid stop exceeds the joint acceleration limits by "
-                          f"{100 * excess:.3g} %")
-    stop = _accepted(mp, k, u, Q, P, peak, calm, iters, wall, "braking" if guess is None else "remainder", label)
+                          f"{100 * excess:.3g} %", iters, wall)
+    try:
+        stop = _accepted(mp, k, u, Q, P, peak, calm, iters, wall, "braking" if guess is None else "remainder", label)
+    except StopFailure as e:
+        raise StopFailure(str(e), iters, wall) from None
     if progress is not None:
         progress(f"{label}: {T:.3f} s to rest, {stop.distance * 1e3:.0f} mm on, peak "
                  f"{math.degrees(peak):.3f} deg, {iters} iterations, {wall:.2f} s"
@@ -316,15 +327,17 @@ def _accepted(mp, k, u, Q, P, peak, calm, iters, wall, guess, label) -> StopPlan
                     wall_s=wall, guess=guess)
 
 
-def own_rest(mp, k: int, liquids: dict) -> StopPlan:
+def own_rest(mp, k: int, liquids: dict, iterations: int = 0, wall_s: float = 0.0) -> StopPlan:
     """The plan's own way to rest from its sample ``k`` (the rest of the leg, to its arrival) as a
     stored stop (``guess = "plan"``), accepted as any other: :func:`plan_stops` stores it where
     ipopt finds no faster stop (near an arrival, the only one). ``liquids`` as in
-    :func:`remainder_guess`. Raises :class:`StopFailure` when its replay is not accepted."""
+    :func:`remainder_guess`; ``iterations`` and ``wall_s`` [s]: ipopt's spent on the stop it
+    replaces. Raises :class:`StopFailure` when its replay is not accepted."""
     j = _rest_after(mp, k)
     u = mp.qdd[k:j]
     Q, P, peak, calm = _judge(mp, k, u, liquids)
-    return _accepted(mp, k, u, Q, P, peak, calm, 0, 0.0, "plan", f"the plan's own way to rest from {k * mp.cfg.Ts:.3f} s")
+    return _accepted(mp, k, u, Q, P, peak, calm, iterations, wall_s, "plan",
+                     f"the plan's own way to rest from {k * mp.cfg.Ts:.3f} s")
 
 
 def stopped_motion(mp, stops, t_stop: float):
