@@ -146,6 +146,14 @@ class PlanConfig:
                                                                                  self.robust_pivot)
         return tuple((s, d) for s in self.wn_scales for d in offs)
 
+    @property
+    def first_margin(self) -> float:
+        """The margin [rad] a plan is first solved with below the limit: ``margin``, or
+        ``0.004 alpha_lim + 0.005 deg`` (0 without a limit); its stored stops start from it too."""
+        if self.margin is not None:
+            return float(self.margin)
+        return 0.004 * self.alpha_lim + math.radians(0.005) if math.isfinite(self.alpha_lim) else 0.0
+
     def __post_init__(self) -> None:
         from slosh_toolkit.files.limits import check
 
@@ -501,7 +509,7 @@ def plan_leg(robot, q0, qT, p0, params, qdd_max, cfg: PlanConfig, warm=None, lab
     lbx = np.concatenate([[max(cfg.Ts, 2.0 * cfg.Ts * N / 10)], lbx])
     ubx = np.concatenate([[60.0], ubx])
     x0 = np.concatenate([[T], pack_guess(pb, Z, U, pb.accelerations(Z, U, np.full(N, T / N)))])
-    margin = cfg.margin if cfg.margin is not None else (0.004 * cfg.alpha_lim + math.radians(0.005) if limited else 0.0)
+    margin = cfg.first_margin
     rows = nlp.rows("limit")
     ubg = nlp.ubg.copy()
     ubg[rows] = pb.limit_bound(margin)

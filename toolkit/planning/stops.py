@@ -238,7 +238,7 @@ def _plan_stop(mp, planner, T_ref: float, k: int, liquids: dict, progress) -> St
     label = f"the stop at {k * Ts:.3f} s"
     T_own = (_rest_after(mp, k) - k) * Ts  # no slower than the plan's own way to rest
     pl = planner(min(T_ref, T_own))
-    head, margin, calm_to, iters, wall = STOP_HEADROOM, pl.margin, 0.9 * cfg.residual, 0, 0.0
+    head, margin, calm_to, iters, wall = STOP_HEADROOM, cfg.first_margin, 0.9 * cfg.residual, 0, 0.0
     excess, P, peak, calm, guess = 0.0, None, math.inf, math.inf, None
     for _ in range(STOP_ATTEMPTS + 1):  # the command grid's own error, measured, gives room
         sol = pl.solve(z0, None, None, qdd_max=(1.0 - head) * amax, margin=margin, residual=calm_to, guess=guess,
