@@ -89,6 +89,7 @@ def test_the_stops_are_stored_in_the_trajectory_log_and_summarised(tilted, tmp_p
     sd = mp.summary()["stops"]
     assert sd["count"] == len(mp.stops) and sd["peak_deg"] <= 10.05 and sd["longest_s"] == max(s.T for s in mp.stops)
     assert sd["plans_own"] == sum(1 for s in mp.stops if s.guess == "plan")
+    assert sd["longest_wait_s"] == pytest.approx(EVERY)  # every sample has its stop: the spacing
 
 
 def test_an_upright_plans_stops_are_planned_the_same_way():

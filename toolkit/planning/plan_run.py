@@ -113,21 +113,35 @@ class MotionPlan:
     def _stops_summary(self) -> dict:
         """The stored stops (``slosh plan --stops``): their spacing [s], count (``plans_own`` of them the
         plan's own way to rest, where ipopt found no stop), the longest wait for
-        one [s] (the spacing, or more where a stop could not be planned), the longest stop [s], the
+        one [s] (:meth:`_longest_wait`: the spacing, or more where a sample has no stop), the longest stop [s], the
         farthest [m], the highest peak [deg] and their planning time [s]."""
         if not self.stops_every:
             return {}
         st = self.stops
-        going = np.flatnonzero(moving(self.qd))  # the same rule as the stops' (planning/replay.moving)
-        starts = [float(self.t[going[0]]) if going.size else 0.0] + [s.t0 for s in st]
         return {"stops": {"every_s": self.stops_every, "count": len(st),
                           "plans_own": sum(1 for s in st if s.guess == "plan"),
-                          "longest_wait_s": float(np.max(np.diff(starts))) if len(starts) > 1 else 0.0,
+                          "longest_wait_s": self._longest_wait(),
                           "longest_s": max((s.T for s in st), default=0.0),
                           "farthest_m": max((s.distance for s in st), default=0.0),
                           "peak_deg": math.degrees(max((s.peak for s in st), default=0.0)),
                           "end_tilt_deg": math.degrees(max((s.end_tilt for s in st), default=0.0)),
                           "planning_s": float(sum(s.wall_s for s in st))}}
+
+    def _longest_wait(self) -> float:
+        """The longest a stop asked for while the robot moves waits for its start [s]: from just
+        after a sample to the next stored stop, or to the plan's own rest where that comes first (a
+        dwell, the end: no wait counted while at rest); the spacing when every sample has its stop.
+        The rest rule is the stops' (:func:`slosh_toolkit.planning.replay.moving`)."""
+        going = moving(self.qd)
+        nxt = self.t.size - 1  # the next stop's or rest's sample, from the end backwards
+        starts = {s.k0 for s in self.stops}
+        wait = 0
+        for k in range(self.t.size - 1, -1, -1):
+            if k in starts or not going[k]:
+                nxt = k
+            else:  # asked for just after sample k - 1: learned at k
+                wait = max(wait, nxt - k + 1)
+        return wait * self.cfg.Ts
 
     def _tilt_summary(self) -> dict:
         """The tilt a plan used: its largest [deg] and at each arrival (upright within 0.1 deg is the
