@@ -5,7 +5,7 @@ take over from a tilted, moving state (they keep the container upright: docs/con
 "Tilting on-line"). And the stop itself is an optimal control problem: from a state moving at
 up to 1.6 m/s with the container 20 deg over, the fastest motion to rest that keeps the liquid's
 angle to the axis within the limit and arrives upright and calm. Solved on-line it takes seconds
-(ipopt, 30-130 iterations, 3-17 s measured on thesis-sim and the UR5 task), far beyond a command
+(ipopt, 26-248 iterations, 4-58 s measured on thesis-sim and the UR5 task), far beyond a command
 period.
 
 So the stops are planned *ahead*, offline, beside the plan: every ``every`` seconds of the
@@ -21,7 +21,10 @@ A stop is accepted only when its replay holds the limit within ``ACCEPT_DEG``, a
 (``residual``) and upright within 0.1 deg; otherwise
 :class:`slosh_toolkit.planning.planner.PlanError` names the stop and what it broke.
 
-Each stop is solved from a guess that brakes every joint along its velocity
+A stop is planned from the plan's own margin below the limit
+(:attr:`slosh_toolkit.planning.planner.PlanConfig.first_margin`) and no slower than the plan's own
+way to rest from its start (the rest of the leg), so that way is always within its problem. Each
+stop is solved from a guess that brakes every joint along its velocity
 (:meth:`slosh_toolkit.planning.receding.RecedingPlanner.braking_guess`). Where ipopt finds no stop
 from it, the stop is solved again from the plan's own way to rest (:func:`remainder_guess`: the
 rest of the leg, to its arrival), a point that already holds the limit and arrives upright and
