@@ -138,8 +138,9 @@ def _legs(mp) -> tuple[list, float]:
 def _stops(tp, every: float) -> dict:
     """The tilted plan's stops every ``every`` [s] (:func:`slosh_toolkit.planning.stops.plan_stops`):
     their number (``stops_own`` of them the plan's own way to rest), the longest [s], the farthest
-    [mm], the highest peak to the axis [deg] and the median planning time of one solved [s], the warnings of those left out (``stops_skipped``); ``stops_failed``
-    with the reason when none can be planned."""
+    [mm], the highest peak to the axis [deg] and the median planning time of one solved [s], the
+    warnings of those left out (``stops_skipped``); ``stops_failed`` with the reason when none can
+    be planned."""
     from slosh_toolkit.planning.planner import PlanError
     from slosh_toolkit.planning.stops import plan_stops
 

@@ -302,3 +302,22 @@ def test_the_stops_peaks_with_a_liquid_not_the_models(tilted):
     for sc in (0.9, 1.1):
         assert math.isfinite(at[sc]) and 0.5 * LIM < at[sc] < 3.0 * LIM  # measured: up to 21 deg at x1.1
     assert stops_error_peaks(mp, [], (0.9,)) == {}
+
+
+def test_plan_with_stops_reports_them_and_their_model_error(capsys, tmp_path, monkeypatch):
+    """slosh plan --stops end to end: the summary's stops block and the stops' peaks with wn 10 %
+    off, in the JSON and in the text."""
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    r = slosh(capsys, "plan", "--scenario", "thesis-sim", "--alpha-lim", "10", "--max-tilt", "20", "--intervals", "16",
+              "--stops", "0.8", "--out", "p.h5", "--json")
+    assert r.code == 0, r.err
+    data = json.loads(r.out)
+    sd = data["stops"]
+    assert sd["count"] == 1 and sd["peak_deg"] <= 10.05 and sd["plans_own"] in (0, 1)
+    assert set(data["stops_model_error_peak_deg"]) == {"0.9", "1.1"}
+    assert all(math.isfinite(v) and v > 0.0 for v in data["stops_model_error_peak_deg"].values())
+    r = slosh(capsys, "plan", "--scenario", "thesis-sim", "--alpha-lim", "10", "--max-tilt", "20", "--intervals", "16",
+              "--stops", "0.8", "--out", "p.h5")
+    assert r.code == 0 and "1 stop stored" in r.out and "wn x0.9" in r.out.split("stop stored")[1], r.out

@@ -113,9 +113,7 @@ def run(args) -> CommandResult:
     mp = plan_motion(scenario=args.scenario, task=task, task_path=args.task, cfg=cfg, params=params, warm=args.warm,
                      progress=progress)
     if args.stops > 0.0:
-        from slosh_toolkit.planning.stops import plan_stops
-
-        from slosh_toolkit.planning.stops import stops_error_peaks
+        from slosh_toolkit.planning.stops import plan_stops, stops_error_peaks
 
         mp.stops, mp.stops_every = plan_stops(mp, args.stops, progress=progress), args.stops
         mp.attrs["stops_model_error_peak_deg"] = {f"{s:g}": math.degrees(v)
@@ -162,7 +160,8 @@ def run(args) -> CommandResult:
     if "stops" in data:
         sd = data["stops"]
         own = f", {sd['plans_own']} of them the plan's own way to rest" if sd["plans_own"] else ""
-        text += (f"; {sd['count']} stops stored (every {sd['every_s']:g} s{own}, the longest wait "
+        text += (f"; {sd['count']} stop{'' if sd['count'] == 1 else 's'} stored (every {sd['every_s']:g} s{own}, "
+                 f"the longest wait "
                  f"{sd['longest_wait_s']:g} s): to rest within {sd['longest_s']:.3f} s and "
                  f"{1e3 * sd['farthest_m']:.0f} mm, peak {sd['peak_deg']:.3f} deg")
         se = data.get("stops_model_error_peak_deg") or {}

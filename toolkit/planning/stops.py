@@ -47,9 +47,9 @@ from slosh_toolkit.planning.axis import axis_angle, tilt_angle
 from slosh_toolkit.planning.planner import ACCEPT_DEG, PlanError, amplitude
 from slosh_toolkit.planning.replay import MOVING_SPEED, command_grid, moving, replay
 
-__all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv", "remainder_guess", "own_rest",
-           "stops_error_peaks",
-           "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS", "STOP_STEP", "STOP_MAX_ITER", "MOVING_SPEED",
+__all__ = ["StopPlan", "StopFailure", "check_spacing", "plan_stops", "stopped_motion", "export_stops_csv",
+           "remainder_guess", "own_rest", "stops_error_peaks", "STOP_INTERVALS", "STOP_HEADROOM", "STOP_ATTEMPTS",
+           "STOP_STEP", "STOP_MAX_ITER", "MOVING_SPEED",
            "UPRIGHT_ARRIVAL"]
 
 STOP_INTERVALS = 20  # shooting intervals of a stop [-]
@@ -57,7 +57,7 @@ STOP_HEADROOM = 2e-3  # a stop is planned within (1 - this) of the acceleration 
 STOP_ATTEMPTS = 5  # solves of one stop, each with the room its command grid's replay asked for (one more from
 # the plan's own way to rest when braking finds none)
 STOP_STEP = 0.015  # [s] the longest RK4 step of a stop's liquid (the planner's ``step``)
-STOP_MAX_ITER = 150  # ipopt iterations of one stop's solve: the stops found took 30-130 (measured), a failure 500
+STOP_MAX_ITER = 150  # ipopt iterations of one stop's solve: those found took 26-130 each (measured)
 UPRIGHT_ARRIVAL = math.radians(0.1)  # [rad] a stop ends upright within this (issue 33's arrival)
 
 
