@@ -239,7 +239,7 @@ def test_the_plans_own_way_to_rest_is_a_guess_from_which_ipopt_finds_a_stop(tilt
 
     mp = tilted
     n, Ts = mp.robot.n_joints, mp.cfg.Ts
-    k = int(round(0.3 / Ts))
+    k = int(round(0.6 / Ts))
     liquids = {(1.0, 0.0): (mp.p, mp.params, mp.cfg.pivot)}
     Z, U, T = remainder_guess(mp, k, liquids, STOP_INTERVALS)
     assert T == pytest.approx(mp.arrivals[0] - k * Ts, abs=Ts)
@@ -280,7 +280,7 @@ def test_a_stop_braking_cannot_find_is_solved_from_the_plans_own_way_to_rest(til
         return solve(self, z0, qT, previous, guess=guess, **kw)
 
     monkeypatch.setattr(receding.RecedingPlanner, "solve", braking_fails)
-    st = plan_stops(mp, 0.4)
+    st = plan_stops(mp, 0.8)
     assert any(s.guess == "remainder" for s in st) and all(s.guess in ("remainder", "plan") for s in st)
     assert any(tried) and not all(tried)
     for s in st:
@@ -305,19 +305,20 @@ def test_the_stops_peaks_with_a_liquid_not_the_models(tilted):
 
 
 def test_plan_with_stops_reports_them_and_their_model_error(capsys, tmp_path, monkeypatch):
-    """slosh plan --stops end to end: the summary's stops block and the stops' peaks with wn 10 %
-    off, in the JSON and in the text."""
-    import json
+    """slosh plan --stops end to end: the stops stored in the log, and the text's stops with their
+    peaks with wn 10 % off."""
+    import re
+
+    import h5py
 
     monkeypatch.chdir(tmp_path)
     r = slosh(capsys, "plan", "--scenario", "thesis-sim", "--alpha-lim", "10", "--max-tilt", "20", "--intervals", "16",
-              "--stops", "0.8", "--out", "p.h5", "--json")
-    assert r.code == 0, r.err
-    data = json.loads(r.out)
-    sd = data["stops"]
-    assert sd["count"] == 1 and sd["peak_deg"] <= 10.05 and sd["plans_own"] in (0, 1)
-    assert set(data["stops_model_error_peak_deg"]) == {"0.9", "1.1"}
-    assert all(math.isfinite(v) and v > 0.0 for v in data["stops_model_error_peak_deg"].values())
-    r = slosh(capsys, "plan", "--scenario", "thesis-sim", "--alpha-lim", "10", "--max-tilt", "20", "--intervals", "16",
               "--stops", "0.8", "--out", "p.h5")
-    assert r.code == 0 and "1 stop stored" in r.out and "wn x0.9" in r.out.split("stop stored")[1], r.out
+    assert r.code == 0, r.err
+    m = re.search(r"1 stop stored \(every 0.8 s.*peak ([0-9.]+) deg \(wn x0.9: ([0-9.]+) deg, x1.1: ([0-9.]+) deg\)",
+                  r.out)
+    assert m, r.out
+    peak, low, high = map(float, m.groups())
+    assert peak <= 10.05 and all(math.isfinite(v) and v > 0.0 for v in (low, high))
+    with h5py.File(tmp_path / "p.h5") as f:
+        assert float(f.attrs["stops_every"]) == 0.8 and f["stops/t0"].shape == (1,)
