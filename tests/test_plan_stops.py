@@ -168,21 +168,30 @@ def test_a_robust_plans_stops_hold_the_limit_for_every_pivot_of_its_spread():
             assert np.max(axis_angle(mp.robot, Q, Ps)) <= LIM + math.radians(0.05), (d, s.t0)
 
 
+def _fail_one_stop(mp, monkeypatch) -> int:
+    """Make plan_stops find the plan's stored stops again, but none from the second one's sample
+    (returned): the stop problem fails there."""
+    from slosh_toolkit.planning import stops as stops_mod
+
+    by_k = {s.k0: s for s in mp.stops}
+    bad = mp.stops[1].k0
+
+    def fake(mp_, planner, T_ref, k, liquids, progress):
+        if k == bad:
+            raise stops_mod.StopFailure(f"the stop at {k * mp.cfg.Ts:.3f} s: ipopt found no stop")
+        return by_k[k]
+
+    monkeypatch.setattr(stops_mod, "_plan_stop", fake)
+    return bad
+
+
 def test_a_stop_ipopt_cannot_find_is_the_plans_own_way_to_rest(tilted, monkeypatch):
     """Where no stop is found, the plan's own way to rest (to the leg's arrival) is stored there,
     accepted as any other: the plan's accelerations, within the limit, calm and upright."""
     from slosh_toolkit.planning import stops as stops_mod
 
     mp = tilted
-    by_k = {s.k0: s for s in mp.stops}
-    bad = mp.stops[1].k0
-
-    def fake(mp_, planner, T_ref, k, liquids, progress):  # the stored stops again, one of them failing
-        if k == bad:
-            raise stops_mod.StopFailure(f"the stop at {k * mp.cfg.Ts:.3f} s: ipopt found no stop")
-        return by_k[k]
-
-    monkeypatch.setattr(stops_mod, "_plan_stop", fake)
+    bad = _fail_one_stop(mp, monkeypatch)
     said = []
     st = stops_mod.plan_stops(mp, EVERY, progress=said.append)
     assert [s.k0 for s in st] == [s.k0 for s in mp.stops]
@@ -199,18 +208,10 @@ def test_a_stop_that_cannot_be_planned_is_left_out_with_a_warning(tilted, monkey
     from slosh_toolkit.planning import stops as stops_mod
 
     mp = tilted
-    by_k = {s.k0: s for s in mp.stops}
-    bad = mp.stops[1].k0
-
-    def fake(mp_, planner, T_ref, k, liquids, progress):  # the stored stops again, one of them failing
-        if k == bad:
-            raise stops_mod.StopFailure(f"the stop at {k * mp.cfg.Ts:.3f} s: ipopt found no stop")
-        return by_k[k]
-
+    bad = _fail_one_stop(mp, monkeypatch)
     def no_own(mp_, k, liquids, *spent):
         raise stops_mod.StopFailure("the plan's own way to rest: not accepted")
 
-    monkeypatch.setattr(stops_mod, "_plan_stop", fake)
     monkeypatch.setattr(stops_mod, "own_rest", no_own)
     with pytest.warns(UserWarning, match="no stop stored there"):
         st = stops_mod.plan_stops(mp, EVERY)
