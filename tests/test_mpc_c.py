@@ -18,6 +18,8 @@ PRM = SloshParams(wn=20.84, xi=0.017, mass=0.0546)
 XD, XDD = [2.0, 2.0, 0.6, 3.0], [4.0, 4.0, 3.0, 10.0]
 MATRIX_RTOL = 1e-12  # relative to the largest entry: the same sums in another order
 U_ATOL = 1e-7  # m/s^2: DAQP's solution from round-off-different data (measured: 3e-10)
+WARM_ATOL = 2e-6  # m/s^2: a warm start's optimum, another working set within DAQP's primal tolerance 1e-6 (measured: 5e-7)
+HORIZON_ATOL = 5e-3  # m/s^2: the horizon's last nodes, warm against cold (measured: 1.1e-3 at the last two, 3e-11 at the 99th percentile)
 REF_ATOL = 1e-9  # m, m/s: the reference 4 ms on (Ts^2/2 and Ts times U_ATOL, with margin)
 
 
@@ -49,24 +51,83 @@ def test_the_condensed_matrices_equal_the_python_ones(cmpc_lib, cfg):
         assert np.max(np.abs(m[k] - r)) <= MATRIX_RTOL * np.max(np.abs(r)), k
 
 
-def test_every_solve_equals_casadis_daqp_on_random_states(cmpc_lib):
-    """200 seeded random states (error up to 0.8 m, speeds to 1.5 m/s, liquid to 0.15 rad, limits
-    5-15 deg, with and without the overshoot row): the same success, the same accelerations."""
-    p, c = _pair(cmpc_lib)
-    s = MPCSolver(p)
-    rng = np.random.default_rng(11)
-    n_ok = 0
-    for _ in range(200):
+def _random_axis_states(seed: int, n: int):
+    """``n`` seeded random along-axis problems: (x0, radius, overshoot)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
         x0 = np.array([rng.uniform(-0.8, 0.1), rng.uniform(-1.5, 1.5), rng.uniform(-0.15, 0.15), rng.uniform(-2, 2)])
         r = math.radians(float(rng.choice([5.0, 10.0, 15.0])))
-        ov = 5e-4 if rng.random() < 0.5 else math.inf
+        yield x0, r, (5e-4 if rng.random() < 0.5 else math.inf)
+
+
+@pytest.mark.parametrize("warm", [False, True], ids=["cold", "warm"])
+def test_every_solve_equals_casadis_daqp_on_random_states(cmpc_lib, warm):
+    """200 seeded random states (error up to 0.8 m, speeds to 1.5 m/s, liquid to 0.15 rad, limits
+    5-15 deg, with and without the overshoot row): the same success, the same accelerations. Cold
+    (reset before each solve: no working set, as CasADi's setup on every call) to round-off, the
+    failures' shifted optimum aside (a reset clears it); warm
+    (one after another, each from the last optimum's working set, which here belongs to an unrelated
+    state: the hardest start) within DAQP's tolerances."""
+    p, c = _pair(cmpc_lib)
+    s = MPCSolver(p)
+    n_ok = 0
+    for x0, r, ov in _random_axis_states(11, 200):
+        if not warm:
+            c.reset()
         sp = s.solve(x0, r, ov)
         u, st = c.solve_axis(0, x0, r, ov)
         assert (st == 1) == sp.ok
         assert np.all(np.isfinite(u))
-        np.testing.assert_allclose(u, sp.u, rtol=0, atol=U_ATOL)
+        if warm or sp.ok:  # a failure answers the shifted last optimum, which a reset clears
+            np.testing.assert_allclose(u, sp.u, rtol=0, atol=WARM_ATOL if warm else U_ATOL)
         n_ok += sp.ok
     assert 50 <= n_ok < 200  # both kinds of answer were compared
+
+
+def test_warm_starts_take_fewer_iterations_along_a_closed_loop(cmpc_lib):
+    """The states of a closed loop (thesis-sim, 5 deg, the Python MPC) replayed through the C MPC
+    twice, warm (as the HIL target runs it) and reset before every period (cold): the same first
+    acceleration (the one applied) to round-off, the rest of the horizon within DAQP's tolerances
+    (its last nodes are loosely determined), and a small share of the cold start's DAQP iterations
+    (the real-time path's worst case; measured: the step's worst cycle went from 2.6 to 0.6 ms)."""
+    import functools
+
+    from slosh_toolkit.codegen.c_solver import c_solver
+    from slosh_toolkit.control.controller import make_controller
+    from slosh_toolkit.control.simulator import SimConfig, simulate
+
+    calls = []
+
+    class Recording(MPCSolver):
+        def solve(self, x0, r, overshoot=math.inf):
+            calls.append((self.axis_index, np.array(x0, float), r, overshoot))
+            return super().solve(x0, r, overshoot)
+
+    def solvers(prob, qcqp_cfg):
+        a, b = Recording(prob), Recording(prob)
+        a.axis_index, b.axis_index = 0, 1
+        return a, b
+
+    cfg = SimConfig(alpha_lim=math.radians(5), controller="mpc", solver="c", t_max=2.5)
+    res = simulate(cfg, controller_factory=functools.partial(make_controller, solver_factory=c_solver, mpc_solvers=solvers))
+    assert math.isfinite(res.motion_time()) and len(calls) > 500
+    p, c = _pair(cmpc_lib)
+    its = {}
+    for warm in (True, False):
+        total, us = 0, []
+        for axis, x0, r, ov in calls:
+            if not warm:
+                c.reset()
+            u, st = c.solve_axis(axis, x0, r, ov)
+            total += c.iterations(axis)
+            us.append((st, u))
+        its[warm] = (total, us)
+    for (sw, uw), (sc, uc) in zip(its[True][1], its[False][1]):
+        assert sw == sc
+        if sw == 1:  # (a failure answers the shifted last optimum, which the reset clears)
+            assert abs(uw[0] - uc[0]) <= U_ATOL  # the acceleration applied (measured: 2e-12)
+            np.testing.assert_allclose(uw, uc, rtol=0, atol=HORIZON_ATOL)
+    assert its[True][0] < 0.3 * its[False][0], (its[True][0], its[False][0])
 
 
 def test_a_closed_loops_references_equal_the_python_controllers(cmpc_lib):

@@ -284,9 +284,44 @@ int slosh_mpc_init(slosh_mpc *m, const double cfg[SLOSH_MPC_NCFG], const double 
     return SLOSH_MPC_OK;
 }
 
+/* The working set `sense` (ACTIVE and LOWER bits) less its rows active on a side the bounds in place
+ * leave open (beyond SLOSH_MPC_BIG / 2), in m->warm_try. */
+static const int *warm_set(slosh_mpc *m, const int *sense)
+{
+    int i;
+    for (i = 0; i < m->qp.m; i++) {
+        int s = sense[i];
+        if ((s & ACTIVE) && ((s & LOWER) ? m->blower[i] <= -0.5 * SLOSH_MPC_BIG : m->bupper[i] >= 0.5 * SLOSH_MPC_BIG))
+            s = 0;
+        m->warm_try[i] = s;
+    }
+    return m->warm_try;
+}
+
+/* One DAQP solve of the vectors in place, from the working set `warm` (DAQP's sense; NULL: none);
+ * returns its iterations (the exit flag in m->res). */
+static int solve_from(slosh_mpc *m, const int *warm)
+{
+    int i;
+    reset_daqp_workspace(&m->work);
+    for (i = 0; i < m->qp.m; i++)
+        m->qp_sense[i] = warm ? warm[i] : 0;
+    if (update_ldp(UPDATE_v + UPDATE_d + UPDATE_sense, &m->work) < 0 || activate_constraints(&m->work) < 0) {
+        if (!warm) {
+            m->res.exitflag = EXIT_INFEASIBLE;
+            m->res.iter = 0;
+            return 0;
+        }
+        return solve_from(m, NULL); /* the working set does not fit these bounds: cold */
+    }
+    daqp_solve(&m->res, &m->work);
+    return m->res.iter;
+}
+
 int slosh_mpc_solve_axis(slosh_mpc *m, int axis, const double x0[4], double r, double overshoot, double *u)
 {
-    int i, ok, n;
+    int i, ok, n, kind, from, iter;
+    const int *warm;
     if (!m || !m->initialised || (axis != 0 && axis != 1) || !u)
         return EXIT_INFEASIBLE;
     n = m->N;
@@ -296,16 +331,29 @@ int slosh_mpc_solve_axis(slosh_mpc *m, int axis, const double x0[4], double r, d
         return EXIT_INFEASIBLE;
     }
     fill_bounds(m, x0, r, overshoot);
-    /* a fresh start, as CasADi's setup on every call: no working set */
-    reset_daqp_workspace(&m->work);
-    if (update_ldp(UPDATE_v + UPDATE_d + UPDATE_sense, &m->work) < 0) {
-        m->res.exitflag = EXIT_INFEASIBLE;
-        m->res.iter = 0;
-    } else {
-        (void)activate_constraints(&m->work);
-        daqp_solve(&m->res, &m->work);
+    kind = axis == 1 ? SLOSH_MPC_WARM_ACROSS : (isfinite(overshoot) ? SLOSH_MPC_WARM_BOUNDED : SLOSH_MPC_WARM_ALONG);
+    /* warm: from the working set of the axis's last optimum (along the motion: of either kind, the
+     * newer), less the rows whose active side these bounds leave open. The QP is strictly convex and
+     * only its vectors change: the optimum (or an infeasibility) is the cold start's (CasADi's setup on
+     * every call) within DAQP's tolerances, in a few iterations instead of a hundred. Anything else (a
+     * cycle, the iteration limit) is solved again cold. */
+    from = kind;
+    if (axis == 0 && m->warm_ok[1 - kind] && (!m->warm_ok[kind] || m->warm_age[1 - kind] > m->warm_age[kind]))
+        from = 1 - kind;
+    warm = m->warm_ok[from] ? warm_set(m, m->warm_sense[from]) : NULL;
+    iter = solve_from(m, warm);
+    if (warm && m->res.exitflag != EXIT_OPTIMAL && m->res.exitflag != EXIT_INFEASIBLE) {
+        m->cold_retries++;
+        iter += solve_from(m, NULL);
     }
+    m->res.iter = iter;
     ok = m->res.exitflag == EXIT_OPTIMAL && finite_n(m->x, n);
+    if (ok) {
+        for (i = 0; i < m->qp.m; i++)
+            m->warm_sense[kind][i] = m->work.sense[i] & (ACTIVE | LOWER);
+        m->warm_ok[kind] = 1;
+        m->warm_age[kind] = ++m->warm_clock;
+    }
     for (i = 0; i < n; i++) {
         u[i] = ok ? m->x[i] : (i + 1 < n ? m->last[axis][i + 1] : 0.0);
         if (ok)
@@ -436,6 +484,10 @@ void slosh_mpc_reset(slosh_mpc *m)
     m->failures = 0;
     m->status[0] = m->status[1] = 0;
     m->iterations[0] = m->iterations[1] = 0;
+    memset(m->warm_ok, 0, sizeof m->warm_ok);
+    memset(m->warm_age, 0, sizeof m->warm_age);
+    m->warm_clock = 0;
+    m->cold_retries = 0;
 }
 
 int slosh_mpc_matrices(const slosh_mpc *m, const double **H, const double **F, const double **A, const double **A0,

@@ -62,6 +62,12 @@ extern "C" {
 #define SLOSH_MPC_FRAME_MIN 1e-3  /* mpc_controller.FRAME_MIN [m] */
 #define SLOSH_MPC_BIG 1e30        /* an absent row bound (DAQP's infinity) */
 
+/* the kinds of solve a period makes, each storing its last optimum's working set (warm starts) */
+#define SLOSH_MPC_WARM_BOUNDED 0 /* along the motion, the overshoot bounded */
+#define SLOSH_MPC_WARM_ALONG 1   /* along the motion, no overshoot bound (the plain and the relaxed radius) */
+#define SLOSH_MPC_WARM_ACROSS 2  /* across the motion */
+#define SLOSH_MPC_NWARM 3
+
 /* return codes */
 #define SLOSH_MPC_OK 0
 #define SLOSH_MPC_BAD_INPUT 1   /* invalid configuration, uninitialised struct, NULL or non-finite input */
@@ -101,6 +107,13 @@ typedef struct {
     int have_frame;
     long failures;                   /* periods whose along-axis solve failed every retry */
     int status[2], iterations[2];    /* the last period's DAQP exit flags and iterations (along, across) */
+    /* the warm starts: the working set (DAQP's sense, ACTIVE and LOWER bits) of the last optimum of each
+     * kind of solve (SLOSH_MPC_WARM_*), valid where warm_ok */
+    int warm_sense[SLOSH_MPC_NWARM][SLOSH_MPC_MAX_M];
+    int warm_ok[SLOSH_MPC_NWARM];
+    long warm_age[SLOSH_MPC_NWARM], warm_clock; /* when each was stored (a count of optima) */
+    int warm_try[SLOSH_MPC_MAX_M];              /* the working set a solve starts from */
+    long cold_retries; /* warm-started solves that ended neither optimal nor infeasible, solved again cold */
 } slosh_mpc;
 
 /* Check and store the configuration (cfg: SLOSH_MPC_NCFG numbers; model: SLOSH_MPC_NMODEL), the period
