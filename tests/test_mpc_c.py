@@ -230,7 +230,7 @@ def test_the_hil_target_runs_the_mpc_as_the_python_closed_loop(target_exe):
                    controller_factory=c_controller_factory())
     assert s["peak_alpha"] <= lim + math.radians(0.05) and s["stopped"]
     assert abs(s["motion_time"] - sim.motion_time()) <= 3 * 0.004
-    assert res.target_counters["mpc_failures"] == 0
+    assert res.target_counters["mpc_failures"] == 0 and isinstance(res.target_counters["mpc_cold_retries"], int)
     x_hil = np.asarray(res.sim_result().x)[:, :3]
     n = min(len(sim.t), len(x_hil))
     x_hil = x_hil[:n]

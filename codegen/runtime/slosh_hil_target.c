@@ -1294,12 +1294,14 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             "\"compute_max_ns\": %lld, \"frames_applied\": %llu, \"frames_refused\": %llu, "
             "\"frames_unused\": %llu, \"frames_late\": %llu, \"camera_datagrams\": %llu, \"est_settled_seq\": %lld, "
             "\"eased\": %llu, \"rebased\": %llu, \"reinputs\": %llu, \"late_stops\": %llu, \"mpc_failures\": %ld, "
+            "\"mpc_cold_retries\": %ld, "
             "\"keyed\": %s, "
             "\"peer\": ",
             c->received, c->accepted, c->malformed, c->foreign, c->stale, c->out_of_order, c->lost, c->seq_resyncs,
             c->extrapolated, c->stopping, c->resyncs, c->guarded, c->sent, c->send_errors, c->compute_max_ns,
             c->frames_applied, c->frames_refused, c->frames_unused, c->frames_late, c->camera_datagrams,
             c->est_settled_seq, c->eased, c->rebased, c->reinputs, c->late_stops, h->mpc.failures,
+            h->mpc.cold_retries,
             h->keyed ? "true" : "false");
     if (have_peer && inet_ntop(AF_INET, &peer->sin_addr, addr, sizeof addr))
         fprintf(out, "\"%s:%u\"", addr, (unsigned)ntohs(peer->sin_port));
