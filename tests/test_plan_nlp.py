@@ -89,3 +89,15 @@ def test_planner_block_derivatives_equal_casadi_ad_on_the_robot():
 def test_plan_config_rejects_bad_values(kw):
     with pytest.raises(ParameterError):
         PlanConfig(**kw)
+
+
+def test_the_planners_ipopt_options_keep_a_nan_trial_point_quiet(capfd):
+    """ipopt cuts back a step whose trial point evaluates to NaN (as some emergency-stop solves
+    meet): with the planners' options CasADi prints no warning for it, and the solve succeeds."""
+    from slosh_toolkit.planning.planner import IPOPT_OPTIONS
+
+    x = ca.MX.sym("x")
+    solver = ca.nlpsol("nan_trial", "ipopt", {"x": x, "f": (x + 3) ** 2, "g": ca.log(x)}, dict(IPOPT_OPTIONS))
+    res = solver(x0=1.0, lbg=-2.0, ubg=1.0)
+    assert solver.stats()["success"] and float(res["x"]) == pytest.approx(math.exp(-2.0), rel=1e-5)
+    assert "NaN detected" not in capfd.readouterr().err

@@ -373,9 +373,10 @@ class LegProblem:
 
 
 # the adaptive barrier without its monotone fallback: about half the iterations of the monotone
-# default on the thesis scenarios at 10-15 deg, the same at 5 deg (measured)
-IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-6,
-          "ipopt.acceptable_tol": 1e-6, "ipopt.mu_init": 1e-2, "ipopt.mu_strategy": "adaptive",
+# default on the thesis scenarios at 10-15 deg, the same at 5 deg (measured). No CasADi warning for
+# a NaN at a trial point (ipopt cuts the step back; a NaN at the answer still fails the solve).
+IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
+          "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-6, "ipopt.mu_init": 1e-2, "ipopt.mu_strategy": "adaptive",
           "ipopt.adaptive_mu_globalization": "never-monotone-mode"}
 WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
