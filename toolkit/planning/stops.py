@@ -361,10 +361,10 @@ def stopped_motion(mp, stops, t_stop: float):
     Ts = mp.cfg.Ts
     last = mp.t.size - 1
     k_req = min(int(math.ceil(max(float(t_stop), 0.0) / Ts - 1e-9)), last)
-    still = [k for k in range(k_req, last + 1) if not moving(mp.qd[k])]  # the plan at rest on its own
+    k_at = _rest_after(mp, k_req - 1)  # the plan at rest on its own, from the request's sample on
     after = [s for s in stops if s.k0 >= k_req]
-    if not after or still[0] <= after[0].k0 + after[0].u.shape[0]:  # the plan at rest first: follow it, hold
-        k_at = j = still[0]
+    if not after or k_at <= after[0].k0 + after[0].u.shape[0]:  # the plan at rest first: follow it, hold
+        j = k_at
         while j > 0 and not moving(mp.qd[j - 1]):  # the start of that rest
             j -= 1
         q, qd, p = mp.q[:k_at + 1], mp.qd[:k_at + 1], mp.p[:k_at + 1]
