@@ -217,7 +217,7 @@ def h5_checked(f, name: str, what: str, kinds: str = "iuf", lazy: bool = False):
     ds = f"{label}: dataset {short_repr(name)}"
     dtype, shape, external, virtual, filtered, size = h5_call(f"{ds} cannot be inspected", lambda: (
         obj.dtype, obj.shape, obj.external, obj.is_virtual, obj.id.get_create_plist().get_nfilters() > 0,
-        int(f.id.get_filesize())))
+        int(f.file.id.get_filesize())))
     if external or virtual:
         where = "keeps its data in external files" if external else "is a virtual dataset (it maps other files)"
         raise DataError(f"{ds} {where}; only data inside the file are read")

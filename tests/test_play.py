@@ -1,0 +1,192 @@
+"""The C plan player (codegen/runtime/slosh_play.c; issue 33): a tilted plan and its stored stops
+played with no solve, against the Python reference (toolkit/planning/stops.stopped_motion) on
+every request time; the tracking feedback; the plan read back from its trajectory log; hostile
+inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+LIM = math.radians(10.0)
+U_ATOL = 1e-9  # [rad/s^2] the C rows against stopped_motion's (the same numbers; round-off of the PD's zero)
+
+
+@pytest.fixture(scope="module")
+def plan():
+    """A tilted thesis-sim plan (12 intervals) with synthetic stored stops every 40 ms: each brakes
+    every joint at a constant rate to rest over 30 periods (what the player plays need not be
+    optimal; the stops' planning is tested in test_plan_stops.py)."""
+    from slosh_toolkit.planning.plan_run import plan_motion
+    from slosh_toolkit.planning.planner import PlanConfig
+    from slosh_toolkit.planning.stops import StopPlan
+
+    mp = plan_motion(scenario="thesis-sim", warm="guess",
+                     cfg=PlanConfig(alpha_lim=LIM, max_tilt=math.radians(20.0), intervals=12))
+    stops = []
+    for k in range(10, mp.t.size - 1, 10):
+        u = np.tile(-mp.qd[k] / (30 * mp.cfg.Ts), (30, 1))
+        stops.append(StopPlan(t0=k * mp.cfg.Ts, k0=k, u=u, T=30 * mp.cfg.Ts, peak=0.0, residual=0.0, end_tilt=0.0,
+                              distance=0.0, iterations=0, wall_s=0.0))
+    mp.stops, mp.stops_every = stops, 10 * mp.cfg.Ts
+    return mp
+
+
+def _player(mp, gains=None):
+    from slosh_toolkit.codegen.play_binding import PLAY_GAINS, CPlayer
+    from slosh_toolkit.planning.playback import play_plan
+
+    return CPlayer(play_plan(mp), mp.qdd_max * 2.0, gains or PLAY_GAINS)
+
+
+def _play(mp, k_req: int | None, cycles: int):
+    """The player on the exact plant (eq. 4.2): commands (cycles, n), modes, joint positions."""
+    from slosh_toolkit.control.plant import integrate_joints
+
+    c = _player(mp)
+    q, qd = mp.q[0].copy(), np.zeros(mp.q.shape[1])
+    U, Q, modes = [], [], []
+    for k in range(cycles):
+        u, mode, qr, _ = c.step(k, q, qd, stop=k_req is not None and k >= k_req)
+        U.append(u)
+        Q.append(q.copy())
+        modes.append(mode)
+        q, qd = integrate_joints(q, qd, u, mp.cfg.Ts)
+    return np.array(U), modes, np.array(Q), c
+
+
+def test_without_a_request_the_player_commands_the_plan_row_by_row_then_rests(plan):
+    mp = plan
+    U, modes, Q, c = _play(mp, None, mp.t.size + 20)
+    np.testing.assert_allclose(U[:mp.t.size], mp.qdd, rtol=0, atol=U_ATOL)
+    np.testing.assert_allclose(U[mp.t.size:], 0.0, atol=U_ATOL)
+    np.testing.assert_allclose(Q[:mp.t.size], mp.q, rtol=0, atol=1e-12)
+    rest = c.rest_sample
+    assert 0 < rest < mp.t.size and modes[rest - 1] == "plan" and set(modes[rest:]) == {"rest"}
+    assert c.stop_taken == -1
+
+
+def test_a_stop_requested_at_any_cycle_plays_what_stopped_motion_plays(plan):
+    from slosh_toolkit.planning.stops import stopped_motion
+
+    mp = plan
+    Ts = mp.cfg.Ts
+    rng = np.random.default_rng(33)
+    reqs = sorted({0, 1, 9, 10, 11, mp.t.size - 2, mp.t.size - 1, *rng.integers(0, mp.t.size, 12).tolist()})
+    taken = 0
+    for k_req in reqs:
+        m = stopped_motion(mp, mp.stops, k_req * Ts)
+        K = m["t"].size
+        U, modes, Q, c = _play(mp, k_req, K + 5)
+        np.testing.assert_allclose(U[:K], m["qdd"], rtol=0, atol=U_ATOL, err_msg=f"request at sample {k_req}")
+        np.testing.assert_allclose(Q[:K], m["q"], rtol=0, atol=1e-11, err_msg=f"request at sample {k_req}")
+        np.testing.assert_allclose(U[K:], 0.0, atol=U_ATOL)
+        assert c.rest_sample == pytest.approx(m["rest"] / Ts, abs=1e-9)
+        if math.isnan(m["switch"]):
+            assert c.stop_taken == -1 and "stop" not in modes
+        else:
+            taken += 1
+            s = mp.stops[c.stop_taken]
+            assert s.k0 == pytest.approx(m["switch"] / Ts) and s.k0 >= k_req
+            assert modes[s.k0] == "stop" and modes[s.k0 - 1] == "plan" and modes[s.k0 + s.u.shape[0]] == "rest"
+    assert 3 <= taken < len(reqs)  # both ways: a stored stop, the plan's own rest (at the start, near the end)
+
+
+def test_the_tracking_feedback_brings_a_disturbed_robot_back_to_the_plan(plan):
+    from slosh_toolkit.control.plant import integrate_joints
+
+    mp = plan
+    c = _player(mp)
+    q, qd = mp.q[0].copy(), np.zeros(mp.q.shape[1])
+    err = []
+    for k in range(mp.t.size):
+        if k == 30:
+            q = q + 1e-3  # a jolt of 1 mrad on every joint
+        u, _, qr, qdr = c.step(k, q, qd)
+        assert np.all(np.abs(u) <= 2.0 * mp.qdd_max + 1e-12) and np.all(np.isfinite(u))
+        err.append(np.max(np.abs(qr - q)))
+        q, qd = integrate_joints(q, qd, u, mp.cfg.Ts)
+    assert err[30] == pytest.approx(1e-3, rel=1e-6)
+    assert err[30 + 100] < 1e-5 and err[-1] < 1e-9  # 0.4 s later within 10 urad; back on the plan
+
+
+def test_a_repeated_or_skipped_cycle_keeps_the_reference_on_the_plans_time(plan):
+    mp = plan
+    c = _player(mp)
+    u0 = c.step(5, mp.q[5], mp.qd[5])[0]  # cycles 0..4 skipped: the reference advanced through them
+    np.testing.assert_allclose(u0, mp.qdd[5], atol=U_ATOL)
+    again = c.step(5, mp.q[5], mp.qd[5])[0]
+    np.testing.assert_array_equal(again, u0)
+    earlier = c.step(3, mp.q[5], mp.qd[5])[0]  # no rewind
+    np.testing.assert_array_equal(earlier, u0)
+
+
+def test_non_finite_measurements_give_the_row_alone(plan):
+    mp = plan
+    c = _player(mp)
+    q = mp.q[0].copy()
+    q[2] = np.nan
+    u, mode, _, _ = c.step(0, q, np.zeros(mp.q.shape[1]))
+    np.testing.assert_array_equal(u, mp.qdd[0])
+    assert mode == "plan"
+
+
+def test_the_player_refuses_bad_setups(plan):
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from slosh_toolkit.codegen.play_binding import CPlayer
+    from slosh_toolkit.errors import DataError, ParameterError
+    from slosh_toolkit.planning.playback import play_plan
+
+    pp = play_plan(plan)
+    with pytest.raises(ParameterError, match="slosh_play_init"):
+        CPlayer(pp, np.zeros(pp.n))  # a zero acceleration limit
+    with pytest.raises(ParameterError, match="gains"):
+        CPlayer(pp, plan.qdd_max, gains=(-1.0, 0.0))
+    k = pp.stop_k0[0]
+    with pytest.raises(DataError, match="increasing"):  # checked in Python first
+        replace(pp, stop_k0=(k, k), stop_u=pp.stop_u[:2])
+    raw = SimpleNamespace(n=pp.n, Ts=pp.Ts, q0=pp.q0, qdd=pp.qdd, stop_k0=(k, k), stop_u=pp.stop_u[:2])
+    with pytest.raises(ParameterError, match="stop at sample"):  # and by the C player
+        CPlayer(raw, plan.qdd_max)
+    with pytest.raises(ParameterError, match="a plan row"):
+        CPlayer(SimpleNamespace(**{**vars(raw), "qdd": np.full((3, pp.n), np.inf)}), plan.qdd_max)
+
+
+def test_the_plan_read_back_from_its_trajectory_log_is_the_plan(plan, tmp_path):
+    from slosh_toolkit.planning.playback import play_plan, read_play_plan
+
+    path = tmp_path / "lean.h5"
+    plan.write(path)
+    a, b = play_plan(plan), read_play_plan(path)
+    np.testing.assert_array_equal(b.qdd, a.qdd)
+    np.testing.assert_array_equal(b.q0, a.q0)
+    assert b.stop_k0 == a.stop_k0 and len(b.stop_u) == len(a.stop_u)
+    for x, y in zip(a.stop_u, b.stop_u):
+        np.testing.assert_array_equal(x, y)
+    assert (b.Ts, b.alpha_lim, b.max_tilt, b.pivot) == (a.Ts, a.alpha_lim, a.max_tilt, a.pivot)
+    assert b.source == {"scenario": "thesis-sim"} and b.tilted
+
+
+@pytest.mark.parametrize("damage, match", [
+    (lambda f: f.attrs.__setitem__("solver", "hil-c"), "not a plan"),
+    (lambda f: f["stops/periods"].__setitem__(0, 0), "do not match"),
+    (lambda f: f.attrs.__setitem__("Ts", 0.0), "command period"),
+    (lambda f: f["stops/t0"].__setitem__(0, 0.0411), "not on the command period"),
+    (lambda f: f["qdd"].__setitem__((3, 1), np.nan), "finite"),
+])
+def test_a_damaged_plan_file_is_refused_with_the_reason(plan, tmp_path, damage, match):
+    import h5py
+
+    from slosh_toolkit.errors import DataError
+    from slosh_toolkit.planning.playback import read_play_plan
+
+    path = tmp_path / "lean.h5"
+    plan.write(path)
+    with h5py.File(path, "r+") as f:
+        damage(f)
+    with pytest.raises(DataError, match=match):
+        read_play_plan(path)
