@@ -120,16 +120,17 @@ def run(cfg: RealtimeConfig, out: Path, progress=print) -> dict:
             hil = _hil(case, leg, deg, cfg.t_max)
             s = hil.summary()
             ms = py.attrs["mpc_solve_ms"]
-            c_us = np.asarray(hil.run.compute_us, float)
+            c_all = np.asarray(hil.run.compute_us, float)  # NaN on a cycle without a command (it came late)
             T = s["motion_time"]
-            moving = c_us[:int(math.ceil(T / hil.config.Ts)) + 1] if math.isfinite(T) else c_us
+            moving = c_all[:int(math.ceil(T / hil.config.Ts)) + 1] if math.isfinite(T) else c_all
+            c_us, moving = c_all[np.isfinite(c_all)], moving[np.isfinite(moving)]  # the target's answers
             row = {"case": case, "alpha_lim_deg": deg,
                    "python_T": py.motion_time(), "python_peak_deg": math.degrees(float(np.max(py.alpha))),
                    "python_ms_median": ms["median"], "python_ms_p99": ms["p99"], "python_ms_max": ms["max"],
                    "python_failures": py.attrs["mpc_failures"],
                    "c_T": s["motion_time"], "c_peak_deg": math.degrees(s["peak_alpha"]),
                    "c_us_median": float(np.median(c_us)), "c_us_motion_median": float(np.median(moving)), "c_us_p99": float(np.percentile(c_us, 99)),
-                   "c_us_max": float(np.max(c_us)), "c_cycles": int(c_us.size),
+                   "c_us_max": float(np.max(c_us)), "c_cycles": int(c_all.size),
                    "deadline_misses": s["deadline_misses"], "c_failures": int(hil.target_counters.get("mpc_failures", 0)),
                    "c_cold_retries": int(hil.target_counters.get("mpc_cold_retries", 0))}
             row["model_min_T"] = model_min_time(_distance(py), deg, py.params)
