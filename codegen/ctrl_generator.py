@@ -160,7 +160,8 @@ RUNTIME = Path(__file__).with_name("runtime")
 # the HIL target's own sources (slosh_toolkit.codegen.hil.target writes them beside the controller)
 HIL_TARGET_SOURCES = ("slosh_hil_target.c", "slosh_hil_packet.c", "slosh_hmac.c",
                       "slosh_est.c", "slosh_est_cg.c",  # the camera feedback's filter (codegen/est_generator.py)
-                      "slosh_mpc.c")  # the MPC (codegen/mpc_binding.py: DAQP beside it)
+                      "slosh_mpc.c",  # the MPC (codegen/mpc_binding.py: DAQP beside it)
+                      "slosh_play.c")  # a stored plan played (codegen/play_binding.py)
 # the trajectory generator and the reactive/shaped reference (runtime C, twins of slosh_toolkit.control.otg and slosh_toolkit.control.shaping)
 REFERENCE_SOURCES = ("slosh_otg.c", "slosh_otg.h", "slosh_ref.c", "slosh_ref.h")
 

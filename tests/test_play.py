@@ -17,8 +17,9 @@ U_ATOL = 1e-9  # [rad/s^2] the C rows against stopped_motion's (the same numbers
 @pytest.fixture(scope="module")
 def plan():
     """A tilted thesis-sim plan (12 intervals) with synthetic stored stops every 40 ms: each brakes
-    every joint at a constant rate to rest over 30 periods (what the player plays need not be
-    optimal; the stops' planning is tested in test_plan_stops.py)."""
+    every joint at a constant rate to rest over at least 30 periods, within the joints' acceleration
+    limits (what the player plays need not be spill-free; the stops' planning is tested in
+    test_plan_stops.py)."""
     from slosh_toolkit.planning.plan_run import plan_motion
     from slosh_toolkit.planning.planner import PlanConfig
     from slosh_toolkit.planning.stops import StopPlan
@@ -27,8 +28,9 @@ def plan():
                      cfg=PlanConfig(alpha_lim=LIM, max_tilt=math.radians(20.0), intervals=12))
     stops = []
     for k in range(10, mp.t.size - 1, 10):
-        u = np.tile(-mp.qd[k] / (30 * mp.cfg.Ts), (30, 1))
-        stops.append(StopPlan(t0=k * mp.cfg.Ts, k0=k, u=u, T=30 * mp.cfg.Ts, peak=0.0, residual=0.0, end_tilt=0.0,
+        L = max(30, int(math.ceil(np.max(np.abs(mp.qd[k]) / (0.9 * mp.qdd_max)) / mp.cfg.Ts)))
+        u = np.tile(-mp.qd[k] / (L * mp.cfg.Ts), (L, 1))
+        stops.append(StopPlan(t0=k * mp.cfg.Ts, k0=k, u=u, T=L * mp.cfg.Ts, peak=0.0, residual=0.0, end_tilt=0.0,
                               distance=0.0, iterations=0, wall_s=0.0))
     mp.stops, mp.stops_every = stops, 10 * mp.cfg.Ts
     return mp
@@ -190,3 +192,95 @@ def test_a_damaged_plan_file_is_refused_with_the_reason(plan, tmp_path, damage, 
         damage(f)
     with pytest.raises(DataError, match=match):
         read_play_plan(path)
+
+
+@pytest.mark.parametrize("stop_at", [None, 0.3])
+def test_the_hil_target_plays_the_plan_and_its_stop_as_the_exact_player(plan, tmp_path, stop_at):
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    path = tmp_path / "lean.h5"
+    plan.write(path)
+    events = None
+    if stop_at is not None:
+        events = tmp_path / "stop.toml"
+        events.write_text(f"[[events]]\nat = {stop_at}\nstop = true\n")
+    res = run_hil(HILConfig(plan=str(path), controller="play", alpha_lim=LIM, t_max=4.0,
+                            events=None if events is None else str(events)))
+    s = res.summary()
+    p = s["play"]
+    assert p["target_stop"] == p["stop"] and p["target_rest"] == pytest.approx(p["planned_rest"])
+    assert p["tracking_error_max"] < 1e-6  # the plant runs the target's commands (a late one: repeated, corrected)
+    assert s["stopped"] and s["final_error"] < 1e-3 and p["end_tilt_deg"] < 1e-6 + (0.0 if stop_at is None else 90.0)
+    if stop_at is None:  # the plan itself: its replayed liquid to the axis, upright at the end
+        assert p["stop"] == -1 and p["planned_rest"] == pytest.approx(plan.arrivals[-1], abs=plan.cfg.Ts)
+        assert s["peak_alpha"] == pytest.approx(float(np.max(plan.alpha)), abs=1e-6) and p["peak_tilt_deg"] > 15.0
+    else:
+        k = plan.stops[p["stop"]].k0
+        assert k * plan.cfg.Ts >= stop_at - 1e-9 and (k - 10) * plan.cfg.Ts < stop_at
+        assert np.all(np.isfinite(res.run.p))
+
+
+def test_a_played_plan_takes_stops_only(plan):
+    from dataclasses import replace
+
+    from slosh_toolkit.codegen.hil.target import TargetConfig
+    from slosh_toolkit.control.qcqp import QCQPConfig
+    from slosh_toolkit.errors import ParameterError
+    from slosh_toolkit.planning.playback import play_plan
+    from slosh_toolkit.robots.registry import get_robot
+
+    base = TargetConfig(cfg=QCQPConfig().vector(), prm=plan.params.vector(), target=np.zeros(4), controller="play",
+                        play=play_plan(plan))
+    with pytest.raises(ParameterError, match="not new targets"):
+        replace(base, events=np.array([[0.5, 0.0, 0.1, 0.2, 0.3, 0.0]]))
+    with pytest.raises(ParameterError, match="waypoints"):
+        replace(base, waypoints=np.array([[0.1, 0.2, 0.3, 0.0, 1.0]]))
+    with pytest.raises(ParameterError, match="7 joints"):  # a plan of 6 joints on a 7-joint target
+        replace(base, cfg=QCQPConfig(limits=get_robot("panda").limits, qdd_max=(10.0,) * 7).vector())
+
+
+def test_slosh_hil_plan_plays_a_plan_file_and_says_what_it_did(plan, tmp_path, capsys, monkeypatch):
+    import json
+
+    from clihelp import assert_bad_input, slosh
+
+    monkeypatch.chdir(tmp_path)
+    plan.write("lean.h5")
+    (tmp_path / "stop.toml").write_text("[[events]]\nat = 0.2\nstop = true\n")
+    r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--events", "stop.toml", "--out",
+              "played.h5", "--json")
+    assert r.code == 0, r.err
+    d = json.loads(r.out)
+    assert d["play"]["stop"] >= 0 and d["play"]["target_stop"] == d["play"]["stop"]
+    assert d["config"]["plan"] == "lean.h5" and d["config"]["controller"] == "play"
+    assert d["config"]["alpha_lim_deg"] == pytest.approx(10.0)  # the plan's limit
+    r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--out", "played.h5")
+    assert r.code == 0 and "peak angle to the container's axis" in r.out and "played the plan (no stop" in r.out
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-exp", "--plan", "lean.h5", "--out", "x.h5"),
+                     "is of the scenario 'thesis-sim'")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--controller", "mpc",
+                           "--out", "x.h5"), "no --controller")
+    (tmp_path / "goal.toml").write_text("[[events]]\nat = 0.2\ntarget = [0.45, 0.0, 0.4]\n")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--events", "goal.toml",
+                           "--out", "x.h5"), "not new targets")
+    assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "stop.toml", "--out", "x.h5"),
+                     "not a readable HDF5 file")
+
+
+def test_the_egm_target_plays_the_plan_and_its_stop(plan, tmp_path):
+    from slosh_toolkit.codegen.hil.egm_target import nanopb_runtime_missing
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    why = nanopb_runtime_missing()
+    if why is not None:
+        pytest.skip(why)
+    path = tmp_path / "lean.h5"
+    plan.write(path)
+    (tmp_path / "stop.toml").write_text("[[events]]\nat = 0.3\nstop = true\n")
+    res = run_hil(HILConfig(plan=str(path), controller="play", alpha_lim=LIM, t_max=4.0, protocol="egm",
+                            events=str(tmp_path / "stop.toml")))
+    p = res.summary()["play"]
+    assert p["stop"] >= 0 and p["target_stop"] == p["stop"] and p["target_rest"] == pytest.approx(p["planned_rest"])
+    assert p["tracking_error_max"] < 1e-6  # joints in degrees over EGM, speeds the target's own prediction

@@ -102,6 +102,10 @@ class HILConfig:
     events : str or None
         An events file (:mod:`slosh_toolkit.control.events`): new targets and emergency stops the
         target applies at their times.
+    plan : str or None
+        A plan's trajectory log (``slosh plan``, with ``--stops`` its stored stops): the target plays
+        it (``controller = "play"``, :mod:`slosh_toolkit.planning.playback`) instead of controlling;
+        the events may then only be emergency stops.
     """
 
     scenario: str = "thesis-sim"
@@ -125,6 +129,7 @@ class HILConfig:
     initial_alpha_deg: float = 0.0
     protocol: str = "native"
     events: str | None = None
+    plan: str | None = None
 
     def __post_init__(self) -> None:
         from slosh_toolkit.files.limits import check
@@ -140,8 +145,11 @@ class HILConfig:
                 raise ParameterError(f"HIL {name} out of range: {v!r} {unit}".rstrip())
         if not (self.alpha_lim > 0):
             raise ParameterError(f"alpha_lim must be positive or inf, got {self.alpha_lim!r} rad")
-        if self.controller not in ("reactive", "shaped", "mpc"):
-            raise ParameterError(f"controller must be 'reactive', 'shaped' or 'mpc', got {self.controller!r}")
+        if self.controller not in ("reactive", "shaped", "mpc", "play"):
+            raise ParameterError(f"controller must be 'reactive', 'shaped', 'mpc' or 'play', got {self.controller!r}")
+        if (self.controller == "play") != (self.plan is not None):
+            raise ParameterError("the play controller plays a plan: give both controller 'play' and the plan "
+                                 f"(got controller {self.controller!r}, plan {self.plan!r})")
         if self.feedback not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
         if self.protocol not in PROTOCOLS:
@@ -173,8 +181,8 @@ class HILConfig:
 
         return SimConfig(scenario=self.scenario, alpha_lim=self.alpha_lim, solver="c", qcqp_period=self.Ts,
                          Ts=self.Ts, container=self.container, param_set=self.param_set,
-                         t_max=min(self.t_max, 600.0), orientation=self.orientation, controller=self.controller,
-                         task=self.task)
+                         t_max=min(self.t_max, 600.0), orientation=self.orientation,
+                         controller="shaped" if self.controller == "play" else self.controller, task=self.task)
 
 
 @dataclass
@@ -202,7 +210,7 @@ _HIL_FIELDS = {"status": (0, int, STATUS_NO_COMMAND), "compute_us": (0, float, m
 
 def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target: np.ndarray, q0: np.ndarray,
               progress: bool = False, key: bytes | None = None,
-              stall: Callable[[int], float] | None = None, events=None) -> HILRun:
+              stall: Callable[[int], float] | None = None, events=None, pivot: float = 0.0) -> HILRun:
     """The real-time loop against a running target at ``address``.
 
     Parameters
@@ -227,9 +235,12 @@ def run_plant(cfg: HILConfig, address: tuple[str, int], params, robot, x_target:
     events : (EventSchedule, GoalFollower), optional
         The session's on-line events (:mod:`slosh_toolkit.control.events`), which the target
         applies itself: the plant follows their goals for its stop rule.
+    pivot : float
+        The plant's pendulum pivots this far up the container's axis [m] (a tilted plan's,
+        :func:`slosh_toolkit.control.plant.plant_function`; 0 upright).
     """
     n_max = int(math.ceil(cfg.t_max / cfg.Ts)) + 1
-    plant = Plant(robot, params.vector(), cfg.Ts, q0)
+    plant = Plant(robot, params.vector(), cfg.Ts, q0, pivot=pivot)
     plant.warm_up()
     if cfg.initial_alpha_deg:
         plant.p = plant.p + np.array([math.radians(cfg.initial_alpha_deg), 0.0, 0.0, 0.0])

@@ -34,14 +34,17 @@ class HILResult:
     params: object
     x_target: np.ndarray
     attrs: dict = field(default_factory=dict)
+    alpha_axis: np.ndarray | None = None  # (N,) [rad] a tilted plan's: the liquid's angle to the container's axis
 
     def sim_result(self):
-        """The run as a :class:`slosh_toolkit.control.simulator.SimResult` (angles, motion time, summary)."""
+        """The run as a :class:`slosh_toolkit.control.simulator.SimResult` (angles, motion time, summary);
+        ``alpha`` is the angle to the container's axis for a played tilted plan."""
         from slosh_toolkit.control.simulator import SimResult
         from slosh_toolkit.liquid.pendulum import sloshing_angle
 
         r = self.run
-        return SimResult(t=r.t, q=r.q, qd=r.qd, qdd=r.qdd, x=r.x, alpha=sloshing_angle(r.p[:, 0], r.p[:, 2]),
+        alpha = self.alpha_axis if self.alpha_axis is not None else sloshing_angle(r.p[:, 0], r.p[:, 2])
+        return SimResult(t=r.t, q=r.q, qd=r.qd, qdd=r.qdd, x=r.x, alpha=alpha,
                          theta=r.p[:, 0], phi=r.p[:, 2], p=r.p, solve_us=r.compute_us, status=r.status,
                          xref=np.full((r.t.size, 4), np.nan), config=self.config.sim_config(), params=self.params,
                          x_target=self.x_target, attrs=dict(self.attrs))
@@ -75,6 +78,7 @@ class HILResult:
             "status_counts": s["status_counts"], "plant": dict(r.counters), "target": dict(self.target_counters),
             "config": self.config.to_dict(),
             **({"events": self.attrs["events"]} if "events" in self.attrs else {}),
+            **({"play": self.attrs["play"]} if "play" in self.attrs else {}),
         }
 
     def write(self, path) -> None:
@@ -93,6 +97,26 @@ class HILResult:
         write_log(path, self.sim_result(), extra, solver="hil-c",
                   config={**c.to_dict(), "target_counters": self.target_counters, "plant_counters": r.counters},
                   more_attrs=more)
+
+
+def _played(res: HILResult, play, robot, expected: dict) -> HILResult:
+    """A played plan's result: the angle to the axis (tilted), the tilt, and the ``play`` summary (the
+    stop taken, the rest planned and run, the largest joint distance from the exact player's motion)."""
+    from slosh_toolkit.planning.axis import axis_angle, tilt_angle
+
+    r = res.run
+    tilt = tilt_angle(robot, r.q)
+    if play.tilted:
+        res.alpha_axis = axis_angle(robot, r.q, r.p)
+    K = min(expected["q"].shape[0], r.q.shape[0])
+    res.attrs["play"] = {
+        "plan": str(res.config.plan), "stop": int(expected["stop"]), "planned_rest": float(expected["rest"]),
+        "target_stop": int(res.target_counters.get("play_stop", -1)),
+        "target_rest": float(res.target_counters.get("play_rest_cycle", -1)) * play.Ts,
+        "tracking_error_max": float(np.max(np.abs(r.q[:K] - expected["q"][:K]))) if K else 0.0,
+        "max_tilt_deg": math.degrees(play.max_tilt), "peak_tilt_deg": math.degrees(float(np.max(tilt))),
+        "end_tilt_deg": math.degrees(float(tilt[-1])), "pivot": play.pivot}
+    return res
 
 
 def _task_session(cfg: HILConfig, params):
@@ -124,6 +148,9 @@ def session_setup(cfg: HILConfig, params=None, robot=None):
     from slosh_toolkit.robots.scenarios import scenario_liquid
 
     attrs, dwells = {}, None
+    if cfg.plan is not None:  # a played plan: its own start, end and stops
+        robot, params, play, tcfg, x_target, _ = _plan_session(cfg, params, robot)
+        return robot, params, play.q0, tcfg, x_target, attrs, dwells
     if cfg.task is not None:
         robot, params, q0, tcfg, x_target, waypoints, dwells = _task_session(cfg, params)
         attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool),
@@ -156,6 +183,71 @@ def session_setup(cfg: HILConfig, params=None, robot=None):
 
         tcfg = replace(tcfg, events=_event_rows(session_events(cfg, robot, q0)))
     return robot, params, q0, tcfg, x_target, attrs, dwells
+
+
+def _plan_session(cfg: HILConfig, params, robot):
+    """A played plan's session (``cfg.plan``): the robot and liquid of its scenario or task, the plan
+    read back (:func:`slosh_toolkit.planning.playback.read_play_plan`), the target's configuration, and
+    the motion the player makes on an exact plant (:func:`expected_play`) for the plant's stop rule."""
+    from slosh_toolkit.codegen.hil.target import TargetConfig
+    from slosh_toolkit.control.qcqp import QCQPConfig
+    from slosh_toolkit.planning.playback import read_play_plan
+    from slosh_toolkit.robots.irb140 import IRB140
+    from slosh_toolkit.robots.scenarios import scenario_liquid
+
+    play = read_play_plan(cfg.plan)
+    if cfg.task is not None:
+        from slosh_toolkit.control.simulator import SimConfig
+        from slosh_toolkit.control.task_run import task_controller_config
+        from slosh_toolkit.robots.task import load_task
+
+        task = load_task(cfg.task)
+        robot = task.robot_model()
+        params = params if params is not None else task.params()
+        qc = task_controller_config(task, robot, SimConfig.for_task(cfg.task, qcqp_period=cfg.Ts, Ts=cfg.Ts)).qcqp
+    else:
+        robot = robot or IRB140()
+        _, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
+        qc = QCQPConfig(Ts=cfg.Ts)
+    n = getattr(robot, "n_joints", 6)
+    if play.n != n or play.robot != getattr(robot, "name", play.robot):
+        raise InputError(f"the plan {cfg.plan!r} is for {play.robot} ({play.n} joints), the session's robot is "
+                         f"{getattr(robot, 'name', 'robot')} ({n} joints): give the plan's --scenario or --task")
+    if abs(play.Ts - cfg.Ts) > 1e-12:
+        raise InputError(f"the plan's command period is {play.Ts:g} s, the session's {cfg.Ts:g} s: give --Ts {play.Ts:g}")
+    stop_at = None
+    if cfg.events is not None:
+        schedule = session_events(cfg, robot, play.q0)
+        if any(ev.kind != "stop" for ev in schedule.events):
+            raise InputError(f"a played plan takes emergency stops, not new targets (events file {cfg.events!r})")
+        stop_at = schedule.events[0].at if schedule.events else None
+    qc = qc.replace(alpha_lim=play.alpha_lim if math.isfinite(play.alpha_lim) else qc.alpha_lim)
+    expected = expected_play(play, np.asarray(qc.qdd_max, float), stop_at)
+    x_end = np.asarray(robot.fk_np(expected["q"][-1])[:4], float)
+    rows = None if stop_at is None else np.array([[ev.at, 1.0, 0.0, 0.0, 0.0, 0.0] for ev in schedule.events])
+    tcfg = TargetConfig(cfg=qc.vector(), prm=params.vector(), target=x_end, stop_after=cfg.stop_after,
+                        grace_us=cfg.grace_us, controller="play", play=play, events=rows)
+    return robot, params, play, tcfg, x_end, expected
+
+
+def expected_play(play, qdd_max, stop_at: float | None = None) -> dict:
+    """The motion the C player (:class:`slosh_toolkit.codegen.play_binding.CPlayer`) makes of ``play`` on
+    an exact plant (eq. 4.2), a stop asked for at ``stop_at`` [s] (None: none): ``q`` (K, n) to its
+    rest, ``rest`` [s], ``stop`` (the stored stop taken, -1 none)."""
+    from slosh_toolkit.codegen.play_binding import CPlayer
+    from slosh_toolkit.control.plant import integrate_joints
+
+    c = CPlayer(play, qdd_max)
+    k_req = None if stop_at is None else int(math.ceil(stop_at / play.Ts - 1e-9))
+    q, qd = np.asarray(play.q0, float).copy(), np.zeros(play.n)
+    Q = [q]
+    for k in range(play.qdd.shape[0] + sum(u.shape[0] for u in play.stop_u) + 1):
+        u, mode, _, _ = c.step(k, q, qd, stop=k_req is not None and k >= k_req)
+        if mode == "rest" and (k_req is None or k >= k_req):
+            break
+        q, qd = integrate_joints(q, qd, u, play.Ts)
+        Q.append(q)
+    return {"q": np.array(Q), "rest": c.rest_sample * play.Ts, "stop": c.stop_taken}
 
 
 def session_events(cfg: HILConfig, robot, q0):
@@ -212,9 +304,16 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
     """
     from slosh_toolkit.codegen.hil.packets import load_key
 
-    robot, params, q0, tcfg, x_target, attrs, dwells = session_setup(cfg, params, robot)
-    schedule = session_events(cfg, robot, q0)
-    follower = _goal_follower(cfg, robot, tcfg, x_target) if schedule is not None else None
+    play = None
+    if cfg.plan is not None:
+        robot, params, play, tcfg, x_target, expected = _plan_session(cfg, params, robot)
+        q0, attrs, dwells, schedule, follower = play.q0, {}, None, None, None
+        if cfg.task is not None:
+            attrs = {"task": Path(cfg.task).stem, "robot": robot.name, "tool": np.asarray(robot.tool)}
+    else:
+        robot, params, q0, tcfg, x_target, attrs, dwells = session_setup(cfg, params, robot)
+        schedule = session_events(cfg, robot, q0)
+        follower = _goal_follower(cfg, robot, tcfg, x_target) if schedule is not None else None
     key = load_key(key_file) if key_file is not None else None
     if cfg.protocol == "egm":
         from slosh_toolkit.codegen.hil.egm_target import cached_egm
@@ -231,7 +330,8 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
         proc = TargetProcess(exe, conf, peer=cfg.peer, key_file=key_file, die_with_parent=True)
         with proc:
             run = run_plant(cfg, proc.address, params, robot, x_target, q0, progress=progress, key=key,
-                            stall=stall, events=None if schedule is None else (schedule, follower))
+                            stall=stall, events=None if schedule is None else (schedule, follower),
+                            pivot=0.0 if play is None else play.pivot)
             if not proc.alive():
                 raise TargetError(f"slosh-hil-target died during the run (exit {proc.proc.returncode}): "
                                   f"{proc.proc.stderr.read().strip()}")
@@ -244,6 +344,8 @@ def run_hil(cfg: HILConfig, params=None, robot=None, exe: str | Path | None = No
         attrs["events"] = event_metrics(run.t, run.x, schedule.fired)
         x_target = schedule.final_target(x_target)
     res = HILResult(config=cfg, run=run, target_counters=counters, params=params, x_target=x_target, attrs=attrs)
+    if play is not None:
+        return _played(res, play, robot, expected)
     if cfg.task is not None:
         from slosh_toolkit.control.task_run import arrival_times
 

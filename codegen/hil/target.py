@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from slosh_toolkit.codegen.build import compile_executable
+from slosh_toolkit.codegen.play_binding import PLAY_GAINS
 from slosh_toolkit.codegen.emit import EmittedFunction
 from slosh_toolkit.codegen.hil.wire import CODEC_SOURCES, codec_sources
 from slosh_toolkit.codegen.templating import c_number, render
@@ -100,9 +101,10 @@ def write_target(out: Path, emitted: tuple[EmittedFunction, ...], cg_header: str
                                                        **sz))
     from slosh_toolkit.codegen.mpc_binding import copy_daqp
 
-    main, mpc, _ = copy_runtime(out, ("slosh_hil_target.c", "slosh_mpc.c", "slosh_mpc.h"))
+    main, mpc, _, play, _ = copy_runtime(out, ("slosh_hil_target.c", "slosh_mpc.c", "slosh_mpc.h", "slosh_play.c",
+                                               "slosh_play.h"))
     copy_daqp(out)  # the MPC's solver (slosh_mpc.h): daqp/*.h and libdaqp.so beside the sources
-    return [main, mpc, *codec_sources(out, n_joints)]
+    return [main, mpc, play, *codec_sources(out, n_joints)]
 
 
 def build_target(out: Path, sources: list[Path]) -> Path:
@@ -187,6 +189,10 @@ class TargetConfig:
         The MPC's configuration (:meth:`slosh_toolkit.control.mpc.MPCConfig.c_vector`).
     mpc_model : (22,) array, optional
         The MPC's axis model (:meth:`slosh_toolkit.control.mpc.AxisProblem.c_model`).
+    play : PlayPlan, optional
+        The ``play`` controller's plan and stored stops (:class:`slosh_toolkit.planning.playback.PlayPlan`),
+        played with the tracking gains ``play_gains`` (kp [1/s^2], kd [1/s];
+        ``codegen/runtime/slosh_play.h``); its events may only be emergency stops.
     keep_reactive : bool
         The shaped controller's first motion takes the reactive reference whatever the shaping rule
         says (:func:`slosh_toolkit.codegen.c_engine.keep_reactive`, computed by the session from the
@@ -212,6 +218,8 @@ class TargetConfig:
     mpc: np.ndarray | None = None
     mpc_model: np.ndarray | None = None
     keep_reactive: bool = False
+    play: object = None
+    play_gains: tuple = PLAY_GAINS
 
     def __post_init__(self) -> None:
         from slosh_toolkit.codegen.ctrl_binding import joints_of_cfg
@@ -238,6 +246,8 @@ class TargetConfig:
                 if v is None or np.shape(v) != (n,):
                     raise ParameterError(f"the mpc controller's target configuration needs {name} ({n} numbers), got "
                                          f"{None if v is None else np.shape(v)}")
+        if self.controller == "play":
+            self._check_play(joints_of_cfg(self.cfg))
         if not (math.isfinite(self.grace_us) and 0 <= self.grace_us <= 1e6):
             raise ParameterError(f"grace_us must be 0..1e6 us, got {self.grace_us}")
         if self.estimator is not None:
@@ -258,8 +268,24 @@ class TargetConfig:
             raise ParameterError(f"kappa must be 0..10 standard deviations, got {self.kappa!r}")
 
 
-TARGET_CONTROLLERS = ("reactive", "shaped", "mpc")
-_CONTROLLER_CODE = {"reactive": 0, "shaped": 1, "mpc": 2}  # slosh_hil_target.c: SLOSH_REF_*, HIL_MPC
+    def _check_play(self, n: int) -> None:
+        from slosh_toolkit.errors import ParameterError
+
+        if self.play is None or self.play.n != n:
+            raise ParameterError(f"the play controller's target configuration needs a plan of {n} joints, got "
+                                 f"{None if self.play is None else f'{self.play.n} joints'}")
+        if self.waypoints is not None:
+            raise ParameterError("a played plan has its waypoints in it: no target waypoints")
+        if self.events is not None and np.any(np.asarray(self.events)[:, 1] != 1.0):
+            raise ParameterError("a played plan takes emergency stops, not new targets")
+        kp, kd = self.play_gains
+        if not (math.isfinite(kp) and math.isfinite(kd) and kp >= 0.0 and kd >= 0.0):
+            raise ParameterError(f"the play controller's gains must be finite and >= 0, got {self.play_gains!r}")
+
+
+TARGET_CONTROLLERS = ("reactive", "shaped", "mpc", "play")
+# slosh_hil_target.c: SLOSH_REF_*, HIL_MPC, HIL_PLAY
+_CONTROLLER_CODE = {"reactive": 0, "shaped": 1, "mpc": 2, "play": 3}
 
 
 def with_mpc(c: TargetConfig, qcqp_cfg, params, mpc=None) -> TargetConfig:
@@ -311,6 +337,16 @@ def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "shaped",
     return with_mpc(c, qcqp_cfg, params) if controller == "mpc" else c
 
 
+def _play_lines(play, gains, nums) -> str:
+    """The play controller's lines (after ``cfg``): setup, the plan's rows, each stop and its rows."""
+    lines = [f"play_setup {nums((*gains, *play.q0))}"]
+    lines += [f"play_row {nums(r)}" for r in np.asarray(play.qdd, float)]
+    for k0, u in zip(play.stop_k0, play.stop_u):
+        lines.append(f"play_stop {int(k0)} {int(u.shape[0])}")
+        lines += [f"play_stop_row {nums(r)}" for r in np.asarray(u, float)]
+    return "\n".join(lines) + "\n"
+
+
 def write_config(path: str | Path, c: TargetConfig) -> Path:
     """The target's configuration file (``%.17g`` numbers; ``inf`` as ``inf``)."""
 
@@ -333,6 +369,8 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
         text += f"estimator {nums(c.estimator)}\nkappa {c_number(float(c.kappa))}\n"
     for e in ([] if c.events is None else np.asarray(c.events, float)):
         text += f"event {nums(e)}\n"
+    if c.controller == "play":
+        text += _play_lines(c.play, c.play_gains, nums)
     path = Path(path)
     path.write_text(text)
     return path

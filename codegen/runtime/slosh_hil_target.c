@@ -11,7 +11,8 @@
  * qd_ref, u, status, compute time): the reference (slosh_ref.h: the reactive controller's
  * trajectory generation from the task state to the target, or the shaped one; or slosh_mpc.h: the
  * MPC's, controller 2), then slosh_ctrl_step, then eq. 4.2 (q_ref = q + Ts qd + Ts^2 u / 2, qd_ref =
- * qd + Ts u).
+ * qd + Ts u). Controller 3 plays a stored plan and its stored stops instead (slosh_play.h: no
+ * solve; an emergency stop event or the spill-safe stop takes the next stored stop).
  * Faults (docs/hil.md):
  *   - the session belongs to one peer: --peer, or the sender of the first valid state packet;
  *     datagrams from any other address are counted as foreign and ignored;
@@ -88,6 +89,7 @@
 #include "slosh_otg.h"
 #include "slosh_ref.h"
 #include "slosh_mpc.h"
+#include "slosh_play.h"
 #include "slosh_hil_target_gen.h"
 
 #define NQ SLOSH_CTRL_NQ
@@ -135,6 +137,7 @@ static void on_signal(int sig)
 #define EV_MOVING 1e-6         /* relative: an axis brakes when its speed exceeds this times the largest */
 #define EV_BRAKE_MARGIN 1e-3   /* the braking point is planned for this fraction less deceleration */
 #define HIL_MPC 2              /* the controller: the MPC's reference (slosh_mpc.h; config lines mpc, mpc_model) */
+#define HIL_PLAY 3             /* or a stored plan and its stops, played (slosh_play.h; config lines play_*) */
 
 typedef struct {
     double cfg[SLOSH_CTRL_NCFG];
@@ -160,6 +163,10 @@ typedef struct {
     int camera;
     double est_setup[SLOSH_EST_NSETUP];
     double kappa;
+    /* a played plan (HIL_PLAY): play_setup (kp, kd, q0), then play_row, play_stop and play_stop_row lines */
+    int play_ready; /* play_setup came */
+    int play_bad;   /* a play line the player refused (its line number) */
+    slosh_play play;
 } hil_config;
 
 typedef struct {
@@ -235,6 +242,10 @@ typedef struct {
     /* the predicted joint state each of the last cycles was first answered from (pred_tag: the cycle + 1) */
     unsigned long long pred_tag[CMD_RING];
     double pred_q[CMD_RING][NQ], pred_qd[CMD_RING][NQ];
+    /* a played plan: its cycle (the cycles since the first state, through renumberings) */
+    long play_k;
+    long long play_seq;           /* the cycle number play_k was for (-1: none yet) */
+    int play_stop;                /* an emergency stop was asked for (an event, or the spill-safe stop) */
     /* the shared key (--key-file) */
     int keyed;
     /* --log FILE: one record of LOG_DOUBLES doubles per answered cycle (docs/egm.md) */
@@ -272,7 +283,9 @@ static int read_numbers(char *s, double *x, int n)
 }
 
 /* Lines "key numbers...": cfg (SLOSH_CTRL_NCFG), prm (3), target (4), stop_after, grace_us,
- * max_cycles; '#' starts a comment. Returns 0, or 2 with a message on stderr. */
+ * max_cycles; '#' starts a comment. A played plan (controller 3): play_setup (kp, kd, q0: 2 + NQ)
+ * after cfg, its play_row lines (NQ each), then per stored stop play_stop (k0, rows) and its rows
+ * play_stop_row (NQ each). Returns 0, or 2 with a message on stderr. */
 static int load_config(const char *path, hil_config *c)
 {
     char line[4096];
@@ -316,7 +329,8 @@ static int load_config(const char *path, hil_config *c)
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 1e6;
             c->grace_us = v;
         } else if (strcmp(key, "controller") == 0) {
-            ok = read_numbers(line + used, &v, 1) && (v == SLOSH_REF_REACTIVE || v == SLOSH_REF_SHAPED || v == HIL_MPC);
+            ok = read_numbers(line + used, &v, 1) &&
+                 (v == SLOSH_REF_REACTIVE || v == SLOSH_REF_SHAPED || v == HIL_MPC || v == HIL_PLAY);
             c->controller = (int)v;
         } else if (strcmp(key, "keep_reactive") == 0) {
             ok = read_numbers(line + used, &v, 1) && (v == 0 || v == 1);
@@ -345,6 +359,23 @@ static int load_config(const char *path, hil_config *c)
         } else if (strcmp(key, "kappa") == 0) {
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 10;
             c->kappa = v;
+        } else if (strcmp(key, "play_setup") == 0) {
+            double g[2 + NQ], qdd[NQ];
+            int i;
+            ok = c->have[0] && read_numbers(line + used, g, 2 + NQ);
+            for (i = 0; ok && i < NQ; i++)
+                qdd[i] = c->cfg[SLOSH_CTRL_CFG_QDD_MAX + i];
+            ok = ok && slosh_play_init(&c->play, NQ, c->cfg[SLOSH_CTRL_CFG_TS], g[0], g[1], qdd, g + 2) == SLOSH_PLAY_OK;
+            c->play_ready = ok;
+        } else if (strcmp(key, "play_row") == 0 || strcmp(key, "play_stop_row") == 0) {
+            double u[NQ];
+            ok = c->play_ready && read_numbers(line + used, u, NQ) &&
+                 (key[5] == 'r' ? slosh_play_add_row(&c->play, u) : slosh_play_add_stop_row(&c->play, u)) == SLOSH_PLAY_OK;
+        } else if (strcmp(key, "play_stop") == 0) {
+            double a[2];
+            ok = c->play_ready && read_numbers(line + used, a, 2) && a[0] >= 0 && a[0] < 1e9 && a[1] >= 1 && a[1] < 1e9 &&
+                 a[0] == floor(a[0]) && a[1] == floor(a[1]) &&
+                 slosh_play_add_stop(&c->play, (long)a[0], (long)a[1]) == SLOSH_PLAY_OK;
         } else if (strcmp(key, "max_cycles") == 0) {
             ok = read_numbers(line + used, &v, 1) && v >= 0 && v <= 1e12;
             c->max_cycles = (long long)v;
@@ -364,6 +395,24 @@ static int load_config(const char *path, hil_config *c)
         fprintf(stderr, PROG ": %s: needs the lines cfg (%d numbers), prm (%d) and target (4)\n", path,
                 SLOSH_CTRL_NCFG, SLOSH_CTRL_NPRM);
         return 2;
+    }
+    if (c->controller == HIL_PLAY) {
+        int i;
+        if (!c->play_ready || slosh_play_finish(&c->play) != SLOSH_PLAY_OK) {
+            fprintf(stderr, PROG ": %s: the play controller needs play_setup after cfg, the plan's play_row lines, and "
+                            "each play_stop followed by its play_stop_row lines\n", path);
+            return 2;
+        }
+        for (i = 0; i < c->n_events; i++)
+            if ((int)c->events[i][1] != EV_STOP) {
+                fprintf(stderr, PROG ": %s: a played plan takes emergency stops, not new targets (event %d)\n", path,
+                        i + 1);
+                return 2;
+            }
+        if (c->n_waypoints > 0) {
+            fprintf(stderr, PROG ": %s: a played plan has its waypoints in it (no waypoint lines)\n", path);
+            return 2;
+        }
     }
     if (c->controller == HIL_MPC && !(c->have_mpc[0] && c->have_mpc[1])) {
         fprintf(stderr, PROG ": %s: the mpc controller needs the lines mpc (%d numbers) and mpc_model (%d)\n", path,
@@ -561,7 +610,7 @@ static int init_reference(hil_target *h)
     const double *c = h->cfg.cfg, *p = h->ctrl.prm;
     if (h->cfg.controller == HIL_MPC)
         slosh_mpc_retarget(&h->mpc);
-    return slosh_ref_init(&h->ref, h->cfg.controller == HIL_MPC ? SLOSH_REF_REACTIVE : h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
+    return slosh_ref_init(&h->ref, h->cfg.controller >= HIL_MPC ? SLOSH_REF_REACTIVE : h->cfg.controller, h->Ts, c + SLOSH_CTRL_CFG_XD_MAX, c + SLOSH_CTRL_CFG_XDD_MAX,
                           h->ref_lim, p[SLOSH_CTRL_PRM_WN], p[SLOSH_CTRL_PRM_XI], p[SLOSH_CTRL_PRM_G],
                           h->cfg.target, h->cfg.shaping, 1);
 }
@@ -744,6 +793,37 @@ static void ease_orientation(hil_target *h, const double xref[4], const double x
         cnt->eased++;
 }
 
+/* A played plan's step (HIL_PLAY) from (h->q, h->qd): the plan's row, or its stop's, with the tracking
+ * feedback (slosh_play.h). The player's cycle counts the cycles since the first state (a renumbering
+ * of the plant's cycles is one more cycle). An emergency stop event due, or the spill-safe stop
+ * (states missing or late, a command guarded), asks for the stop: the next stored stop (or the plan's
+ * own rest), played to its end even when the states come back. */
+static void play_control(hil_target *h, slosh_hil_command *cmd)
+{
+    int i, mode;
+    const long long seq = (long long)h->next_seq;
+    if (h->play_seq < 0)
+        h->play_k = 0;
+    else if (seq > h->play_seq)
+        h->play_k += (long)(seq - h->play_seq);
+    else if (seq < h->play_seq)
+        h->play_k += 1;
+    h->play_seq = seq;
+    while (h->ev_next < h->cfg.n_events && h->cfg.events[h->ev_next][0] <= (double)h->play_k * h->Ts + 1e-9) {
+        h->ev_next++; /* every event of a played plan is a stop (load_config) */
+        h->play_stop = 1;
+    }
+    if (h->stopping)
+        h->play_stop = 1;
+    mode = slosh_play_step(&h->cfg.play, h->play_k, h->play_stop, h->q, h->qd, cmd->u, NULL, NULL);
+    cmd->status = SLOSH_CTRL_SOLVED;
+    cmd->info = (uint32_t)(mode < 0 ? 0xFF : mode);
+    for (i = 0; i < NQ; i++) {
+        cmd->q_ref[i] = h->q[i] + h->Ts * h->qd[i] + 0.5 * h->Ts * h->Ts * cmd->u[i];
+        cmd->qd_ref[i] = h->qd[i] + h->Ts * cmd->u[i];
+    }
+}
+
 /* One step from (h->q, h->qd, h->dp): fills the command's references, u and status. */
 static void control(hil_target *h, slosh_hil_command *cmd, hil_counters *cnt)
 {
@@ -751,7 +831,12 @@ static void control(hil_target *h, slosh_hil_command *cmd, hil_counters *cnt)
     const double *goal = h->stopping ? h->stop_goal : h->cfg.target;
     slosh_otg_out ref;
     slosh_ctrl_info info;
-    int i, finite = task_state(h, h->q, h->qd, x, v) == 0;
+    int i, finite;
+    if (h->cfg.controller == HIL_PLAY) {
+        play_control(h, cmd);
+        return;
+    }
+    finite = task_state(h, h->q, h->qd, x, v) == 0;
     if (h->stopping)
         set_stop_goal(h);
     for (i = 0; i < 4; i++) {
@@ -1294,15 +1379,15 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             "\"compute_max_ns\": %lld, \"frames_applied\": %llu, \"frames_refused\": %llu, "
             "\"frames_unused\": %llu, \"frames_late\": %llu, \"camera_datagrams\": %llu, \"est_settled_seq\": %lld, "
             "\"eased\": %llu, \"rebased\": %llu, \"reinputs\": %llu, \"late_stops\": %llu, \"mpc_failures\": %ld, "
-            "\"mpc_cold_retries\": %ld, "
+            "\"mpc_cold_retries\": %ld, \"play_stop\": %ld, \"play_rest_cycle\": %ld, "
             "\"keyed\": %s, "
             "\"peer\": ",
             c->received, c->accepted, c->malformed, c->foreign, c->stale, c->out_of_order, c->lost, c->seq_resyncs,
             c->extrapolated, c->stopping, c->resyncs, c->guarded, c->sent, c->send_errors, c->compute_max_ns,
             c->frames_applied, c->frames_refused, c->frames_unused, c->frames_late, c->camera_datagrams,
             c->est_settled_seq, c->eased, c->rebased, c->reinputs, c->late_stops, h->mpc.failures,
-            h->mpc.cold_retries,
-            h->keyed ? "true" : "false");
+            h->mpc.cold_retries, h->cfg.controller == HIL_PLAY ? slosh_play_stop_taken(&h->cfg.play) : -1L,
+            h->cfg.controller == HIL_PLAY ? slosh_play_rest_sample(&h->cfg.play) : -1L, h->keyed ? "true" : "false");
     if (have_peer && inet_ntop(AF_INET, &peer->sin_addr, addr, sizeof addr))
         fprintf(out, "\"%s:%u\"", addr, (unsigned)ntohs(peer->sin_port));
     else
@@ -1478,6 +1563,7 @@ int main(int argc, char **argv)
         slosh_ref_keep_reactive(&h->ref, h->cfg.keep_reactive); /* the first motion (restarts follow the rule) */
     }
     h->last_rx_seq = -1;
+    h->play_seq = -1;
     h->prev_angle_seq = -1;
     h->settled_cycles = -1;
     cnt.est_settled_seq = -1;

@@ -326,3 +326,33 @@ def events_text(data: dict) -> str:
                                                             else "not settled") +
                  (f", {1e3 * e['distance']:.1f} mm of braking" if "distance" in e else ""))
     return text
+
+
+def add_plan_option(p: argparse.ArgumentParser, stop: str) -> None:
+    """``--plan PLAN.h5``: the target plays a plan (:mod:`slosh_toolkit.planning.playback`); ``stop``
+    names what takes its stored stops."""
+    p.add_argument("--plan", metavar="PLAN.h5",
+                   help="play a plan's trajectory log (slosh plan, upright or --max-tilt; with --stops its stored "
+                        "stops) on the target instead of controlling: each cycle the plan's joint acceleration, "
+                        f"with a joint PD on the tracking error; {stop} takes the next stored stop (docs/hil.md, "
+                        "'Playing a plan'). Give the plan's --scenario or --task; --alpha-lim defaults to the plan's")
+
+
+def plan_args(args) -> None:
+    """``--plan``: the play controller, the plan's limit unless ``--alpha-lim``; its scenario or task
+    must be the one given."""
+    from pathlib import Path
+
+    from slosh_toolkit.planning.playback import read_play_plan
+
+    if args.controller not in (None, "play"):
+        raise InputError(f"--plan plays the plan: no --controller (got {args.controller!r})")
+    play = read_play_plan(args.plan)
+    src = play.source or {}
+    if args.scenario is not None and src.get("scenario") not in (None, args.scenario):
+        raise InputError(f"the plan {args.plan!r} is of the scenario {src['scenario']!r}, not {args.scenario!r}")
+    if args.task is not None and src.get("task") and Path(src["task"]).name != Path(args.task).name:
+        raise InputError(f"the plan {args.plan!r} is of the task {src['task']!r}, not {args.task!r}")
+    args.controller = "play"
+    if args.alpha_lim is None:
+        args.alpha_lim = play.alpha_lim

@@ -6,10 +6,10 @@ from __future__ import annotations
 import argparse
 import math
 
-from slosh_toolkit.commands.common import (CommandResult, add_camera_options, add_controller_option,
+from slosh_toolkit.commands.common import (CommandResult, add_camera_options, add_controller_option, add_plan_option,
                                            add_events_option, add_json_flag, add_run_options, arg_float, arg_int,
                                            camera_from_args, check_events, declare_extra, declare_io, events_text,
-                                           run_config)
+                                           plan_args, run_config)
 
 
 def add_parser(sub) -> None:
@@ -64,10 +64,11 @@ def add_parser(sub) -> None:
                         "sending EgmRobot datagrams (joints in degrees) to 'slosh-egm', which answers EgmSensor "
                         "with the planned joints and speeds (docs/egm.md)")
     add_events_option(p)
+    add_plan_option(p, "an emergency stop (--events, or the spill-safe stop on lost states)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="trajectory log")
     p.add_argument("--plot", metavar="DIR", help="write the latency figure and the run's figures")
     add_json_flag(p)
-    declare_io(p, inputs=("params", "target", "task", "key_file", "events"), files=("out",), dirs=("plot",))
+    declare_io(p, inputs=("params", "target", "task", "key_file", "events", "plan"), files=("out",), dirs=("plot",))
     declare_extra(p, "egm", "slosh hil --protocol egm", when=_speaks_egm)
     p.set_defaults(run=run)
 
@@ -95,10 +96,12 @@ def run(args) -> CommandResult:
 
         params, _ = load_params(args.params)
     check_events(args)
+    if args.plan:
+        plan_args(args)
     common = {"drop_rate": args.drop_rate, "delay_ms": args.delay_ms, "lag": args.lag, "feedback": args.feedback,
               "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer,
               "camera": camera_from_args(args), "initial_alpha_deg": args.initial_alpha_deg,
-              "protocol": getattr(args, "protocol", "native"), "events": args.events}
+              "protocol": getattr(args, "protocol", "native"), "events": args.events, "plan": args.plan}
     cfg = run_config(HILConfig, args, common)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
@@ -118,7 +121,18 @@ def run(args) -> CommandResult:
             f"{data['lost_packets']} lost packets; compute {data['compute_us']['median']:.1f} us median "
             f"(max {data['compute_us']['max']:.1f}), round trip {data['roundtrip_us']['median']:.0f} us median "
             f"(p99 {data['roundtrip_us']['p99']:.0f}, max {data['roundtrip_us']['max']:.0f}); "
-            f"peak alpha {data['peak_alpha_deg']:.2f} deg, "
+            + ("peak angle to the container's axis" if data.get("play", {}).get("max_tilt_deg", 0.0) > 0.0
+               else "peak alpha") + f" {data['peak_alpha_deg']:.2f} deg, "
             + (f"motion time {mt:.3f} s" if math.isfinite(mt) else "the robot did not stop at the target")
-            + events_text(data) + f"\nwritten {args.out}")
+            + events_text(data) + _play_text(data) + f"\nwritten {args.out}")
     return CommandResult(data, text)
+
+
+def _play_text(data: dict) -> str:
+    p = data.get("play")
+    if not p:
+        return ""
+    stop = "no stop" if p["stop"] < 0 else f"stored stop {p['stop']}"
+    return (f"; played the plan ({stop}, at rest {p['target_rest']:.3f} s, planned {p['planned_rest']:.3f} s; "
+            f"{1e3 * p['tracking_error_max']:.3g} mrad from the exact player's joints; tilt up to "
+            f"{p['peak_tilt_deg']:.1f} deg, {p['end_tilt_deg']:.2f} deg at the end)")
