@@ -23,7 +23,7 @@ bound beside it.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +45,8 @@ class TiltFrontierConfig:
     [deg], the tilt allowed ``max_tilt_deg`` [deg], the target limits ``target_deg`` [deg], the
     planner's ``intervals`` per leg and, at the target limits, the plan robust to a pivot known to
     ``robust_pivot_mm`` [mm] (0: none), and at the limits ``stops_deg`` [deg] the tilted plan's
-    emergency stops planned ahead every ``stops_every_s`` [s] (``slosh plan --stops``; 0: none)."""
+    emergency stops planned ahead every ``stops_every_s`` [s] (``slosh plan --stops``; 0: none) and,
+    with ``play``, the plan with its stops played on the HIL target (``slosh hil --plan``)."""
 
     cases: tuple = ("thesis-sim", "ur5_pick_place")
     limits_deg: tuple = (15.0, 10.0, 7.0, 5.0)
@@ -55,6 +56,7 @@ class TiltFrontierConfig:
     robust_pivot_mm: float = 10.0
     stops_every_s: float = 0.2
     stops_deg: tuple = (10.0,)
+    play: bool = True
 
 
 def rule_angles(robot, q, qd, qdd, p, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -153,7 +155,7 @@ def _stops(tp, every: float) -> dict:
     except PlanError as e:
         return {"stops_failed": str(e)}
     skipped = [str(w.message) for w in caught if "no stop stored there" in str(w.message)]
-    return {"stops_n": len(st), "stops_skipped": skipped, "stops_longest_T": max(s.T for s in st),
+    return {"_stops": st, "stops_n": len(st), "stops_skipped": skipped, "stops_longest_T": max(s.T for s in st),
             "stops_farthest_mm": 1e3 * max(s.distance for s in st),
             "stops_peak_deg": math.degrees(max(s.peak for s in st)),
             "stops_end_tilt_deg": math.degrees(max(s.end_tilt for s in st)),
@@ -161,7 +163,41 @@ def _stops(tp, every: float) -> dict:
             "stops_solve_s": float(np.median([s.wall_s for s in st if s.guess != "plan"] or [0.0]))}
 
 
-def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
+def _played(tp, case: str, deg: float, out: Path, progress) -> dict:
+    """The tilted plan with its stops played on the HIL target (``slosh hil --plan``): as planned, and
+    with an emergency stop asked for at 40 % of the motion. Each run's peak angle to the axis [deg],
+    rest [s], end tilt [deg] and deadline misses, the stored stop taken, and whether the target's
+    stop and rest are the Python player's (``play_match``)."""
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
+    from slosh_toolkit.robots.task import shipped_task
+
+    path = Path(out) / f"{case}_{deg:g}deg_tilted.h5"
+    tp.write(path)
+    stop_at = round(0.4 * tp.motion_time, 3)
+    events = Path(out) / f"{case}_{deg:g}deg_stop.toml"
+    events.write_text(f"# an emergency stop at 40 % of the tilted plan (tilt_frontier)\n[[events]]\nat = {stop_at!r}\n"
+                      "stop = true\n")
+    kw = {"plan": str(path), "controller": "play", "alpha_lim": tp.cfg.alpha_lim}
+    row, match = {"play_stop_at_s": stop_at}, True
+    for key, ev in (("play", None), ("stopped", str(events))):
+        base = HILConfig(scenario=case, **kw) if case.startswith("thesis") else HILConfig.for_task(
+            shipped_task(case), **kw)
+        res = run_hil(replace(base, events=ev))
+        s, p = res.summary(), res.summary()["play"]
+        match = match and p["target_stop"] == p["stop"] and abs(p["target_rest"] - p["planned_rest"]) < 1e-9
+        row.update({f"{key}_peak_deg": s["peak_alpha_deg"], f"{key}_rest_s": p["target_rest"],
+                    f"{key}_end_tilt_deg": p["end_tilt_deg"], f"{key}_misses": s["deadline_misses"],
+                    f"{key}_stop": p["stop"]})
+    row["play_match"] = bool(match)
+    progress(f"[tilt] {case} at {deg:g} deg on the HIL target: the plan {row['play_peak_deg']:.3f} deg to the axis, "
+             f"at rest {row['play_rest_s']:.3f} s; a stop at {stop_at:g} s: stored stop {row['stopped_stop']}, at rest "
+             f"{row['stopped_rest_s']:.3f} s, {row['stopped_peak_deg']:.3f} deg, {row['stopped_end_tilt_deg']:.2f} deg "
+             f"tilt at rest ({row['play_misses'] + row['stopped_misses']} deadline misses)")
+    return row
+
+
+def _case(cfg: TiltFrontierConfig, case: str, progress, out: Path) -> dict:
     from slosh_toolkit.planning.planner import amplitude
 
     free = _plan(case, math.inf, 0.0, cfg.intervals)
@@ -191,6 +227,9 @@ def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
                        robust_peak_deg=math.degrees(max(rp.pivot_error_peaks((-d, 0.0, d)).values())))
         if cfg.stops_every_s > 0.0 and deg in cfg.stops_deg:  # the tilted plan's stops, planned ahead
             row.update(_stops(tp, cfg.stops_every_s))
+            if cfg.play and row.get("_stops"):  # and the plan with them played on the HIL target
+                tp.stops, tp.stops_every = row["_stops"], cfg.stops_every_s
+                row.update(_played(tp, case, deg, out, progress))
         row["within_limit_upright_calm"] = bool(row["tilted_peak_deg"] <= deg + TOL_DEG and row["arrival_tilt_deg"] <= 0.1
                                                 and calm <= 1.0 + 1e-6)
         row["met"] = bool(row["speedup"] >= TARGET_SPEEDUP and row["within_limit_upright_calm"])
@@ -203,7 +242,7 @@ def _case(cfg: TiltFrontierConfig, case: str, progress) -> dict:
 
 def run(cfg: TiltFrontierConfig, out: Path, progress=print) -> dict:
     Path(out).mkdir(parents=True, exist_ok=True)
-    return {"config": asdict(cfg), "cases": {c: _case(cfg, c, progress) for c in cfg.cases}}
+    return {"config": asdict(cfg), "cases": {c: _case(cfg, c, progress, Path(out)) for c in cfg.cases}}
 
 
 def plot(res: dict, path) -> Path:
@@ -252,7 +291,8 @@ def section(res: dict, figure: str):
            "validated tilting model's; a plan for another pivot spills far beyond the limit: docs/plan.md). The "
            "on-line controllers still keep the container upright (two tilting designs measured and not merged: "
            "docs/controller.md); a tilted plan is stopped on-line by the stops planned ahead beside it "
-           "(`slosh plan --stops`: the next stored stop, table look-ups at run time).")
+           "(`slosh plan --stops`: the next stored stop, table look-ups at run time), and the HIL and EGM targets "
+           "play it with its stops (`slosh hil --plan`, docs/hil.md): the second table.")
     rows = []
     for c, d in res["cases"].items():
         for r in d["rows"]:
@@ -277,6 +317,19 @@ def section(res: dict, figure: str):
             "angle over the three pivots. Stops: `slosh plan --stops`, the tilted plan's emergency stops planned ahead "
             "from its state every so often (to rest, upright and calm, within the limit to the axis): the longest and "
             "the highest angle over them.")
+    played = [[c, f"{r['limit_deg']:g}", f"{r['play_peak_deg']:.3f}", f"{r['play_rest_s']:.3f}",
+               f"{r['play_end_tilt_deg']:.3f}", f"{r['play_stop_at_s']:g}", str(r["stopped_stop"]),
+               f"{r['stopped_rest_s']:.3f}", f"{r['stopped_peak_deg']:.3f}", f"{r['stopped_end_tilt_deg']:.3f}",
+               str(r["play_misses"] + r["stopped_misses"]), "yes" if r["play_match"] else "no"]
+              for c, d in res["cases"].items() for r in d["rows"] if "play_peak_deg" in r]
+    if played:
+        s.table(["case", "limit [deg]", "played: angle to the axis [deg]", "at rest [s]", "tilt at rest [deg]",
+                 "stop asked at [s]", "stored stop taken", "at rest [s]", "angle to the axis [deg]",
+                 "tilt at rest [deg]", "deadline misses", "the Python player's stop and rest"], played,
+                "The tilted plan and its stops on the HIL target (`slosh hil --plan`; C, `slosh_play`: the plan's "
+                "rows with a joint PD on the tracking error, no solve), as planned and with an emergency stop asked "
+                "for at 40 % of the motion (an events file): the next stored stop, or the plan's own rest when it "
+                "comes first (-1).")
     s.figure(figure, "Motion time against the limit (top); the tilted plan's angle to the axis and tilt at 10 deg "
                      "(bottom)")
     return s

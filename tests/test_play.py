@@ -284,3 +284,19 @@ def test_the_egm_target_plays_the_plan_and_its_stop(plan, tmp_path):
     p = res.summary()["play"]
     assert p["stop"] >= 0 and p["target_stop"] == p["stop"] and p["target_rest"] == pytest.approx(p["planned_rest"])
     assert p["tracking_error_max"] < 1e-6  # joints in degrees over EGM, speeds the target's own prediction
+
+
+@pytest.mark.slow
+def test_the_tilt_frontier_plays_its_tilted_plan_and_a_stop_on_the_hil_target(tmp_path):
+    from slosh_toolkit.experiments.tilt_frontier import TiltFrontierConfig, run, section
+
+    cfg = TiltFrontierConfig(cases=("thesis-sim",), limits_deg=(10.0,), intervals=16, robust_pivot_mm=0.0,
+                             stops_every_s=0.2, stops_deg=(10.0,))
+    res = run(cfg, tmp_path, progress=lambda m: None)
+    (r,) = res["cases"]["thesis-sim"]["rows"]
+    assert r["play_match"] and r["play_peak_deg"] == pytest.approx(r["tilted_peak_deg"], abs=1e-3)
+    assert r["play_end_tilt_deg"] < 1e-6 and r["stopped_end_tilt_deg"] <= 0.1
+    assert r["stopped_peak_deg"] <= 10.0 + 0.05 and r["stopped_rest_s"] < r["play_rest_s"] + 1e-9
+    assert (tmp_path / "thesis-sim_10deg_tilted.h5").is_file()
+    text = "\n".join(str(b) for b in section(res, "tilt_frontier.png").blocks)
+    assert "the Python player's stop and rest" in text and "| yes |" in text
