@@ -300,3 +300,25 @@ def test_the_tilt_frontier_plays_its_tilted_plan_and_a_stop_on_the_hil_target(tm
     assert (tmp_path / "thesis-sim_10deg_tilted.h5").is_file()
     text = "\n".join(str(b) for b in section(res, "tilt_frontier.png").blocks)
     assert "the Python player's stop and rest" in text and "| yes |" in text
+
+
+def test_the_player_calls_no_allocator_and_keeps_no_mutable_globals():
+    """slosh_play is fixed capacity: no allocator, no I/O, no writable global or static data."""
+    import shutil
+    import subprocess
+
+    from slosh_toolkit.codegen.play_binding import cached_player
+
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("nm not available")
+    lib = cached_player()
+    undef = {s.split("@")[0] for s in subprocess.run([nm, "-u", str(lib)], capture_output=True, text=True).stdout.split()
+             if s != "U"}
+    assert not undef & {"malloc", "calloc", "realloc", "free", "printf", "fprintf", "fopen"}
+    defined = [ln.split() for ln in subprocess.run([nm, "--defined-only", str(lib)], capture_output=True,
+                                                    text=True).stdout.splitlines()]
+    writable = {f[2] for f in defined if len(f) == 3 and f[1] in "bBdD"}  # .bss and .data
+    crt = {"completed.0", "_DYNAMIC", "_GLOBAL_OFFSET_TABLE_", "__TMC_END__", "__dso_handle",
+           "__do_global_dtors_aux_fini_array_entry", "__frame_dummy_init_array_entry"}  # the C runtime's own
+    assert writable <= crt, sorted(writable - crt)
