@@ -322,3 +322,34 @@ def test_the_player_calls_no_allocator_and_keeps_no_mutable_globals():
     crt = {"completed.0", "_DYNAMIC", "_GLOBAL_OFFSET_TABLE_", "__TMC_END__", "__dso_handle",
            "__do_global_dtors_aux_fini_array_entry", "__frame_dummy_init_array_entry"}  # the C runtime's own
     assert writable <= crt, sorted(writable - crt)
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.05])
+def test_the_target_plays_only_from_the_plans_start(plan, tmp_path, offset):
+    """A robot 0.05 rad off the plan's start (beyond 0.01) is braked where it is, not pulled to the
+    plan; at the start the first command is the plan's first row."""
+    from test_hil import TS, Harness
+
+    from slosh_toolkit.codegen.hil.target import TargetConfig, TargetProcess, cached_target, write_config
+    from slosh_toolkit.control.qcqp import QCQPConfig
+    from slosh_toolkit.planning.playback import play_plan
+
+    qc = QCQPConfig(Ts=TS)
+    conf = write_config(tmp_path / "play.conf", TargetConfig(cfg=qc.vector(), prm=plan.params.vector(),
+                                                             target=np.zeros(4), controller="play", play=play_plan(plan),
+                                                             grace_us=1e5))
+    q = plan.q[0] + np.r_[offset, np.zeros(plan.q.shape[1] - 1)]
+    qd = np.full(plan.q.shape[1], 0.01 if offset else 0.0)
+    with TargetProcess(cached_target(), conf) as proc:
+        h = Harness(proc)
+        h.send_state(0, q, qd, np.zeros(4))
+        cmd = h.recv()
+        h.close()
+    assert cmd is not None and cmd.seq == 0
+    if offset:
+        assert cmd.status == 4  # BAD_DATA: the joint braking
+        np.testing.assert_allclose(cmd.u, np.clip(-qd / TS, -np.asarray(qc.qdd_max), qc.qdd_max))
+        assert proc.counters["play_off_start_rad"] == pytest.approx(offset)
+    else:
+        assert cmd.status == 0 and proc.counters["play_off_start_rad"] == 0.0
+        np.testing.assert_allclose(cmd.u, plan.qdd[0], atol=U_ATOL)

@@ -115,7 +115,8 @@ def _played(res: HILResult, play, robot, expected: dict) -> HILResult:
         "target_rest": float(res.target_counters.get("play_rest_cycle", -1)) * play.Ts,
         "tracking_error_max": float(np.max(np.abs(r.q[:K] - expected["q"][:K]))) if K else 0.0,
         "max_tilt_deg": math.degrees(play.max_tilt), "peak_tilt_deg": math.degrees(float(np.max(tilt))),
-        "end_tilt_deg": math.degrees(float(tilt[-1])), "pivot": play.pivot}
+        "end_tilt_deg": math.degrees(float(tilt[-1])), "pivot": play.pivot,
+        "off_start_rad": float(res.target_counters.get("play_off_start_rad", 0.0))}
     return res
 
 

@@ -138,6 +138,7 @@ static void on_signal(int sig)
 #define EV_BRAKE_MARGIN 1e-3   /* the braking point is planned for this fraction less deceleration */
 #define HIL_MPC 2              /* the controller: the MPC's reference (slosh_mpc.h; config lines mpc, mpc_model) */
 #define HIL_PLAY 3             /* or a stored plan and its stops, played (slosh_play.h; config lines play_*) */
+#define PLAY_START_TOL 0.01    /* rad: a plan is played only from within this of its start on every joint */
 
 typedef struct {
     double cfg[SLOSH_CTRL_NCFG];
@@ -246,6 +247,8 @@ typedef struct {
     long play_k;
     long long play_seq;           /* the cycle number play_k was for (-1: none yet) */
     int play_stop;                /* an emergency stop was asked for (an event, or the spill-safe stop) */
+    double play_off;              /* rad: the first state's largest joint distance from the plan's start, when
+                                   * beyond PLAY_START_TOL (the plan is then not played: the robot is braked) */
     /* the shared key (--key-file) */
     int keyed;
     /* --log FILE: one record of LOG_DOUBLES doubles per answered cycle (docs/egm.md) */
@@ -797,14 +800,27 @@ static void ease_orientation(hil_target *h, const double xref[4], const double x
  * feedback (slosh_play.h). The player's cycle counts the cycles since the first state (a renumbering
  * of the plant's cycles is one more cycle). An emergency stop event due, or the spill-safe stop
  * (states missing or late, a command guarded), asks for the stop: the next stored stop (or the plan's
- * own rest), played to its end even when the states come back. */
+ * own rest), played to its end even when the states come back. A first state farther than
+ * PLAY_START_TOL from the plan's start on some joint (or not finite) is not played from: the robot is
+ * braked to rest where it is, for the whole session, and the distance reported (play_off_start_rad, and
+ * one line on stderr). */
 static void play_control(hil_target *h, slosh_hil_command *cmd)
 {
     int i, mode;
     const long long seq = (long long)h->next_seq;
-    if (h->play_seq < 0)
+    if (h->play_seq < 0) {
+        double off = 0.0;
         h->play_k = 0;
-    else if (seq > h->play_seq)
+        for (i = 0; i < NQ; i++) {
+            double d = fabs(h->q[i] - h->cfg.play.q0[i]);
+            off = (d > off || !isfinite(d)) ? (isfinite(d) ? d : (double)INFINITY) : off;
+        }
+        if (!(off <= PLAY_START_TOL)) {
+            h->play_off = off;
+            fprintf(stderr, PROG ": the robot is %.3g rad from the plan's start (at most %g): not playing it, "
+                            "braking to rest\n", off, PLAY_START_TOL);
+        }
+    } else if (seq > h->play_seq)
         h->play_k += (long)(seq - h->play_seq);
     else if (seq < h->play_seq)
         h->play_k += 1;
@@ -815,9 +831,19 @@ static void play_control(hil_target *h, slosh_hil_command *cmd)
     }
     if (h->stopping)
         h->play_stop = 1;
-    mode = slosh_play_step(&h->cfg.play, h->play_k, h->play_stop, h->q, h->qd, cmd->u, NULL, NULL);
-    cmd->status = SLOSH_CTRL_SOLVED;
-    cmd->info = (uint32_t)(mode < 0 ? 0xFF : mode);
+    if (h->play_off > 0.0) { /* off the plan's start: the joint braking of BAD_DATA */
+        for (i = 0; i < NQ; i++) {
+            double a = h->cfg.cfg[SLOSH_CTRL_CFG_QDD_MAX + i], u = -h->qd[i] / h->Ts;
+            u = isfinite(u) ? u : 0.0;
+            cmd->u[i] = u > a ? a : (u < -a ? -a : u);
+        }
+        cmd->status = SLOSH_CTRL_BAD_DATA;
+        cmd->info = (uint32_t)SLOSH_CTRL_PATH_SAFE;
+    } else {
+        mode = slosh_play_step(&h->cfg.play, h->play_k, h->play_stop, h->q, h->qd, cmd->u, NULL, NULL);
+        cmd->status = SLOSH_CTRL_SOLVED;
+        cmd->info = (uint32_t)(mode < 0 ? 0xFF : mode);
+    }
     for (i = 0; i < NQ; i++) {
         cmd->q_ref[i] = h->q[i] + h->Ts * h->qd[i] + 0.5 * h->Ts * h->Ts * cmd->u[i];
         cmd->qd_ref[i] = h->qd[i] + h->Ts * cmd->u[i];
@@ -1379,7 +1405,7 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             "\"compute_max_ns\": %lld, \"frames_applied\": %llu, \"frames_refused\": %llu, "
             "\"frames_unused\": %llu, \"frames_late\": %llu, \"camera_datagrams\": %llu, \"est_settled_seq\": %lld, "
             "\"eased\": %llu, \"rebased\": %llu, \"reinputs\": %llu, \"late_stops\": %llu, \"mpc_failures\": %ld, "
-            "\"mpc_cold_retries\": %ld, \"play_stop\": %ld, \"play_rest_cycle\": %ld, "
+            "\"mpc_cold_retries\": %ld, \"play_stop\": %ld, \"play_rest_cycle\": %ld, \"play_off_start_rad\": %.17g, "
             "\"keyed\": %s, "
             "\"peer\": ",
             c->received, c->accepted, c->malformed, c->foreign, c->stale, c->out_of_order, c->lost, c->seq_resyncs,
@@ -1387,7 +1413,8 @@ static void print_counters(const hil_counters *c, const hil_target *h, int have_
             c->frames_applied, c->frames_refused, c->frames_unused, c->frames_late, c->camera_datagrams,
             c->est_settled_seq, c->eased, c->rebased, c->reinputs, c->late_stops, h->mpc.failures,
             h->mpc.cold_retries, h->cfg.controller == HIL_PLAY ? slosh_play_stop_taken(&h->cfg.play) : -1L,
-            h->cfg.controller == HIL_PLAY ? slosh_play_rest_sample(&h->cfg.play) : -1L, h->keyed ? "true" : "false");
+            h->cfg.controller == HIL_PLAY ? slosh_play_rest_sample(&h->cfg.play) : -1L,
+            isfinite(h->play_off) ? h->play_off : 1e300, h->keyed ? "true" : "false");
     if (have_peer && inet_ntop(AF_INET, &peer->sin_addr, addr, sizeof addr))
         fprintf(out, "\"%s:%u\"", addr, (unsigned)ntohs(peer->sin_port));
     else

@@ -132,6 +132,9 @@ def _play_text(data: dict) -> str:
     p = data.get("play")
     if not p:
         return ""
+    if p.get("off_start_rad", 0.0) > 0.0:
+        return (f"; the plan was NOT played: the robot was {p['off_start_rad']:.3g} rad from its start (at most 0.01); "
+                "it was braked to rest")
     stop = "no stop" if p["stop"] < 0 else f"stored stop {p['stop']}"
     return (f"; played the plan ({stop}, at rest {p['target_rest']:.3f} s, planned {p['planned_rest']:.3f} s; "
             f"{1e3 * p['tracking_error_max']:.3g} mrad from the exact player's joints; tilt up to "
