@@ -87,18 +87,11 @@ def _hil(case: str, leg: Path | None, deg: float, t_max: float, tries: int = 3):
     deadlines (the figures are the code's, not the machine's neighbours'): the run with the fewest
     misses."""
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
-    from slosh_toolkit.codegen.hil.session import run_hil
+    from slosh_toolkit.codegen.hil.session import run_hil_fewest_misses
 
     kw = {"alpha_lim": math.radians(deg), "controller": "mpc", "t_max": t_max}
     cfg = HILConfig(scenario=case, **kw) if leg is None else HILConfig.for_task(leg, **kw)
-    best = None
-    for _ in range(tries):
-        res = run_hil(cfg)
-        if best is None or res.summary()["deadline_misses"] < best.summary()["deadline_misses"]:
-            best = res
-        if best.summary()["deadline_misses"] == 0:
-            break
-    return best
+    return run_hil_fewest_misses(cfg, tries)[0]
 
 
 def _distance(res) -> float:

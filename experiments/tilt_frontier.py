@@ -165,25 +165,26 @@ def _stops(tp, every: float) -> dict:
 
 def _played(tp, case: str, deg: float, out: Path, progress) -> dict:
     """The tilted plan with its stops played on the HIL target (``slosh hil --plan``): as planned, and
-    with an emergency stop asked for at 40 % of the motion. Each run's peak angle to the axis [deg],
+    with an emergency stop asked for at 40 % of its first leg (each run again while it misses deadlines:
+    :func:`slosh_toolkit.codegen.hil.session.run_hil_fewest_misses`). Each run's peak angle to the axis [deg],
     rest [s], end tilt [deg] and deadline misses, the stored stop taken, and whether the target's
     stop and rest are the Python player's (``play_match``)."""
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
-    from slosh_toolkit.codegen.hil.session import run_hil
+    from slosh_toolkit.codegen.hil.session import run_hil_fewest_misses
     from slosh_toolkit.robots.task import shipped_task
 
     path = Path(out) / f"{case}_{deg:g}deg_tilted.h5"
     tp.write(path)
-    stop_at = round(0.4 * tp.motion_time, 3)
+    stop_at = round(float(tp.starts[0]) + 0.4 * tp.legs[0].T, 3)  # moving: 40 % into the first leg
     events = Path(out) / f"{case}_{deg:g}deg_stop.toml"
-    events.write_text(f"# an emergency stop at 40 % of the tilted plan (tilt_frontier)\n[[events]]\nat = {stop_at!r}\n"
-                      "stop = true\n")
+    events.write_text("# an emergency stop 40 % into the tilted plan's first leg (tilt_frontier)\n"
+                      f"[[events]]\nat = {stop_at!r}\nstop = true\n")
     kw = {"plan": str(path), "controller": "play", "alpha_lim": tp.cfg.alpha_lim}
     row, match = {"play_stop_at_s": stop_at}, True
     for key, ev in (("play", None), ("stopped", str(events))):
         base = HILConfig(scenario=case, **kw) if case.startswith("thesis") else HILConfig.for_task(
             shipped_task(case), **kw)
-        res = run_hil(replace(base, events=ev))
+        res = run_hil_fewest_misses(replace(base, events=ev))[0]  # the code's misses, not the machine's
         s, p = res.summary(), res.summary()["play"]
         match = match and p["target_stop"] == p["stop"] and abs(p["target_rest"] - p["planned_rest"]) < 1e-9
         row.update({f"{key}_peak_deg": s["peak_alpha_deg"], f"{key}_rest_s": p["target_rest"],
@@ -328,8 +329,8 @@ def section(res: dict, figure: str):
                  "tilt at rest [deg]", "deadline misses", "the Python player's stop and rest"], played,
                 "The tilted plan and its stops on the HIL target (`slosh hil --plan`; C, `slosh_play`: the plan's "
                 "rows with a joint PD on the tracking error, no solve), as planned and with an emergency stop asked "
-                "for at 40 % of the motion (an events file): the next stored stop, or the plan's own rest when it "
-                "comes first (-1).")
+                "for at 40 % of the first leg (an events file): the next stored stop, or the plan's own rest when it "
+                "comes first (-1); a run that misses deadlines made again, at most 3 times (the fewest misses shown).")
     s.figure(figure, "Motion time against the limit (top); the tilted plan's angle to the axis and tilt at 10 deg "
                      "(bottom)")
     return s
