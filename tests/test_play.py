@@ -179,6 +179,8 @@ def test_the_plan_read_back_from_its_trajectory_log_is_the_plan(plan, tmp_path):
     (lambda f: f.attrs.__setitem__("Ts", 0.0), "command period"),
     (lambda f: f["stops/t0"].__setitem__(0, 0.0411), "not on the command period"),
     (lambda f: f["qdd"].__setitem__((3, 1), np.nan), "finite"),
+    (lambda f: f["q"].__setitem__((0, 2), 1e6), "within 1000 rad"),
+    (lambda f: f["stops/t0"].__setitem__(0, 1e9), "increasing samples within"),
 ])
 def test_a_damaged_plan_file_is_refused_with_the_reason(plan, tmp_path, damage, match):
     import h5py

@@ -22,8 +22,10 @@ __all__ = ["PlayPlan", "play_plan", "read_play_plan", "MAX_ROWS", "MAX_STOPS"]
 #: The C player's capacity (``slosh_play.h``): plan rows, and as many rows of stops; stops.
 MAX_ROWS = 8192
 MAX_STOPS = 1024
-#: The largest joint acceleration a row may carry [rad/s^2] (the player's check).
+#: The largest joint acceleration a row may carry [rad/s^2], and joint position at the start [rad]
+#: (the player's checks).
 MAX_ROW = 1e6
+MAX_Q = 1e3
 
 
 @dataclass(frozen=True)
@@ -71,8 +73,9 @@ class PlayPlan:
         qdd = np.asarray(self.qdd, float)
         if not (math.isfinite(self.Ts) and 0.0 < self.Ts <= 0.1):
             raise ParameterError(f"the plan's command period Ts must be in (0, 0.1] s, got {self.Ts!r}")
-        if q0.ndim != 1 or not 1 <= q0.size <= 12 or not np.all(np.isfinite(q0)):
-            raise DataError(f"the plan's start q0 must be 1..12 finite joint positions, got shape {q0.shape}")
+        if q0.ndim != 1 or not 1 <= q0.size <= 12 or not np.all(np.isfinite(q0)) or np.max(np.abs(q0)) > MAX_Q:
+            raise DataError(f"the plan's start q0 must be 1..12 finite joint positions within {MAX_Q:g} rad, got "
+                            f"shape {q0.shape}" + (f", largest {np.max(np.abs(q0))!r}" if q0.size else ""))
         n = q0.size
         if qdd.ndim != 2 or qdd.shape[1] != n or not 1 <= qdd.shape[0] <= MAX_ROWS:
             raise DataError(f"the plan's joint accelerations qdd must be (1..{MAX_ROWS}, {n}), got shape {qdd.shape}")
