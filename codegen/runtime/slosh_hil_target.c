@@ -796,6 +796,23 @@ static void ease_orientation(hil_target *h, const double xref[4], const double x
         cnt->eased++;
 }
 
+/* The joint braking of the step's BAD_DATA from h->qd: clip(-qd / Ts, -qdd_max, qdd_max), 0 where
+ * -qd / Ts is not finite. */
+static void joint_braking(const hil_target *h, double u[NQ])
+{
+    int i;
+    for (i = 0; i < NQ; i++) {
+        double a = h->cfg.cfg[SLOSH_CTRL_CFG_QDD_MAX + i], v = -h->qd[i] / h->Ts;
+        if (!isfinite(v))
+            v = 0.0;
+        if (v > a)
+            v = a;
+        if (v < -a)
+            v = -a;
+        u[i] = v;
+    }
+}
+
 /* A played plan's step (HIL_PLAY) from (h->q, h->qd): the plan's row, or its stop's, with the tracking
  * feedback (slosh_play.h). The player's cycle counts the cycles since the first state (a renumbering
  * of the plant's cycles is one more cycle). An emergency stop event due, or the spill-safe stop
@@ -832,11 +849,7 @@ static void play_control(hil_target *h, slosh_hil_command *cmd)
     if (h->stopping)
         h->play_stop = 1;
     if (h->play_off > 0.0) { /* off the plan's start: the joint braking of BAD_DATA */
-        for (i = 0; i < NQ; i++) {
-            double a = h->cfg.cfg[SLOSH_CTRL_CFG_QDD_MAX + i], u = -h->qd[i] / h->Ts;
-            u = isfinite(u) ? u : 0.0;
-            cmd->u[i] = u > a ? a : (u < -a ? -a : u);
-        }
+        joint_braking(h, cmd->u);
         cmd->status = SLOSH_CTRL_BAD_DATA;
         cmd->info = (uint32_t)SLOSH_CTRL_PATH_SAFE;
     } else {
@@ -919,17 +932,10 @@ static void control(hil_target *h, slosh_hil_command *cmd, hil_counters *cnt)
 static void guard(hil_target *h, slosh_hil_command *cmd)
 {
     int i, ok;
+    joint_braking(h, cmd->u);
     for (i = 0; i < NQ; i++) {
-        double a = h->cfg.cfg[SLOSH_CTRL_CFG_QDD_MAX + i], u = -h->qd[i] / h->Ts;
-        if (!isfinite(u))
-            u = 0.0;
-        if (u > a)
-            u = a;
-        if (u < -a)
-            u = -a;
-        cmd->u[i] = u;
-        cmd->q_ref[i] = h->q[i] + h->Ts * h->qd[i] + 0.5 * h->Ts * h->Ts * u;
-        cmd->qd_ref[i] = h->qd[i] + h->Ts * u;
+        cmd->q_ref[i] = h->q[i] + h->Ts * h->qd[i] + 0.5 * h->Ts * h->Ts * cmd->u[i];
+        cmd->qd_ref[i] = h->qd[i] + h->Ts * cmd->u[i];
     }
     ok = slosh_hil_command_finite(cmd);
     for (i = 0; i < NQ && !ok; i++) {
