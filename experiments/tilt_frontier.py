@@ -185,7 +185,8 @@ def _played(tp, case: str, deg: float, out: Path, progress) -> dict:
         base = HILConfig(scenario=case, **kw) if case.startswith("thesis") else HILConfig.for_task(
             shipped_task(case), **kw)
         res = run_hil_fewest_misses(replace(base, events=ev))[0]  # the code's misses, not the machine's
-        s, p = res.summary(), res.summary()["play"]
+        s = res.summary()
+        p = s["play"]
         match = match and p["target_stop"] == p["stop"] and abs(p["target_rest"] - p["planned_rest"]) < 1e-9
         row.update({f"{key}_peak_deg": s["peak_alpha_deg"], f"{key}_rest_s": p["target_rest"],
                     f"{key}_end_tilt_deg": p["end_tilt_deg"], f"{key}_misses": s["deadline_misses"],

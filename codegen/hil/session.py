@@ -360,11 +360,12 @@ def run_hil_fewest_misses(cfg: HILConfig, tries: int = 3, **kw) -> tuple[HILResu
     machine (other processes, a hypervisor's stolen time) a real-time run misses deadlines for
     reasons outside the code, and an experiment's figures should be the code's. Returns the run
     with the fewest misses and the number of runs made."""
-    best, n = None, 0
+    best, fewest, n = None, math.inf, 0
     for n in range(1, max(int(tries), 1) + 1):
         res = run_hil(cfg, **kw)
-        if best is None or res.summary()["deadline_misses"] < best.summary()["deadline_misses"]:
-            best = res
-        if best.summary()["deadline_misses"] == 0:
+        misses = int(np.sum(res.run.deadline_miss))  # the summary's deadline_misses
+        if misses < fewest:
+            best, fewest = res, misses
+        if fewest == 0:
             break
     return best, n
