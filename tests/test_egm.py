@@ -131,8 +131,9 @@ def test_the_simulated_egm_robot_reaches_the_target_within_the_limit(egm_exe, li
     from slosh_toolkit.codegen.hil.session import run_hil
 
     lim = math.radians(lim_deg)
-    cfg = HILConfig(alpha_lim=lim, t_max=6.0, protocol="egm", drop_rate=drop)
-    for _ in range(3):  # a loaded machine can miss deadlines; see test_hil._run_on_time
+    # without drops in lockstep (docs/hil.md: free of the machine's timing); with drops in real time
+    cfg = HILConfig(alpha_lim=lim, t_max=6.0, protocol="egm", drop_rate=drop, lockstep=drop == 0)
+    for _ in range(3 if drop else 1):  # a loaded machine can miss deadlines; see test_hil._run_on_time
         res = run_hil(cfg, exe=egm_exe)
         s = res.summary()
         if s["stopped"] and s["peak_alpha"] <= lim + math.radians(0.05):
@@ -244,12 +245,9 @@ def test_camera_frames_reach_the_targets_filter_over_egm(egm_exe):
     from slosh_toolkit.codegen.hil.session import run_hil
 
     lim = math.radians(7.0)
-    cfg = HILConfig(alpha_lim=lim, t_max=6.0, protocol="egm", feedback="camera", initial_alpha_deg=6.0)
-    for _ in range(3):
-        res = run_hil(cfg, exe=egm_exe)
-        s, c = res.summary(), res.target_counters
-        if s["stopped"] and s["peak_alpha"] <= lim + math.radians(0.25):
-            break
+    cfg = HILConfig(alpha_lim=lim, t_max=6.0, protocol="egm", feedback="camera", initial_alpha_deg=6.0, lockstep=True)
+    res = run_hil(cfg, exe=egm_exe)
+    s, c = res.summary(), res.target_counters
     assert s["stopped"] and s["final_error"] <= 1e-3 and s["peak_alpha"] <= lim + math.radians(0.25)
     assert c["camera_datagrams"] > 100 and c["frames_applied"] > 100 and c["malformed"] == 0
     assert c["est_settled_seq"] > 0  # the robot waited for the estimate before moving

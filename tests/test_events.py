@@ -157,12 +157,9 @@ def _hil(tmp_path, events: str, controller: str, deg: float, target_exe, **kw):
     from slosh_toolkit.codegen.hil.session import run_hil
 
     ev = _write(tmp_path, events)
-    for _ in range(6):  # a real-time run on a loaded machine may miss deadlines: rerun (tests/test_hil.py)
-        res = run_hil(HILConfig(alpha_lim=math.radians(deg), controller=controller, events=str(ev), t_max=6.0, **kw),
-                      exe=target_exe)
-        if res.summary()["deadline_misses"] == 0:
-            break
-    return res
+    # in lockstep: compared to the cycle with the simulation, whatever the machine's load (docs/hil.md)
+    return run_hil(HILConfig(alpha_lim=math.radians(deg), controller=controller, events=str(ev), t_max=6.0,
+                             lockstep=True, **kw), exe=target_exe)
 
 
 @pytest.mark.parametrize("controller, events", [

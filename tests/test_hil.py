@@ -631,13 +631,47 @@ def test_camera_feedback_runs_the_estimator_in_the_target(target_exe):
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
 
     lim = math.radians(7)
-    res = _run_on_time(HILConfig(alpha_lim=lim, t_max=6.0, feedback="camera", initial_alpha_deg=6.0), target_exe,
-                       faults=True)
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    res = run_hil(HILConfig(alpha_lim=lim, t_max=6.0, feedback="camera", initial_alpha_deg=6.0, lockstep=True),
+                  exe=target_exe)
     s, c = res.summary(), res.target_counters
     assert s["stopped"] and s["peak_alpha"] <= lim + math.radians(0.25)
     assert c["frames_applied"] > 100 and c["frames_unused"] == 0 and c["malformed"] == 0
     assert 0 < c["est_settled_seq"] < 250  # held at rest until the estimate settled, then moved
     assert np.all(np.abs(res.run.q[: c["est_settled_seq"]] - res.run.q[0]) < 1e-6)
+
+
+def test_a_lockstep_run_is_the_same_run_whatever_the_machines_timing(target_exe):
+    """Lockstep (docs/hil.md): a plant the machine holds 10 ms (2.5 periods) before every tenth state
+    misses no deadline, the target extrapolates nothing, and the run is the undisturbed one, bit for
+    bit (in real time those stalls make the target answer from its prediction:
+    test_a_plant_the_machine_delays_keeps_the_limit)."""
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    cfg = HILConfig(alpha_lim=math.radians(15), t_max=2.0, lockstep=True)
+    base = run_hil(cfg, exe=target_exe)
+    held = run_hil(cfg, exe=target_exe, stall=lambda k: 0.010 if k % 10 == 0 and 50 <= k <= 300 else 0.0)
+    for res in (base, held):
+        s = res.summary()
+        assert s["deadline_misses"] == 0 and s["extrapolated_commands"] == 0 and s["target"]["extrapolated"] == 0
+        assert s["config"]["lockstep"] is True
+    assert np.min(held.run.send_lateness_us[50:300:10]) >= 9e3  # the plant really was held
+    np.testing.assert_array_equal(held.run.qdd, base.run.qdd)
+    np.testing.assert_array_equal(held.run.p, base.run.p)
+
+
+def test_lockstep_refuses_the_faults_of_a_real_time_link():
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.errors import ParameterError
+
+    for kw in ({"drop_rate": 0.05}, {"delay_ms": 2.0}):
+        with pytest.raises(ParameterError, match="lockstep.*" + next(iter(kw))):
+            HILConfig(lockstep=True, **kw)
+    with pytest.raises(ParameterError, match="lockstep must be True or False"):
+        HILConfig(lockstep=1)
+    assert HILConfig(lockstep=True).target_grace_us == 1e6 and HILConfig(grace_us=500.0).target_grace_us == 500.0
 
 
 def test_end_to_end_with_dropped_packets(target_exe):
@@ -742,7 +776,9 @@ def test_end_to_end_shaped_controller_stops_at_5_deg(target_exe):
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
 
     lim = math.radians(5)
-    res = _run_on_time(HILConfig(alpha_lim=lim, t_max=8.0, controller="shaped"), target_exe)
+    from slosh_toolkit.codegen.hil.session import run_hil
+
+    res = run_hil(HILConfig(alpha_lim=lim, t_max=8.0, controller="shaped", lockstep=True), exe=target_exe)
     s = res.summary()
     assert s["stopped"] and s["final_error"] <= 1e-3 and s["peak_alpha"] <= lim + math.radians(0.25)
     assert s["config"]["controller"] == "shaped"

@@ -202,17 +202,18 @@ def test_the_c_mpc_calls_no_allocator(cmpc_lib):
     assert not {"setup_daqp", "setup_daqp_ldp", "allocate_daqp_workspace", "daqp_quadprog"} & undef
 
 
-def _hil_on_time(cfg, exe, tries: int = 8):
-    """A real-time run on a loaded machine can miss deadlines for reasons outside the code: rerun
-    (at most ``tries`` times) until one misses none. (Measured on this 2-core machine: about half
-    the MPC sessions miss one of their first cycles, the answer to the very first state coming
-    back after 3.9 ms or not at all, while the MPC computes in 0.6 ms; 3 tries failed 1 run in 8.)"""
+def _hil_on_time(cfg, exe):
+    """The run in lockstep (docs/hil.md): a real-time run on a loaded machine misses deadlines for
+    reasons outside the code (measured on this 2-core machine: about half the MPC sessions missed
+    one of their first cycles, and CI's loaded machine failed this test with eight tries), and the
+    test compares the target with the Python MPC to the cycle. ``mpc_realtime`` measures the
+    real-time figures."""
+    from dataclasses import replace
+
     from slosh_toolkit.codegen.hil.session import run_hil
 
-    for _ in range(tries):
-        res = run_hil(cfg, exe=exe)
-        if res.summary()["deadline_misses"] == 0:
-            break
+    res = run_hil(replace(cfg, lockstep=True), exe=exe)
+    assert res.summary()["deadline_misses"] == 0
     return res
 
 

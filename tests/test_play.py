@@ -207,7 +207,7 @@ def test_the_hil_target_plays_the_plan_and_its_stop_as_the_exact_player(plan, tm
     if stop_at is not None:
         events = tmp_path / "stop.toml"
         events.write_text(f"[[events]]\nat = {stop_at}\nstop = true\n")
-    res = run_hil(HILConfig(plan=str(path), controller="play", alpha_lim=LIM, t_max=4.0,
+    res = run_hil(HILConfig(plan=str(path), controller="play", alpha_lim=LIM, t_max=4.0, lockstep=True,
                             events=None if events is None else str(events)))
     s = res.summary()
     p = s["play"]
@@ -282,7 +282,7 @@ def test_the_egm_target_plays_the_plan_and_its_stop(plan, tmp_path):
     plan.write(path)
     (tmp_path / "stop.toml").write_text("[[events]]\nat = 0.3\nstop = true\n")
     res = run_hil(HILConfig(plan=str(path), controller="play", alpha_lim=LIM, t_max=4.0, protocol="egm",
-                            events=str(tmp_path / "stop.toml")))
+                            lockstep=True, events=str(tmp_path / "stop.toml")))
     p = res.summary()["play"]
     assert p["stop"] >= 0 and p["target_stop"] == p["stop"] and p["target_rest"] == pytest.approx(p["planned_rest"])
     assert p["tracking_error_max"] < 1e-6  # joints in degrees over EGM, speeds the target's own prediction

@@ -93,6 +93,8 @@ class Link:
     def __init__(self, cfg, address: tuple[str, int], n_max: int, key: bytes | None = None, n_joints: int = 6,
                  egm: bool = False) -> None:
         self.Ts, self.drop_rate, self.D, self.key, self.n_max = cfg.Ts, cfg.drop_rate, cfg.delay_ms * 1e-3, key, n_max
+        # a slot's length: the period, or in lockstep the wait for the command (rt_plant.LOCKSTEP_WAIT_S)
+        self.slot_s = cfg.target_grace_us * 1e-6 if cfg.lockstep else cfg.Ts
         self.n_joints = n_joints  # the packets' (docs/hil.md)
         self.egm = egm  # the commands are EGM's EgmSensor (docs/egm.md)
         self.rng_out = np.random.default_rng([cfg.seed, 1])
@@ -123,7 +125,7 @@ class Link:
         now = time.perf_counter()
         self.sent_at[k] = now
         self.send_lateness_us[k] = (now - t_k) * 1e6
-        self.slot_end = max(t_k, now) + self.Ts
+        self.slot_end = max(t_k, now) + self.slot_s
         if self.rng_out.random() < self.drop_rate:
             self.counters["states_dropped"] += 1
         else:

@@ -49,6 +49,7 @@ __all__ = ["HILConfig", "HILRun", "run_plant", "parse_peer", "SOURCE_FRESH", "SO
 
 SOURCE_FRESH, SOURCE_EXTRAPOLATED, SOURCE_REUSED = 0, 1, 2
 STATUS_NO_COMMAND = 10  # status of a slot without a command (the plant reused the last one)
+LOCKSTEP_WAIT_S = 1.0  # a lockstep run's wait for a packet [s] (the target's grace_us bound)
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,12 @@ class HILConfig:
         A plan's trajectory log (``slosh plan``, with ``--stops`` its stored stops): the target plays
         it (``controller = "play"``, :mod:`slosh_toolkit.planning.playback`) instead of controlling;
         the events may then only be emergency stops.
+    lockstep : bool
+        Paced by the packets, not by the clock (docs/hil.md "Lockstep"): the plant sends each state as
+        soon as it has the last command and waits up to ``LOCKSTEP_WAIT_S`` for the next one; the
+        target waits as long for each state before it extrapolates. The same generated code and the
+        same packets, free of the machine's timing: the run checks the code against the simulation,
+        to the cycle, on a loaded machine. No drops or delays (faults of a real-time link).
     """
 
     scenario: str = "thesis-sim"
@@ -130,6 +137,7 @@ class HILConfig:
     protocol: str = "native"
     events: str | None = None
     plan: str | None = None
+    lockstep: bool = False
 
     def __post_init__(self) -> None:
         from slosh_toolkit.files.limits import check
@@ -159,6 +167,17 @@ class HILConfig:
                                  "(--feedback state) or its filter fed by a camera's frames (--feedback camera)")
         if self.peer is not None:
             parse_peer(self.peer)
+        if not isinstance(self.lockstep, bool):
+            raise ParameterError(f"lockstep must be True or False, got {self.lockstep!r}")
+        if self.lockstep and (self.drop_rate > 0 or self.delay_ms > 0):
+            raise ParameterError("a lockstep run waits for every packet: drops and delays are faults of a real-time "
+                                 f"link (got drop_rate {self.drop_rate!r}, delay_ms {self.delay_ms!r} ms)")
+
+    @property
+    def target_grace_us(self) -> float:
+        """The target's wait past a state's expected arrival [us]: ``grace_us``, or in lockstep
+        ``LOCKSTEP_WAIT_S``."""
+        return LOCKSTEP_WAIT_S * 1e6 if self.lockstep else self.grace_us
 
     def to_dict(self) -> dict:
         """The configuration with ``alpha_lim_deg`` (:func:`slosh_toolkit.control.closed_loop.config_dict`)."""
@@ -311,7 +330,7 @@ def _cycle(cfg: HILConfig, plant: Plant, link: Link, rec: Recorder, key: bytes |
         return _exchange(k, pk.encode_state(pk.State(k, t_ns, plant.q, plant.qd, liquid, flags), key))
 
     def _exchange(k: int, pkt: bytes) -> np.ndarray:
-        t_k = t0 + k * Ts
+        t_k = time.perf_counter() if cfg.lockstep else t0 + k * Ts
         if stall is not None:
             sleep_until(t_k)
             time.sleep(stall(k))

@@ -134,7 +134,7 @@ def _task_session(cfg: HILConfig, params):
     sim = SimConfig.for_task(cfg.task, alpha_lim=cfg.alpha_lim, controller=cfg.controller, qcqp_period=cfg.Ts,
                              Ts=cfg.Ts, orientation=cfg.orientation)
     qc = task_controller_config(task, robot, sim).qcqp
-    tcfg = task_config(task, qc, params, cfg.controller, cfg.stop_after, cfg.grace_us)
+    tcfg = task_config(task, qc, params, cfg.controller, cfg.stop_after, cfg.target_grace_us)
     Q = task.joint_waypoints()
     return (robot, params, Q[0], tcfg, np.asarray(robot.fk_np(Q[-1])[:4], float),
             np.array([robot.fk_np(q)[:3] for q in Q]), np.array([w.dwell for w in task.waypoints]))
@@ -160,7 +160,7 @@ def session_setup(cfg: HILConfig, params=None, robot=None):
         robot = robot or IRB140()
         sc, params = scenario_liquid(cfg.scenario, cfg.container, cfg.param_set, params)
         qc = QCQPConfig(Ts=cfg.Ts, alpha_lim=cfg.alpha_lim, orientation=cfg.orientation)
-        tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.grace_us)
+        tcfg = scenario_config(cfg.scenario, qc, params, cfg.controller, robot, cfg.stop_after, cfg.target_grace_us)
         q0, x_target = sc.q0_array(), tcfg.target
     if tcfg.controller == "shaped" and cfg.feedback == "state":  # the first motion's mode, from the model in C
         from dataclasses import replace
@@ -228,7 +228,7 @@ def _plan_session(cfg: HILConfig, params, robot):
     x_end = np.asarray(robot.fk_np(expected["q"][-1])[:4], float)
     rows = None if stop_at is None else np.array([[ev.at, 1.0, 0.0, 0.0, 0.0, 0.0] for ev in schedule.events])
     tcfg = TargetConfig(cfg=qc.vector(), prm=params.vector(), target=x_end, stop_after=cfg.stop_after,
-                        grace_us=cfg.grace_us, controller="play", play=play, events=rows)
+                        grace_us=cfg.target_grace_us, controller="play", play=play, events=rows)
     return robot, params, play, tcfg, x_end, expected
 
 

@@ -49,6 +49,11 @@ def add_parser(sub) -> None:
     p.add_argument("--grace-us", type=arg_float("grace_us"), default=1000.0, metavar="US",
                    help="target's wait past a state's expected arrival before it extrapolates [us]")
     p.add_argument("--seed", type=arg_int("seed"), default=0, help="seed of the packet drops")
+    p.add_argument("--lockstep", action="store_true",
+                   help="pace the loop by the packets, not the clock: the plant waits for each command and the "
+                        "target for each state (up to 1 s), so a loaded machine cannot make the run miss deadlines; "
+                        "checks the generated code against 'slosh simulate' to the cycle (docs/hil.md); no "
+                        "--drop-rate or --delay-ms")
     p.add_argument("--t-max", type=arg_float("t_max"), default=None, metavar="S",
                    help="longest run [s] (real time), at most 600 (default 20; with --task the file's t_max per leg)")
     p.add_argument("--target", metavar="EXE", help="a slosh-hil-target built by 'slosh codegen' "
@@ -101,7 +106,8 @@ def run(args) -> CommandResult:
     common = {"drop_rate": args.drop_rate, "delay_ms": args.delay_ms, "lag": args.lag, "feedback": args.feedback,
               "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer,
               "camera": camera_from_args(args), "initial_alpha_deg": args.initial_alpha_deg,
-              "protocol": getattr(args, "protocol", "native"), "events": args.events, "plan": args.plan}
+              "protocol": getattr(args, "protocol", "native"), "events": args.events, "plan": args.plan,
+              "lockstep": args.lockstep}
     cfg = run_config(HILConfig, args, common)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
