@@ -48,8 +48,12 @@ def test_full_demo_writes_report_with_figures(tmp_path, monkeypatch):
     eb = summary["engine_benchmark"]  # the C engine: the same rows serially, on the workers, on the Python engine
     assert eb["rows_identical"] and eb["python_identical"] and all(r["same"] for r in eb["single"])
     assert summary["robustness_map"]["errors"] == 0 and summary["robustness_map"]["runs"] >= 10_000
-    for r in summary["mpc_realtime"]["rows"]:  # the HIL target's C MPC moves as the Python one, within the limit
-        assert r["c_peak_deg"] <= r["alpha_lim_deg"] + 0.05 and abs(r["c_T"] - r["python_T"]) <= 3 * 0.004
+    for r in summary["mpc_realtime"]["rows"]:  # the HIL target's C MPC moves as the Python one, within the limit,
+        # where the real-time run kept its deadlines (a loaded machine's misses are not the code's; the same
+        # comparison in lockstep, free of the load: tests/test_mpc_c.py)
+        assert r["c_cycles"] > 0 and r["c_failures"] == 0
+        if r["deadline_misses"] == 0:
+            assert r["c_peak_deg"] <= r["alpha_lim_deg"] + 0.05 and abs(r["c_T"] - r["python_T"]) <= 3 * 0.004
     for r in summary["online_frontier"]:  # every stop comes to rest within the limit, where the motion stops at all
         if math.isfinite(r["motion_time"]):
             assert math.isfinite(r["stop_after"]) and r["stop_peak_deg"] <= r["alpha_lim_deg"] + 0.05
