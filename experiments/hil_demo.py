@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+
+import numpy as np
 
 from slosh_toolkit.experiments.experiment import Experiment, Option
 from slosh_toolkit.experiments.experiment import main as experiment_main
@@ -22,7 +25,8 @@ __all__ = ["HILDemoConfig", "run", "section", "public", "EXPERIMENT", "main"]
 class HILDemoConfig:
     """Attributes: ``scenario``; ``cases``: (name, drop rate [-], delay [ms], axis lag [s],
     controller, alpha_lim [deg], liquid feedback, initial sloshing [deg]) of each run (the last two
-    may be left out: ``state``, 0); ``t_max`` [s] per run; ``seed`` of the drops."""
+    may be left out: ``state``, 0); ``t_max`` [s] per run; ``seed`` of the drops; ``lockstep``: the first
+    case again in lockstep (``slosh hil --lockstep``, docs/hil.md), compared with its real-time run."""
 
     scenario: str = "thesis-sim"
     cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0, "reactive", 15.0),
@@ -34,6 +38,7 @@ class HILDemoConfig:
                                    "camera", 6.0)))
     t_max: float = 12.0
     seed: int = 0
+    lockstep: bool = True
 
 
 def _slug(name: str) -> str:
@@ -50,14 +55,20 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for name, drop, delay, lag, ctrl, lim, *liquid in cfg.cases:
+    rows, runs = [], []
+    cases = list(cfg.cases)
+    if cfg.lockstep and cases:
+        cases.append((f"{cases[0][0]}, lockstep", *cases[0][1:]))
+    for i, (name, drop, delay, lag, ctrl, lim, *liquid) in enumerate(cases):
         feedback = liquid[0] if liquid else "state"
         initial = liquid[1] if len(liquid) > 1 else 0.0
         hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(lim), t_max=cfg.t_max, drop_rate=drop,
                        delay_ms=delay, lag=lag, seed=cfg.seed, controller=ctrl, feedback=feedback,
-                       initial_alpha_deg=initial)
+                       initial_alpha_deg=initial, lockstep=cfg.lockstep and i == len(cfg.cases))
+        t_wall = time.perf_counter()
         res = run_hil(hc, progress=progress)
+        t_wall = time.perf_counter() - t_wall
+        runs.append(res)
         slug = _slug(name)
         res.write(out / f"hil_{slug}.h5")
         fig = plot_latency(res, out / f"hil_latency_{slug}.png",
@@ -65,14 +76,30 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
         s = res.summary()
         s.pop("config")
         rows.append({"case": name, "controller": ctrl, "alpha_lim_deg": lim, "figure": fig.name, "feedback": feedback,
-                     "frames_applied": res.target_counters.get("frames_applied", 0), **s})
-    return {"config": asdict(cfg), "cases": rows}
+                     "frames_applied": res.target_counters.get("frames_applied", 0), "wall_s": t_wall, **s})
+    out_res = {"config": asdict(cfg), "cases": rows}
+    if cfg.lockstep and cases:
+        out_res["lockstep"] = _lockstep_twin(runs[0], runs[-1], rows[0], rows[-1])
+    return out_res
+
+
+def _lockstep_twin(rt, ls, rt_row: dict, ls_row: dict) -> dict:
+    """The first case's real-time run against its lockstep twin: the largest joint difference over
+    their common cycles [rad], the real-time run's misses, both wall times [s]."""
+    n = min(rt.run.q.shape[0], ls.run.q.shape[0])
+    dq = float(np.max(np.abs(rt.run.q[:n] - ls.run.q[:n]))) if n else math.nan
+    return {"case": rt_row["case"], "max_dq_rad": dq, "realtime_misses": rt_row["deadline_misses"],
+            "lockstep_misses": ls_row["deadline_misses"], "realtime_wall_s": rt_row["wall_s"],
+            "lockstep_wall_s": ls_row["wall_s"]}
 
 
 def public(res: dict) -> dict:
     keep = ("case", "controller", "alpha_lim_deg", "cycles", "deadline_misses", "lost_packets", "compute_us",
             "roundtrip_us", "peak_alpha_deg", "motion_time", "stopped", "within_limit", "extrapolated_commands", "reused_commands")
-    return {"config": res["config"], "cases": [{k: r[k] for k in keep} for r in res["cases"]]}
+    d = {"config": res["config"], "cases": [{k: r[k] for k in keep} for r in res["cases"]]}
+    if "lockstep" in res:
+        d["lockstep"] = res["lockstep"]
+    return d
 
 
 def section(res: dict):
@@ -109,6 +136,15 @@ def section(res: dict):
            "liquid's state, and the target's generated Kalman filter (slosh_est) estimates the liquid, which starts "
            "sloshing unknown to its model; the robot waits at rest until the estimate has settled (part of the "
            "motion time) and the spill limit is lowered by the estimate's uncertainty.")
+    if "lockstep" in res:
+        ls = res["lockstep"]
+        s.text(f"The last row is the first case again in lockstep (`slosh hil --lockstep`, docs/hil.md): the loop "
+               f"paced by its packets instead of the clock, the plant waiting for each command and the target for "
+               f"each state, so a loaded machine cannot make it miss a deadline. It took {ls['lockstep_wall_s']:.2f} s "
+               f"of wall time against {ls['realtime_wall_s']:.2f} s in real time, with {ls['lockstep_misses']} "
+               f"deadline misses against {ls['realtime_misses']}; its joints differ from the real-time run's by at "
+               f"most {ls['max_dq_rad']:.1e} rad. The tests that compare "
+               f"the target with the simulation to the cycle run in lockstep.")
     for r in res["cases"]:
         s.figure(r["figure"], f"Latency per cycle and the sloshing angle, {r['case']}")
     return s

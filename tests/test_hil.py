@@ -662,6 +662,19 @@ def test_a_lockstep_run_is_the_same_run_whatever_the_machines_timing(target_exe)
     np.testing.assert_array_equal(held.run.p, base.run.p)
 
 
+def test_the_hil_demo_runs_its_first_case_again_in_lockstep(tmp_path):
+    from slosh_toolkit.experiments.hil_demo import HILDemoConfig, public, run, section
+
+    res = run(HILDemoConfig(cases=HILDemoConfig.cases[:1], t_max=2.0), tmp_path)
+    rt, ls = res["cases"]
+    assert ls["case"] == "nominal, lockstep" and ls["deadline_misses"] == 0 and ls["cycles"] == rt["cycles"]
+    twin = public(res)["lockstep"]
+    assert twin["lockstep_misses"] == 0 and 0 < twin["lockstep_wall_s"] and 0 < twin["realtime_wall_s"]
+    if twin["realtime_misses"] == 0:  # the same run (a loaded machine's misses would change the real-time one)
+        assert twin["max_dq_rad"] <= 1e-6
+    assert any("lockstep" in b for b in section(res).blocks) and (tmp_path / ls["figure"]).is_file()
+
+
 def test_lockstep_refuses_the_faults_of_a_real_time_link():
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
     from slosh_toolkit.errors import ParameterError

@@ -194,12 +194,14 @@ def test_bench_task(capsys):
 @pytest.mark.parametrize("name", ["ur5_pick_place", pytest.param("panda_pick_place", marks=pytest.mark.slow)])
 def test_hil_task_stops_at_every_waypoint(capsys, tmp_path, name):
     """slosh hil --task: the target (generated for the robot) switches to each next waypoint
-    itself; the plant stops within 1 mm of each, the liquid within the limit, no deadline miss."""
+    itself; the plant stops within 1 mm of each, the liquid within the limit, no deadline miss (in
+    lockstep: a loaded machine's misses are not the task's, docs/hil.md)."""
     out = tmp_path / "hil.h5"
-    r = slosh(capsys, "hil", "--task", shipped_task(name), "--out", out, "--json")
+    r = slosh(capsys, "hil", "--task", shipped_task(name), "--lockstep", "--out", out, "--json")
     assert r.code == 0, r.err
     d = r.json()
-    assert d["stopped"] and d["within_limit"] and d["lost_packets"] == 0
+    assert d["stopped"] and d["within_limit"] and d["lost_packets"] == 0 and d["deadline_misses"] == 0
+    assert d["config"]["lockstep"] is True
     with h5py.File(out) as f:
         times, pos, x, t = f.attrs["waypoint_times"], f.attrs["waypoint_positions"], f["x"][:], f["t"][:]
         assert f["q"].shape[1] == load_task(shipped_task(name)).robot_model().n_joints
