@@ -26,7 +26,8 @@ class HILDemoConfig:
     """Attributes: ``scenario``; ``cases``: (name, drop rate [-], delay [ms], axis lag [s],
     controller, alpha_lim [deg], liquid feedback, initial sloshing [deg]) of each run (the last two
     may be left out: ``state``, 0); ``t_max`` [s] per run; ``seed`` of the drops; ``lockstep``: the first
-    case again in lockstep (``slosh hil --lockstep``, docs/hil.md), compared with its real-time run."""
+    case again in lockstep (``slosh hil --lockstep``, docs/hil.md), compared with its real-time run
+    (when that case has no drops or delay)."""
 
     scenario: str = "thesis-sim"
     cases: tuple = field(default=(("nominal", 0.0, 0.0, 0.0, "reactive", 15.0),
@@ -57,14 +58,15 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rows, runs = [], []
     cases = list(cfg.cases)
-    if cfg.lockstep and cases:
+    twin = cfg.lockstep and bool(cases) and cases[0][1] == 0 and cases[0][2] == 0  # lockstep takes no drops, delays
+    if twin:
         cases.append((f"{cases[0][0]}, lockstep", *cases[0][1:]))
     for i, (name, drop, delay, lag, ctrl, lim, *liquid) in enumerate(cases):
         feedback = liquid[0] if liquid else "state"
         initial = liquid[1] if len(liquid) > 1 else 0.0
         hc = HILConfig(scenario=cfg.scenario, alpha_lim=math.radians(lim), t_max=cfg.t_max, drop_rate=drop,
                        delay_ms=delay, lag=lag, seed=cfg.seed, controller=ctrl, feedback=feedback,
-                       initial_alpha_deg=initial, lockstep=cfg.lockstep and i == len(cfg.cases))
+                       initial_alpha_deg=initial, lockstep=twin and i == len(cfg.cases))
         t_wall = time.perf_counter()
         res = run_hil(hc, progress=progress)
         t_wall = time.perf_counter() - t_wall
@@ -78,7 +80,7 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
         rows.append({"case": name, "controller": ctrl, "alpha_lim_deg": lim, "figure": fig.name, "feedback": feedback,
                      "frames_applied": res.target_counters.get("frames_applied", 0), "wall_s": t_wall, **s})
     out_res = {"config": asdict(cfg), "cases": rows}
-    if cfg.lockstep and cases:
+    if twin:
         out_res["lockstep"] = _lockstep_twin(runs[0], runs[-1], rows[0], rows[-1])
     return out_res
 
