@@ -56,7 +56,7 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows, runs = [], []
+    rows, first = [], None
     cases = list(cfg.cases)
     twin = cfg.lockstep and bool(cases) and cases[0][1] == 0 and cases[0][2] == 0  # lockstep takes no drops, delays
     if twin:
@@ -70,7 +70,7 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
         t_wall = time.perf_counter()
         res = run_hil(hc, progress=progress)
         t_wall = time.perf_counter() - t_wall
-        runs.append(res)
+        first = first or res  # the first case's run, for its lockstep twin
         slug = _slug(name)
         res.write(out / f"hil_{slug}.h5")
         fig = plot_latency(res, out / f"hil_latency_{slug}.png",
@@ -81,7 +81,7 @@ def run(cfg: HILDemoConfig, out: Path, progress: bool = False) -> dict:
                      "frames_applied": res.target_counters.get("frames_applied", 0), "wall_s": t_wall, **s})
     out_res = {"config": asdict(cfg), "cases": rows}
     if twin:
-        out_res["lockstep"] = _lockstep_twin(runs[0], runs[-1], rows[0], rows[-1])
+        out_res["lockstep"] = _lockstep_twin(first, res, rows[0], rows[-1])
     return out_res
 
 

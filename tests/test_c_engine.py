@@ -240,7 +240,7 @@ def test_the_hil_targets_first_motion_takes_the_oracles_mode(target_exe):
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
     from slosh_toolkit.codegen.hil.session import run_hil, session_setup
 
-    cfg = HILConfig(alpha_lim=math.radians(10), t_max=2.5, lockstep=True)  # to the cycle (test_mpc_c._hil_on_time)
+    cfg = HILConfig(alpha_lim=math.radians(10), t_max=2.5, lockstep=True)  # to the cycle (test_mpc_c._hil_lockstep)
     assert session_setup(cfg)[3].keep_reactive
     res = run_hil(cfg, exe=target_exe)
     assert res.summary()["motion_time"] == pytest.approx(1.468, abs=0.0045)

@@ -202,7 +202,7 @@ def test_the_c_mpc_calls_no_allocator(cmpc_lib):
     assert not {"setup_daqp", "setup_daqp_ldp", "allocate_daqp_workspace", "daqp_quadprog"} & undef
 
 
-def _hil_on_time(cfg, exe):
+def _hil_lockstep(cfg, exe):
     """The run in lockstep (docs/hil.md): a real-time run on a loaded machine misses deadlines for
     reasons outside the code (measured on this 2-core machine: about half the MPC sessions missed
     one of their first cycles, and CI's loaded machine failed this test with eight tries), and the
@@ -225,7 +225,7 @@ def test_the_hil_target_runs_the_mpc_as_the_python_closed_loop(target_exe):
     from slosh_toolkit.control.simulator import SimConfig, simulate
 
     lim = math.radians(10)
-    res = _hil_on_time(HILConfig(alpha_lim=lim, t_max=3.0, controller="mpc"), target_exe)
+    res = _hil_lockstep(HILConfig(alpha_lim=lim, t_max=3.0, controller="mpc"), target_exe)
     s = res.summary()
     sim = simulate(SimConfig(alpha_lim=lim, controller="mpc", solver="c", t_max=3.0),
                    controller_factory=c_controller_factory())
@@ -248,7 +248,7 @@ def test_the_hil_targets_mpc_stops_on_an_event(target_exe, tmp_path, scenario):
     ev = tmp_path / "stop.toml"
     ev.write_text("[[events]]\nat = 0.5\nstop = true\n")
     lim = math.radians(10)
-    res = _hil_on_time(HILConfig(alpha_lim=lim, t_max=2.5, controller="mpc", events=str(ev)), target_exe)
+    res = _hil_lockstep(HILConfig(alpha_lim=lim, t_max=2.5, controller="mpc", events=str(ev)), target_exe)
     s = res.summary()
     sim = simulate(SimConfig(alpha_lim=lim, controller="mpc", solver="c", t_max=2.5, events=str(ev)),
                    controller_factory=c_controller_factory())
