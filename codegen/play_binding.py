@@ -46,10 +46,12 @@ class CPlayer:
     """The C player of ``plan`` (a :class:`slosh_toolkit.planning.playback.PlayPlan`) with the joint
     acceleration limits ``qdd_max`` (n,) [rad/s^2] and the gains ``(kp, kd)``.
 
-    :meth:`step` is ``slosh_play_step``: the command (n,) [rad/s^2] of cycle ``k`` from the measured
-    joints, the mode (:data:`PLAY_MODES`) and the reference ``(q_ref, qd_ref)``."""
+    :meth:`step` is ``slosh_play_step_liquid``: the command (n,) [rad/s^2] of cycle ``k`` from the
+    measured joints (and liquid, with ``tracking``), the mode (:data:`PLAY_MODES`) and the reference
+    ``(q_ref, qd_ref)``. ``tracking``: a :class:`slosh_toolkit.planning.tracking.TrackingGains` of the
+    plan (the loop closed on the liquid; None: the joint PD alone)."""
 
-    def __init__(self, plan, qdd_max, gains=PLAY_GAINS, library: str | Path | None = None) -> None:
+    def __init__(self, plan, qdd_max, gains=PLAY_GAINS, library: str | Path | None = None, tracking=None) -> None:
         lib = load_library(library or cached_player())
         lib.slosh_play_mem_size.restype = ctypes.c_long
         lib.slosh_play_init.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_double,
@@ -58,7 +60,11 @@ class CPlayer:
             getattr(lib, name).argtypes = [ctypes.c_void_p, _DP]
         lib.slosh_play_add_stop.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long]
         lib.slosh_play_finish.argtypes = [ctypes.c_void_p]
-        lib.slosh_play_step.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_int, _DP, _DP, _DP, _DP, _DP]
+        lib.slosh_play_step_liquid.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_int, _DP, _DP, _DP, _DP, _DP,
+                                               _DP]
+        lib.slosh_play_add_liquid.argtypes = [ctypes.c_void_p, _DP]
+        lib.slosh_play_add_gain.argtypes = [ctypes.c_void_p, ctypes.c_long, _DP]
+        lib.slosh_play_tracks_liquid.argtypes = [ctypes.c_void_p]
         for name in ("slosh_play_rest_sample", "slosh_play_stop_taken"):
             getattr(lib, name).argtypes = [ctypes.c_void_p]
             getattr(lib, name).restype = ctypes.c_long
@@ -78,6 +84,17 @@ class CPlayer:
                 raise ParameterError(f"slosh_play_add_stop refused the stop at sample {k0} ({u.shape[0]} rows)")
             for r in np.asarray(u, float):
                 self._add(lib.slosh_play_add_stop_row, r, f"a row of the stop at sample {k0}")
+        if tracking is not None:
+            if tracking.n != n or np.asarray(tracking.p_ref).shape[0] != plan.qdd.shape[0] + 1:
+                raise ParameterError(f"the tracking gains are for {tracking.n} joints and "
+                                     f"{np.asarray(tracking.p_ref).shape[0] - 1} rows, the plan has {n} and "
+                                     f"{plan.qdd.shape[0]}")
+            for r in np.asarray(tracking.p_ref, float):
+                self._add(lib.slosh_play_add_liquid, r, "the plan's liquid")
+            for g in np.asarray(tracking.K, float):
+                gk = self._arr(g)
+                if lib.slosh_play_add_gain(self._mem, int(tracking.every), gk.ctypes.data_as(_DP)) != 0:
+                    raise ParameterError("the player refused a tracking gain")
         if lib.slosh_play_finish(self._mem) != 0:
             raise ParameterError("slosh_play_finish refused the plan")
         self._u, self._qr, self._qdr = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -91,14 +108,22 @@ class CPlayer:
         if fn(self._mem, r.ctypes.data_as(_DP)) != 0:
             raise ParameterError(f"the player refused {what}")
 
-    def step(self, k: int, q, qd, stop: bool = False) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
+    def step(self, k: int, q, qd, stop: bool = False, liquid=None) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
         q, qd = self._arr(q), self._arr(qd)
-        mode = self._lib.slosh_play_step(self._mem, int(k), int(bool(stop)), q.ctypes.data_as(_DP),
-                                         qd.ctypes.data_as(_DP), self._u.ctypes.data_as(_DP),
+        liq = None if liquid is None else self._arr(liquid)
+        if liq is not None and liq.size != 4:
+            raise ParameterError(f"the measured liquid must be the pendulum's 4 states, got {liq.size}")
+        mode = self._lib.slosh_play_step_liquid(self._mem, int(k), int(bool(stop)), q.ctypes.data_as(_DP),
+                                         qd.ctypes.data_as(_DP), None if liq is None else liq.ctypes.data_as(_DP),
+                                         self._u.ctypes.data_as(_DP),
                                          self._qr.ctypes.data_as(_DP), self._qdr.ctypes.data_as(_DP))
         if mode < 0:
             raise ParameterError("slosh_play_step refused the call")
         return self._u.copy(), PLAY_MODES[mode], self._qr.copy(), self._qdr.copy()
+
+    @property
+    def tracks_liquid(self) -> bool:
+        return bool(self._lib.slosh_play_tracks_liquid(self._mem))
 
     @property
     def rest_sample(self) -> int:

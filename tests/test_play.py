@@ -258,7 +258,8 @@ def test_slosh_hil_plan_plays_a_plan_file_and_says_what_it_did(plan, tmp_path, c
     assert d["config"]["plan"] == "lean.h5" and d["config"]["controller"] == "play"
     assert d["config"]["alpha_lim_deg"] == pytest.approx(10.0)  # the plan's limit
     r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--out", "played.h5")
-    assert r.code == 0 and "peak angle to the container's axis" in r.out and "played the plan (no stop" in r.out
+    assert r.code == 0 and "peak angle to the container's axis" in r.out
+    assert "played the plan (the joints tracked; no stop" in r.out
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-exp", "--plan", "lean.h5", "--out", "x.h5"),
                      "is of the scenario 'thesis-sim'")
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--controller", "mpc",

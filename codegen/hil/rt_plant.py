@@ -107,6 +107,9 @@ class HILConfig:
         A plan's trajectory log (``slosh plan``, with ``--stops`` its stored stops): the target plays
         it (``controller = "play"``, :mod:`slosh_toolkit.planning.playback`) instead of controlling;
         the events may then only be emergency stops.
+    track : str
+        With ``plan``: ``"joints"`` (the player's joint PD) or ``"liquid"`` (the loop closed on the
+        liquid too: :mod:`slosh_toolkit.planning.tracking`).
     lockstep : bool
         Paced by the packets, not by the clock (docs/hil.md "Lockstep"): the plant sends each state as
         soon as it has the last command and waits up to ``LOCKSTEP_WAIT_S`` for the next one; the
@@ -138,6 +141,7 @@ class HILConfig:
     events: str | None = None
     plan: str | None = None
     lockstep: bool = False
+    track: str = "joints"
 
     def __post_init__(self) -> None:
         from slosh_toolkit.files.limits import check
@@ -158,6 +162,10 @@ class HILConfig:
         if (self.controller == "play") != (self.plan is not None):
             raise ParameterError("the play controller plays a plan: give both controller 'play' and the plan "
                                  f"(got controller {self.controller!r}, plan {self.plan!r})")
+        if self.track not in ("joints", "liquid"):
+            raise ParameterError(f"track must be 'joints' or 'liquid', got {self.track!r}")
+        if self.track != "joints" and self.plan is None:
+            raise ParameterError(f"track {self.track!r} tracks a played plan: give the plan")
         if self.feedback not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {self.feedback!r}")
         if self.protocol not in PROTOCOLS:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,6 +21,9 @@ from slosh_toolkit.codegen.hil.target import TargetError, TargetProcess, cached_
 from slosh_toolkit.control.closed_loop import write_log
 from slosh_toolkit.files.stats import stats
 from slosh_toolkit.errors import InputError
+
+#: ``--track liquid`` warns when the plan uses more than this share of a joint's acceleration limit [-].
+ROOM_WARN = 0.95
 
 __all__ = ["HILResult", "run_hil", "run_hil_fewest_misses", "session_setup"]
 
@@ -227,8 +231,19 @@ def _plan_session(cfg: HILConfig, params, robot):
     expected = expected_play(play, np.asarray(qc.qdd_max, float), stop_at)
     x_end = np.asarray(robot.fk_np(expected["q"][-1])[:4], float)
     rows = None if stop_at is None else np.array([[ev.at, 1.0, 0.0, 0.0, 0.0, 0.0] for ev in schedule.events])
+    tracking = None
+    if cfg.track == "liquid":
+        from slosh_toolkit.planning.tracking import tracking_gains
+
+        tracking = tracking_gains(play, robot, params)
+        room = float(np.max(np.abs(play.qdd) / np.asarray(qc.qdd_max, float)))
+        if room > ROOM_WARN:
+            warnings.warn(f"the plan uses {100 * room:.0f} % of the joint acceleration limits: the liquid tracking's "
+                          f"corrections are clipped to them and can make the liquid worse; plan with slosh plan "
+                          f"--accel-share 0.85 (docs/hil.md)", stacklevel=2)
     tcfg = TargetConfig(cfg=qc.vector(), prm=params.vector(), target=x_end, stop_after=cfg.stop_after,
-                        grace_us=cfg.target_grace_us, controller="play", play=play, events=rows)
+                        grace_us=cfg.target_grace_us, controller="play", play=play, events=rows,
+                        play_tracking=tracking)
     return robot, params, play, tcfg, x_end, expected
 
 

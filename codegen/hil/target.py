@@ -193,6 +193,9 @@ class TargetConfig:
         The ``play`` controller's plan and stored stops (:class:`slosh_toolkit.planning.playback.PlayPlan`),
         played with the tracking gains ``play_gains`` (kp [1/s^2], kd [1/s];
         ``codegen/runtime/slosh_play.h``); its events may only be emergency stops.
+    play_tracking : TrackingGains, optional
+        With ``play``: the loop closed on the liquid too (:mod:`slosh_toolkit.planning.tracking`; None:
+        the joint PD alone).
     keep_reactive : bool
         The shaped controller's first motion takes the reactive reference whatever the shaping rule
         says (:func:`slosh_toolkit.codegen.c_engine.keep_reactive`, computed by the session from the
@@ -220,6 +223,7 @@ class TargetConfig:
     keep_reactive: bool = False
     play: object = None
     play_gains: tuple = PLAY_GAINS
+    play_tracking: object = None
 
     def __post_init__(self) -> None:
         from slosh_toolkit.codegen.ctrl_binding import joints_of_cfg
@@ -278,6 +282,11 @@ class TargetConfig:
             raise ParameterError("a played plan has its waypoints in it: no target waypoints")
         if self.events is not None and np.any(np.asarray(self.events)[:, 1] != 1.0):
             raise ParameterError("a played plan takes emergency stops, not new targets")
+        tr = self.play_tracking
+        if tr is not None and (tr.n != n or np.asarray(tr.p_ref).shape[0] != self.play.qdd.shape[0] + 1):
+            raise ParameterError(f"the play controller's tracking gains are for {tr.n} joints and "
+                                 f"{np.asarray(tr.p_ref).shape[0] - 1} rows, the plan has {n} and "
+                                 f"{self.play.qdd.shape[0]}")
         kp, kd = self.play_gains
         if not (math.isfinite(kp) and math.isfinite(kd) and kp >= 0.0 and kd >= 0.0):
             raise ParameterError(f"the play controller's gains must be finite and >= 0, got {self.play_gains!r}")
@@ -337,13 +346,17 @@ def scenario_config(scenario: str, qcqp_cfg, params, controller: str = "shaped",
     return with_mpc(c, qcqp_cfg, params) if controller == "mpc" else c
 
 
-def _play_lines(play, gains, nums) -> str:
-    """The play controller's lines (after ``cfg``): setup, the plan's rows, each stop and its rows."""
+def _play_lines(play, gains, nums, tracking=None) -> str:
+    """The play controller's lines (after ``cfg``): setup, the plan's rows, each stop and its rows; with
+    ``tracking`` the plan's liquid at each sample and each gain, one line per joint."""
     lines = [f"play_setup {nums((*gains, *play.q0))}"]
     lines += [f"play_row {nums(r)}" for r in np.asarray(play.qdd, float)]
     for k0, u in zip(play.stop_k0, play.stop_u):
         lines.append(f"play_stop {int(k0)} {int(u.shape[0])}")
         lines += [f"play_stop_row {nums(r)}" for r in np.asarray(u, float)]
+    if tracking is not None:
+        lines += [f"play_liquid {nums(p)}" for p in np.asarray(tracking.p_ref, float)]
+        lines += [f"play_gain_row {int(tracking.every)} {nums(r)}" for g in np.asarray(tracking.K, float) for r in g]
     return "\n".join(lines) + "\n"
 
 
@@ -370,7 +383,7 @@ def write_config(path: str | Path, c: TargetConfig) -> Path:
     for e in ([] if c.events is None else np.asarray(c.events, float)):
         text += f"event {nums(e)}\n"
     if c.controller == "play":
-        text += _play_lines(c.play, c.play_gains, nums)
+        text += _play_lines(c.play, c.play_gains, nums, c.play_tracking)
     path = Path(path)
     path.write_text(text)
     return path

@@ -167,6 +167,8 @@ typedef struct {
     /* a played plan (HIL_PLAY): play_setup (kp, kd, q0), then play_row, play_stop and play_stop_row lines */
     int play_ready; /* play_setup came */
     int play_bad;   /* a play line the player refused (its line number) */
+    double play_gain[NQ * (2 * NQ + 4)]; /* the tracking gain being read (play_gain_row lines) */
+    int play_gain_rows;
     slosh_play play;
 } hil_config;
 
@@ -247,6 +249,7 @@ typedef struct {
     long play_k;
     long long play_seq;           /* the cycle number play_k was for (-1: none yet) */
     int play_stop;                /* an emergency stop was asked for (an event, or the spill-safe stop) */
+    int play_liquid_fresh;        /* the liquid of (q, qd, dp) was measured: a state or angles, not a prediction */
     double play_off;              /* rad: the first state's largest joint distance from the plan's start, when
                                    * beyond PLAY_START_TOL (the plan is then not played: the robot is braked) */
     /* the shared key (--key-file) */
@@ -288,7 +291,9 @@ static int read_numbers(char *s, double *x, int n)
 /* Lines "key numbers...": cfg (SLOSH_CTRL_NCFG), prm (3), target (4), stop_after, grace_us,
  * max_cycles; '#' starts a comment. A played plan (controller 3): play_setup (kp, kd, q0: 2 + NQ)
  * after cfg, its play_row lines (NQ each), then per stored stop play_stop (k0, rows) and its rows
- * play_stop_row (NQ each). Returns 0, or 2 with a message on stderr. */
+ * play_stop_row (NQ each); with liquid tracking then play_liquid (4 each, rows + 1 of them) and per
+ * gain its NQ rows play_gain_row (every, then 2 NQ + 4 numbers). Returns 0, or 2 with a message on
+ * stderr. */
 static int load_config(const char *path, hil_config *c)
 {
     char line[4096];
@@ -374,6 +379,20 @@ static int load_config(const char *path, hil_config *c)
             double u[NQ];
             ok = c->play_ready && read_numbers(line + used, u, NQ) &&
                  (key[5] == 'r' ? slosh_play_add_row(&c->play, u) : slosh_play_add_stop_row(&c->play, u)) == SLOSH_PLAY_OK;
+        } else if (strcmp(key, "play_liquid") == 0) {
+            double a[4];
+            ok = c->play_ready && read_numbers(line + used, a, 4) && slosh_play_add_liquid(&c->play, a) == SLOSH_PLAY_OK;
+        } else if (strcmp(key, "play_gain_row") == 0) {
+            double a[1 + 2 * NQ + 4];
+            ok = c->play_ready && read_numbers(line + used, a, 1 + 2 * NQ + 4) && a[0] >= 1 && a[0] < 1e9 &&
+                 a[0] == floor(a[0]);
+            if (ok) {
+                memcpy(c->play_gain + c->play_gain_rows * (2 * NQ + 4), a + 1, (2 * NQ + 4) * sizeof a[0]);
+                if (++c->play_gain_rows == NQ) {
+                    c->play_gain_rows = 0;
+                    ok = slosh_play_add_gain(&c->play, (long)a[0], c->play_gain) == SLOSH_PLAY_OK;
+                }
+            }
         } else if (strcmp(key, "play_stop") == 0) {
             double a[2];
             ok = c->play_ready && read_numbers(line + used, a, 2) && a[0] >= 0 && a[0] < 1e9 && a[1] >= 1 && a[1] < 1e9 &&
@@ -401,9 +420,10 @@ static int load_config(const char *path, hil_config *c)
     }
     if (c->controller == HIL_PLAY) {
         int i;
-        if (!c->play_ready || slosh_play_finish(&c->play) != SLOSH_PLAY_OK) {
-            fprintf(stderr, PROG ": %s: the play controller needs play_setup after cfg, the plan's play_row lines, and "
-                            "each play_stop followed by its play_stop_row lines\n", path);
+        if (!c->play_ready || c->play_gain_rows != 0 || slosh_play_finish(&c->play) != SLOSH_PLAY_OK) {
+            fprintf(stderr, PROG ": %s: the play controller needs play_setup after cfg, the plan's play_row lines, "
+                            "each play_stop followed by its play_stop_row lines, and for liquid tracking a "
+                            "play_liquid line per sample and every gain's play_gain_row lines\n", path);
             return 2;
         }
         for (i = 0; i < c->n_events; i++)
@@ -853,7 +873,16 @@ static void play_control(hil_target *h, slosh_hil_command *cmd)
         cmd->status = SLOSH_CTRL_BAD_DATA;
         cmd->info = (uint32_t)SLOSH_CTRL_PATH_SAFE;
     } else {
-        mode = slosh_play_step(&h->cfg.play, h->play_k, h->play_stop, h->q, h->qd, cmd->u, NULL, NULL);
+        double p[4];
+        const double *liq = NULL;
+        if (h->play_liquid_fresh) { /* the liquid the state measured (the pendulum's state of plant_step) */
+            p[0] = h->dp[0] + PI / 2;
+            p[1] = h->dp[1];
+            p[2] = h->dp[2];
+            p[3] = h->dp[3];
+            liq = p;
+        }
+        mode = slosh_play_step_liquid(&h->cfg.play, h->play_k, h->play_stop, h->q, h->qd, liq, cmd->u, NULL, NULL);
         cmd->status = SLOSH_CTRL_SOLVED;
         cmd->info = (uint32_t)(mode < 0 ? 0xFF : mode);
     }
@@ -1271,6 +1300,7 @@ static int on_state(hil_target *h, const slosh_hil_state *s, hil_counters *cnt)
         est_follow(h, s->seq);
         measured(h, s, cnt);
     }
+    h->play_liquid_fresh = s->flags == SLOSH_HIL_LIQUID_STATE || s->flags == SLOSH_HIL_LIQUID_ANGLE;
     if (s->flags == SLOSH_HIL_LIQUID_NONE) {
         /* no liquid in the state (EGM): the target's model, advanced by its commands from the measured joints */
     } else if (s->flags == SLOSH_HIL_LIQUID_STATE) {
@@ -1710,6 +1740,7 @@ int main(int argc, char **argv)
             /* the state of cycle next_seq is late or lost: answer it from the prediction */
             h->missed++;
             cnt.extrapolated++;
+            h->play_liquid_fresh = 0; /* the liquid is the prediction's (a tracking player holds its last error) */
             if (h->missed >= h->cfg.stop_after) {
                 h->stopping = 1;
                 cnt.stopping++;

@@ -28,6 +28,9 @@ int slosh_play_init(slosh_play *p, int n, double Ts, double kp, double kd, const
     p->rows = 0;
     p->n_stops = 0;
     p->stop_rows = 0;
+    p->liquid_rows = 0;
+    p->n_gains = 0;
+    p->gain_every = 0;
     if (n < 1 || n > SLOSH_PLAY_MAX_JOINTS || !(isfinite(Ts) && Ts > 0.0) || !(isfinite(kp) && kp >= 0.0) ||
         !(isfinite(kd) && kd >= 0.0) || !finite_rows(q0, n, 1e3))
         return SLOSH_PLAY_BAD;
@@ -47,8 +50,8 @@ int slosh_play_init(slosh_play *p, int n, double Ts, double kp, double kd, const
 
 int slosh_play_add_row(slosh_play *p, const double *u)
 {
-    if (!p || !u || p->finished || p->n < 1 || p->n_stops > 0)
-        return SLOSH_PLAY_BAD; /* the plan's rows come before the stops */
+    if (!p || !u || p->finished || p->n < 1 || p->n_stops > 0 || p->liquid_rows > 0 || p->n_gains > 0)
+        return SLOSH_PLAY_BAD; /* the plan's rows come before the stops and the tracking */
     if (p->rows >= SLOSH_PLAY_MAX_ROWS)
         return SLOSH_PLAY_FULL;
     if (!finite_rows(u, p->n, 1e6))
@@ -92,6 +95,41 @@ int slosh_play_add_stop_row(slosh_play *p, const double *u)
     return SLOSH_PLAY_OK;
 }
 
+int slosh_play_add_liquid(slosh_play *p, const double *p_ref)
+{
+    if (!p || !p_ref || p->finished || p->rows < 1)
+        return SLOSH_PLAY_BAD;
+    if (p->liquid_rows > p->rows)
+        return SLOSH_PLAY_FULL;
+    if (!finite_rows(p_ref, 4, 1e3))
+        return SLOSH_PLAY_BAD;
+    memcpy(p->p_ref[p->liquid_rows], p_ref, sizeof p->p_ref[0]);
+    p->liquid_rows++;
+    return SLOSH_PLAY_OK;
+}
+
+int slosh_play_add_gain(slosh_play *p, long every, const double *K)
+{
+    int nz;
+    if (!p || !K || p->finished || p->rows < 1 || every < 1 || (p->n_gains > 0 && every != p->gain_every))
+        return SLOSH_PLAY_BAD;
+    nz = 2 * p->n + 4;
+    if (p->n_gains >= SLOSH_PLAY_MAX_GAINS || p->n_gains >= (p->rows + every - 1) / every)
+        return SLOSH_PLAY_FULL;
+    if (!finite_rows(K, p->n * nz, 1e9))
+        return SLOSH_PLAY_BAD;
+    memset(p->gain[p->n_gains], 0, sizeof p->gain[0]);
+    memcpy(p->gain[p->n_gains], K, (size_t)(p->n * nz) * sizeof *K);
+    p->gain_every = every;
+    p->n_gains++;
+    return SLOSH_PLAY_OK;
+}
+
+int slosh_play_tracks_liquid(const slosh_play *p)
+{
+    return p && p->n_gains > 0;
+}
+
 /* eq. 4.2 over one period (toolkit/control/plant.py's integrate_joints, the same operations) */
 static void advance(const slosh_play *p, double *q, double *qd, const double *u)
 {
@@ -130,6 +168,9 @@ int slosh_play_finish(slosh_play *p)
     m = p->n_stops;
     if (m > 0 && p->stop_rows != p->stop_off[m - 1] + p->stop_len[m - 1])
         return SLOSH_PLAY_BAD; /* the last stop lacks rows */
+    if (!((p->liquid_rows == 0 && p->n_gains == 0) ||
+          (p->liquid_rows == p->rows + 1 && p->n_gains == (p->rows + p->gain_every - 1) / p->gain_every)))
+        return SLOSH_PLAY_BAD; /* tracking needs the liquid at every sample and every gain */
     memcpy(q, p->q0, sizeof q);
     memset(qd, 0, sizeof qd);
     p->moving[0] = 0;
@@ -146,6 +187,7 @@ int slosh_play_finish(slosh_play *p)
     p->k_request = -1;
     p->hold_at = -1;
     p->stop = -1;
+    memset(p->liquid_err, 0, sizeof p->liquid_err);
     return SLOSH_PLAY_OK;
 }
 
@@ -223,9 +265,42 @@ static void choose_stop(slosh_play *p, long k_req)
 int slosh_play_step(slosh_play *p, long k, int stop, const double *q, const double *qd, double *u, double *q_ref,
                     double *qd_ref)
 {
+    return slosh_play_step_liquid(p, k, stop, q, qd, NULL, u, q_ref, qd_ref);
+}
+
+/* The tracking's correction -K_g (z - z_ref) of the plan's sample j into du (n). */
+static void liquid_correction(slosh_play *p, long j, const double *q, const double *qd, const double *liq, double *du)
+{
+    double dz[SLOSH_PLAY_NZ];
+    const int n = p->n, nz = 2 * n + 4;
+    const double *K = p->gain[j / p->gain_every < p->n_gains ? j / p->gain_every : p->n_gains - 1];
+    int i, c, measured = liq != NULL;
+    for (i = 0; measured && i < 4; i++)
+        measured = isfinite(liq[i]);
+    if (measured)
+        for (i = 0; i < 4; i++)
+            p->liquid_err[i] = liq[i] - p->p_ref[j][i];
+    for (i = 0; i < n; i++) {
+        dz[i] = q[i] - p->q_ref[i];
+        dz[n + i] = qd[i] - p->qd_ref[i];
+    }
+    for (i = 0; i < 4; i++)
+        dz[2 * n + i] = p->liquid_err[i];
+    for (i = 0; i < n; i++) {
+        double s = 0.0;
+        for (c = 0; c < nz; c++)
+            s += K[i * nz + c] * dz[c];
+        du[i] = -s;
+    }
+}
+
+int slosh_play_step_liquid(slosh_play *p, long k, int stop, const double *q, const double *qd, const double *liq,
+                           double *u, double *q_ref, double *qd_ref)
+{
     static const double zero[SLOSH_PLAY_MAX_JOINTS] = {0};
+    double du[SLOSH_PLAY_MAX_JOINTS];
     const double *r;
-    int i, mode, ok = q != NULL && qd != NULL;
+    int i, mode, track, ok = q != NULL && qd != NULL;
     if (!p || !u || !p->finished)
         return SLOSH_PLAY_ERROR;
     while (p->k < k) { /* the reference through the cycles since the last call */
@@ -236,14 +311,17 @@ int slosh_play_step(slosh_play *p, long k, int stop, const double *q, const doub
     if (stop && !p->requested)
         choose_stop(p, p->k);
     r = row(p, p->k, &mode);
+    track = r != NULL && p->n_gains > 0 && p->k < p->rows && r == p->u[p->k]; /* a plan row */
     if (!r)
         r = zero;
     for (i = 0; ok && i < p->n; i++)
         ok = isfinite(q[i]) && isfinite(qd[i]);
+    if (ok && track)
+        liquid_correction(p, p->k, q, qd, liq, du);
     for (i = 0; i < p->n; i++) {
         double v = r[i];
         if (ok)
-            v += p->kp * (p->q_ref[i] - q[i]) + p->kd * (p->qd_ref[i] - qd[i]);
+            v += track ? du[i] : p->kp * (p->q_ref[i] - q[i]) + p->kd * (p->qd_ref[i] - qd[i]);
         if (v > p->qdd_max[i])
             v = p->qdd_max[i];
         if (v < -p->qdd_max[i])

@@ -17,6 +17,14 @@
  *     which is the row itself when the robot follows (the error corrects a late plant's repeated
  *     command or a disturbance). Non-finite measurements give the row alone.
  *
+ * Optionally the loop is closed on the liquid too (slosh_toolkit/planning/tracking.py; slosh hil --track
+ * liquid): given the plan's liquid p_ref at its samples and time-varying LQR gains K_g every gain_every
+ * rows, a plan row is commanded as
+ *     u = u_row - K_g (z - z_ref),  z = (q, qd, p),  z_ref = (q_ref, qd_ref, p_ref[k]),  g = k / gain_every,
+ * clipped to +-qdd_max (p the pendulum's (theta, dtheta, phi, dphi) of plant_step). A cycle without a
+ * measured liquid holds the last measured error p - p_ref; a stop's rows and the rest after the plan
+ * keep the joint PD.
+ *
  * A sample is at rest when every joint is slower than SLOSH_PLAY_MOVING [rad/s]
  * (toolkit/planning/replay.py's MOVING_SPEED). Fixed capacity (SLOSH_PLAY_MAX_ROWS rows of the
  * plan and as many of the stops, SLOSH_PLAY_MAX_STOPS stops): no allocation, no global or static
@@ -33,6 +41,8 @@ extern "C" {
 #define SLOSH_PLAY_MAX_JOINTS 12
 #define SLOSH_PLAY_MAX_ROWS 8192  /* 32.8 s of plan at 4 ms, and as many rows of stops */
 #define SLOSH_PLAY_MAX_STOPS 1024
+#define SLOSH_PLAY_MAX_GAINS 512 /* tracking gains (slosh_toolkit.planning.tracking.MAX_GAINS) */
+#define SLOSH_PLAY_NZ (2 * SLOSH_PLAY_MAX_JOINTS + 4) /* the tracking's state (q, qd, p), at most */
 #define SLOSH_PLAY_MOVING 1e-6    /* [rad/s] a sample with every joint slower is at rest */
 
 /* modes (slosh_play_step's return value) */
@@ -60,6 +70,10 @@ typedef struct {
     long stop_k0[SLOSH_PLAY_MAX_STOPS], stop_len[SLOSH_PLAY_MAX_STOPS], stop_off[SLOSH_PLAY_MAX_STOPS];
     double su[SLOSH_PLAY_MAX_ROWS][SLOSH_PLAY_MAX_JOINTS];
     long rest0;                                     /* the sample from which the plan rests to its end */
+    long liquid_rows;                               /* samples of p_ref given (0: the joint PD alone) */
+    double p_ref[SLOSH_PLAY_MAX_ROWS + 1][4];       /* the plan's liquid at its samples [rad, rad/s] */
+    long gain_every, n_gains;                       /* rows per gain; gains given */
+    double gain[SLOSH_PLAY_MAX_GAINS][SLOSH_PLAY_MAX_JOINTS * SLOSH_PLAY_NZ]; /* n x (2n+4), row-major */
     int finished;
     /* run */
     long k;                                        /* the reference's sample */
@@ -68,6 +82,7 @@ typedef struct {
     long k_request;                                /* at this cycle */
     long hold_at;                                  /* the plan is followed to this sample, then rest (-1: its end) */
     long stop;                                     /* the stop taken (-1: none) */
+    double liquid_err[4];                          /* the last measured liquid's error to the plan's */
 } slosh_play;
 
 /* Set up an empty player: n joints (1..SLOSH_PLAY_MAX_JOINTS), period Ts > 0, gains kp, kd >= 0,
@@ -79,6 +94,11 @@ int slosh_play_add_row(slosh_play *p, const double *u);
  * stops by increasing k0. */
 int slosh_play_add_stop(slosh_play *p, long k0, long len);
 int slosh_play_add_stop_row(slosh_play *p, const double *u);
+/* Liquid tracking (optional): after the plan's rows, the plan's liquid p_ref (4) at its next sample
+ * (rows + 1 samples in all), and its next gain K (n x (2n + 4), row-major) for every `every` rows
+ * (ceil(rows / every) gains in all, every the same each time). */
+int slosh_play_add_liquid(slosh_play *p, const double *p_ref);
+int slosh_play_add_gain(slosh_play *p, long every, const double *K);
 /* Close the setup: every stop has its rows and starts within the plan; the plan's motion is
  * integrated once for its samples at rest. */
 int slosh_play_finish(slosh_play *p);
@@ -88,6 +108,13 @@ int slosh_play_finish(slosh_play *p);
  * counts). Returns the mode. */
 int slosh_play_step(slosh_play *p, long k, int stop, const double *q, const double *qd, double *u, double *q_ref,
                     double *qd_ref);
+/* slosh_play_step with the measured liquid liq (4, as p_ref; NULL or not finite: not measured this
+ * cycle, the last measured error held) for a tracking player; the same as slosh_play_step without
+ * tracking. */
+int slosh_play_step_liquid(slosh_play *p, long k, int stop, const double *q, const double *qd, const double *liq,
+                           double *u, double *q_ref, double *qd_ref);
+/* Whether the player tracks the liquid (1) or the joints alone (0). */
+int slosh_play_tracks_liquid(const slosh_play *p);
 /* The sample the run comes to rest at (the plan's end, or after a request the stop's end or the
  * plan's own rest), and the stop taken (-1: none) */
 long slosh_play_rest_sample(const slosh_play *p);

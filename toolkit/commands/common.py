@@ -336,6 +336,12 @@ def add_plan_option(p: argparse.ArgumentParser, stop: str) -> None:
                         "stops) on the target instead of controlling: each cycle the plan's joint acceleration, "
                         f"with a joint PD on the tracking error; {stop} takes the next stored stop (docs/hil.md, "
                         "'Playing a plan'). Give the plan's --scenario or --task; --alpha-lim defaults to the plan's")
+    p.add_argument("--track", choices=("joints", "liquid"), default="joints",
+                   help="with --plan: what the player's feedback brings back to the plan: the joints (a joint PD) "
+                        "or the liquid too (time-varying LQR gains along the plan, computed before the run: a "
+                        "liquid off the plan, from lost commands or a liquid unlike the model, is steered back). "
+                        "The liquid needs room beside the plan's accelerations: plan with slosh plan "
+                        "--accel-share 0.85 (docs/hil.md, 'Closing the loop on the liquid')")
 
 
 def plan_args(args) -> None:

@@ -91,7 +91,8 @@ def run(args) -> CommandResult:
     camera = CameraConfig(noise_deg=args.camera_noise_deg, kappa=args.camera_kappa, adapt_wn=not args.camera_fixed_wn)
     feedback = "camera" if args.feedback == "camera" else "state"
     cfg = run_config(HILConfig, args, {"stop_after": args.stop_after, "grace_us": args.grace_us, "protocol": "egm",
-                                       "feedback": feedback, "camera": camera, "plan": args.plan})
+                                       "feedback": feedback, "camera": camera, "plan": args.plan,
+                                       "track": args.track})
     robot, params, _, tcfg, _, _, _ = session_setup(cfg, params)
     tcfg = replace(tcfg, max_cycles=args.max_cycles)
     exe = Path(args.target) if args.target else cached_egm(robot)

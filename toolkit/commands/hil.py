@@ -107,7 +107,7 @@ def run(args) -> CommandResult:
               "stop_after": args.stop_after, "grace_us": args.grace_us, "seed": args.seed, "peer": args.peer,
               "camera": camera_from_args(args), "initial_alpha_deg": args.initial_alpha_deg,
               "protocol": getattr(args, "protocol", "native"), "events": args.events, "plan": args.plan,
-              "lockstep": args.lockstep}
+              "lockstep": args.lockstep, "track": args.track}
     cfg = run_config(HILConfig, args, common)
     res = run_hil(cfg, params=params, exe=args.target, progress=sys.stderr.isatty(), key_file=args.key_file)
     res.write(args.out)
@@ -142,6 +142,8 @@ def _play_text(data: dict) -> str:
         return (f"; the plan was NOT played: the robot was {p['off_start_rad']:.3g} rad from its start (at most 0.01); "
                 "it was braked to rest")
     stop = "no stop" if p["stop"] < 0 else f"stored stop {p['stop']}"
-    return (f"; played the plan ({stop}, at rest {p['target_rest']:.3f} s, planned {p['planned_rest']:.3f} s; "
+    liquid = data.get("config", {}).get("track") == "liquid"
+    track = "the joints and the liquid tracked" if liquid else "the joints tracked"
+    return (f"; played the plan ({track}; {stop}, at rest {p['target_rest']:.3f} s, planned {p['planned_rest']:.3f} s; "
             f"{1e3 * p['tracking_error_max']:.3g} mrad from the exact player's joints; tilt up to "
             f"{p['peak_tilt_deg']:.1f} deg, {p['end_tilt_deg']:.2f} deg at the end)")

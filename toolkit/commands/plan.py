@@ -45,6 +45,10 @@ def add_parser(sub) -> None:
                         "on-line follows the plan to the next stored one (at most S later), then it: the way to stop "
                         "a tilted plan, which the on-line controllers cannot take over (docs/plan.md). Each stop "
                         "takes a few seconds to plan; 0: none")
+    p.add_argument("--accel-share", type=arg_float("accel_share"), default=1.0, metavar="F",
+                   help="plan with the share F in [0.5, 1] of each joint's acceleration limit, leaving the rest to "
+                        "the player's feedback: a plan to be played with slosh hil --track liquid needs it (a "
+                        "time-optimal plan rides the limits, where a correction is clipped away; docs/hil.md)")
     p.add_argument("--residual-deg", type=arg_float("residual_deg"), default=1.0, metavar="DEG",
                    help="calm arrival: the sloshing left at each arrival [deg], in (0, 90)")
     p.add_argument("--robust-wn", type=arg_float("robust_wn"), default=0.0, metavar="FRAC",
@@ -94,7 +98,7 @@ def run(args) -> CommandResult:
     tilt = args.max_tilt if args.max_tilt is not None else (math.degrees(task.max_tilt) if task is not None else 0.0)
     cfg = PlanConfig(alpha_lim=alpha_lim, residual=math.radians(args.residual_deg), intervals=args.intervals,
                      wn_scales=scales, max_tilt=math.radians(tilt), pivot_height=args.pivot_height,
-                     robust_pivot=args.robust_pivot)
+                     robust_pivot=args.robust_pivot, accel_share=args.accel_share)
     params = None
     if args.params:
         from slosh_toolkit.liquid.params_file import load_params

@@ -232,6 +232,7 @@ def plan_motion(scenario: str | None = None, task=None, task_path: str | None = 
         qdd_max = np.asarray(QCQPConfig().qdd_max, float)
         dwells = [cfg.Ts]
         source = {"kind": "scenario", "scenario": scenario}
+    qdd_max = qdd_max * cfg.accel_share  # the rest of the limits left to a tracking player's feedback
     if cfg.max_tilt > 0.0 and cfg.pivot_height is None:  # the pivot at the fill depth where known
         fill = container_fill(task, None if task is not None else sc)
         if fill is None:

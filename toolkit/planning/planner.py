@@ -115,6 +115,11 @@ class PlanConfig:
         [m] with a tilt: the limit held for the pivot at ``pivot_height - robust_pivot``, at it
         and at ``+ robust_pivot`` at once (the robust option for a pivot known to that much; 0: the
         nominal plan).
+    accel_share : float
+        [-] the share of each joint's acceleration limit the plan may use, in [0.5, 1] (1: all of
+        it). Below 1 the rest is left to the player's feedback (``slosh hil --plan P --track
+        liquid``, :mod:`slosh_toolkit.planning.tracking`): a time-optimal plan rides the limits, and a
+        correction clipped to them cannot act.
     """
 
     alpha_lim: float = math.radians(10.0)
@@ -129,6 +134,7 @@ class PlanConfig:
     max_tilt: float = 0.0
     pivot_height: float | None = None
     robust_pivot: float = 0.0
+    accel_share: float = 1.0
 
     @property
     def pivot(self) -> float:
@@ -160,6 +166,7 @@ class PlanConfig:
         if self.pivot_height is not None:
             check("pivot_height", self.pivot_height, name="pivot_height")
         check("robust_pivot", self.robust_pivot, name="robust_pivot")
+        check("accel_share", self.accel_share, name="accel_share")
         if not (0.0 <= self.max_tilt <= MAX_PLAN_TILT):
             raise ParameterError(f"max_tilt must be in [0, {math.degrees(MAX_PLAN_TILT):g}] deg, got "
                                  f"{math.degrees(self.max_tilt)!r} deg")
