@@ -4,8 +4,9 @@ plan (upright or tilted), for the player of :mod:`slosh_toolkit.planning.playbac
 
 A played plan's joint PD brings the robot back to the plan, but not the liquid: the plan keeps
 the liquid at its limit, so a repeated command or a liquid off the model (its frequency 10 % off)
-pushes it over (measured on the tilted thesis-sim plan at 10 deg: 10.3 deg with 5 % of the
-commands lost, 15.4 and 18.7 deg with the plant's ``wn`` at 0.9 and 1.1 times the plan's).
+pushes it over (measured on the tilted thesis-sim plan at 10 deg: 10.03-19.64 deg on the HIL
+target with 5 % of the packets dropped, seeds 0-5; 15.4 and 18.7 deg with the plant's ``wn`` at
+0.9 and 1.1 times the plan's).
 
 The tracker linearises the plant's step (:func:`slosh_toolkit.control.plant.plant_function`, the
 pendulum pivoting at the plan's pivot up the container's axis) along the plan's own motion: the
@@ -26,6 +27,11 @@ from the rest at the plan's end (the last period's model iterated ``tail`` times
 the command :math:`u = u_k - K_k (z - z_k)`, clipped to the joint limits. On the plan (``z =
 z_k``) it is the row itself; the gains are kept every ``every`` rows (held between: the gains
 change slowly, measured within 0.02 deg of the peak of gains on every row).
+
+The corrections need room beside the plan's rows: a plan at all of the joint limits (a
+time-optimal one rides them) clips them away, and clipped corrections can make the liquid worse;
+plan with :attr:`slosh_toolkit.planning.planner.PlanConfig.accel_share` below 1 (``slosh plan
+--accel-share 0.85``).
 
 The gains are computed offline, once per plan (a few seconds; :func:`tracking_gains`); on-line the
 player multiplies one ``n x (2 n + 4)`` matrix per cycle: no solve, real time on any target. The
@@ -70,9 +76,11 @@ class TrackingWeights:
     u : float
         The joint acceleration's departure from the row [s^4/rad^2].
 
-    The defaults (measured on the tilted thesis-sim plan at 10 deg): the peak 9.98-9.99 deg with 5 %
-    of the commands lost (the PD alone: 10.17-10.97), 10.9 and 10.4 deg with the plant's ``wn`` at
-    0.9 and 1.1 times the plan's (the PD alone: 15.4 and 18.7).
+    The defaults, measured on the tilted thesis-sim plan at 10 deg planned at 85 % of the joint
+    acceleration limits (``accel_share``) and played within all of them, on the simulator's plant:
+    the peak 9.995-10.45 deg with 5 % of the commands lost, seeds 0-5 (the PD alone: 10.00-10.58),
+    10.6 and 10.3 deg with the plant's ``wn`` at 0.9 and 1.1 times the plan's (the PD alone: 15.0
+    and 16.0).
     """
 
     q: float = 1e4
