@@ -163,3 +163,34 @@ def test_slosh_hil_track_liquid_plays_the_plan_with_the_tracking(tracked, tmp_pa
     assert s["play"]["tracking_error_max"] < 1e-6
     with pytest.raises(ParameterError, match="tracks a played plan"):
         HILConfig(scenario="thesis-sim", alpha_lim=LIM, track="liquid")
+
+
+@pytest.mark.parametrize("damage, fragment", [
+    (lambda ls: [x for x in ls if not x.startswith("play_liquid")][:] + ["play_liquid 1 0 0 0"], "liquid tracking"),
+    (lambda ls: [x for i, x in enumerate(ls) if not (x.startswith("play_gain_row") and i == len(ls) - 1)],
+     "liquid tracking"),  # the last gain lacks a row
+    (lambda ls: [x.replace("play_gain_row 5 ", "play_gain_row 6 ", 1) if x.startswith("play_gain_row") and i % 2
+                 else x for i, x in enumerate(ls)], "bad value of play_gain_row"),  # one gain, two spacings
+    (lambda ls: [x if not x.startswith("play_gain_row") else x.rsplit(" ", 1)[0] + " nan" for x in ls],
+     "bad value of play_gain_row"),
+    (lambda ls: [x if not x.startswith("play_liquid") else "play_liquid 1 2 3" for x in ls],
+     "bad value of play_liquid"),
+])
+def test_the_target_refuses_a_damaged_tracking_configuration(tracked, target_exe, tmp_path, damage, fragment):
+    import subprocess
+
+    from slosh_toolkit.codegen.hil.target import TargetConfig, write_config
+    from slosh_toolkit.control.qcqp import QCQPConfig
+
+    mp, play, tr = tracked
+    assert tr.every == 5
+    qc = QCQPConfig(Ts=play.Ts, alpha_lim=LIM)
+    tc = TargetConfig(cfg=qc.vector(), prm=mp.params.vector(), target=mp.robot.fk_np(mp.q[-1])[:4],
+                      controller="play", play=play, play_tracking=tr)
+    good = write_config(tmp_path / "good.conf", tc)
+    lines = good.read_text().splitlines()
+    assert sum(x.startswith("play_gain_row") for x in lines) == tr.K.shape[0] * play.n
+    bad = tmp_path / "bad.conf"
+    bad.write_text("\n".join(damage(lines)) + "\n")
+    p = subprocess.run([str(target_exe), "--config", str(bad)], capture_output=True, text=True, timeout=20)
+    assert p.returncode == 2 and fragment in p.stderr, p.stderr

@@ -169,6 +169,7 @@ typedef struct {
     int play_bad;   /* a play line the player refused (its line number) */
     double play_gain[NQ * (2 * NQ + 4)]; /* the tracking gain being read (play_gain_row lines) */
     int play_gain_rows;
+    double play_gain_every;
     slosh_play play;
 } hil_config;
 
@@ -385,8 +386,9 @@ static int load_config(const char *path, hil_config *c)
         } else if (strcmp(key, "play_gain_row") == 0) {
             double a[1 + 2 * NQ + 4];
             ok = c->play_ready && read_numbers(line + used, a, 1 + 2 * NQ + 4) && a[0] >= 1 && a[0] < 1e9 &&
-                 a[0] == floor(a[0]);
+                 a[0] == floor(a[0]) && (c->play_gain_rows == 0 || a[0] == c->play_gain_every);
             if (ok) {
+                c->play_gain_every = a[0]; /* every row of one gain gives the same spacing */
                 memcpy(c->play_gain + c->play_gain_rows * (2 * NQ + 4), a + 1, (2 * NQ + 4) * sizeof a[0]);
                 if (++c->play_gain_rows == NQ) {
                     c->play_gain_rows = 0;
