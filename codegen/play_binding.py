@@ -5,6 +5,7 @@ controller): its build and a ctypes binding for the tests (:class:`CPlayer`), se
 from __future__ import annotations
 
 import ctypes
+import math
 import shutil
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.codegen.build import cached_build, compile_libraries
 from slosh_toolkit.errors import ParameterError
 
-__all__ = ["PLAY_SOURCES", "PLAY_MODES", "PLAY_GAINS", "cached_player", "CPlayer"]
+__all__ = ["PLAY_SOURCES", "PLAY_MODES", "PLAY_GAINS", "cached_player", "CPlayer", "played_on_plant"]
 
 PLAY_SOURCES = ("slosh_play.c", "slosh_play.h")
 #: slosh_play_step's modes
@@ -132,3 +133,52 @@ class CPlayer:
     @property
     def stop_taken(self) -> int:
         return int(self._lib.slosh_play_stop_taken(self._mem))
+
+
+def played_on_plant(play, robot, params, qdd_max, tracking=None, lost: float = 0.0, wn_scale: float = 1.0,
+                    seed: int = 0, after: int = 250) -> dict:
+    """The C player of ``play`` on the simulator's plant (:class:`slosh_toolkit.control.closed_loop.Plant`,
+    the pendulum at the plan's pivot), a fault study of ``slosh hil --plan`` without the wire.
+
+    Parameters
+    ----------
+    play : PlayPlan
+    robot, params : the robot and the plan's liquid (:class:`slosh_toolkit.liquid.pendulum.SloshParams`)
+    qdd_max : array_like, shape (n,)
+        The robot's joint acceleration limits [rad/s^2] the player clips to.
+    tracking : TrackingGains, optional
+        The loop closed on the liquid (:mod:`slosh_toolkit.planning.tracking`); None: the joint PD.
+    lost : float
+        Probability [-] that a cycle's command is lost: the plant repeats the last one (seeded by ``seed``).
+    wn_scale : float
+        The plant's natural frequency over the plan's [-] (a liquid off the model).
+    after : int
+        Cycles played after the plan's last row.
+
+    Returns
+    -------
+    dict
+        ``alpha`` (K,) [rad] the liquid's angle to the container's axis (upright: the sloshing angle),
+        ``q`` (K, n) [rad], ``u`` (K-1, n) [rad/s^2] the commands the plant ran, ``lost`` the commands lost.
+    """
+    from slosh_toolkit.control.closed_loop import Plant
+    from slosh_toolkit.planning.axis import axis_angle
+
+    if not (0.0 <= lost < 1.0) or not (math.isfinite(wn_scale) and 0.1 <= wn_scale <= 10.0):
+        raise ParameterError(f"the lost share must be in [0, 1) and wn_scale in [0.1, 10], got {lost!r}, "
+                             f"{wn_scale!r}")
+    c = CPlayer(play, qdd_max, tracking=tracking)
+    rng = np.random.default_rng(seed)
+    plant = Plant(robot, params.vector() * np.array([wn_scale, 1.0, 1.0]), play.Ts, play.q0, pivot=play.pivot)
+    K = play.qdd.shape[0] + int(after)
+    Q, P, U = np.zeros((K + 1, play.n)), np.zeros((K + 1, 4)), np.zeros((K, play.n))
+    Q[0], P[0] = plant.q, plant.p
+    last, n_lost = np.zeros(play.n), 0
+    for k in range(K):
+        u, _, _, _ = c.step(k, plant.q, plant.qd, liquid=plant.p)
+        if rng.random() < lost:
+            u, n_lost = last, n_lost + 1
+        plant.step(u)
+        last = u
+        Q[k + 1], P[k + 1], U[k] = plant.q, plant.p, u
+    return {"alpha": axis_angle(robot, Q, P), "q": Q, "u": U, "lost": n_lost}

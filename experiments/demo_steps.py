@@ -48,7 +48,8 @@ from slosh_toolkit.experiments import (closed_loop_camera, constraint_compare, e
                                        identify_forced_real, measurement_accuracy, mpc_realtime, offline_frontier,
                                        online_frontier, predict_demo, robustness_map, solver_benchmark,
                                        step_benchmark, sweep_demo, thesis_simulations, thesis_tables, tight_limits,
-                                       tilt_frontier, validate_models, validate_real, validate_tilt, your_robot)
+                                       tilt_frontier, track_play, validate_models, validate_real, validate_tilt,
+                                       your_robot)
 from slosh_toolkit.experiments.experiment import Experiment, skipped_text
 from slosh_toolkit.experiments.report import Report, Section, save_config
 
@@ -60,7 +61,7 @@ STEPS: tuple[Experiment, ...] = (
     predict_demo.EXPERIMENT, constraint_compare.EXPERIMENT, thesis_simulations.EXPERIMENT, tight_limits.EXPERIMENT,
     solver_benchmark.EXPERIMENT, step_benchmark.EXPERIMENT, measurement_accuracy.EXPERIMENT, hil_demo.EXPERIMENT,
     hil_overload.EXPERIMENT, hostile_demo.EXPERIMENT, your_robot.EXPERIMENT, offline_frontier.EXPERIMENT,
-    tilt_frontier.EXPERIMENT,
+    tilt_frontier.EXPERIMENT, track_play.EXPERIMENT,
     online_frontier.EXPERIMENT, mpc_realtime.EXPERIMENT,
     closed_loop_camera.EXPERIMENT, sweep_demo.EXPERIMENT, engine_benchmark.EXPERIMENT, robustness_map.EXPERIMENT, egm_demo.EXPERIMENT, validate_real.EXPERIMENT,
     validate_models.EXPERIMENT, validate_tilt.EXPERIMENT, identify_forced_real.EXPERIMENT,

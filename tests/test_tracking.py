@@ -36,28 +36,11 @@ def _limits(mp):
 
 
 def _run(mp, play, tracking, lost=0.0, wn_scale=1.0, seed=0, after=250):
-    """The C player on the simulator's plant (the pendulum at the plan's pivot, its wn scaled); a
-    lost command (probability ``lost``, seeded) makes the plant repeat the last one. Returns the
-    liquid's angle to the axis (K,) [rad], the joints (K, n) and the commands (K-1, n)."""
-    from slosh_toolkit.codegen.play_binding import CPlayer
-    from slosh_toolkit.control.closed_loop import Plant
-    from slosh_toolkit.planning.axis import axis_angle
+    """The C player on the simulator's plant (played_on_plant): the angle to the axis, joints, commands."""
+    from slosh_toolkit.codegen.play_binding import played_on_plant
 
-    c = CPlayer(play, _limits(mp), tracking=tracking)
-    rng = np.random.default_rng(seed)
-    plant = Plant(mp.robot, mp.params.vector() * np.array([wn_scale, 1.0, 1.0]), play.Ts, play.q0, pivot=play.pivot)
-    last, Q, P, U = np.zeros(play.n), [plant.q.copy()], [plant.p.copy()], []
-    for k in range(play.qdd.shape[0] + after):
-        u, _, _, _ = c.step(k, plant.q, plant.qd, liquid=plant.p)
-        if rng.random() < lost:
-            u = last
-        plant.step(u)
-        last = u
-        Q.append(plant.q.copy())
-        P.append(plant.p.copy())
-        U.append(u)
-    Q = np.array(Q)
-    return axis_angle(mp.robot, Q, np.array(P)), Q, np.array(U)
+    r = played_on_plant(play, mp.robot, mp.params, _limits(mp), tracking, lost, wn_scale, seed, after)
+    return r["alpha"], r["q"], r["u"]
 
 
 def test_the_c_command_is_the_row_minus_the_gain_times_the_state_error(tracked, rng):
@@ -194,3 +177,33 @@ def test_the_target_refuses_a_damaged_tracking_configuration(tracked, target_exe
     bad.write_text("\n".join(damage(lines)) + "\n")
     p = subprocess.run([str(target_exe), "--config", str(bad)], capture_output=True, text=True, timeout=20)
     assert p.returncode == 2 and fragment in p.stderr, p.stderr
+
+
+def test_the_track_play_experiment_plays_both_plans_and_writes_its_section(tmp_path):
+    from slosh_toolkit.experiments.track_play import TrackPlayConfig, plot, run, section
+
+    cfg = TrackPlayConfig(intervals=12, warm="guess", seeds=(0,), wn_scales=(1.1,), hil=True, hil_seeds=(0,),
+                          t_max=1.5)
+    res = run(cfg, tmp_path, progress=lambda m: None)
+    assert [p["share"] for p in res["plans"]] == [1.0, 0.85]
+    assert res["plans"][1]["motion_time"] > res["plans"][0]["motion_time"]  # the room costs time
+    assert len(res["rows"]) == 4 and len(res["hil"]) == 4
+    for r in res["rows"]:
+        assert math.isfinite(r["pd_deg"]) and r["track_deg"] <= r["pd_deg"] + 1e-6
+    wn = [r for r in res["rows"] if r["share"] == 0.85 and r["wn_scale"] == 1.1][0]
+    assert wn["track_deg"] < wn["pd_deg"] - 3.0
+    assert all(math.isfinite(h["peak_deg"]) and h["track"] in ("joints", "liquid") for h in res["hil"])
+    assert (tmp_path / res["plans"][1]["file"]).is_file()
+    fig = plot(res, tmp_path / "track_play.png")
+    text = "\n".join(str(b) for b in section(res, fig.name).blocks)
+    assert "liquid tracking" in text and "HIL target" in text and fig.is_file()
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import session_setup
+
+    def setup(name):
+        return session_setup(HILConfig(scenario="thesis-sim", alpha_lim=LIM, controller="play", track="liquid",
+                                       plan=str(tmp_path / name)))
+
+    with pytest.warns(UserWarning, match="accel-share 0.85"):  # the plan without room
+        setup(res["plans"][0]["file"])
+    assert setup(res["plans"][1]["file"])[3].play_tracking is not None  # with room: no warning (errors here)
