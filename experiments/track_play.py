@@ -140,10 +140,10 @@ def section(res: dict, figure: str):
     from slosh_toolkit.experiments.report import Section
 
     c = res["config"]
+    shares = " and with ".join(f"{100 * p['share']:g} %" for p in res["plans"])
     s = Section(HEADING)
     s.text(f"The tilted {c['scenario']} plan at {c['alpha_lim_deg']:g} deg (tilt up to {c['max_tilt_deg']:g} deg), "
-           f"made with all of the joint acceleration limits and with a share of them (`slosh plan --accel-share`), "
-           f"played by the C player on the simulator's plant with the joint PD alone and with the liquid tracking "
+           f"made with {shares} of the joint acceleration limits (`slosh plan --accel-share`), played by the C player on the simulator's plant with the joint PD alone and with the liquid tracking "
            f"(`slosh hil --track liquid`: time-varying LQR gains along the plan). Faults: {100 * c['lost']:g} % of "
            f"the commands lost (the plant repeats the last one), and the liquid's natural frequency off the "
            f"model's. Peak angle of the liquid to the container's axis [deg].")
@@ -167,7 +167,7 @@ def section(res: dict, figure: str):
 EXPERIMENT = Experiment(
     name="track_play", title="a tilted plan played with the loop closed on the liquid", heading=HEADING,
     config=TrackPlayConfig(),
-    quick=TrackPlayConfig(intervals=12, warm="guess", seeds=(0, 1, 2), hil=False),
+    quick=TrackPlayConfig(shares=(0.85,), intervals=12, warm="guess", seeds=(0, 1), hil=False),
     run=lambda cfg, out, context: run(cfg, out, progress=context["log"]),
     figures=lambda res, out: [plot(res, Path(out) / "track_play.png").name],
     section=lambda res, figures: section(res, figures[0]))
