@@ -5,7 +5,6 @@ controller): its build and a ctypes binding for the tests (:class:`CPlayer`), se
 from __future__ import annotations
 
 import ctypes
-import math
 import shutil
 from pathlib import Path
 
@@ -13,7 +12,7 @@ import numpy as np
 
 from slosh_toolkit.codegen.binding import load_library
 from slosh_toolkit.codegen.build import cached_build, compile_libraries
-from slosh_toolkit.errors import ParameterError
+from slosh_toolkit.errors import ParameterError, check_range
 
 __all__ = ["PLAY_SOURCES", "PLAY_MODES", "PLAY_GAINS", "cached_player", "CPlayer", "played_on_plant"]
 
@@ -164,9 +163,8 @@ def played_on_plant(play, robot, params, qdd_max, tracking=None, lost: float = 0
     from slosh_toolkit.control.closed_loop import Plant
     from slosh_toolkit.planning.axis import axis_angle
 
-    if not (0.0 <= lost < 1.0) or not (math.isfinite(wn_scale) and 0.1 <= wn_scale <= 10.0):
-        raise ParameterError(f"the lost share must be in [0, 1) and wn_scale in [0.1, 10], got {lost!r}, "
-                             f"{wn_scale!r}")
+    check_range("the share of lost commands", lost, 0.0, 1.0, hi_open=True)
+    check_range("the plant's wn_scale", wn_scale, 0.1, 10.0)
     c = CPlayer(play, qdd_max, tracking=tracking)
     rng = np.random.default_rng(seed)
     plant = Plant(robot, params.vector() * np.array([wn_scale, 1.0, 1.0]), play.Ts, play.q0, pivot=play.pivot)

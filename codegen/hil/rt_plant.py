@@ -162,8 +162,10 @@ class HILConfig:
         if (self.controller == "play") != (self.plan is not None):
             raise ParameterError("the play controller plays a plan: give both controller 'play' and the plan "
                                  f"(got controller {self.controller!r}, plan {self.plan!r})")
-        if self.track not in ("joints", "liquid"):
-            raise ParameterError(f"track must be 'joints' or 'liquid', got {self.track!r}")
+        from slosh_toolkit.planning.tracking import TRACK_MODES
+
+        if self.track not in TRACK_MODES:
+            raise ParameterError(f"track must be one of {', '.join(TRACK_MODES)}, got {self.track!r}")
         if self.track != "joints" and self.plan is None:
             raise ParameterError(f"track {self.track!r} tracks a played plan: give the plan")
         if self.feedback not in FEEDBACKS:

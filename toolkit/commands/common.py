@@ -336,7 +336,9 @@ def add_plan_option(p: argparse.ArgumentParser, stop: str) -> None:
                         "stops) on the target instead of controlling: each cycle the plan's joint acceleration, "
                         f"with a joint PD on the tracking error; {stop} takes the next stored stop (docs/hil.md, "
                         "'Playing a plan'). Give the plan's --scenario or --task; --alpha-lim defaults to the plan's")
-    p.add_argument("--track", choices=("joints", "liquid"), default="joints",
+    from slosh_toolkit.planning.tracking import TRACK_MODES
+
+    p.add_argument("--track", choices=TRACK_MODES, default=TRACK_MODES[0],
                    help="with --plan: what the player's feedback brings back to the plan: the joints (a joint PD) "
                         "or the liquid too (time-varying LQR gains along the plan, computed before the run: a "
                         "liquid off the plan, from lost commands or a liquid unlike the model, is steered back). "

@@ -41,12 +41,11 @@ holds its arrival (PD).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from slosh_toolkit.errors import DataError, ParameterError
+from slosh_toolkit.errors import DataError, ParameterError, check_positive
 
 __all__ = ["TrackingWeights", "TrackingGains", "tracking_gains", "reference_motion", "MAX_GAINS", "GAIN_EVERY",
            "TRACK_MODES"]
@@ -90,10 +89,9 @@ class TrackingWeights:
     u: float = 1e-4
 
     def __post_init__(self) -> None:
-        for name in ("q", "qd", "liquid", "liquid_rate", "u"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise ParameterError(f"the tracking weight {name} must be a positive finite number, got {v!r}")
+        for name, unit in (("q", "1/rad^2"), ("qd", "s^2/rad^2"), ("liquid", "1/rad^2"),
+                           ("liquid_rate", "s^2/rad^2"), ("u", "s^4/rad^2")):
+            check_positive(f"the tracking weight {name}", getattr(self, name), unit)
 
     def matrices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``W`` (2n+4, 2n+4) and ``R`` (n, n), diagonal."""
