@@ -260,6 +260,13 @@ def test_slosh_hil_plan_plays_a_plan_file_and_says_what_it_did(plan, tmp_path, c
     r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--out", "played.h5")
     assert r.code == 0 and "peak angle to the container's axis" in r.out
     assert "played the plan (the joints tracked; no stop" in r.out
+    assert "planned at the limit: no room for a fault" in r.out  # the plan's own limit is the run's
+    assert d["play"]["plan_alpha_lim_deg"] == pytest.approx(10.0)
+    from slosh_toolkit.commands.hil import _margin_text
+
+    assert _margin_text({"play": {"plan_alpha_lim_deg": 9.5}, "config": {"alpha_lim_deg": 10.0}}) \
+        == "; planned 0.5 deg under the limit"
+    assert _margin_text({"play": {"plan_alpha_lim_deg": None}, "config": {"alpha_lim_deg": 10.0}}) == ""
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-exp", "--plan", "lean.h5", "--out", "x.h5"),
                      "is of the scenario 'thesis-sim'")
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--controller", "mpc",

@@ -179,24 +179,31 @@ def test_the_target_refuses_a_damaged_tracking_configuration(tracked, target_exe
     assert p.returncode == 2 and fragment in p.stderr, p.stderr
 
 
-def test_the_track_play_experiment_plays_both_plans_and_writes_its_section(tmp_path):
+def test_the_track_play_experiment_plays_its_plans_and_writes_its_section(tmp_path):
+    from slosh_toolkit.errors import ParameterError
     from slosh_toolkit.experiments.track_play import TrackPlayConfig, plot, run, section
 
-    cfg = TrackPlayConfig(intervals=12, warm="guess", seeds=(0,), wn_scales=(1.1,), hil=True, hil_seeds=(0,),
-                          t_max=1.5)
+    with pytest.raises(ParameterError, match="margin_deg"):  # refused before any plan is made
+        run(TrackPlayConfig(margin_deg=10.0), tmp_path, progress=lambda m: None)
+    cfg = TrackPlayConfig(intervals=12, warm="guess", margin_deg=0.5, seeds=(0,), wn_scales=(1.1,), hil=True,
+                          hil_seeds=(0,), t_max=1.5)
     res = run(cfg, tmp_path, progress=lambda m: None)
-    assert [p["share"] for p in res["plans"]] == [1.0, 0.85]
+    assert [(p["share"], p["margin_deg"]) for p in res["plans"]] == [(1.0, 0.0), (0.85, 0.0), (0.85, 0.5)]
     assert res["plans"][1]["motion_time"] > res["plans"][0]["motion_time"]  # the room costs time
-    assert len(res["rows"]) == 4 and len(res["hil"]) == 4
+    assert len(res["rows"]) == 6 and len(res["hil"]) == 6
     for r in res["rows"]:
         assert math.isfinite(r["pd_deg"]) and r["track_deg"] <= r["pd_deg"] + 1e-6
-    wn = [r for r in res["rows"] if r["share"] == 0.85 and r["wn_scale"] == 1.1][0]
+    wn = [r for r in res["rows"] if r["plan"] == "85 %" and r["wn_scale"] == 1.1][0]
     assert wn["track_deg"] < wn["pd_deg"] - 3.0
+    margin = res["plans"][2]
+    assert margin["peak_deg"] <= 9.5 + 0.05 and margin["label"] == "85 %, 0.5 deg margin"
+    lost = [r for r in res["rows"] if r["plan"] == margin["label"] and r["lost"] > 0.0][0]
+    assert lost["track_deg"] <= 10.0  # the margin holds the limit where the plan at it could not be held
     assert all(math.isfinite(h["peak_deg"]) and h["track"] in ("joints", "liquid") for h in res["hil"])
-    assert (tmp_path / res["plans"][1]["file"]).is_file()
+    assert (tmp_path / res["plans"][1]["file"]).is_file() and (tmp_path / margin["file"]).is_file()
     fig = plot(res, tmp_path / "track_play.png")
     text = "\n".join(str(b) for b in section(res, fig.name).blocks)
-    assert "liquid tracking" in text and "HIL target" in text and fig.is_file()
+    assert "liquid tracking" in text and "HIL target" in text and "0.5 deg margin" in text and fig.is_file()
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
     from slosh_toolkit.codegen.hil.session import session_setup
 

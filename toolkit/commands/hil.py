@@ -146,4 +146,15 @@ def _play_text(data: dict) -> str:
     track = "the joints and the liquid tracked" if liquid else "the joints tracked"
     return (f"; played the plan ({track}; {stop}, at rest {p['target_rest']:.3f} s, planned {p['planned_rest']:.3f} s; "
             f"{1e3 * p['tracking_error_max']:.3g} mrad from the exact player's joints; tilt up to "
-            f"{p['peak_tilt_deg']:.1f} deg, {p['end_tilt_deg']:.2f} deg at the end)")
+            f"{p['peak_tilt_deg']:.1f} deg, {p['end_tilt_deg']:.2f} deg at the end{_margin_text(data)})")
+
+
+def _margin_text(data: dict) -> str:
+    """The plan's own limit against the run's: a plan at the run's limit leaves the liquid no room for a
+    fault (docs/hil.md, "Closing the loop on the liquid")."""
+    plan_lim, lim = data["play"].get("plan_alpha_lim_deg"), data.get("config", {}).get("alpha_lim_deg")
+    if plan_lim is None or lim is None or not math.isfinite(lim):
+        return ""
+    if plan_lim < lim - 1e-9:
+        return f"; planned {lim - plan_lim:.3g} deg under the limit"
+    return "; planned at the limit: no room for a fault (plan under it: docs/hil.md)"
