@@ -7,10 +7,10 @@ played by the C player (``codegen/runtime/slosh_play.c``) on the simulator's pla
 alone and with the liquid tracking (:mod:`slosh_toolkit.planning.tracking`), under faults: lost
 commands (the plant repeats the last one; seeded) and a liquid whose natural frequency is off the
 model's. With ``hil`` the same plans are played on the HIL target with packets dropped. With a
-``margin_deg``, one more plan at the smallest share is made at the limit minus that margin, and its
-play is judged against the limit itself: the tracking lowers the excess of a plan at its limit but
-cannot bound it (the joints' room cannot undo in time what a lost command at one of the plan's
-switches starts), and the margin does.
+``margin_deg``, one more plan at the smallest share is made that far under the limit
+(``slosh plan --margin``), and its play is judged against the limit: the tracking lowers the
+excess of a plan at its limit but cannot bound it (the joints' room cannot undo in time what a
+lost command at one of the plan's switches starts), and the margin does.
 
     python -m slosh_toolkit.experiments.track_play --out out/track_play [--quick]
 """
@@ -38,10 +38,11 @@ TOL_DEG = 0.05
 class TrackPlayConfig:
     """Attributes: the ``scenario``, its limit ``alpha_lim_deg`` [deg] and tilt ``max_tilt_deg``
     [deg]; the plans' ``shares`` of the joint acceleration limits [-] and their ``intervals`` and
-    ``warm`` start (``slosh plan``); ``margin_deg`` [deg] the margin of one more plan at the smallest
-    share, planned at ``alpha_lim_deg - margin_deg`` (0: none); the share ``lost`` [-] of commands
-    lost on the plant for each of ``seeds``; the plant's ``wn_scales`` [-]; with ``hil`` the HIL runs
-    with ``drop_rate`` [-] of the packets dropped for each of ``hil_seeds``, ``t_max`` [s] long."""
+    ``warm`` start (``slosh plan``); ``margin_deg`` [deg] the margin of one more plan at the
+    smallest share, planned that far under the limit (``slosh plan --margin``; 0: none); the share
+    ``lost`` [-] of commands lost on the plant for each of ``seeds``; the plant's ``wn_scales`` [-];
+    with ``hil`` the HIL runs with ``drop_rate`` [-] of the packets dropped for each of
+    ``hil_seeds``, ``t_max`` [s] long."""
 
     scenario: str = "thesis-sim"
     alpha_lim_deg: float = 10.0
@@ -100,9 +101,10 @@ def run(cfg: TrackPlayConfig, out_dir, progress=print) -> dict:
         progress(f"plan at {100 * share:g} % of the joint acceleration limits"
                  + (f", {margin:g} deg below the limit" if margin else ""))
         mp = plan_motion(scenario=cfg.scenario, warm=cfg.warm,
-                         cfg=PlanConfig(alpha_lim=math.radians(cfg.alpha_lim_deg - margin),
+                         cfg=PlanConfig(alpha_lim=math.radians(cfg.alpha_lim_deg),
                                         max_tilt=math.radians(cfg.max_tilt_deg), intervals=cfg.intervals,
-                                        accel_share=share))
+                                        accel_share=share,
+                                        margin=math.radians(margin) if margin else None))
         path = out / (f"{cfg.scenario}_{cfg.alpha_lim_deg:g}deg_share{round(100 * share)}"
                       + (f"_margin{margin:g}" if margin else "") + ".h5")
         mp.write(path)
@@ -177,8 +179,8 @@ def section(res: dict, figure: str):
            f"(`slosh hil --track liquid`: time-varying LQR gains along the plan). Faults: {100 * c['lost']:g} % of "
            f"the commands lost (the plant repeats the last one), and the liquid's natural frequency off the "
            f"model's. Peak angle of the liquid to the container's axis [deg]"
-           + (f"; the plan with a margin is made at {c['alpha_lim_deg'] - c['margin_deg']:g} deg and judged against "
-              f"{c['alpha_lim_deg']:g}." if c["margin_deg"] else "."))
+           + (f"; the plan with a margin is made {c['margin_deg']:g} deg under the limit (`slosh plan --margin`) and "
+              f"judged against it." if c["margin_deg"] else "."))
     s.table(["plan (share of the limits, margin)", "motion time [s]", "plan's peak [deg]", "gains (every rows)"],
             [[p["label"], p["motion_time"], p["peak_deg"], f"{p['gains']} ({p['gain_every']})"]
              for p in res["plans"]])

@@ -89,7 +89,9 @@ def test_plan_refuses_an_end_outside_the_joint_range_and_a_liquid_above_the_limi
                                   ["--scenario", "thesis-sim", "--alpha-lim", "5", "--residual-deg", "0"],
                                   ["--scenario", "thesis-sim", "--alpha-lim", "5", "--robust-wn", "0.9"],
                                   ["--scenario", "thesis-sim", "--alpha-lim", "5", "--intervals", "3"],
-                                  ["--scenario", "thesis-sim", "--alpha-lim", "5", "--container", "glass"]])
+                                  ["--scenario", "thesis-sim", "--alpha-lim", "5", "--container", "glass"],
+                                  ["--scenario", "thesis-sim", "--alpha-lim", "5", "--margin", "5"],
+                                  ["--scenario", "thesis-sim", "--alpha-lim", "10", "--margin", "6"]])
 def test_plan_cli_refuses_bad_options(argv, tmp_path, capsys):
     try:
         code = main(["plan", *argv, "--out", str(tmp_path / "p.h5")])

@@ -169,8 +169,8 @@ def test_the_plan_read_back_from_its_trajectory_log_is_the_plan(plan, tmp_path):
     assert b.stop_k0 == a.stop_k0 and len(b.stop_u) == len(a.stop_u)
     for x, y in zip(a.stop_u, b.stop_u):
         np.testing.assert_array_equal(x, y)
-    assert (b.Ts, b.alpha_lim, b.max_tilt, b.pivot) == (a.Ts, a.alpha_lim, a.max_tilt, a.pivot)
-    assert b.source == {"scenario": "thesis-sim"} and b.tilted
+    assert (b.Ts, b.alpha_lim, b.max_tilt, b.pivot, b.peak) == (a.Ts, a.alpha_lim, a.max_tilt, a.pivot, a.peak)
+    assert b.source == {"scenario": "thesis-sim"} and b.tilted and 0.0 < b.peak <= LIM + math.radians(0.05)
 
 
 @pytest.mark.parametrize("damage, match", [
@@ -181,6 +181,7 @@ def test_the_plan_read_back_from_its_trajectory_log_is_the_plan(plan, tmp_path):
     (lambda f: f["qdd"].__setitem__((3, 1), np.nan), "finite"),
     (lambda f: f["q"].__setitem__((0, 2), 1e6), "within 1000 rad"),
     (lambda f: f["stops/t0"].__setitem__(0, 1e9), "increasing samples within"),
+    (lambda f: f["alpha"].__setitem__(5, np.inf), "angle alpha must be finite"),
 ])
 def test_a_damaged_plan_file_is_refused_with_the_reason(plan, tmp_path, damage, match):
     import h5py
@@ -260,13 +261,13 @@ def test_slosh_hil_plan_plays_a_plan_file_and_says_what_it_did(plan, tmp_path, c
     r = slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--out", "played.h5")
     assert r.code == 0 and "peak angle to the container's axis" in r.out
     assert "played the plan (the joints tracked; no stop" in r.out
-    assert "planned at the limit: no room for a fault" in r.out  # the plan's own limit is the run's
-    assert d["play"]["plan_alpha_lim_deg"] == pytest.approx(10.0)
+    assert "the plan peaks at the limit: no room for a fault" in r.out  # the plan rides the run's limit
+    assert d["play"]["plan_peak_deg"] == pytest.approx(math.degrees(np.max(plan.alpha)))
     from slosh_toolkit.commands.hil import _margin_text
 
-    assert _margin_text({"play": {"plan_alpha_lim_deg": 9.5}, "config": {"alpha_lim_deg": 10.0}}) \
-        == "; planned 0.5 deg under the limit"
-    assert _margin_text({"play": {"plan_alpha_lim_deg": None}, "config": {"alpha_lim_deg": 10.0}}) == ""
+    assert _margin_text({"play": {"plan_peak_deg": 9.5}, "config": {"alpha_lim_deg": 10.0}}) \
+        == "; the plan peaks 0.50 deg under the limit"
+    assert _margin_text({"play": {"plan_peak_deg": None}, "config": {"alpha_lim_deg": 10.0}}) == ""
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-exp", "--plan", "lean.h5", "--out", "x.h5"),
                      "is of the scenario 'thesis-sim'")
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--controller", "mpc",

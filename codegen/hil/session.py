@@ -120,7 +120,7 @@ def _played(res: HILResult, play, robot, expected: dict) -> HILResult:
         "tracking_error_max": float(np.max(np.abs(r.q[:K] - expected["q"][:K]))) if K else 0.0,
         "max_tilt_deg": math.degrees(play.max_tilt), "peak_tilt_deg": math.degrees(float(np.max(tilt))),
         "end_tilt_deg": math.degrees(float(tilt[-1])), "pivot": play.pivot,
-        "plan_alpha_lim_deg": math.degrees(play.alpha_lim) if math.isfinite(play.alpha_lim) else None,
+        "plan_peak_deg": math.degrees(play.peak) if math.isfinite(play.peak) else None,
         "off_start_rad": float(res.target_counters.get("play_off_start_rad", 0.0))}
     return res
 

@@ -134,6 +134,10 @@ def run(args) -> CommandResult:
     return CommandResult(data, text)
 
 
+#: [deg] a plan peaking closer than this to the run's limit is said to leave no room for a fault.
+ROOM_DEG = 0.1
+
+
 def _play_text(data: dict) -> str:
     p = data.get("play")
     if not p:
@@ -150,11 +154,11 @@ def _play_text(data: dict) -> str:
 
 
 def _margin_text(data: dict) -> str:
-    """The plan's own limit against the run's: a plan at the run's limit leaves the liquid no room for a
-    fault (docs/hil.md, "Closing the loop on the liquid")."""
-    plan_lim, lim = data["play"].get("plan_alpha_lim_deg"), data.get("config", {}).get("alpha_lim_deg")
-    if plan_lim is None or lim is None or not math.isfinite(lim):
+    """The plan's own peak against the run's limit: a plan at the limit leaves the liquid no room for a
+    fault (docs/hil.md, "Plan under the limit for a bound")."""
+    peak, lim = data["play"].get("plan_peak_deg"), data.get("config", {}).get("alpha_lim_deg")
+    if peak is None or lim is None or not math.isfinite(lim):
         return ""
-    if plan_lim < lim - 1e-9:
-        return f"; planned {lim - plan_lim:.3g} deg under the limit"
-    return "; planned at the limit: no room for a fault (plan under it: docs/hil.md)"
+    if lim - peak >= ROOM_DEG:
+        return f"; the plan peaks {lim - peak:.2f} deg under the limit"
+    return "; the plan peaks at the limit: no room for a fault (slosh plan --margin, docs/hil.md)"

@@ -49,6 +49,11 @@ def add_parser(sub) -> None:
                    help="plan with the share F in [0.5, 1] of each joint's acceleration limit, leaving the rest to "
                         "the player's feedback: a plan to be played with slosh hil --track liquid needs it (a "
                         "time-optimal plan rides the limits, where a correction is clipped away; docs/hil.md)")
+    p.add_argument("--margin", type=arg_float("margin_deg"), default=None, metavar="DEG",
+                   help="plan DEG [deg] under the limit, in [0, 5] (default: the command grid's own error, 0.045 "
+                        "deg at 10 deg); the plan keeps the limit itself, which slosh hil --plan judges against. "
+                        "Room for faults in play: with --accel-share 0.85 and slosh hil --track liquid, 0.5 deg "
+                        "kept every run with lost packets within the limit (docs/hil.md)")
     p.add_argument("--residual-deg", type=arg_float("residual_deg"), default=1.0, metavar="DEG",
                    help="calm arrival: the sloshing left at each arrival [deg], in (0, 90)")
     p.add_argument("--robust-wn", type=arg_float("robust_wn"), default=0.0, metavar="FRAC",
@@ -94,11 +99,15 @@ def run(args) -> CommandResult:
 
         task = load_task(args.task)
     alpha_lim = args.alpha_lim if args.alpha_lim is not None else task.alpha_lim
+    margin = None if args.margin is None else math.radians(args.margin)
+    if margin is not None and not margin < alpha_lim:
+        raise InputError(f"--margin {args.margin:g} deg leaves no limit under the limit of "
+                         f"{math.degrees(alpha_lim):g} deg: give a margin below it")
     scales = (1.0,) if args.robust_wn == 0 else (1.0 - args.robust_wn, 1.0, 1.0 + args.robust_wn)
     tilt = args.max_tilt if args.max_tilt is not None else (math.degrees(task.max_tilt) if task is not None else 0.0)
     cfg = PlanConfig(alpha_lim=alpha_lim, residual=math.radians(args.residual_deg), intervals=args.intervals,
                      wn_scales=scales, max_tilt=math.radians(tilt), pivot_height=args.pivot_height,
-                     robust_pivot=args.robust_pivot, accel_share=args.accel_share)
+                     robust_pivot=args.robust_pivot, accel_share=args.accel_share, margin=margin)
     params = None
     if args.params:
         from slosh_toolkit.liquid.params_file import load_params

@@ -53,6 +53,10 @@ class PlayPlan:
         The pendulum's pivot up the container's axis [m] the plan was made for (0 upright).
     robot : str
         The robot's name; ``n_joints`` its joints.
+    peak : float
+        The plan's own peak angle [rad] (its replay through the plant; to the container's axis when
+        tilted); NaN: not known. How far under the limit the plan keeps the liquid is the room a
+        player has for a fault (docs/hil.md, "Plan under the limit for a bound").
     source : dict
         The plan's scenario or task (``{"scenario": ...}`` or ``{"task": path}``).
     """
@@ -67,6 +71,7 @@ class PlayPlan:
     pivot: float = 0.0
     robot: str = "irb140"
     source: dict | None = None
+    peak: float = math.nan
 
     def __post_init__(self) -> None:
         q0 = np.asarray(self.q0, float)
@@ -102,6 +107,8 @@ class PlayPlan:
                 or not (math.isfinite(self.pivot) and abs(self.pivot) <= 1.0):
             raise DataError(f"the plan's limit {self.alpha_lim!r} rad, tilt {self.max_tilt!r} rad or pivot "
                             f"{self.pivot!r} m is out of range")
+        if not (math.isnan(self.peak) or 0.0 <= self.peak <= math.pi):
+            raise DataError(f"the plan's peak angle must be in [0, pi] rad (or NaN: unknown), got {self.peak!r}")
 
     @property
     def n(self) -> int:
@@ -118,7 +125,7 @@ def play_plan(mp) -> PlayPlan:
     return PlayPlan(Ts=mp.cfg.Ts, q0=np.asarray(mp.q[0], float), qdd=np.asarray(mp.qdd, float),
                     stop_k0=tuple(int(s.k0) for s in mp.stops), stop_u=tuple(np.asarray(s.u, float) for s in mp.stops),
                     alpha_lim=mp.cfg.alpha_lim, max_tilt=mp.cfg.max_tilt, pivot=mp.cfg.pivot,
-                    robot=getattr(mp.robot, "name", "robot"), source=src)
+                    robot=getattr(mp.robot, "name", "robot"), source=src, peak=float(np.max(mp.alpha)))
 
 
 def read_play_plan(path) -> PlayPlan:
@@ -141,6 +148,12 @@ def read_play_plan(path) -> PlayPlan:
         qdd = h5_dataset(f, "qdd", what, ndim=2)
         cfg = parse_json_text(str(h5_attr(f, "config", what, default="{}")), f"{path}: attribute 'config'")
         robot = str(h5_attr(f, "robot", what, default="irb140"))
+        peak = math.nan  # the plan's own peak (its replay's alpha), when the log carries it
+        if h5_get(f, "alpha", what) is not None:
+            alpha = h5_dataset(f, "alpha", what, ndim=1)
+            if alpha.size and not (np.all(np.isfinite(alpha)) and np.all(np.abs(alpha) <= math.pi)):
+                raise DataError(f"{str(path)!r}: the plan's angle alpha must be finite, within pi rad")
+            peak = float(np.max(np.abs(alpha))) if alpha.size else math.nan
         k0, us = (), ()
         g = h5_get(f, "stops", what)
         if g is not None:
@@ -173,4 +186,4 @@ def read_play_plan(path) -> PlayPlan:
                         f"number ({e})") from None
     src = {k: cfg[k] for k in ("scenario", "task") if isinstance(cfg.get(k), str) and cfg.get(k)}
     return PlayPlan(Ts=Ts, q0=q[0], qdd=qdd, stop_k0=k0, stop_u=us, alpha_lim=lim, max_tilt=tilt, pivot=pivot,
-                    robot=robot, source=src)
+                    robot=robot, source=src, peak=peak)
