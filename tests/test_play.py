@@ -263,11 +263,11 @@ def test_slosh_hil_plan_plays_a_plan_file_and_says_what_it_did(plan, tmp_path, c
     assert "played the plan (the joints tracked; no stop" in r.out
     assert "the plan peaks at the limit: no room for a fault" in r.out  # the plan rides the run's limit
     assert d["play"]["plan_peak_deg"] == pytest.approx(math.degrees(np.max(plan.alpha)))
-    from slosh_toolkit.commands.hil import _margin_text
+    from slosh_toolkit.commands.hil import margin_text
 
-    assert _margin_text({"play": {"plan_peak_deg": 9.5}, "config": {"alpha_lim_deg": 10.0}}) \
+    assert margin_text({"play": {"plan_peak_deg": 9.5}, "config": {"alpha_lim_deg": 10.0}}) \
         == "; the plan peaks 0.50 deg under the limit"
-    assert _margin_text({"play": {"plan_peak_deg": None}, "config": {"alpha_lim_deg": 10.0}}) == ""
+    assert margin_text({"play": {"plan_peak_deg": None}, "config": {"alpha_lim_deg": 10.0}}) == ""
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-exp", "--plan", "lean.h5", "--out", "x.h5"),
                      "is of the scenario 'thesis-sim'")
     assert_bad_input(slosh(capsys, "hil", "--scenario", "thesis-sim", "--plan", "lean.h5", "--controller", "mpc",

@@ -150,10 +150,10 @@ def _play_text(data: dict) -> str:
     track = "the joints and the liquid tracked" if liquid else "the joints tracked"
     return (f"; played the plan ({track}; {stop}, at rest {p['target_rest']:.3f} s, planned {p['planned_rest']:.3f} s; "
             f"{1e3 * p['tracking_error_max']:.3g} mrad from the exact player's joints; tilt up to "
-            f"{p['peak_tilt_deg']:.1f} deg, {p['end_tilt_deg']:.2f} deg at the end{_margin_text(data)})")
+            f"{p['peak_tilt_deg']:.1f} deg, {p['end_tilt_deg']:.2f} deg at the end{margin_text(data)})")
 
 
-def _margin_text(data: dict) -> str:
+def margin_text(data: dict) -> str:
     """The plan's own peak against the run's limit: a plan at the limit leaves the liquid no room for a
     fault (docs/hil.md, "Plan under the limit for a bound")."""
     peak, lim = data["play"].get("plan_peak_deg"), data.get("config", {}).get("alpha_lim_deg")
