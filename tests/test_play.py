@@ -121,8 +121,16 @@ def test_a_repeated_or_skipped_cycle_keeps_the_reference_on_the_plans_time(plan)
     np.testing.assert_allclose(u0, mp.qdd[5], atol=U_ATOL)
     again = c.step(5, mp.q[5], mp.qd[5])[0]
     np.testing.assert_array_equal(again, u0)
-    earlier = c.step(3, mp.q[5], mp.qd[5])[0]  # no rewind
-    np.testing.assert_array_equal(earlier, u0)
+    # an earlier cycle (answered again after the target's resynchronisation to a late state): the
+    # reference back at its sample, as a player that had gone no further, then forward again
+    earlier = c.step(3, mp.q[5], mp.qd[5])
+    fresh = _player(mp).step(3, mp.q[5], mp.qd[5])
+    for x, y in zip(earlier[2:], fresh[2:]):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(earlier[0], fresh[0])
+    np.testing.assert_array_equal(c.step(5, mp.q[5], mp.qd[5])[0], u0)
+    late = c.step(80, mp.q[80], mp.qd[80])[0]
+    np.testing.assert_array_equal(c.step(80 - 64, mp.q[80], mp.qd[80])[0], late)  # beyond its memory: the latest
 
 
 def test_non_finite_measurements_give_the_row_alone(plan):
@@ -222,6 +230,25 @@ def test_the_hil_target_plays_the_plan_and_its_stop_as_the_exact_player(plan, tm
         k = plan.stops[p["stop"]].k0
         assert k * plan.cfg.Ts >= stop_at - 1e-9 and (k - 10) * plan.cfg.Ts < stop_at
         assert np.all(np.isfinite(res.run.p))
+
+
+def test_a_late_plant_keeps_the_played_plan_on_its_cycles(plan, tmp_path):
+    """A plant the machine holds 3.5 ms (of the 4 ms period) on 40 cycles in a row: the target answers
+    them from its prediction, the late states come after their cycles were answered, and it
+    resynchronises to them. The plan stays on the plant's cycles (a resynchronisation to an earlier
+    cycle once advanced the plan by a row instead: the robot ran up to 5 rows ahead, 0.1-0.4 rad off
+    the plan, and the liquid went to 90-105 deg), and the robot runs the plan itself."""
+    from slosh_toolkit.codegen.hil.rt_plant import HILConfig
+    from slosh_toolkit.codegen.hil.session import run_hil_fewest_misses
+
+    path = tmp_path / "lean.h5"
+    plan.write(path)
+    res, _ = run_hil_fewest_misses(HILConfig(plan=str(path), controller="play", alpha_lim=LIM, t_max=1.5), tries=3,
+                                   stall=lambda k: 0.0035 if 60 <= k < 100 else 0.0)
+    s = res.summary()
+    assert s["target"]["extrapolated"] > 0  # the burst happened
+    assert s["play"]["tracking_error_max"] < 1e-3, s["target"]
+    assert s["peak_alpha"] <= float(np.max(plan.alpha)) + math.radians(0.05)
 
 
 def test_a_played_plan_takes_stops_only(plan):

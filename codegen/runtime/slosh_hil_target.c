@@ -861,8 +861,11 @@ static void play_control(hil_target *h, slosh_hil_command *cmd)
         }
     } else if (seq > h->play_seq)
         h->play_k += (long)(seq - h->play_seq);
+    else if (seq < h->play_seq && h->play_seq - seq < SLOSH_PLAY_BACK && h->play_k >= h->play_seq - seq)
+        h->play_k -= (long)(h->play_seq - seq); /* a cycle of this timeline answered again (a resynchronisation
+                                                 * to a late state): the plan's row of that cycle, not the next */
     else if (seq < h->play_seq)
-        h->play_k += 1;
+        h->play_k += 1; /* a new timeline (the numbering restarted): the next row */
     h->play_seq = seq;
     while (h->ev_next < h->cfg.n_events && h->cfg.events[h->ev_next][0] <= (double)h->play_k * h->Ts + 1e-9) {
         h->ev_next++; /* every event of a played plan is a stop (load_config) */

@@ -141,6 +141,15 @@ static void advance(const slosh_play *p, double *q, double *qd, const double *u)
     }
 }
 
+/* The reference at sample p->k, kept for a cycle answered again later. */
+static void keep_back(slosh_play *p)
+{
+    const int slot = (int)(p->k % SLOSH_PLAY_BACK);
+    p->back_tag[slot] = p->k + 1;
+    memcpy(p->back_q[slot], p->q_ref, sizeof p->back_q[slot]);
+    memcpy(p->back_qd[slot], p->qd_ref, sizeof p->back_qd[slot]);
+}
+
 static int moves(const slosh_play *p, const double *qd)
 {
     int i;
@@ -188,6 +197,8 @@ int slosh_play_finish(slosh_play *p)
     p->hold_at = -1;
     p->stop = -1;
     memset(p->liquid_err, 0, sizeof p->liquid_err);
+    memset(p->back_tag, 0, sizeof p->back_tag);
+    keep_back(p);
     return SLOSH_PLAY_OK;
 }
 
@@ -307,6 +318,12 @@ int slosh_play_step_liquid(slosh_play *p, long k, int stop, const double *q, con
         r = row(p, p->k, &mode);
         advance(p, p->q_ref, p->qd_ref, r ? r : zero);
         p->k++;
+        keep_back(p);
+    }
+    if (k >= 0 && k < p->k && p->k - k < SLOSH_PLAY_BACK && p->back_tag[k % SLOSH_PLAY_BACK] == k + 1) {
+        p->k = k; /* a cycle answered again: the reference back at its sample */
+        memcpy(p->q_ref, p->back_q[k % SLOSH_PLAY_BACK], sizeof p->q_ref);
+        memcpy(p->qd_ref, p->back_qd[k % SLOSH_PLAY_BACK], sizeof p->qd_ref);
     }
     if (stop && !p->requested)
         choose_stop(p, p->k);

@@ -44,6 +44,7 @@ extern "C" {
 #define SLOSH_PLAY_MAX_GAINS 512 /* tracking gains (slosh_toolkit.planning.tracking.MAX_GAINS) */
 #define SLOSH_PLAY_NZ (2 * SLOSH_PLAY_MAX_JOINTS + 4) /* the tracking's state (q, qd, p), at most */
 #define SLOSH_PLAY_MOVING 1e-6    /* [rad/s] a sample with every joint slower is at rest */
+#define SLOSH_PLAY_BACK 64        /* samples of the reference kept for a cycle answered again, later */
 
 /* modes (slosh_play_step's return value) */
 #define SLOSH_PLAY_PLAN 0 /* commanding the plan's rows */
@@ -83,6 +84,9 @@ typedef struct {
     long hold_at;                                  /* the plan is followed to this sample, then rest (-1: its end) */
     long stop;                                     /* the stop taken (-1: none) */
     double liquid_err[4];                          /* the last measured liquid's error to the plan's */
+    /* the reference at the last SLOSH_PLAY_BACK samples (back_tag: the sample + 1, 0 empty) */
+    long back_tag[SLOSH_PLAY_BACK];
+    double back_q[SLOSH_PLAY_BACK][SLOSH_PLAY_MAX_JOINTS], back_qd[SLOSH_PLAY_BACK][SLOSH_PLAY_MAX_JOINTS];
 } slosh_play;
 
 /* Set up an empty player: n joints (1..SLOSH_PLAY_MAX_JOINTS), period Ts > 0, gains kp, kd >= 0,
@@ -103,8 +107,10 @@ int slosh_play_add_gain(slosh_play *p, long every, const double *K);
  * integrated once for its samples at rest. */
 int slosh_play_finish(slosh_play *p);
 /* Cycle k (0, 1, ...; a cycle again: the same answer; a skipped cycle: the reference advanced
- * through it) from the measured q, qd (n): the command u (n), and optionally the reference
- * q_ref, qd_ref (n) at sample k. stop != 0: an emergency stop is requested (the first request
+ * through it; an earlier cycle within the last SLOSH_PLAY_BACK samples, answered again after a
+ * target's resynchronisation: the reference back at that sample, earlier still: the latest sample)
+ * from the measured q, qd (n): the command u (n), and optionally the reference q_ref, qd_ref (n)
+ * at sample k. stop != 0: an emergency stop is requested (the first request
  * counts). Returns the mode. */
 int slosh_play_step(slosh_play *p, long k, int stop, const double *q, const double *qd, double *u, double *q_ref,
                     double *qd_ref);
