@@ -127,9 +127,10 @@ def run(cfg: TrackPlayConfig, out_dir, progress=print) -> dict:
 def _hil_rows(cfg: TrackPlayConfig, path: Path, label: str, progress) -> list[dict]:
     from slosh_toolkit.codegen.hil.rt_plant import HILConfig
     from slosh_toolkit.codegen.hil.session import run_hil
+    from slosh_toolkit.planning.tracking import TRACK_MODES
 
     rows = []
-    for track in ("joints", "liquid"):
+    for track in TRACK_MODES:
         progress(f"HIL, the plan at {label}: --track {track}, {len(cfg.hil_seeds)} seeds")
         for seed in cfg.hil_seeds:
             with warnings.catch_warnings():  # the plan without room is played with the tracking on purpose
